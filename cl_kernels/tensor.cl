@@ -1,0 +1,19 @@
+// Strided-view copies into contiguous tensors (dims right-aligned into 8 slots).
+#define STRIDED_COPY(NAME, T)                                                          \
+    __kernel void NAME(__global const T* src, int src_off, __global T* dst, int dst_off, \
+                       int n, int8 size, int8 stride) {                                \
+        int i = RPF_GID0;                                                              \
+        if (i >= n) return;                                                            \
+        int rem = i, s = src_off;                                                      \
+        int sz[8] = {size.s0, size.s1, size.s2, size.s3, size.s4, size.s5, size.s6, size.s7}; \
+        int st[8] = {stride.s0, stride.s1, stride.s2, stride.s3,                       \
+                     stride.s4, stride.s5, stride.s6, stride.s7};                      \
+        for (int d = 7; d >= 0; --d) {                                                 \
+            int c = rem % sz[d];                                                       \
+            rem /= sz[d];                                                              \
+            s += c * st[d];                                                            \
+        }                                                                              \
+        dst[dst_off + i] = src[s];                                                     \
+    }
+STRIDED_COPY(strided_copy_u32, uint)
+STRIDED_COPY(strided_copy_u64, ulong)

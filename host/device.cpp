@@ -1,0 +1,314 @@
+// Device discovery, context/queue setup, lazy per-family program builds through the disk
+// cache, launches and transfers, and the size-bucketed buffer pool.
+#include "host/device.hpp"
+
+#include <cstdlib>
+#include <cstring>
+#include <iostream>
+
+#include "host/cl_sources.hpp"
+#include "host/program_cache.hpp"
+
+namespace rpf {
+
+namespace {
+std::string platform_str(cl_platform_id p, cl_platform_info what) {
+    size_t n = 0;
+    if (clGetPlatformInfo(p, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
+    std::string s(n, '\0');
+    clGetPlatformInfo(p, what, n, s.data(), nullptr);
+    while (!s.empty() && s.back() == '\0') s.pop_back();
+    return s;
+}
+std::string device_str(cl_device_id d, cl_device_info what) {
+    size_t n = 0;
+    if (clGetDeviceInfo(d, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
+    std::string s(n, '\0');
+    clGetDeviceInfo(d, what, n, s.data(), nullptr);
+    while (!s.empty() && s.back() == '\0') s.pop_back();
+    return s;
+}
+template <typename T>
+T device_val(cl_device_id d, cl_device_info what) {
+    T v{};
+    clGetDeviceInfo(d, what, sizeof(T), &v, nullptr);
+    return v;
+}
+int env_int(const char* name, int fallback) {
+    const char* v = std::getenv(name);
+    if (!v || !*v) return fallback;
+    char* end = nullptr;
+    long x = std::strtol(v, &end, 10);
+    if (*end != '\0') throw Error(std::string(name) + "='" + v + "' is not an integer");
+    return static_cast<int>(x);
+}
+}  // namespace
+
+std::vector<DeviceInfo> list_devices() {
+    std::vector<DeviceInfo> out;
+    cl_uint np = 0;
+    if (clGetPlatformIDs(0, nullptr, &np) != CL_SUCCESS || np == 0) return out;
+    std::vector<cl_platform_id> plats(np);
+    RPF_CL_CHECK(clGetPlatformIDs(np, plats.data(), nullptr));
+    for (cl_platform_id p : plats) {
+        cl_uint nd = 0;
+        if (clGetDeviceIDs(p, CL_DEVICE_TYPE_ALL, 0, nullptr, &nd) != CL_SUCCESS || nd == 0)
+            continue;
+        std::vector<cl_device_id> devs(nd);
+        RPF_CL_CHECK(clGetDeviceIDs(p, CL_DEVICE_TYPE_ALL, nd, devs.data(), nullptr));
+        for (cl_device_id d : devs) {
+            DeviceInfo di;
+            di.index = static_cast<int>(out.size());
+            di.platform = platform_str(p, CL_PLATFORM_NAME);
+            di.platform_version = platform_str(p, CL_PLATFORM_VERSION);
+            di.name = device_str(d, CL_DEVICE_NAME);
+            di.vendor = device_str(d, CL_DEVICE_VENDOR);
+            di.driver_version = device_str(d, CL_DRIVER_VERSION);
+            di.version = device_str(d, CL_DEVICE_VERSION);
+            auto type = device_val<cl_device_type>(d, CL_DEVICE_TYPE);
+            di.is_gpu = (type & CL_DEVICE_TYPE_GPU) != 0;
+            di.is_cpu = (type & CL_DEVICE_TYPE_CPU) != 0;
+            di.global_mem_bytes = device_val<cl_ulong>(d, CL_DEVICE_GLOBAL_MEM_SIZE);
+            di.max_alloc_bytes = device_val<cl_ulong>(d, CL_DEVICE_MAX_MEM_ALLOC_SIZE);
+            di.local_mem_bytes = device_val<cl_ulong>(d, CL_DEVICE_LOCAL_MEM_SIZE);
+            di.compute_units = device_val<cl_uint>(d, CL_DEVICE_MAX_COMPUTE_UNITS);
+            di.max_work_group = static_cast<uint32_t>(device_val<size_t>(d, CL_DEVICE_MAX_WORK_GROUP_SIZE));
+            di.platform_id = p;
+            di.device_id = d;
+            out.push_back(di);
+        }
+    }
+    return out;
+}
+
+int default_device_index() {
+    auto devs = list_devices();
+    if (devs.empty()) throw Error("no OpenCL device found (is an ICD such as pocl-opencl-icd installed?)");
+    int env = env_int("RPF_DEVICE", -1);
+    if (env >= 0) {
+        if (env >= static_cast<int>(devs.size()))
+            throw Error("RPF_DEVICE=" + std::to_string(env) + " but only " +
+                        std::to_string(devs.size()) + " OpenCL device(s) exist (see `rpf devices`)");
+        return env;
+    }
+    for (const auto& d : devs)
+        if (d.is_gpu) return d.index;
+    for (const auto& d : devs)
+        if (d.is_cpu) return d.index;
+    return 0;
+}
+
+// ---------------------------------------------------------------- buffer pool
+
+Buffer::~Buffer() { pool_->release(mem_, bytes_); }
+
+BufferPool::BufferPool(cl_context ctx, uint64_t max_alloc, std::string device_name)
+    : ctx_(ctx), max_alloc_(max_alloc), device_name_(std::move(device_name)) {}
+
+BufferPool::~BufferPool() { trim(); }
+
+size_t BufferPool::bucket_bytes(size_t bytes) {
+    if (bytes <= 256) return 256;
+    size_t p = 1;
+    while ((p << 1) <= bytes) p <<= 1;  // p = largest power of two <= bytes
+    size_t step = p / 4;
+    return (bytes + step - 1) / step * step;
+}
+
+std::shared_ptr<Buffer> BufferPool::alloc(size_t bytes) {
+    size_t b = bucket_bytes(bytes);
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        auto it = free_.find(b);
+        if (it != free_.end() && !it->second.empty()) {
+            cl_mem m = it->second.back();
+            it->second.pop_back();
+            stats_.reuses++;
+            stats_.bytes_free -= b;
+            return std::make_shared<Buffer>(this, m, b);
+        }
+    }
+    if (b > max_alloc_)
+        throw OutOfMemory("cannot allocate " + std::to_string(bytes) + " bytes on '" +
+                          device_name_ + "': the device's largest allocation is " +
+                          std::to_string(max_alloc_) + " bytes");
+    cl_int st = CL_SUCCESS;
+    cl_mem m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, b, nullptr, &st);
+    if (st == CL_MEM_OBJECT_ALLOCATION_FAILURE || st == CL_OUT_OF_RESOURCES ||
+        st == CL_OUT_OF_HOST_MEMORY || st == CL_INVALID_BUFFER_SIZE) {
+        trim();  // give the free lists back and try once more
+        m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, b, nullptr, &st);
+        if (st != CL_SUCCESS)
+            throw OutOfMemory("out of device memory allocating " + std::to_string(bytes) +
+                              " bytes on '" + device_name_ + "' (" + cl_status_name(st) + ")");
+    }
+    if (st != CL_SUCCESS) throw ClError(st, "clCreateBuffer", __FILE__, __LINE__);
+    std::lock_guard<std::mutex> lock(mu_);
+    stats_.creates++;
+    stats_.bytes_created += b;
+    return std::make_shared<Buffer>(this, m, b);
+}
+
+void BufferPool::release(cl_mem mem, size_t bytes) {
+    std::lock_guard<std::mutex> lock(mu_);
+    free_[bytes].push_back(mem);
+    stats_.bytes_free += bytes;
+}
+
+void BufferPool::trim() {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto& [b, list] : free_)
+        for (cl_mem m : list) clReleaseMemObject(m);
+    free_.clear();
+    stats_.bytes_free = 0;
+}
+
+PoolStats BufferPool::stats() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return stats_;
+}
+
+// ---------------------------------------------------------------- device
+
+Device::Device(int index) {
+    auto devs = list_devices();
+    if (devs.empty()) throw Error("no OpenCL device found (is an ICD such as pocl-opencl-icd installed?)");
+    if (index < 0) index = default_device_index();
+    if (index >= static_cast<int>(devs.size()))
+        throw Error("unknown OpenCL device index " + std::to_string(index) + ": " +
+                    std::to_string(devs.size()) + " device(s) exist (see `rpf devices`)");
+    info_ = devs[index];
+    debug_ = env_int("RPF_DEBUG", 0);
+    cl_int st = CL_SUCCESS;
+    cl_context_properties props[] = {CL_CONTEXT_PLATFORM,
+                                     reinterpret_cast<cl_context_properties>(info_.platform_id), 0};
+    context_ = ClContext(clCreateContext(props, 1, &info_.device_id, nullptr, nullptr, &st));
+    if (st != CL_SUCCESS) throw ClError(st, "clCreateContext(" + info_.name + ")", __FILE__, __LINE__);
+    queue_ = ClQueue(clCreateCommandQueue(context_.get(), info_.device_id, 0, &st));
+    if (st != CL_SUCCESS) throw ClError(st, "clCreateCommandQueue(" + info_.name + ")", __FILE__, __LINE__);
+    pool_ = std::make_unique<BufferPool>(context_.get(), info_.max_alloc_bytes, info_.name);
+}
+
+Device::~Device() {
+    if (queue_) clFinish(queue_.get());
+    kernels_.clear();
+    programs_.clear();
+    pool_.reset();
+}
+
+std::string Device::description() const {
+    return info_.name + " (" + info_.platform + ", driver " + info_.driver_version + ")";
+}
+
+cl_program Device::build_program(const std::string& family, const std::string& options) {
+    std::string source = cl_source("common.clh") + "\n#line 1 \"" + family + ".cl\"\n" +
+                         cl_source(family + ".cl");
+    std::string opts = "-cl-std=CL1.2 -cl-mad-enable " + options;
+    if (info_.is_cpu) opts += " -DRPF_DEVICE_CPU=1";
+    if (info_.is_gpu) opts += " -DRPF_DEVICE_GPU=1";
+    ProgramCache cache;
+    std::string key = ProgramCache::key(source, opts, info_.name, info_.driver_version,
+                                        info_.platform_version);
+    cl_int st = CL_SUCCESS;
+    if (auto bin = cache.load(key)) {
+        const unsigned char* ptr = bin->data();
+        size_t len = bin->size();
+        cl_int bin_status = CL_SUCCESS;
+        cl_program p = clCreateProgramWithBinary(context_.get(), 1, &info_.device_id, &len, &ptr,
+                                                 &bin_status, &st);
+        if (st == CL_SUCCESS && bin_status == CL_SUCCESS &&
+            clBuildProgram(p, 1, &info_.device_id, opts.c_str(), nullptr, nullptr) == CL_SUCCESS) {
+            programs_loaded_++;
+            if (debug_ >= 1) std::cerr << "rpf: program " << family << " loaded from cache\n";
+            return p;
+        }
+        if (p) clReleaseProgram(p);  // broken entry: rebuild from source below
+    }
+    const char* src = source.c_str();
+    size_t len = source.size();
+    cl_program p = clCreateProgramWithSource(context_.get(), 1, &src, &len, &st);
+    if (st != CL_SUCCESS) throw ClError(st, "clCreateProgramWithSource(" + family + ")", __FILE__, __LINE__);
+    st = clBuildProgram(p, 1, &info_.device_id, opts.c_str(), nullptr, nullptr);
+    if (st != CL_SUCCESS) {
+        size_t n = 0;
+        clGetProgramBuildInfo(p, info_.device_id, CL_PROGRAM_BUILD_LOG, 0, nullptr, &n);
+        std::string log(n, '\0');
+        clGetProgramBuildInfo(p, info_.device_id, CL_PROGRAM_BUILD_LOG, n, log.data(), nullptr);
+        clReleaseProgram(p);
+        throw ClBuildError(family + " [" + opts + "]", info_.name, log);
+    }
+    programs_compiled_++;
+    if (debug_ >= 1) std::cerr << "rpf: program " << family << " compiled [" << opts << "]\n";
+    size_t bin_size = 0;
+    if (clGetProgramInfo(p, CL_PROGRAM_BINARY_SIZES, sizeof(size_t), &bin_size, nullptr) ==
+            CL_SUCCESS && bin_size > 0) {
+        std::vector<unsigned char> bin(bin_size);
+        unsigned char* ptr = bin.data();
+        if (clGetProgramInfo(p, CL_PROGRAM_BINARIES, sizeof(ptr), &ptr, nullptr) == CL_SUCCESS)
+            cache.store(key, bin);
+    }
+    return p;
+}
+
+cl_kernel Device::kernel(const std::string& family, const std::string& name,
+                         const std::string& options) {
+    std::string pkey = family + "\n" + options;
+    std::string kkey = pkey + "\n" + name;
+    auto kit = kernels_.find(kkey);
+    if (kit != kernels_.end()) return kit->second.get();
+    auto pit = programs_.find(pkey);
+    if (pit == programs_.end())
+        pit = programs_.emplace(pkey, ClProgram(build_program(family, options))).first;
+    cl_int st = CL_SUCCESS;
+    cl_kernel k = clCreateKernel(pit->second.get(), name.c_str(), &st);
+    if (st != CL_SUCCESS)
+        throw ClError(st, "clCreateKernel(" + family + "::" + name + ")", __FILE__, __LINE__);
+    return kernels_.emplace(kkey, ClKernel(k)).first->second.get();
+}
+
+void Device::launch(cl_kernel k, int dims, const size_t* global, const size_t* local) {
+    size_t g[3];
+    for (int i = 0; i < dims; ++i) {
+        g[i] = global[i];
+        if (g[i] == 0) return;  // nothing to do
+        if (local && local[i]) g[i] = (g[i] + local[i] - 1) / local[i] * local[i];
+    }
+    cl_int st = clEnqueueNDRangeKernel(queue_.get(), k, dims, nullptr, g, local, 0, nullptr, nullptr);
+    if (st != CL_SUCCESS) {
+        char name[256] = {0};
+        clGetKernelInfo(k, CL_KERNEL_FUNCTION_NAME, sizeof(name) - 1, name, nullptr);
+        throw ClError(st, std::string("clEnqueueNDRangeKernel(") + name + ")", __FILE__, __LINE__);
+    }
+    if (debug_ >= 2) RPF_CL_CHECK(clFinish(queue_.get()));
+}
+
+void Device::launch1d(cl_kernel k, size_t n, size_t local) {
+    size_t l = local;
+    launch(k, 1, &n, l ? &l : nullptr);
+}
+
+void Device::write(cl_mem dst, size_t off, size_t bytes, const void* src) {
+    if (bytes == 0) return;
+    RPF_CL_CHECK(clEnqueueWriteBuffer(queue_.get(), dst, CL_TRUE, off, bytes, src, 0, nullptr, nullptr));
+}
+void Device::read(cl_mem src, size_t off, size_t bytes, void* dst) {
+    if (bytes == 0) return;
+    RPF_CL_CHECK(clEnqueueReadBuffer(queue_.get(), src, CL_TRUE, off, bytes, dst, 0, nullptr, nullptr));
+}
+void Device::copy(cl_mem src, size_t so, cl_mem dst, size_t d_off, size_t bytes) {
+    if (bytes == 0) return;
+    RPF_CL_CHECK(clEnqueueCopyBuffer(queue_.get(), src, dst, so, d_off, bytes, 0, nullptr, nullptr));
+}
+void Device::fill_zero(cl_mem dst, size_t off, size_t bytes) {
+    if (bytes == 0) return;
+    if (off % 4 == 0 && bytes % 4 == 0) {
+        cl_uint zero = 0;
+        RPF_CL_CHECK(clEnqueueFillBuffer(queue_.get(), dst, &zero, 4, off, bytes, 0, nullptr, nullptr));
+    } else {
+        unsigned char zero = 0;
+        RPF_CL_CHECK(clEnqueueFillBuffer(queue_.get(), dst, &zero, 1, off, bytes, 0, nullptr, nullptr));
+    }
+}
+void Device::finish() { RPF_CL_CHECK(clFinish(queue_.get())); }
+
+}  // namespace rpf

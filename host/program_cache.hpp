@@ -1,0 +1,35 @@
+// On-disk cache of compiled OpenCL program binaries. The key is SHA-256 over the final source,
+// the build options, the device name, the driver version, the platform version and the cache
+// format version. Writes are atomic (temporary file, then rename); a missing, truncated or
+// rejected entry falls back to a build from source. RPF_CL_CACHE_DIR picks the folder
+// (default $XDG_CACHE_HOME/rpf-cl or ~/.cache/rpf-cl); RPF_CL_CACHE_DIR=off disables it.
+#pragma once
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace rpf {
+
+std::string sha256_hex(const std::string& data);
+
+class ProgramCache {
+public:
+    ProgramCache();  // reads RPF_CL_CACHE_DIR
+    explicit ProgramCache(std::string dir);  // "" or "off": disabled
+    bool enabled() const { return !dir_.empty(); }
+    const std::string& dir() const { return dir_; }
+
+    static std::string key(const std::string& source, const std::string& options,
+                           const std::string& device_name, const std::string& driver_version,
+                           const std::string& platform_version);
+    std::optional<std::vector<unsigned char>> load(const std::string& key) const;
+    // Best effort: a cache that cannot be written is not an error (returns false).
+    bool store(const std::string& key, const std::vector<unsigned char>& binary) const;
+    std::string path_for(const std::string& key) const;
+
+private:
+    std::string dir_;
+};
+
+}  // namespace rpf

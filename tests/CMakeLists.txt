@@ -1,0 +1,21 @@
+# Test suites: one doctest executable per area, each file named test_<area>_*.cpp.
+# tests/ref/*.cpp are double-precision CPU references, linked into tests and benchmarks only.
+find_path(DOCTEST_INCLUDE_DIR doctest/doctest.h)
+rpf_require(DOCTEST_INCLUDE_DIR doctest-dev)
+
+file(GLOB RPF_REF_SRC CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/ref/*.cpp)
+add_library(rpf_testref STATIC ${RPF_REF_SRC} ${CMAKE_CURRENT_SOURCE_DIR}/ref_support.cpp)
+target_include_directories(rpf_testref PUBLIC ${CMAKE_SOURCE_DIR} ${DOCTEST_INCLUDE_DIR})
+target_link_libraries(rpf_testref PUBLIC rpf_model)
+
+foreach(area core datasets model encoder)
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_${area}_*.cpp)
+  if(srcs)
+    add_executable(test_${area} ${CMAKE_CURRENT_SOURCE_DIR}/main.cpp ${srcs})
+    target_link_libraries(test_${area} PRIVATE rpf_testref)
+    target_compile_definitions(test_${area} PRIVATE RPF_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+                               RPF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+    add_test(NAME ${area} COMMAND test_${area})
+    set_tests_properties(${area} PROPERTIES TIMEOUT 1200)
+  endif()
+endforeach()

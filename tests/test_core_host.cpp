@@ -1,0 +1,176 @@
+// Host layer: device choice, tensors and views, strided copies, the buffer pool, the program
+// cache (atomic entries, corrupt entries fall back to a rebuild), and error reporting.
+#include <doctest/doctest.h>
+
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <numeric>
+
+#include "host/cl_sources.hpp"
+#include "host/program_cache.hpp"
+#include "host/tensor.hpp"
+#include "tests/ref_support.hpp"
+
+using namespace rpf;
+
+TEST_CASE("sha256 matches FIPS 180-4 test vectors") {
+    CHECK(sha256_hex("") == "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+    CHECK(sha256_hex("abc") == "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+    CHECK(sha256_hex("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq") ==
+          "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1");
+}
+
+TEST_CASE("device discovery and choice") {
+    auto devs = list_devices();
+    REQUIRE(!devs.empty());
+    for (const auto& d : devs) {
+        CHECK(!d.name.empty());
+        CHECK(d.global_mem_bytes > 0);
+        CHECK(d.compute_units > 0);
+    }
+    CHECK_THROWS_WITH_AS(Device(static_cast<int>(devs.size()) + 3),
+                         doctest::Contains("unknown OpenCL device index"), Error);
+    setenv("RPF_DEVICE", "999", 1);
+    CHECK_THROWS_WITH_AS(default_device_index(), doctest::Contains("RPF_DEVICE=999"), Error);
+    unsetenv("RPF_DEVICE");
+}
+
+TEST_CASE("tensor round trip, views and strided copies") {
+    Device& dev = test::device();
+    std::vector<float> h(2 * 3 * 5);
+    std::iota(h.begin(), h.end(), 0.0f);
+    Tensor t = Tensor::from_host(dev, {2, 3, 5}, h);
+    CHECK(t.to_host() == h);
+    CHECK(t.is_contiguous());
+
+    Tensor tr = t.transpose(1, 2);  // (2, 5, 3)
+    CHECK_FALSE(tr.is_contiguous());
+    auto got = tr.to_host();
+    for (int b = 0; b < 2; ++b)
+        for (int i = 0; i < 5; ++i)
+            for (int j = 0; j < 3; ++j) CHECK(got[(b * 5 + i) * 3 + j] == h[(b * 3 + j) * 5 + i]);
+
+    Tensor nr = t.narrow(2, 1, 3).select(0, 1);  // (3, 3): rows of object 1, columns 1..3
+    auto g2 = nr.to_host();
+    for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) CHECK(g2[j * 3 + k] == h[(1 * 3 + j) * 5 + 1 + k]);
+
+    Tensor v = t.view({6, -1});
+    CHECK(v.shape() == Shape{6, 5});
+    CHECK_THROWS_WITH_AS(t.view({7, -1}), doctest::Contains("cannot view"), Error);
+    CHECK_THROWS_WITH_AS(tr.view({30}), doctest::Contains("not contiguous"), Error);
+    CHECK_THROWS_AS(t.narrow(1, 2, 2), Error);
+
+    std::vector<int64_t> hi = {1, -2, 1ll << 40, 7};
+    Tensor ti = Tensor::from_host_i64(dev, {2, 2}, hi);
+    CHECK(ti.transpose(0, 1).to_host_i64() == std::vector<int64_t>{1, 1ll << 40, -2, 7});
+    CHECK_THROWS_WITH_AS(ti.to_host(), doctest::Contains("asked for f32"), Error);
+
+    Tensor z = Tensor::zeros(dev, {0, 4});
+    CHECK(z.numel() == 0);
+    CHECK(z.to_host().empty());
+    CHECK_THROWS_WITH_AS(z.buffer(), doctest::Contains("empty tensor"), Error);
+}
+
+TEST_CASE("buffer pool reuses freed buffers without new allocations") {
+    Device& dev = test::device();
+    auto step = [&] {
+        Tensor a = Tensor::empty(dev, {1000, 64});
+        Tensor b = Tensor::empty(dev, {333});
+        Tensor c = Tensor::empty(dev, {5000, 3});
+        (void)a, (void)b, (void)c;
+    };
+    step();
+    auto before = dev.pool().stats();
+    for (int i = 0; i < 5; ++i) step();
+    auto after = dev.pool().stats();
+    CHECK(after.creates == before.creates);
+    CHECK(after.reuses >= before.reuses + 15);
+    CHECK(BufferPool::bucket_bytes(1000) >= 1000);
+    CHECK(BufferPool::bucket_bytes(1000) <= 1250);
+    CHECK(BufferPool::bucket_bytes(1 << 20) == (1 << 20));
+}
+
+TEST_CASE("allocation beyond the device limit is a clear OutOfMemory") {
+    Device& dev = test::device();
+    int64_t too_many = static_cast<int64_t>(dev.info().max_alloc_bytes / 4) + (1 << 20);
+    if (too_many < (int64_t(1) << 31)) {
+        CHECK_THROWS_AS(Tensor::empty(dev, {too_many}), OutOfMemory);
+    } else {
+        CHECK_THROWS_WITH_AS(Tensor::empty(dev, {too_many}), doctest::Contains("2^31"), Error);
+    }
+}
+
+TEST_CASE("program cache: atomic store, load, corrupt entry falls back") {
+    char tmpl[] = "/tmp/rpf-cache-test-XXXXXX";
+    REQUIRE(mkdtemp(tmpl) != nullptr);
+    std::string dir = tmpl;
+    ProgramCache cache(dir);
+    std::string key = ProgramCache::key("src", "-DX=1", "dev", "drv", "plat");
+    CHECK(key != ProgramCache::key("src", "-DX=2", "dev", "drv", "plat"));
+    CHECK(key != ProgramCache::key("src", "-DX=1", "dev", "drv2", "plat"));
+    CHECK_FALSE(cache.load(key).has_value());
+    std::vector<unsigned char> bin = {1, 2, 3, 4, 5, 6, 7};
+    REQUIRE(cache.store(key, bin));
+    auto got = cache.load(key);
+    REQUIRE(got.has_value());
+    CHECK(*got == bin);
+    {  // corrupt one byte of the payload: the digest no longer matches
+        std::fstream f(cache.path_for(key), std::ios::in | std::ios::out | std::ios::binary);
+        f.seekp(17);
+        f.put(99);
+    }
+    CHECK_FALSE(cache.load(key).has_value());
+    {  // truncate
+        std::ofstream f(cache.path_for(key), std::ios::binary | std::ios::trunc);
+        f << "RPFCL";
+    }
+    CHECK_FALSE(cache.load(key).has_value());
+    std::remove(cache.path_for(key).c_str());
+    rmdir(dir.c_str());
+}
+
+TEST_CASE("kernel programs are cached on disk and rebuilt when the entry is broken") {
+    char tmpl[] = "/tmp/rpf-cache-dev-XXXXXX";
+    REQUIRE(mkdtemp(tmpl) != nullptr);
+    setenv("RPF_CL_CACHE_DIR", tmpl, 1);
+    {
+        Device d1;
+        d1.kernel("tensor", "strided_copy_u32", "-DRPF_TEST_CACHE=1");
+        CHECK(d1.programs_compiled() == 1);
+    }
+    {
+        Device d2;
+        d2.kernel("tensor", "strided_copy_u32", "-DRPF_TEST_CACHE=1");
+        CHECK(d2.programs_loaded_from_cache() == 1);
+        CHECK(d2.programs_compiled() == 0);
+    }
+    // Break every entry: the next device must rebuild from source and still work.
+    std::string cmd = std::string("for f in ") + tmpl + "/*.bin; do printf 'RPFCLBN1garbage' > $f; done";
+    REQUIRE(std::system(cmd.c_str()) == 0);
+    {
+        Device d3;
+        d3.kernel("tensor", "strided_copy_u32", "-DRPF_TEST_CACHE=1");
+        CHECK(d3.programs_compiled() == 1);
+    }
+    unsetenv("RPF_CL_CACHE_DIR");
+    std::system((std::string("rm -rf ") + tmpl).c_str());
+}
+
+TEST_CASE("a kernel that fails to build raises ClBuildError with the log") {
+    Device& dev = test::device();
+    CHECK_THROWS_WITH_AS(dev.kernel("tensor", "strided_copy_u32", "-DRPF_FORCE_ERROR -Dint=garbage_type"),
+                         doctest::Contains("failed to build"), ClBuildError);
+    CHECK_THROWS_WITH_AS(dev.kernel("no_such_family", "k"), doctest::Contains("no_such_family"), Error);
+    CHECK_THROWS_AS(dev.kernel("tensor", "no_such_kernel"), ClError);
+}
+
+TEST_CASE("embedded sources are present and RPF_CL_SOURCE_DIR overrides them") {
+    CHECK(cl_source("common.clh").find("rpf_gelu_erf") != std::string::npos);
+    setenv("RPF_CL_SOURCE_DIR", "/nonexistent-rpf-dir", 1);
+    CHECK_THROWS_WITH_AS(cl_source("tensor.cl"), doctest::Contains("/nonexistent-rpf-dir/tensor.cl"), Error);
+    unsetenv("RPF_CL_SOURCE_DIR");
+}
