@@ -1,0 +1,100 @@
+// Element-wise ops: broadcasting binary ops (add/sub/mul over right-aligned 8-d index spaces),
+// axpy for gradient accumulation, scale, activations (GELU erf, SiLU, ReLU) and GEGLU, each
+// with its backward, and sum-to-shape (the backward of broadcasting).
+
+// Decomposes flat index i over `size` (8 right-aligned dims) and dots with `stride`.
+inline int rpf_bcast_offset(int i, int8 size, int8 stride) {
+    int sz[8] = {size.s0, size.s1, size.s2, size.s3, size.s4, size.s5, size.s6, size.s7};
+    int st[8] = {stride.s0, stride.s1, stride.s2, stride.s3, stride.s4, stride.s5, stride.s6, stride.s7};
+    int off = 0;
+    for (int d = 7; d >= 0; --d) {
+        int c = i % sz[d];
+        i /= sz[d];
+        off += c * st[d];
+    }
+    return off;
+}
+
+// op: 0 add, 1 sub, 2 mul, 3 div
+__kernel void binary_bcast_fwd(__global const float* a, int a_off, int8 a_stride,
+                               __global const float* b, int b_off, int8 b_stride,
+                               __global float* out, int out_off, int n, int8 size, int op) {
+    int i = RPF_GID0;
+    if (i >= n) return;
+    float x = a[a_off + rpf_bcast_offset(i, size, a_stride)];
+    float y = b[b_off + rpf_bcast_offset(i, size, b_stride)];
+    float r = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
+    out[out_off + i] = r;
+}
+
+// out[i] = sum over the elements of `in` (shape `size`, contiguous) that map onto output
+// element i through `out_stride` (0 on reduced dims). One work-item per output element; the
+// reduced elements are enumerated by the reduced sub-shape `rsize`/`rstride` (strides into in).
+__kernel void sum_to_shape(__global const float* in, int in_off, __global float* out, int out_off,
+                           int n_out, int8 osize, int8 ostride_in, int n_red, int8 rsize,
+                           int8 rstride_in, float beta) {
+    int i = RPF_GID0;
+    if (i >= n_out) return;
+    int base = in_off + rpf_bcast_offset(i, osize, ostride_in);
+    float acc = 0.0f;
+    for (int r = 0; r < n_red; ++r) acc += in[base + rpf_bcast_offset(r, rsize, rstride_in)];
+    float prev = beta != 0.0f ? beta * out[out_off + i] : 0.0f;
+    out[out_off + i] = prev + acc;
+}
+
+__kernel void axpy(__global float* y, int y_off, __global const float* x, int x_off, int n,
+                   float alpha) {
+    int i = RPF_GID0;
+    if (i >= n) return;
+    y[y_off + i] += alpha * x[x_off + i];
+}
+
+__kernel void scale_fwd(__global const float* x, int x_off, __global float* y, int y_off, int n,
+                        float alpha, float beta) {
+    int i = RPF_GID0;
+    if (i >= n) return;
+    y[y_off + i] = alpha * x[x_off + i] + beta;
+}
+
+// act: 0 gelu (erf), 1 silu, 2 relu
+inline float rpf_act(float x, int act) {
+    return act == 0 ? rpf_gelu_erf(x) : act == 1 ? rpf_silu(x) : fmax(x, 0.0f);
+}
+inline float rpf_act_grad(float x, int act) {
+    return act == 0 ? rpf_gelu_erf_grad(x) : act == 1 ? rpf_silu_grad(x) : (x > 0.0f ? 1.0f : 0.0f);
+}
+
+__kernel void activation_fwd(__global const float* x, int x_off, __global float* y, int y_off,
+                             int n, int act) {
+    int i = RPF_GID0;
+    if (i >= n) return;
+    y[y_off + i] = rpf_act(x[x_off + i], act);
+}
+
+__kernel void activation_bwd(__global const float* x, int x_off, __global const float* dy,
+                             int dy_off, __global float* dx, int dx_off, int n, int act) {
+    int i = RPF_GID0;
+    if (i >= n) return;
+    dx[dx_off + i] = dy[dy_off + i] * rpf_act_grad(x[x_off + i], act);
+}
+
+// GEGLU as diffusers computes it: x (rows, 2H) -> [a, g] halves; y = a * gelu(g), (rows, H).
+__kernel void geglu_fwd(__global const float* x, int x_off, __global float* y, int y_off,
+                        int rows, int h) {
+    int i = RPF_GID0;
+    if (i >= rows * h) return;
+    int r = i / h, c = i % h;
+    float a = x[x_off + r * 2 * h + c], g = x[x_off + r * 2 * h + h + c];
+    y[y_off + i] = a * rpf_gelu_erf(g);
+}
+
+__kernel void geglu_bwd(__global const float* x, int x_off, __global const float* dy, int dy_off,
+                        __global float* dx, int dx_off, int rows, int h) {
+    int i = RPF_GID0;
+    if (i >= rows * h) return;
+    int r = i / h, c = i % h;
+    float a = x[x_off + r * 2 * h + c], g = x[x_off + r * 2 * h + h + c];
+    float d = dy[dy_off + i];
+    dx[dx_off + r * 2 * h + c] = d * rpf_gelu_erf(g);
+    dx[dx_off + r * 2 * h + h + c] = d * a * rpf_gelu_erf_grad(g);
+}
