@@ -1,0 +1,94 @@
+// Batches in the official contract (reference-model §2) and the DataLoader: datasets + batch
+// size + seed + worker threads with prefetch -> Batch. Results depend only on (seed, epoch,
+// index), never on the number of workers. Bad objects follow the dataset's --on-bad-object.
+#pragma once
+#include <condition_variable>
+#include <exception>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "datasets/dataset.hpp"
+#include "datasets/pipeline.hpp"
+
+namespace rpf::data {
+
+// Host-side batch; the model uploads these arrays. All row-major, float32 unless noted.
+struct Batch {
+    int B = 0, N = 0, max_parts = kMaxParts;
+    std::vector<float> pointclouds;        // (B, N, 3) INPUT frame
+    std::vector<float> pointclouds_gt;     // (B, N, 3) NORM frame
+    std::vector<float> normals;            // (B, N, 3) pointclouds_normals
+    std::vector<float> normals_gt;         // (B, N, 3) pointclouds_normals_gt
+    std::vector<int32_t> points_per_part;  // (B, 64), 0 = padding
+    std::vector<float> rotations;          // (B, 64, 3, 3), zeros for padding
+    std::vector<float> translations;       // (B, 64, 3), zeros for padding
+    std::vector<float> scales;             // (B,)
+    std::vector<uint8_t> anchor_parts;     // (B, 64)
+    std::vector<uint8_t> anchor_indices;   // (B, N)
+    std::vector<uint8_t> overlap;          // (B, N) if PipelineOptions::compute_overlap
+    std::vector<float> overlap_threshold;  // (B,)
+    std::vector<float> init_rotation;      // (B, 3, 3)
+    std::vector<int32_t> num_parts;        // (B,)
+    std::vector<int32_t> index;            // (B,) index within its dataset
+    std::vector<std::string> name, dataset_name;  // (B,)
+    std::vector<Sample> samples;           // per-object Sample (inverse transforms), if keep_samples
+};
+
+// Collates samples of equal N into a Batch (padding per-part arrays to max_parts).
+Batch collate(std::vector<Sample> samples, bool keep_samples = true, int max_parts = kMaxParts);
+
+struct LoaderOptions {
+    int batch_size = 8;
+    uint64_t seed = 0;
+    int num_workers = 0;   // 0: batches are built in the calling thread
+    int prefetch = 2;      // batches in flight per worker
+    bool shuffle = false;  // shuffle the order each epoch (seeded by seed, epoch)
+    bool drop_last = false;
+    bool keep_samples = true;
+    size_t limit = 0;      // use only the first `limit` objects of the concatenation (0 = all)
+    PipelineOptions pipeline;
+};
+
+class DataLoader {
+public:
+    DataLoader(std::vector<std::shared_ptr<Dataset>> datasets, LoaderOptions opt);
+    ~DataLoader();
+    DataLoader(const DataLoader&) = delete;
+    DataLoader& operator=(const DataLoader&) = delete;
+
+    size_t size() const { return order_.size(); }  // objects per epoch
+    size_t num_batches() const;
+    // Starts (or restarts) an epoch; the first call is implicit with epoch 0.
+    void start_epoch(uint64_t epoch);
+    // Next batch of the epoch; false at the end. Rethrows a worker's DataError (on_bad=fail).
+    bool next(Batch& out);
+    // The sample a given global index gets in an epoch (what the loader would produce).
+    Sample make(size_t global_index, uint64_t epoch) const;
+
+private:
+    Batch build_batch(size_t b, uint64_t epoch) const;
+    void stop_workers();
+    void worker_main();
+
+    std::vector<std::shared_ptr<Dataset>> ds_;
+    std::vector<std::pair<int, size_t>> items_;  // global index -> (dataset, local index)
+    LoaderOptions opt_;
+    std::vector<size_t> order_;
+    uint64_t epoch_ = 0;
+    bool started_ = false;
+    size_t next_out_ = 0;
+
+    // worker pool state
+    std::vector<std::thread> workers_;
+    std::mutex mu_;
+    std::condition_variable cv_work_, cv_done_;
+    size_t next_job_ = 0;
+    bool stopping_ = false;
+    std::map<size_t, Batch> done_;
+    std::map<size_t, std::exception_ptr> errors_;
+};
+
+}  // namespace rpf::data
