@@ -17,3 +17,26 @@
     }
 STRIDED_COPY(strided_copy_u32, uint)
 STRIDED_COPY(strided_copy_u64, ulong)
+
+// General strided copy: both source and destination are strided views of the same shape.
+#define STRIDED_COPY2(NAME, T)                                                         \
+    __kernel void NAME(__global const T* src, int src_off, __global T* dst, int dst_off, \
+                       int n, int8 size, int8 sstride, int8 dstride) {                 \
+        int i = RPF_GID0;                                                              \
+        if (i >= n) return;                                                            \
+        int rem = i, s = src_off, d_ = dst_off;                                        \
+        int sz[8] = {size.s0, size.s1, size.s2, size.s3, size.s4, size.s5, size.s6, size.s7}; \
+        int ss[8] = {sstride.s0, sstride.s1, sstride.s2, sstride.s3,                   \
+                     sstride.s4, sstride.s5, sstride.s6, sstride.s7};                  \
+        int ds[8] = {dstride.s0, dstride.s1, dstride.s2, dstride.s3,                   \
+                     dstride.s4, dstride.s5, dstride.s6, dstride.s7};                  \
+        for (int k = 7; k >= 0; --k) {                                                 \
+            int c = rem % sz[k];                                                       \
+            rem /= sz[k];                                                              \
+            s += c * ss[k];                                                            \
+            d_ += c * ds[k];                                                           \
+        }                                                                              \
+        dst[d_] = src[s];                                                              \
+    }
+STRIDED_COPY2(strided_copy2_u32, uint)
+STRIDED_COPY2(strided_copy2_u64, ulong)

@@ -196,10 +196,25 @@ Tensor Tensor::unsqueeze(int dim) const {
 void Tensor::copy_from(const Tensor& src) {
     RPF_CHECK(shape_ == src.shape_, "copy_from: shape ", src.describe(), " into ", describe());
     RPF_CHECK(dtype_ == src.dtype_, "copy_from: dtype ", src.describe(), " into ", describe());
-    RPF_CHECK(is_contiguous(), "copy_from: destination ", describe(), " must be contiguous");
     if (numel() == 0) return;
     Device& dev = device();
     size_t es = dtype_size(dtype_);
+    if (!is_contiguous()) {
+        RPF_CHECK(ndim() <= 8, "copy_from: more than 8 dimensions in ", describe());
+        cl_int8 sz{}, ss{}, ds{};
+        for (int i = 0; i < 8; ++i) {
+            int j = i - (8 - ndim());
+            sz.s[i] = j >= 0 ? static_cast<cl_int>(shape_[j]) : 1;
+            ss.s[i] = j >= 0 ? static_cast<cl_int>(src.strides_[j]) : 0;
+            ds.s[i] = j >= 0 ? static_cast<cl_int>(strides_[j]) : 0;
+        }
+        cl_kernel k = dev.kernel("tensor", es == 8 ? "strided_copy2_u64" : "strided_copy2_u32");
+        cl_int n = static_cast<cl_int>(numel());
+        set_kernel_args(k, src.buffer(), static_cast<cl_int>(src.offset_), buffer(),
+                        static_cast<cl_int>(offset_), n, sz, ss, ds);
+        dev.launch1d(k, static_cast<size_t>(n));
+        return;
+    }
     if (src.is_contiguous()) {
         dev.copy(src.buffer(), src.offset_ * es, buffer(), offset_ * es, numel() * es);
         return;

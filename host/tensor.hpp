@@ -54,7 +54,7 @@ public:
 
     Tensor contiguous() const;  // itself when already contiguous
     Tensor clone() const;
-    void copy_from(const Tensor& src);  // same shape; any strides on src
+    void copy_from(const Tensor& src);  // same shape and dtype; any strides on either side
     void zero_();
 
     std::vector<float> to_host() const;  // f32 only; gathers strided views

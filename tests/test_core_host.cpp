@@ -174,3 +174,19 @@ TEST_CASE("embedded sources are present and RPF_CL_SOURCE_DIR overrides them") {
     CHECK_THROWS_WITH_AS(cl_source("tensor.cl"), doctest::Contains("/nonexistent-rpf-dir/tensor.cl"), Error);
     unsetenv("RPF_CL_SOURCE_DIR");
 }
+
+TEST_CASE("copy into a strided destination view (column blocks)") {
+    Device& dev = test::device();
+    auto hs = test::randn(7 * 3, 11);
+    Tensor src = Tensor::from_host(dev, {7, 3}, hs);
+    Tensor dst = Tensor::zeros(dev, {7, 10});
+    dst.narrow(1, 4, 3).copy_from(src);
+    dst.narrow(1, 0, 3).copy_from(src.transpose(0, 1).transpose(0, 1));
+    auto got = dst.to_host();
+    for (int r = 0; r < 7; ++r)
+        for (int c = 0; c < 10; ++c) {
+            float want = c >= 4 && c < 7 ? hs[r * 3 + c - 4] : c < 3 ? hs[r * 3 + c] : 0.0f;
+            CHECK(got[r * 10 + c] == want);
+        }
+    CHECK_THROWS_WITH_AS(dst.narrow(1, 0, 2).copy_from(src), doctest::Contains("copy_from: shape"), Error);
+}
