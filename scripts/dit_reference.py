@@ -47,22 +47,24 @@ def _to_raw(value):
             raw = value.view(torch.int16).numpy().astype("<i2").tobytes()
             return "BF16", list(value.shape), raw
         value = value.numpy()
-    arr = np.ascontiguousarray(value)
+    arr = np.asarray(value)  # keeps 0-d arrays 0-d; tobytes() below is C order
     if arr.dtype not in _NP_TO_ST:
         raise ValueError(f"unsupported dtype {arr.dtype}")
     return _NP_TO_ST[arr.dtype], list(arr.shape), arr.astype(arr.dtype.newbyteorder("<")).tobytes()
 
 
-def st_write(path, tensors, metadata=None):
-    """Writes a safetensors file atomically (temp file + rename). tensors: name -> array."""
+def st_write(path, tensors, metadata=None, order=None):
+    """Writes a safetensors file atomically (temp file + rename). tensors: name -> array;
+    order: the names in the order their bytes are laid out (default: sorted by name)."""
     entries = {}
     if metadata:
         entries["__metadata__"] = {str(k): str(v) for k, v in metadata.items()}
     blobs = []
     offset = 0
-    for name in sorted(tensors):
+    for name in (order if order is not None else sorted(tensors)):
         dtype, shape, raw = _to_raw(tensors[name])
-        entries[name] = {"dtype": dtype, "shape": shape, "data_offsets": [offset, offset + len(raw)]}
+        entries[name] = {"dtype": dtype, "shape": shape,
+                         "data_offsets": [offset, offset + len(raw)]}
         blobs.append(raw)
         offset += len(raw)
     header = json.dumps(entries, separators=(",", ":")).encode("utf-8")
@@ -109,10 +111,13 @@ def st_read(path):
 # The model (module and parameter names as in the official rectified_point_flow/flow_model/)
 # --------------------------------------------------------------------------------------------
 
+# The same presets as model/config.cpp, plus "golden": the config of the tests/data golden files
+# (48 wide, 3 heads of 16, so that weights and gradients each stay under 1 MiB).
 PRESETS = {
     "official": dict(in_dim=64, embed_dim=512, num_layers=6, num_heads=8),
-    "small": dict(in_dim=64, embed_dim=256, num_layers=4, num_heads=4),
-    "tiny": dict(in_dim=16, embed_dim=48, num_layers=2, num_heads=3),
+    "small": dict(in_dim=32, embed_dim=128, num_layers=4, num_heads=4),
+    "tiny": dict(in_dim=16, embed_dim=64, num_layers=2, num_heads=4),
+    "golden": dict(in_dim=16, embed_dim=48, num_layers=2, num_heads=3),
 }
 
 NERF_FREQS = 10  # multires: frequencies 2^0 .. 2^9, no pi factor
@@ -121,7 +126,8 @@ ENC_WIDTH_1D = 1 + 1 * 2 * NERF_FREQS  # 21
 
 
 def nerf_encode(x):
-    """gamma(x) = [x, sin(2^0 x), cos(2^0 x), ..., sin(2^9 x), cos(2^9 x)], each term over all dims."""
+    """gamma(x) = [x, sin(x), cos(x), sin(2x), cos(2x), ..., sin(2^9 x), cos(2^9 x)];
+    each term covers all input dims before the next term starts."""
     terms = [x]
     for k in range(NERF_FREQS):
         f = float(2 ** k)
@@ -400,7 +406,7 @@ def make_golden_batch(cfg, parts, anchor_part, seed):
 
 
 def run_golden(outdir, seed):
-    cfg = PRESETS["tiny"]
+    cfg = PRESETS["golden"]
     model32 = make_weights(cfg, seed)
     batch = make_golden_batch(cfg, GOLDEN_PARTS, GOLDEN_ANCHOR_PART, seed + 1)
     os.makedirs(outdir, exist_ok=True)
@@ -432,7 +438,7 @@ def run_golden(outdir, seed):
         p = os.path.join(outdir, f + ".safetensors")
         print(f"{p}: {os.path.getsize(p)} bytes")
     n_params = sum(p.numel() for p in model.parameters())
-    print(f"tiny preset {cfg}: {n_params} parameters, loss {loss.item():.10g}")
+    print(f"golden config {cfg}: {n_params} parameters, loss {loss.item():.10g}")
 
 
 # --------------------------------------------------------------------------------------------
