@@ -1,0 +1,334 @@
+// Host wrappers of cl_kernels/matmul.cl: argument checks, the CPU/GPU variant choice, B
+// packing into a pooled scratch buffer, K chunking for the CPU kernel, and the Tensor-level
+// matmul / linear forward and backward built on gemm().
+#include "host/ops/matmul.hpp"
+
+#include <algorithm>
+#include <climits>
+#include <cstdlib>
+#include <cstring>
+#include <map>
+#include <string>
+
+namespace rpf::ops {
+
+namespace {
+
+struct CpuConfig {
+    int vw, mr, nv;
+    int nr() const { return vw * nv; }
+};
+
+// Register block by native float vector width: AVX2 (8) -> 6 x 16, AVX-512 (16) -> 12 x 32.
+CpuConfig cpu_config(const Device& dev) {
+    static std::map<cl_device_id, CpuConfig> cache;
+    auto it = cache.find(dev.info().device_id);
+    if (it != cache.end()) return it->second;
+    cl_uint w = 8;
+    if (clGetDeviceInfo(dev.info().device_id, CL_DEVICE_NATIVE_VECTOR_WIDTH_FLOAT, sizeof(w), &w,
+                        nullptr) != CL_SUCCESS)
+        w = 8;
+    CpuConfig c = w >= 16 ? CpuConfig{16, 12, 2} : CpuConfig{8, 6, 2};
+    cache.emplace(dev.info().device_id, c);
+    return c;
+}
+
+// K per launch of the CPU kernel: one launch up to 768, else near-equal chunks of <= 512
+// (keeps the A (M x kc) and B (kc x N) slices in L2/L3). RPF_GEMM_KC overrides (tuning).
+int64_t cpu_k_chunk(int64_t k) {
+    if (const char* s = std::getenv("RPF_GEMM_KC")) {
+        long v = std::atol(s);
+        if (v > 0) return std::min<int64_t>(v, k);
+    }
+    if (k <= 768) return k;
+    int64_t n = (k + 511) / 512;
+    return (k + n - 1) / n;
+}
+
+cl_int as_int(const char* what, int64_t v) {
+    RPF_CHECK(v >= INT_MIN && v <= INT_MAX, "gemm: ", what, " = ", v,
+              " does not fit the kernels' 32-bit index");
+    return static_cast<cl_int>(v);
+}
+
+std::string gemm_desc(const GemmArgs& g) {
+    return detail::concat_message("batch=", g.batch, " m=", g.m, " n=", g.n, " k=", g.k);
+}
+
+void gemm_gpu(Device& dev, const GemmArgs& g) {
+    cl_kernel kr = dev.kernel("matmul", "gemm_gpu");
+    cl_mem bias = g.bias ? g.bias : g.c;
+    set_kernel_args(kr, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs), as_int("a_ks", g.a_ks),
+                    (cl_long)g.a_bs, g.b, (cl_long)g.b_off, as_int("b_ks", g.b_ks),
+                    as_int("b_ns", g.b_ns), (cl_long)g.b_bs, g.c, (cl_long)g.c_off,
+                    as_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
+                    (cl_int)(g.bias != nullptr), as_int("m", g.m), as_int("n", g.n),
+                    as_int("k", g.k), g.alpha, g.beta, (cl_int)g.act);
+    size_t global[3] = {static_cast<size_t>((g.n + 63) / 64 * 16),
+                        static_cast<size_t>((g.m + 63) / 64 * 16), static_cast<size_t>(g.batch)};
+    size_t local[3] = {16, 16, 1};
+    dev.launch(kr, 3, global, local);
+}
+
+void gemm_cpu(Device& dev, const GemmArgs& g) {
+    CpuConfig cfg = cpu_config(dev);
+    const int nr = cfg.nr();
+    // A access mode: 0 k-contiguous rows, 1 m-contiguous (A stored transposed), 2 general.
+    int a_mode = g.a_ks == 1 ? 0 : g.a_rs == 1 ? 1 : 2;
+    std::string opts = detail::concat_message("-DVW=", cfg.vw, " -DMR=", cfg.mr, " -DNV=", cfg.nv,
+                                              " -DA_MODE=", a_mode);
+    // Pack B once for the call (shared across the batch when b_bs == 0).
+    int64_t panels = (g.n + nr - 1) / nr;
+    int64_t ps = g.k * nr;
+    int64_t nb = g.b_bs == 0 ? 1 : g.batch;
+    int64_t bp_bs = g.b_bs == 0 ? 0 : panels * ps;
+    auto packed = dev.pool().alloc(static_cast<size_t>(nb * panels * ps) * sizeof(float));
+    cl_kernel kp = dev.kernel("matmul", "gemm_pack_b", opts);
+    set_kernel_args(kp, g.b, (cl_long)g.b_off, as_int("b_ks", g.b_ks), as_int("b_ns", g.b_ns),
+                    (cl_long)g.b_bs, as_int("k", g.k), as_int("n", g.n), packed->mem(),
+                    as_int("panel size", ps), (cl_long)bp_bs);
+    size_t pg[3] = {static_cast<size_t>(g.k), static_cast<size_t>(panels),
+                    static_cast<size_t>(nb)};
+    size_t pl[3] = {64, 1, 1};
+    dev.launch(kp, 3, pg, pl);
+
+    cl_kernel kr = dev.kernel("matmul", "gemm_cpu", opts);
+    cl_mem bias = g.bias ? g.bias : g.c;
+    int64_t kc = cpu_k_chunk(g.k);
+    size_t global[3] = {static_cast<size_t>(panels), static_cast<size_t>((g.m + cfg.mr - 1) / cfg.mr),
+                        static_cast<size_t>(g.batch)};
+    size_t local[3] = {16, 1, 1};
+    for (int64_t k0 = 0; k0 < g.k; k0 += kc) {
+        int64_t k1 = std::min(g.k, k0 + kc);
+        set_kernel_args(kr, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs), as_int("a_ks", g.a_ks),
+                        (cl_long)g.a_bs, packed->mem(), (cl_int)ps, (cl_long)bp_bs, g.c,
+                        (cl_long)g.c_off, as_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias,
+                        (cl_long)g.bias_off, (cl_int)(g.bias != nullptr), (cl_int)g.m,
+                        (cl_int)g.n, (cl_int)k0, (cl_int)k1, g.alpha, g.beta,
+                        (cl_int)(k0 == 0), (cl_int)(k1 == g.k), (cl_int)g.act);
+        dev.launch(kr, 3, global, local);
+    }
+}
+
+}  // namespace
+
+GemmVariant gemm_default_variant(const Device& dev) {
+    if (const char* s = std::getenv("RPF_GEMM_VARIANT")) {
+        if (!std::strcmp(s, "cpu")) return GemmVariant::kCpu;
+        if (!std::strcmp(s, "gpu")) return GemmVariant::kGpu;
+        RPF_CHECK(!*s, "RPF_GEMM_VARIANT must be 'cpu' or 'gpu', got '", s, "'");
+    }
+    return dev.is_cpu() ? GemmVariant::kCpu : GemmVariant::kGpu;
+}
+
+void gemm(Device& dev, const GemmArgs& g) {
+    RPF_CHECK(g.batch >= 1 && g.m >= 1 && g.n >= 1 && g.k >= 1,
+              "gemm: every size must be >= 1, got ", gemm_desc(g));
+    RPF_CHECK(g.a && g.b && g.c, "gemm: missing buffer (a, b or c) for ", gemm_desc(g));
+    RPF_CHECK(g.c_rs >= g.n, "gemm: C row stride ", g.c_rs, " < n for ", gemm_desc(g));
+    RPF_CHECK(g.a_off >= 0 && g.b_off >= 0 && g.c_off >= 0 && g.bias_off >= 0,
+              "gemm: negative offset for ", gemm_desc(g));
+    for (int64_t v : {g.m, g.n, g.k, g.a_rs, g.a_ks, g.b_ks, g.b_ns, g.c_rs}) as_int("size", v);
+    GemmVariant v = g.variant == GemmVariant::kAuto ? gemm_default_variant(dev) : g.variant;
+    if (v == GemmVariant::kGpu) gemm_gpu(dev, g);
+    else gemm_cpu(dev, g);
+}
+
+namespace {
+// Strides of the last two dims of t after an optional transpose, and its batch stride.
+struct MatView {
+    int64_t batch, rows, cols, rs, cs, bs;
+};
+MatView mat_view(const char* op, const char* arg, const Tensor& t, bool trans) {
+    check_dtype(op, arg, t, DType::F32);
+    check_nonempty(op, arg, t);
+    RPF_CHECK(t.ndim() == 2 || t.ndim() == 3, op, ": ", arg, " must be 2-D or 3-D, got ",
+              t.describe());
+    int d = t.ndim();
+    MatView v;
+    v.batch = d == 3 ? t.size(0) : 1;
+    v.bs = d == 3 ? t.strides()[0] : 0;
+    v.rows = t.size(d - 2);
+    v.cols = t.size(d - 1);
+    v.rs = t.strides()[d - 2];
+    v.cs = t.strides()[d - 1];
+    if (trans) {
+        std::swap(v.rows, v.cols);
+        std::swap(v.rs, v.cs);
+    }
+    return v;
+}
+}  // namespace
+
+Tensor matmul(const Tensor& a, const Tensor& b, bool trans_a, bool trans_b) {
+    MatView va = mat_view("matmul", "a", a, trans_a), vb = mat_view("matmul", "b", b, trans_b);
+    check_same_device("matmul", a, b);
+    RPF_CHECK(va.cols == vb.rows, "matmul: inner sizes differ: a ", a.describe(),
+              trans_a ? " (transposed)" : "", ", b ", b.describe(), trans_b ? " (transposed)" : "");
+    RPF_CHECK(b.ndim() == 2 || va.batch == vb.batch, "matmul: batch sizes differ: a ",
+              a.describe(), ", b ", b.describe());
+    RPF_CHECK(a.ndim() == 3 || b.ndim() == 2, "matmul: 2-D a with 3-D b is not supported: a ",
+              a.describe(), ", b ", b.describe());
+    Device& dev = a.device();
+    Shape os = a.ndim() == 3 ? Shape{va.batch, va.rows, vb.cols} : Shape{va.rows, vb.cols};
+    Tensor out = Tensor::empty(dev, os);
+    GemmArgs g;
+    g.batch = va.batch;
+    g.m = va.rows;
+    g.n = vb.cols;
+    g.k = va.cols;
+    g.a = a.buffer();
+    g.a_off = a.offset();
+    g.a_rs = va.rs;
+    g.a_ks = va.cs;
+    g.a_bs = va.bs;
+    g.b = b.buffer();
+    g.b_off = b.offset();
+    g.b_ks = vb.rs;
+    g.b_ns = vb.cs;
+    g.b_bs = vb.bs;
+    g.c = out.buffer();
+    g.c_off = out.offset();
+    g.c_rs = vb.cols;
+    g.c_bs = va.rows * vb.cols;
+    gemm(dev, g);
+    return out;
+}
+
+namespace {
+// x (..., K) as a contiguous (M, K) tensor.
+Tensor rows_of(const char* op, const char* arg, const Tensor& x, int64_t k) {
+    check_dtype(op, arg, x, DType::F32);
+    check_nonempty(op, arg, x);
+    RPF_CHECK(x.ndim() >= 1 && x.size(-1) == k, op, ": ", arg, " must end in ", k, ", got ",
+              x.describe());
+    Tensor c = x.contiguous();
+    return c.view({c.numel() / k, k});
+}
+Shape with_last(const Shape& s, int64_t last) {
+    Shape o = s;
+    o.back() = last;
+    return o;
+}
+}  // namespace
+
+Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct act) {
+    check_dtype("linear_fwd", "w", w, DType::F32);
+    check_nonempty("linear_fwd", "w", w);
+    RPF_CHECK(w.ndim() == 2, "linear_fwd: w must be (N, K), got ", w.describe());
+    int64_t n = w.size(0), k = w.size(1);
+    Tensor x2 = rows_of("linear_fwd", "x", x, k);
+    check_same_device("linear_fwd", x, w);
+    Tensor bc;
+    if (bias.defined()) {
+        check_dtype("linear_fwd", "bias", bias, DType::F32);
+        RPF_CHECK(bias.ndim() == 1 && bias.size(0) == n, "linear_fwd: bias must be (", n,
+                  "), got ", bias.describe());
+        check_same_device("linear_fwd", x, bias);
+        bc = bias.contiguous();
+    }
+    Device& dev = x.device();
+    Tensor out = Tensor::empty(dev, {x2.size(0), n});
+    GemmArgs g;
+    g.m = x2.size(0);
+    g.n = n;
+    g.k = k;
+    g.a = x2.buffer();
+    g.a_off = x2.offset();
+    g.a_rs = k;
+    g.a_ks = 1;
+    g.b = w.buffer();
+    g.b_off = w.offset();
+    g.b_ks = w.strides()[1];  // B(k, n) = w(n, k)
+    g.b_ns = w.strides()[0];
+    g.c = out.buffer();
+    g.c_off = out.offset();
+    g.c_rs = n;
+    if (bc.defined()) {
+        g.bias = bc.buffer();
+        g.bias_off = bc.offset();
+    }
+    g.act = act;
+    gemm(dev, g);
+    return out.view(with_last(x.shape(), n));
+}
+
+void sum_rows_into(const Tensor& x, Tensor& out, float beta) {
+    check_dtype("sum_rows", "x", x, DType::F32);
+    check_nonempty("sum_rows", "x", x);
+    RPF_CHECK(x.ndim() == 2 && x.strides()[1] == 1, "sum_rows: x must be 2-D with unit column "
+              "stride, got ", x.describe());
+    RPF_CHECK(out.ndim() == 1 && out.size(0) == x.size(1) && out.is_contiguous(),
+              "sum_rows: out must be contiguous (", x.size(1), "), got ", out.describe());
+    check_same_device("sum_rows", x, out);
+    Device& dev = x.device();
+    cl_kernel k = dev.kernel("matmul", "gemm_colsum");
+    set_kernel_args(k, x.buffer(), (cl_long)x.offset(), as_int("ldx", x.strides()[0]),
+                    as_int("m", x.size(0)), as_int("n", x.size(1)), out.buffer(),
+                    (cl_long)out.offset(), beta);
+    dev.launch1d(k, static_cast<size_t>(x.size(1)));
+}
+
+Tensor linear_bwd(const Tensor& x, const Tensor& w, const Tensor& dy, Tensor* dw, Tensor* db,
+                  bool want_dx, float grad_beta) {
+    check_dtype("linear_bwd", "w", w, DType::F32);
+    RPF_CHECK(w.ndim() == 2, "linear_bwd: w must be (N, K), got ", w.describe());
+    int64_t n = w.size(0), k = w.size(1);
+    Tensor x2 = rows_of("linear_bwd", "x", x, k);
+    Tensor dy2 = rows_of("linear_bwd", "dy", dy, n);
+    RPF_CHECK(x2.size(0) == dy2.size(0), "linear_bwd: x ", x.describe(), " and dy ",
+              dy.describe(), " have different row counts");
+    check_same_device("linear_bwd", x, w);
+    check_same_device("linear_bwd", x, dy);
+    Device& dev = x.device();
+    int64_t m = x2.size(0);
+    Tensor dx;
+    if (want_dx) {
+        dx = Tensor::empty(dev, {m, k});
+        GemmArgs g;  // dx (M, K) = dy (M, N) @ w (N, K)
+        g.m = m;
+        g.n = k;
+        g.k = n;
+        g.a = dy2.buffer();
+        g.a_off = dy2.offset();
+        g.a_rs = n;
+        g.a_ks = 1;
+        g.b = w.buffer();
+        g.b_off = w.offset();
+        g.b_ks = w.strides()[0];
+        g.b_ns = w.strides()[1];
+        g.c = dx.buffer();
+        g.c_off = dx.offset();
+        g.c_rs = k;
+        gemm(dev, g);
+        dx = dx.view(with_last(x.shape(), k));
+    }
+    if (dw) {
+        check_dtype("linear_bwd", "dw", *dw, DType::F32);
+        RPF_CHECK(dw->ndim() == 2 && dw->size(0) == n && dw->size(1) == k &&
+                      dw->strides()[1] == 1,
+                  "linear_bwd: dw must be (", n, ", ", k, ") with unit column stride, got ",
+                  dw->describe());
+        GemmArgs g;  // dw (N, K) = grad_beta * dw + dy^T (N, M) @ x (M, K)
+        g.m = n;
+        g.n = k;
+        g.k = m;
+        g.a = dy2.buffer();
+        g.a_off = dy2.offset();
+        g.a_rs = 1;
+        g.a_ks = n;
+        g.b = x2.buffer();
+        g.b_off = x2.offset();
+        g.b_ks = k;
+        g.b_ns = 1;
+        g.c = dw->buffer();
+        g.c_off = dw->offset();
+        g.c_rs = dw->strides()[0];
+        g.beta = grad_beta;
+        gemm(dev, g);
+    }
+    if (db) sum_rows_into(dy2, *db, grad_beta);
+    return dx;
+}
+
+}  // namespace rpf::ops

@@ -1,0 +1,338 @@
+// GEMM family against the double reference: raw strided gemm() at awkward sizes (1, 7, 93, 513,
+// 5000) with both transposes, general strides, batches, alpha/beta, bias and activations, K
+// split over launches, guard bands and untouched row padding; both kernel variants (CPU and,
+// forced, GPU); Tensor-level matmul; linear forward and backward (reference backward checked
+// by finite differences first, then the device backward against it); bad-input errors.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "host/ops/matmul.hpp"
+#include "tests/ref/matmul.hpp"
+#include "tests/ref_support.hpp"
+
+using namespace rpf;
+using namespace rpf::test;
+
+namespace {
+
+constexpr uint32_t kPatternBits = 0x7fa5a5a5u;  // ref_support's guard fill (a NaN)
+
+struct Case {
+    int64_t batch, m, n, k;
+    bool ta, tb;          // A stored (K, M) / B stored (N, K)
+    int a_general;        // 1: A read with two non-unit strides
+    bool share_b;         // b_bs = 0
+    float alpha, beta;
+    bool bias;
+    int act;
+};
+
+std::string case_str(const Case& c, ops::GemmVariant v) {
+    return detail::concat_message(v == ops::GemmVariant::kGpu ? "gpu" : "cpu", " b", c.batch,
+                                  " m", c.m, " n", c.n, " k", c.k, c.ta ? " tA" : "",
+                                  c.tb ? " tB" : "", c.a_general ? " genA" : "",
+                                  c.share_b ? " sharedB" : "", " alpha", c.alpha, " beta",
+                                  c.beta, c.bias ? " bias" : "", " act", c.act);
+}
+
+void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
+    Device& dev = device();
+    const int64_t pad = 3;  // padding of every leading dimension
+    // A: (M, K) rows of K+pad, or stored (K, M) rows of M+pad; general: every 2nd element.
+    int64_t a_rs, a_ks, a_bs, a_n;
+    if (c.a_general) {
+        a_rs = 2 * (c.k + pad);
+        a_ks = 2;
+        a_bs = c.m * a_rs;
+    } else if (c.ta) {
+        a_rs = 1;
+        a_ks = c.m + pad;
+        a_bs = c.k * a_ks;
+    } else {
+        a_rs = c.k + pad;
+        a_ks = 1;
+        a_bs = c.m * a_rs;
+    }
+    a_n = c.batch * a_bs;
+    int64_t b_ks, b_ns, b_bs;
+    if (c.tb) {
+        b_ks = 1;
+        b_ns = c.k + pad;
+        b_bs = c.n * b_ns;
+    } else {
+        b_ks = c.n + pad;
+        b_ns = 1;
+        b_bs = c.k * b_ks;
+    }
+    int64_t b_n = (c.share_b ? 1 : c.batch) * b_bs;
+    if (c.share_b) b_bs = 0;
+    int64_t c_rs = c.n + pad, c_bs = c.m * c_rs, c_n = c.batch * c_bs;
+
+    auto ha = randu(a_n, seed), hb = randu(b_n, seed + 1), hbias = randu(c.n, seed + 2);
+    Tensor ta = Tensor::from_host(dev, {a_n}, ha), tb = Tensor::from_host(dev, {b_n}, hb);
+    Tensor tbias = Tensor::from_host(dev, {c.n}, hbias);
+    Guarded out(dev, {c_n});
+    // C starts as the guard pattern (NaN) in the padding; data columns get values if beta != 0.
+    std::vector<float> hc(c_n);
+    {
+        float pat;
+        std::memcpy(&pat, &kPatternBits, 4);
+        std::fill(hc.begin(), hc.end(), pat);
+        if (c.beta != 0.0f) {
+            auto init = randu(c_n, seed + 3);
+            for (int64_t z = 0; z < c.batch; ++z)
+                for (int64_t i = 0; i < c.m; ++i)
+                    for (int64_t j = 0; j < c.n; ++j) {
+                        int64_t o = z * c_bs + i * c_rs + j;
+                        hc[o] = init[o];
+                    }
+        }
+        out.tensor().write_host(hc);
+    }
+    ops::GemmArgs g;
+    g.batch = c.batch;
+    g.m = c.m;
+    g.n = c.n;
+    g.k = c.k;
+    g.a = ta.buffer();
+    g.a_rs = a_rs;
+    g.a_ks = a_ks;
+    g.a_bs = a_bs;
+    g.b = tb.buffer();
+    g.b_ks = b_ks;
+    g.b_ns = b_ns;
+    g.b_bs = b_bs;
+    g.c = out.tensor().buffer();
+    g.c_off = out.tensor().offset();
+    g.c_rs = c_rs;
+    g.c_bs = c_bs;
+    if (c.bias) g.bias = tbias.buffer();
+    g.alpha = c.alpha;
+    g.beta = c.beta;
+    g.act = static_cast<ops::GemmAct>(c.act);
+    g.variant = variant;
+    ops::gemm(dev, g);
+
+    std::vector<double> ref_c = to_double(hc);
+    std::vector<double> no_bias;
+    ref::gemm(c.batch, c.m, c.n, c.k, to_double(ha), a_rs, a_ks, a_bs, to_double(hb), b_ks, b_ns,
+              b_bs, ref_c, c_rs, c_bs, c.bias ? to_double(hbias) : no_bias, c.alpha, c.beta,
+              c.act);
+    std::vector<float> got = out.tensor().to_host();
+    std::vector<float> got_data;
+    std::vector<double> ref_data;
+    bool pad_intact = true;
+    for (int64_t z = 0; z < c.batch; ++z)
+        for (int64_t i = 0; i < c.m; ++i)
+            for (int64_t j = 0; j < c_rs; ++j) {
+                int64_t o = z * c_bs + i * c_rs + j;
+                if (j < c.n) {
+                    got_data.push_back(got[o]);
+                    ref_data.push_back(ref_c[o]);
+                } else {
+                    uint32_t bits;
+                    std::memcpy(&bits, &got[o], 4);
+                    pad_intact = pad_intact && bits == kPatternBits;
+                }
+            }
+    double kk = static_cast<double>(c.k);
+    Tol tol{1e-5 + 2e-7 * kk * std::fabs(c.alpha), 1e-4};
+    std::string what = case_str(c, variant);
+    RPF_CHECK_CLOSE(got_data, ref_data, tol, what);
+    INFO(what);
+    CHECK(pad_intact);
+    CHECK(out.guards_intact());
+}
+
+const ops::GemmVariant kVariants[] = {ops::GemmVariant::kCpu, ops::GemmVariant::kGpu};
+
+}  // namespace
+
+TEST_CASE("gemm: awkward sizes, transposes, strides, both variants") {
+    const int64_t sizes[][3] = {{1, 1, 1},    {7, 7, 7},   {93, 7, 513}, {513, 93, 7},
+                                {7, 513, 93}, {93, 93, 93}, {1, 93, 7},  {5000, 17, 33}};
+    uint64_t seed = 10;
+    for (auto v : kVariants)
+        for (auto& s : sizes)
+            for (int t = 0; t < 4; ++t) {
+                Case c{1, s[0], s[1], s[2], (t & 1) != 0, (t & 2) != 0, 0, false, 1.0f, 0.0f,
+                       false, 0};
+                run_case(c, v, seed++);
+            }
+}
+
+TEST_CASE("gemm: general A strides, batches, shared B") {
+    uint64_t seed = 100;
+    for (auto v : kVariants) {
+        run_case({1, 93, 37, 45, false, false, 1, false, 1.0f, 0.0f, false, 0}, v, seed++);
+        run_case({3, 29, 40, 17, false, false, 0, false, 1.0f, 0.0f, false, 0}, v, seed++);
+        run_case({3, 29, 40, 17, true, true, 0, true, 1.0f, 0.0f, false, 0}, v, seed++);
+        run_case({2, 7, 513, 9, false, true, 1, true, 1.0f, 0.0f, false, 0}, v, seed++);
+    }
+}
+
+TEST_CASE("gemm: alpha, beta accumulate, bias and activation epilogues, K split") {
+    uint64_t seed = 200;
+    for (auto v : kVariants)
+        for (int act = 0; act < 4; ++act) {
+            run_case({1, 93, 45, 37, false, true, 0, false, 1.0f, 0.0f, true, act}, v, seed++);
+            run_case({2, 13, 40, 29, true, false, 0, false, 0.5f, 1.0f, act % 2 == 0, act}, v,
+                     seed++);
+        }
+    // K > 768 makes the CPU variant split K over launches: beta applies on the first chunk only,
+    // bias and activation on the last only.
+    for (auto v : kVariants) {
+        run_case({1, 37, 45, 1700, false, false, 0, false, 1.0f, 0.0f, false, 0}, v, seed++);
+        run_case({1, 37, 45, 1700, true, true, 0, false, -0.7f, 0.5f, true, 1}, v, seed++);
+        run_case({2, 9, 20, 1025, false, true, 0, false, 1.0f, 1.0f, true, 2}, v, seed++);
+    }
+}
+
+TEST_CASE("matmul on tensors: transposes, views and batches") {
+    Device& dev = device();
+    struct MCase {
+        Shape a, b;
+        bool ta, tb;
+    };
+    std::vector<MCase> cases = {{{7, 93}, {93, 5}, false, false},
+                                {{93, 7}, {93, 5}, true, false},
+                                {{7, 93}, {5, 93}, false, true},
+                                {{93, 7}, {5, 93}, true, true},
+                                {{3, 13, 9}, {3, 9, 11}, false, false},
+                                {{3, 9, 13}, {9, 11}, true, false},
+                                {{2, 13, 9}, {2, 11, 9}, false, true}};
+    uint64_t seed = 300;
+    for (auto& c : cases) {
+        auto ha = randn(shape_numel(c.a), seed++), hb = randn(shape_numel(c.b), seed++);
+        Tensor a = Tensor::from_host(dev, c.a, ha), b = Tensor::from_host(dev, c.b, hb);
+        Tensor out = ops::matmul(a, b, c.ta, c.tb);
+        int da = static_cast<int>(c.a.size()), db = static_cast<int>(c.b.size());
+        int64_t batch = da == 3 ? c.a[0] : 1;
+        int64_t m = c.ta ? c.a[da - 1] : c.a[da - 2], k = c.ta ? c.a[da - 2] : c.a[da - 1];
+        int64_t n = c.tb ? c.b[db - 2] : c.b[db - 1];
+        int64_t a_rs = c.ta ? 1 : k, a_ks = c.ta ? m : 1;
+        int64_t b_ks = c.tb ? 1 : n, b_ns = c.tb ? k : 1;
+        std::vector<double> ref(batch * m * n, 0.0), none;
+        ref::gemm(batch, m, n, k, to_double(ha), a_rs, a_ks, m * k, to_double(hb), b_ks, b_ns,
+                  db == 3 ? k * n : 0, ref, n, m * n, none, 1.0, 0.0, 0);
+        Shape want = da == 3 ? Shape{batch, m, n} : Shape{m, n};
+        CHECK(out.shape() == want);
+        RPF_CHECK_CLOSE(out.to_host(), ref, (Tol{1e-5, 1e-4}),
+                        "matmul " << shape_str(c.a) << (c.ta ? "^T" : "") << " @ "
+                                  << shape_str(c.b) << (c.tb ? "^T" : ""));
+    }
+    // a transposed view as input (strides (1, 7)) equals the explicit transpose flag
+    auto h = randn(93 * 7, 7);
+    Tensor a = Tensor::from_host(dev, {93, 7}, h);
+    Tensor b = Tensor::from_host(dev, {93, 4}, randn(93 * 4, 8));
+    auto r1 = ops::matmul(a.transpose(0, 1), b).to_host();
+    auto r2 = ops::matmul(a, b, true, false).to_host();
+    CHECK(r1 == r2);
+}
+
+TEST_CASE("linear forward with bias and activation") {
+    Device& dev = device();
+    const int64_t dims[][3] = {{1, 7, 1}, {93, 513, 7}, {513, 93, 93}, {5000, 64, 48}};
+    uint64_t seed = 400;
+    for (auto& d : dims)
+        for (int act = 0; act < 3; ++act) {
+            int64_t m = d[0], k = d[1], n = d[2];
+            auto hx = randn(m * k, seed++), hw = randn(n * k, seed++, 0.1f),
+                 hb = randn(n, seed++);
+            Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw),
+                   b = Tensor::from_host(dev, {n}, hb);
+            Tensor y = ops::linear_fwd(x, w, b, static_cast<ops::GemmAct>(act));
+            CHECK(y.shape() == Shape{m, n});
+            auto ref = ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n, act);
+            RPF_CHECK_CLOSE(y.to_host(), ref, (Tol{1e-5, 1e-4}),
+                            "linear " << m << "x" << k << "x" << n << " act " << act);
+        }
+    // leading batch dims and no bias
+    auto hx = randn(2 * 3 * 5, 1), hw = randn(4 * 5, 2);
+    Tensor y = ops::linear_fwd(Tensor::from_host(dev, {2, 3, 5}, hx),
+                               Tensor::from_host(dev, {4, 5}, hw), Tensor());
+    CHECK(y.shape() == Shape{2, 3, 4});
+    RPF_CHECK_CLOSE(y.to_host(), ref::linear_fwd(to_double(hx), to_double(hw), {}, 6, 5, 4, 0),
+                    (Tol{1e-5, 1e-4}), "linear 3-D input");
+}
+
+TEST_CASE("linear backward: reference by finite differences, device against reference") {
+    // 1) the reference backward matches finite differences of L = sum(r * linear(x)).
+    {
+        int64_t m = 7, k = 5, n = 3;
+        auto x = to_double(randn(m * k, 500)), w = to_double(randn(n * k, 501)),
+             b = to_double(randn(n, 502)), r = to_double(randn(m * n, 503));
+        auto loss = [&](const std::vector<double>& xx, const std::vector<double>& ww,
+                        const std::vector<double>& bb) {
+            auto y = ref::linear_fwd(xx, ww, bb, m, k, n, 0);
+            double s = 0;
+            for (size_t i = 0; i < y.size(); ++i) s += y[i] * r[i];
+            return s;
+        };
+        auto g = ref::linear_bwd(x, w, r, m, k, n);
+        auto fx = finite_diff([&](const std::vector<double>& v) { return loss(v, w, b); }, x);
+        auto fw = finite_diff([&](const std::vector<double>& v) { return loss(x, v, b); }, w);
+        auto fb = finite_diff([&](const std::vector<double>& v) { return loss(x, w, v); }, b);
+        RPF_CHECK_CLOSE(to_float(g.dx), fx, (Tol{1e-6, 1e-5}), "ref dx vs finite differences");
+        RPF_CHECK_CLOSE(to_float(g.dw), fw, (Tol{1e-6, 1e-5}), "ref dw vs finite differences");
+        RPF_CHECK_CLOSE(to_float(g.db), fb, (Tol{1e-6, 1e-5}), "ref db vs finite differences");
+    }
+    // 2) device dx, accumulated dw and db against the reference at awkward sizes.
+    Device& dev = device();
+    const int64_t dims[][3] = {{1, 7, 1}, {93, 7, 513}, {513, 93, 7}, {5000, 33, 20},
+                               {1000, 24, 40}};
+    uint64_t seed = 600;
+    for (auto& d : dims) {
+        int64_t m = d[0], k = d[1], n = d[2];
+        auto hx = randn(m * k, seed++), hw = randn(n * k, seed++), hdy = randn(m * n, seed++);
+        auto hdw0 = randn(n * k, seed++), hdb0 = randn(n, seed++);
+        Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw),
+               dy = Tensor::from_host(dev, {m, n}, hdy);
+        Tensor dw = Tensor::from_host(dev, {n, k}, hdw0), db = Tensor::from_host(dev, {n}, hdb0);
+        Tensor dx = ops::linear_bwd(x, w, dy, &dw, &db);
+        auto g = ref::linear_bwd(to_double(hx), to_double(hw), to_double(hdy), m, k, n);
+        for (int64_t i = 0; i < n * k; ++i) g.dw[i] += hdw0[i];
+        for (int64_t i = 0; i < n; ++i) g.db[i] += hdb0[i];
+        std::string what = detail::concat_message(m, "x", k, "x", n);
+        double tm = static_cast<double>(m);
+        RPF_CHECK_CLOSE(dx.to_host(), g.dx, (Tol{1e-5, 1e-4}), "dx " << what);
+        RPF_CHECK_CLOSE(dw.to_host(), g.dw, (Tol{1e-5 + 3e-7 * tm, 1e-4}), "dw " << what);
+        RPF_CHECK_CLOSE(db.to_host(), g.db, (Tol{1e-5 + 3e-7 * tm, 1e-4}), "db " << what);
+    }
+    // grad_beta = 0 overwrites (no accumulation), want_dx = false returns nothing
+    Tensor x = Tensor::from_host(dev, {9, 4}, randn(36, 700));
+    Tensor w = Tensor::from_host(dev, {3, 4}, randn(12, 701));
+    auto hdy = randn(27, 702);
+    Tensor dy = Tensor::from_host(dev, {9, 3}, hdy);
+    Tensor dw = Tensor::full(dev, {3, 4}, 1e6f), db = Tensor::full(dev, {3}, 1e6f);
+    Tensor dx = ops::linear_bwd(x, w, dy, &dw, &db, false, 0.0f);
+    CHECK(!dx.defined());
+    auto g = ref::linear_bwd(to_double(x.to_host()), to_double(w.to_host()), to_double(hdy), 9,
+                             4, 3);
+    RPF_CHECK_CLOSE(dw.to_host(), g.dw, (Tol{1e-5, 1e-4}), "dw overwrite");
+    RPF_CHECK_CLOSE(db.to_host(), g.db, (Tol{1e-5, 1e-4}), "db overwrite");
+}
+
+TEST_CASE("gemm and linear reject bad input with messages naming the op and shapes") {
+    Device& dev = device();
+    Tensor a = Tensor::zeros(dev, {4, 5}), b = Tensor::zeros(dev, {6, 7});
+    CHECK_THROWS_WITH_AS(ops::matmul(a, b), doctest::Contains("matmul: inner sizes differ"),
+                         Error);
+    Tensor w = Tensor::zeros(dev, {3, 6});
+    CHECK_THROWS_WITH_AS(ops::linear_fwd(a, w, Tensor()), doctest::Contains("linear_fwd"),
+                         Error);
+    Tensor w2 = Tensor::zeros(dev, {3, 5}), bias = Tensor::zeros(dev, {4});
+    CHECK_THROWS_WITH_AS(ops::linear_fwd(a, w2, bias), doctest::Contains("bias must be (3)"),
+                         Error);
+    ops::GemmArgs g;
+    g.m = 0;
+    g.n = 3;
+    g.k = 2;
+    CHECK_THROWS_WITH_AS(ops::gemm(dev, g), doctest::Contains("gemm: every size must be >= 1"),
+                         Error);
+    Tensor dy = Tensor::zeros(dev, {5, 3});
+    CHECK_THROWS_WITH_AS(ops::linear_bwd(a, w2, dy, nullptr, nullptr),
+                         doctest::Contains("different row counts"), Error);
+}
