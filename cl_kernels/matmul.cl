@@ -91,15 +91,16 @@ inline float gemm_epi_s(float acc, __global float* cp, __global const float* bp,
     return x;
 }
 
-// Grid: (panels, ceil(M / MR), batch), local (16, 1, 1). Covers k in [k0, k1).
+// Grid: (panels of this launch, ceil(M / MR), batch), local (16, 1, 1). Covers panels from p0
+// on and k in [k0, k1) (the host splits N and K so that a launch's B slice stays in cache).
 // A element (m, k) of batch z: A[a_off + z*a_bs + m*a_rs + k*a_ks] (see A_MODE). C element (m, n): C[c_off + z*c_bs + m*ldc + n].
 __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs,
                        __global const float* Bp, int ps, long bp_bs,
                        __global float* C, long c_off, int ldc, long c_bs,
                        __global const float* bias, long bias_off, int has_bias,
-                       int M, int N, int k0, int k1, float alpha, float beta,
+                       int M, int N, int p0, int k0, int k1, float alpha, float beta,
                        int first, int last, int act) {
-    int pj = get_global_id(0);
+    int pj = get_global_id(0) + p0;
     int i0 = get_global_id(1) * MR;
     int z = get_global_id(2);
     if (pj * NR >= N || i0 >= M) return;

@@ -188,6 +188,9 @@ TEST_CASE("gemm: alpha, beta accumulate, bias and activation epilogues, K split"
         run_case({1, 37, 45, 1700, true, true, 0, false, -0.7f, 0.5f, true, 1}, v, seed++);
         run_case({2, 9, 20, 1025, false, true, 0, false, 1.0f, 1.0f, true, 2}, v, seed++);
     }
+    // ... and with K chunks of ~570, N is split into launches of 768 columns as well.
+    run_case({1, 9, 1601, 1700, false, true, 0, false, 1.0f, 0.5f, true, 1},
+             ops::GemmVariant::kCpu, seed++);
 }
 
 TEST_CASE("matmul on tensors: transposes, views and batches") {

@@ -45,6 +45,17 @@ int64_t cpu_k_chunk(int64_t k) {
     return (k + n - 1) / n;
 }
 
+// Panels (of nr columns) per launch: the B slice of a launch, kc x panels*nr floats, kept near
+// 2 MiB so that it stays in the L3 while every row tile sweeps it. RPF_GEMM_NC overrides.
+int64_t cpu_panel_chunk(int64_t kc, int nr, int64_t panels) {
+    int64_t p = 0;
+    if (const char* s = std::getenv("RPF_GEMM_NC")) p = std::atol(s) / nr;
+    if (p <= 0) p = std::max<int64_t>(16, ((int64_t(1) << 19) / kc / nr) / 16 * 16);
+    if (p >= panels) return panels;
+    int64_t n = (panels + p - 1) / p;                  // launches
+    return ((panels + n - 1) / n + 15) / 16 * 16;       // near-equal, multiple of the local size
+}
+
 cl_int as_int(const char* what, int64_t v) {
     RPF_CHECK(v >= INT_MIN && v <= INT_MAX, "gemm: ", what, " = ", v,
               " does not fit the kernels' 32-bit index");
@@ -95,18 +106,23 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
     cl_kernel kr = dev.kernel("matmul", "gemm_cpu", opts);
     cl_mem bias = g.bias ? g.bias : g.c;
     int64_t kc = cpu_k_chunk(g.k);
-    size_t global[3] = {static_cast<size_t>(panels), static_cast<size_t>((g.m + cfg.mr - 1) / cfg.mr),
-                        static_cast<size_t>(g.batch)};
+    int64_t pc = cpu_panel_chunk(kc, nr, panels);
     size_t local[3] = {16, 1, 1};
-    for (int64_t k0 = 0; k0 < g.k; k0 += kc) {
-        int64_t k1 = std::min(g.k, k0 + kc);
-        set_kernel_args(kr, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs), as_int("a_ks", g.a_ks),
-                        (cl_long)g.a_bs, packed->mem(), (cl_int)ps, (cl_long)bp_bs, g.c,
-                        (cl_long)g.c_off, as_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias,
-                        (cl_long)g.bias_off, (cl_int)(g.bias != nullptr), (cl_int)g.m,
-                        (cl_int)g.n, (cl_int)k0, (cl_int)k1, g.alpha, g.beta,
-                        (cl_int)(k0 == 0), (cl_int)(k1 == g.k), (cl_int)g.act);
-        dev.launch(kr, 3, global, local);
+    for (int64_t p0 = 0; p0 < panels; p0 += pc) {
+        size_t global[3] = {static_cast<size_t>(std::min(pc, panels - p0)),
+                            static_cast<size_t>((g.m + cfg.mr - 1) / cfg.mr),
+                            static_cast<size_t>(g.batch)};
+        for (int64_t k0 = 0; k0 < g.k; k0 += kc) {
+            int64_t k1 = std::min(g.k, k0 + kc);
+            set_kernel_args(kr, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs),
+                            as_int("a_ks", g.a_ks), (cl_long)g.a_bs, packed->mem(), (cl_int)ps,
+                            (cl_long)bp_bs, g.c, (cl_long)g.c_off, as_int("c_rs", g.c_rs),
+                            (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
+                            (cl_int)(g.bias != nullptr), (cl_int)g.m, (cl_int)g.n, (cl_int)p0,
+                            (cl_int)k0, (cl_int)k1, g.alpha, g.beta, (cl_int)(k0 == 0),
+                            (cl_int)(k1 == g.k), (cl_int)g.act);
+            dev.launch(kr, 3, global, local);
+        }
     }
 }
 
