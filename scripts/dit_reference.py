@@ -560,10 +560,17 @@ def bench_batch(cfg, n, seed):
 
 
 def time_it(fn, repeats, warmup):
-    for _ in range(warmup):
-        fn()
+    """Median of `repeats` timed runs after `warmup` untimed ones; a warmup run that takes over
+    5 s is counted as a timed run instead (first-call overheads are negligible at that scale)."""
     ms = []
-    for _ in range(repeats):
+    for _ in range(warmup):
+        t0 = time.perf_counter()
+        fn()
+        dt = 1000.0 * (time.perf_counter() - t0)
+        if dt > 5000.0:
+            ms.append(dt)
+            break
+    for _ in range(max(0, repeats - len(ms))):
         t0 = time.perf_counter()
         fn()
         ms.append(1000.0 * (time.perf_counter() - t0))
@@ -582,7 +589,6 @@ def run_bench(presets, points, cases, repeats, warmup, sample_steps, threads, se
             common = (b["timesteps"][:1], b["features"], b["pointclouds"],
                       b["pointclouds_normals"], b["scales"][:1], b["anchor_indices"],
                       b["points_per_part"])
-            results = {}
 
             def forward():
                 with torch.no_grad():
@@ -612,7 +618,6 @@ def run_bench(presets, points, cases, repeats, warmup, sample_steps, threads, se
                 fn, w = fns[key]
                 model.train(case == "train")
                 med, all_ms = time_it(fn, repeats, w)
-                results[key] = med
                 print(json.dumps({"bench": "flow_torch", "case": f"{key}_{preset}_{n}",
                                   "preset": preset, "points": n, "ms": round(med, 3),
                                   "runs_ms": [round(x, 3) for x in all_ms], "threads": threads,
