@@ -16,8 +16,12 @@
 #ifndef NV
 #define NV 2
 #endif
-#ifndef A_MODE
-#define A_MODE 0
+// Programs built with A_MODE hold the CPU kernels (gemm_pack_b, gemm_cpu); the program
+// without it holds gemm_gpu and gemm_colsum (fewer kernels per build, faster cold starts).
+#ifdef A_MODE
+#define GEMM_CPU_PROGRAM 1
+#else
+#define GEMM_CPU_PROGRAM 0
 #endif
 #define NR (NV * VW)
 
@@ -45,6 +49,7 @@ inline float gemm_act_s(float x, int act) {
     return x;
 }
 
+#if GEMM_CPU_PROGRAM
 // Packs B (K, N) read through (b_ks, b_ns) strides into panels: Bp[z][p][k][c] with
 // n = p * NR + c, zero beyond N. Panel stride ps, batch stride bp_bs (floats).
 // Grid: (K, panels, batch).
@@ -65,6 +70,8 @@ __kernel void gemm_pack_b(__global const float* B, long b_off, int b_ks, int b_n
         }
     }
 }
+
+#endif  // GEMM_CPU_PROGRAM
 
 // Epilogue of one row vector: x = alpha*acc (+ beta*C_old on the first K chunk, + C_old on
 // later chunks), then bias and activation on the last chunk.
@@ -91,6 +98,7 @@ inline float gemm_epi_s(float acc, __global float* cp, __global const float* bp,
     return x;
 }
 
+#if GEMM_CPU_PROGRAM
 // Grid: (panels of this launch, ceil(M / MR), batch), local (16, 1, 1). Covers panels from p0
 // on and k in [k0, k1) (the host splits N and K so that a launch's B slice stays in cache).
 // A element (m, k) of batch z: A[a_off + z*a_bs + m*a_rs + k*a_ks] (see A_MODE). C element (m, n): C[c_off + z*c_bs + m*ldc + n].
@@ -162,6 +170,7 @@ __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, 
 #undef A_RS
 #undef A_KS
 }
+#else  // !GEMM_CPU_PROGRAM
 
 // GPU variant: 64x64 C tile per 16x16 work-group, 4x4 per work-item, K in steps of 16 through
 // local memory. B element (k, n): B[b_off + z*b_bs + k*b_ks + n*b_ns]. Grid: (N/4, M/4, batch)
@@ -236,3 +245,4 @@ __kernel void gemm_colsum(__global const float* X, long x_off, int ldx, int M, i
     __global float* o = out + out_off + n;
     *o = beta == 0.0f ? s : beta * *o + s;
 }
+#endif  // GEMM_CPU_PROGRAM
