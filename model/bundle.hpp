@@ -1,0 +1,30 @@
+// A ready model: parameters, encoder and flow model together, created from a preset or loaded
+// from a checkpoint (config, encoder config and objective mode from its __metadata__).
+#pragma once
+#include <memory>
+#include <string>
+
+#include "model/checkpoint.hpp"
+#include "model/rectified_flow.hpp"
+
+namespace rpf {
+
+struct ModelBundle {
+    FlowConfig cfg;
+    std::string encoder_json;  // {"kind":"mlp","out_dim":..,"hidden":..}
+    FlowObjective objective;
+    ag::ParamStore params;
+    std::unique_ptr<RectifiedFlow> rf;
+};
+
+std::unique_ptr<ModelBundle> create_model(Device& dev, const FlowConfig& cfg, int encoder_hidden,
+                                          bool anchor_free, uint64_t seed);
+// Loads a checkpoint written by save_model (or any file with an "encoder" entry). Throws naming
+// the file and the tensor on any mismatch.
+std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path,
+                                        SafeTensors* keep = nullptr);
+std::string objective_json(const FlowObjective& o);
+void save_model(const std::string& path, ModelBundle& m, ag::AdamW* opt,
+                const std::string& train_state_json);
+
+}  // namespace rpf

@@ -1,0 +1,47 @@
+// The encoder interface of the flow model (per-point features from the unposed condition
+// points) and the point-wise MLP encoder (the paper's "MLP, no pre-training" ablation). The
+// PTv3 encoder implements the same interface, so it plugs in without touching the flow model.
+#pragma once
+#include <memory>
+#include <string>
+
+#include "host/autograd.hpp"
+#include "host/ops/attention.hpp"
+
+namespace rpf {
+
+struct EncoderInputs {
+    Tensor coords;   // (T, 3) unposed condition points (`pointclouds`, flattened)
+    Tensor normals;  // (T, 3)
+    ops::AttnSegments part_segments;    // (P+1,) offsets of the parts
+    ops::AttnSegments object_segments;  // (B+1,) offsets of the objects
+    int64_t batch = 0, points = 0;
+};
+
+class PointEncoder {
+public:
+    virtual ~PointEncoder() = default;
+    // (T, out_dim) features in the input point order.
+    virtual ag::Var encode(ag::Tape& tape, const EncoderInputs& in) const = 0;
+    virtual int out_dim() const = 0;
+    virtual std::string kind() const = 0;      // "mlp", "ptv3"
+    virtual std::string config_json() const = 0;  // stored in checkpoints
+};
+
+// feat = Linear(6->h) GELU Linear(h->h) GELU Linear(h->out) on concat(coord, normal).
+// Parameters: encoder.mlp.{0,2,4}.{weight,bias}.
+class MlpEncoder : public PointEncoder {
+public:
+    MlpEncoder(Device& dev, ag::ParamStore& params, int out_dim, int hidden, uint64_t seed);
+    ag::Var encode(ag::Tape& tape, const EncoderInputs& in) const override;
+    int out_dim() const override { return out_dim_; }
+    std::string kind() const override { return "mlp"; }
+    std::string config_json() const override;
+
+private:
+    Device& dev_;
+    ag::ParamStore& params_;
+    int out_dim_, hidden_;
+};
+
+}  // namespace rpf

@@ -1,0 +1,76 @@
+// Rectified Point Flow as the official modeling.py runs it: training objective (t = 0 data,
+// t = 1 noise, x_t = (1-t) x0 + t eps, target eps - x0, U-shaped t with a = 4 clamped at 0.01,
+// MSE over all points, anchor-fixed and anchor-free modes) and the ODE sampler (Euler, RK2,
+// RK4 from t = 1 to 0, anchor reset in anchor-fixed mode, K generations sharing one encoding).
+#pragma once
+#include <cstdint>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "datasets/loader.hpp"
+#include "model/encoder.hpp"
+#include "model/flow_model.hpp"
+
+namespace rpf {
+
+enum class Integrator { kEuler, kRk2, kRk4 };
+Integrator parse_integrator(const std::string& s);  // "euler", "rk2", "rk4"
+
+struct FlowObjective {
+    bool anchor_free = true;   // official default since v1.1
+    double u_shape_a = 4.0;    // timestep_sampling u_shaped
+    double t_min = 0.01;       // clamp (PR #17)
+};
+
+// t = (asinh(u sinh a) / a + 1) / 2 with u ~ U(-1, 1), clamped to [t_min, 1].
+double sample_t_ushaped(std::mt19937_64& rng, double a, double t_min);
+
+struct SamplerConfig {
+    Integrator integrator = Integrator::kEuler;
+    int steps = 50;        // official config value (README says 20)
+    int generations = 1;   // K
+    uint64_t seed = 0;
+};
+
+// Device tensors of one batch, shared by training and sampling.
+struct DeviceBatch {
+    FlowInputs flow;      // features left empty (filled by the encoder)
+    EncoderInputs enc;
+    Tensor x0;            // (T, 3) pointclouds_gt
+    std::vector<float> host_x0, host_cond;  // (T, 3)
+    std::vector<uint8_t> anchor_points;     // (T,)
+};
+DeviceBatch upload_batch(Device& dev, const data::Batch& b);
+
+class RectifiedFlow {
+public:
+    RectifiedFlow(Device& dev, std::unique_ptr<PointEncoder> encoder, const FlowConfig& cfg,
+                  ag::ParamStore& params, uint64_t seed);
+
+    // One forward+backward; gradients accumulate into the parameters. Returns the loss.
+    double loss_and_backward(const DeviceBatch& db, const FlowObjective& obj, std::mt19937_64& rng);
+    // Loss only (no gradients), e.g. validation loss with fixed draws.
+    double loss(const DeviceBatch& db, const FlowObjective& obj, std::mt19937_64& rng);
+
+    // K generations of the assembled points, each (T, 3) host floats, in NORM frame.
+    std::vector<std::vector<float>> sample(const DeviceBatch& db, const FlowObjective& obj,
+                                           const SamplerConfig& sc);
+
+    const FlowModel& flow() const { return flow_; }
+    const PointEncoder& encoder() const { return *encoder_; }
+    Device& device() const { return dev_; }
+
+private:
+    ag::Var velocity(ag::Tape& tape, const DeviceBatch& db, const ag::Var& feats,
+                     const std::vector<float>& x_t, const std::vector<float>& t) const;
+    double objective(const DeviceBatch& db, const FlowObjective& obj, std::mt19937_64& rng,
+                     bool backward);
+
+    Device& dev_;
+    std::unique_ptr<PointEncoder> encoder_;
+    FlowModel flow_;
+};
+
+}  // namespace rpf

@@ -1,0 +1,253 @@
+// Training loop, validation and checkpointing (see trainer.hpp).
+#include "model/trainer.hpp"
+
+#include <sys/stat.h>
+
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "host/progress.hpp"
+#include "model/bundle.hpp"
+#include "model/pose.hpp"
+
+namespace rpf {
+
+namespace {
+std::atomic<bool> g_stop{false};
+void on_signal(int) { g_stop = true; }
+
+bool file_exists(const std::string& p) {
+    struct stat s;
+    return stat(p.c_str(), &s) == 0;
+}
+
+data::OnBad parse_on_bad(const std::string& s) {
+    if (s == "skip") return data::OnBad::Skip;
+    if (s == "fail") return data::OnBad::Fail;
+    throw Error("--on-bad-object must be skip or fail, got '" + s + "'");
+}
+
+std::vector<std::shared_ptr<data::Dataset>> open_split(const TrainOptions& o, const std::string& split) {
+    data::DatasetOptions dopt;
+    dopt.split = split;
+    dopt.on_bad = parse_on_bad(o.on_bad);
+    auto ds = data::open_data_root(o.data_root, o.datasets, dopt);
+    RPF_CHECK(!ds.empty(), o.data_root, ": no dataset found for split '", split, "'");
+    return ds;
+}
+
+float lr_at(const TrainOptions& o, const std::vector<int64_t>& ms, int64_t step) {
+    float lr = o.lr;
+    for (int64_t m : ms)
+        if (step >= m) lr *= o.lr_gamma;
+    return lr;
+}
+}  // namespace
+
+EvalResult evaluate_flow(RectifiedFlow& rf, const FlowObjective& obj, data::DataLoader& loader,
+                         const SamplerConfig& sc, const MetricsConfig& mc, size_t limit,
+                         bool progress) {
+    EvalResult r;
+    r.generations = sc.generations;
+    std::vector<ObjectMetrics> avg, best;
+    size_t total = std::min(limit ? limit : loader.size(), loader.size());
+    ProgressBar bar("eval", static_cast<int64_t>(total), "obj");
+    loader.start_epoch(0);
+    data::Batch b;
+    size_t seen = 0;
+    while (seen < total && loader.next(b)) {
+        DeviceBatch db = upload_batch(rf.device(), b);
+        SamplerConfig s2 = sc;
+        s2.seed = sc.seed + seen;
+        auto gens = rf.sample(db, obj, s2);
+        std::vector<std::vector<ObjectMetrics>> per_obj(b.B);
+        for (auto& g : gens) {
+            auto ms = evaluate_batch(b.pointclouds.data(), b.pointclouds_gt.data(), g.data(), b.B,
+                                     b.N, b.points_per_part.data(), b.anchor_parts.data(),
+                                     b.scales.data(), b.max_parts, mc);
+            for (int i = 0; i < b.B; ++i) per_obj[i].push_back(ms[i]);
+        }
+        for (int i = 0; i < b.B && seen < total; ++i, ++seen) {
+            avg.push_back(mean_metrics(per_obj[i]));
+            best.push_back(best_of_n(per_obj[i]));
+        }
+        if (progress) bar.update(static_cast<int64_t>(seen));
+    }
+    RPF_CHECK(!avg.empty(), "evaluation: no objects");
+    r.mean = mean_metrics(avg);
+    r.best_of_n = mean_metrics(best);
+    r.objects = static_cast<int>(avg.size());
+    r.seconds = bar.elapsed_s();
+    if (progress) bar.finish("part accuracy " + std::to_string(r.mean.part_accuracy));
+    return r;
+}
+
+TrainSummary train_flow(Device& dev, const TrainOptions& o) {
+    RPF_CHECK(!o.out_dir.empty(), "train: --out is required");
+    RPF_CHECK(o.steps >= 1, "train: --steps must be >= 1");
+    RPF_CHECK(o.batch_size >= 1, "train: --batch-size must be >= 1");
+    mkdir(o.out_dir.c_str(), 0755);
+    RPF_CHECK(file_exists(o.out_dir), "train: cannot create output folder ", o.out_dir);
+    const std::string last = o.out_dir + "/last.safetensors", best_path = o.out_dir + "/best.safetensors";
+
+    FlowConfig cfg = flow_preset(o.preset);
+    if (o.num_points > 0) cfg.num_points = o.num_points;
+    std::unique_ptr<ModelBundle> m;
+    std::mt19937_64 rng(o.seed);
+    int64_t step = 0;
+    double best_chamfer = 1e300;
+    bool resumed = false;
+    if (o.resume && file_exists(last)) {
+        SafeTensors st;
+        m = load_model(dev, last, &st);
+        auto it = st.metadata.find("train_state");
+        RPF_CHECK(it != st.metadata.end(), last, ": not a training checkpoint (no train_state)");
+        nlohmann::json ts = nlohmann::json::parse(it->second);
+        step = ts.at("step").get<int64_t>();
+        best_chamfer = ts.value("best_val_chamfer", 1e300);
+        std::istringstream(ts.at("rng").get<std::string>()) >> rng;
+        cfg = m->cfg;
+        cfg.num_points = ts.value("num_points", cfg.num_points);
+        resumed = true;
+    } else if (!o.init_ckpt.empty()) {
+        m = load_model(dev, o.init_ckpt);
+        cfg.in_dim = m->cfg.in_dim, cfg.embed_dim = m->cfg.embed_dim;
+        cfg.num_layers = m->cfg.num_layers, cfg.num_heads = m->cfg.num_heads;
+        m->objective.anchor_free = o.anchor_free;
+    } else {
+        m = create_model(dev, cfg, o.encoder_hidden, o.anchor_free, o.seed);
+    }
+    ag::AdamW opt(m->params, ops::AdamWConfig{o.lr, 0.95f, 0.999f, 1e-8f, 1e-6f});
+    if (resumed) {
+        SafeTensors st = read_safetensors(last);
+        load_parameters(st, m->params, true, &opt);
+    }
+    std::vector<int64_t> ms = o.milestones;
+    if (ms.empty())
+        for (double f : {0.5, 0.6, 0.7, 0.8, 0.9}) ms.push_back(static_cast<int64_t>(f * o.steps));
+
+    data::LoaderOptions lo;
+    lo.batch_size = o.batch_size;
+    lo.seed = o.seed;
+    lo.num_workers = o.workers;
+    lo.shuffle = true;
+    lo.drop_last = true;
+    lo.keep_samples = false;
+    lo.pipeline.num_points = cfg.num_points;
+    lo.pipeline.train = true;
+    lo.pipeline.anchor_free = m->objective.anchor_free;
+    auto train_ds = open_split(o, "train");
+    data::DataLoader train(train_ds, lo);
+    RPF_CHECK(train.num_batches() > 0, "train: the training split has ", train.size(),
+              " objects, fewer than one batch of ", o.batch_size);
+    data::LoaderOptions vo = lo;
+    vo.shuffle = false;
+    vo.drop_last = false;
+    vo.num_workers = 0;
+    vo.pipeline.train = false;
+    std::unique_ptr<data::DataLoader> val;
+    try {
+        val = std::make_unique<data::DataLoader>(open_split(o, "val"), vo);
+    } catch (const Error& e) {
+        std::fprintf(stderr, "rpf train: no validation split (%s); validation skipped\n", e.what());
+    }
+    MetricsConfig mc;
+    mc.anchor_free = m->objective.anchor_free;
+    SamplerConfig vs;
+    vs.steps = o.val_steps;
+    vs.seed = o.seed + 12345;
+
+    std::ofstream log(o.out_dir + "/log.jsonl", std::ios::app);
+    std::fprintf(stderr, "rpf train: %s preset (%lld parameters), %zu training objects, batch %d, "
+                 "%d points, %s, device %s%s\n", o.preset.c_str(),
+                 (long long)m->params.num_parameters(), train.size(), o.batch_size, cfg.num_points,
+                 m->objective.anchor_free ? "anchor-free" : "anchor-fixed", dev.description().c_str(),
+                 resumed ? (", resuming at step " + std::to_string(step)).c_str() : "");
+
+    auto checkpoint = [&](const std::string& path) {
+        std::ostringstream rs;
+        rs << rng;
+        nlohmann::json ts = {{"step", step}, {"rng", rs.str()}, {"best_val_chamfer", best_chamfer},
+                             {"num_points", cfg.num_points}, {"preset", o.preset}, {"seed", o.seed}};
+        save_model(path, *m, &opt, ts.dump());
+    };
+    TrainSummary sum;
+    double last_val_pa = 0;
+    auto validate = [&]() {
+        if (!val) return;
+        EvalResult r = evaluate_flow(*m->rf, m->objective, *val, vs, mc, o.val_limit, false);
+        last_val_pa = r.mean.part_accuracy;
+        nlohmann::json j = {{"step", step}, {"val_part_accuracy", r.mean.part_accuracy},
+                            {"val_object_chamfer", r.mean.object_chamfer},
+                            {"val_rotation_error_deg", r.mean.rotation_error_deg},
+                            {"val_objects", r.objects}};
+        log << j.dump() << "\n";
+        log.flush();
+        std::fprintf(stderr, "\nrpf train: step %lld validation: part accuracy %.4f, object chamfer %.6f (%d objects)\n",
+                     (long long)step, r.mean.part_accuracy, r.mean.object_chamfer, r.objects);
+        if (r.mean.object_chamfer < best_chamfer) {
+            best_chamfer = r.mean.object_chamfer;
+            checkpoint(best_path);
+        }
+    };
+
+    g_stop = false;
+    auto old_int = std::signal(SIGINT, on_signal);
+    auto old_term = std::signal(SIGTERM, on_signal);
+    const int64_t per_epoch = static_cast<int64_t>(train.num_batches());
+    uint64_t epoch = static_cast<uint64_t>(step / per_epoch);
+    train.start_epoch(epoch);
+    for (int64_t skip = step % per_epoch; skip > 0; --skip) {
+        data::Batch tmp;
+        train.next(tmp);
+    }
+    ProgressBar bar("train", o.steps, "step");
+    double loss_ema = 0;
+    int64_t start_step = step;
+    while (step < o.steps && !g_stop) {
+        data::Batch b;
+        if (!train.next(b)) {
+            train.start_epoch(++epoch);
+            continue;
+        }
+        DeviceBatch db = upload_batch(dev, b);
+        m->params.zero_grad();
+        double loss = m->rf->loss_and_backward(db, m->objective, rng);
+        RPF_CHECK(std::isfinite(loss), "train: loss became ", loss, " at step ", step,
+                  " (lower --lr); the last checkpoint is intact");
+        float lr = lr_at(o, ms, step);
+        double gnorm = opt.step(lr, o.clip);
+        ++step;
+        loss_ema = step == start_step + 1 ? loss : 0.95 * loss_ema + 0.05 * loss;
+        sum.final_loss = loss_ema;
+        if (step % o.log_every == 0 || step == o.steps) {
+            nlohmann::json j = {{"step", step}, {"epoch", epoch}, {"loss", loss}, {"loss_ema", loss_ema},
+                                {"lr", lr}, {"grad_norm", gnorm}, {"steps_per_s", bar.rate()}};
+            log << j.dump() << "\n";
+            log.flush();
+        }
+        char extra[128];
+        std::snprintf(extra, sizeof(extra), "loss %.4f lr %.2g", loss_ema, lr);
+        bar.update(step, extra);
+        if (o.ckpt_every > 0 && step % o.ckpt_every == 0) checkpoint(last);
+        if (o.val_every > 0 && step % o.val_every == 0) validate();
+    }
+    checkpoint(last);
+    if (!g_stop) validate();
+    std::signal(SIGINT, old_int);
+    std::signal(SIGTERM, old_term);
+    sum.steps_done = step;
+    sum.best_val_chamfer = best_chamfer;
+    sum.last_val_part_accuracy = last_val_pa;
+    sum.seconds = bar.elapsed_s();
+    bar.finish(std::string(g_stop ? "interrupted, " : "") + "loss " + std::to_string(loss_ema) +
+               ", checkpoint " + last);
+    RPF_CHECK(!g_stop, "train: interrupted at step ", step, "; resume with the same command");
+    return sum;
+}
+
+}  // namespace rpf
