@@ -148,6 +148,29 @@ TEST_CASE("linear_sum_assignment: rectangular, ties resolved like scipy, bad inp
     // scipy.optimize.linear_sum_assignment(np.zeros((4, 4))) returns the identity.
     const rpf::Assignment z = rpf::linear_sum_assignment(Eigen::MatrixXd::Zero(4, 4));
     CHECK(z.col_for_row == std::vector<int>{0, 1, 2, 3});
+    // Binary costs with many optimal matchings: the one scipy 1.17.1 linear_sum_assignment picks
+    // (golden values from running it), which is what feeds the official RE/TE.
+    const int golden[6][2][5][5] = {
+        {{{0, 0, 0, 1, 1}, {1, 1, 1, 1, 0}, {0, 1, 1, 0, 0}, {0, 1, 1, 0, 1}, {0, 1, 0, 1, 0}},
+         {{1, 4, 3, 0, 2}}},
+        {{{0, 1, 0, 0, 1}, {0, 1, 0, 1, 1}, {1, 0, 1, 1, 0}, {1, 0, 1, 1, 0}, {0, 0, 1, 1, 0}},
+         {{3, 2, 1, 4, 0}}},
+        {{{1, 0, 1, 0, 1}, {0, 0, 1, 0, 0}, {0, 1, 1, 0, 1}, {0, 0, 1, 0, 1}, {1, 0, 1, 0, 0}},
+         {{1, 4, 3, 0, 2}}},
+        {{{0, 0, 0, 0, 1}, {0, 0, 1, 0, 1}, {0, 1, 1, 1, 1}, {0, 0, 0, 1, 0}, {1, 0, 1, 1, 1}},
+         {{2, 3, 0, 4, 1}}},
+        {{{0, 0, 1, 0, 1}, {1, 0, 1, 0, 1}, {1, 1, 1, 1, 1}, {0, 0, 1, 1, 0}, {0, 1, 0, 1, 0}},
+         {{3, 1, 2, 4, 0}}},
+        {{{0, 0, 0, 1, 1}, {1, 1, 0, 1, 0}, {1, 0, 1, 0, 0}, {0, 0, 1, 0, 1}, {0, 0, 1, 0, 0}},
+         {{0, 2, 1, 3, 4}}},
+    };
+    for (const auto& g : golden) {
+        Eigen::MatrixXd m(5, 5);
+        for (int i = 0; i < 5; ++i)
+            for (int j = 0; j < 5; ++j) m(i, j) = g[0][i][j];
+        const std::vector<int> want(g[1][0], g[1][0] + 5);
+        CHECK(rpf::linear_sum_assignment(m).col_for_row == want);
+    }
     Eigen::MatrixXd bad = Eigen::MatrixXd::Zero(2, 2);
     bad(0, 1) = std::numeric_limits<double>::infinity();
     CHECK_THROWS_AS(rpf::linear_sum_assignment(bad), rpf::Error);
