@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <set>
@@ -336,6 +337,7 @@ SafeTensors parse_impl(const uint8_t* bytes, size_t size, const std::string& src
         const std::string& name = it.key();
         const json& v = it.value();
         if (name == "__metadata__") {
+            if (v.is_null()) continue;  // some writers store an absent map as null
             RPF_CHECK(v.is_object(), src, ": __metadata__ is not a JSON object");
             for (auto m = v.begin(); m != v.end(); ++m) {
                 RPF_CHECK(m.value().is_string(), src, ": __metadata__ entry '", m.key(),
@@ -408,6 +410,9 @@ SafeTensors parse_safetensors(const std::vector<uint8_t>& bytes, const std::stri
 }
 
 SafeTensors read_safetensors(const std::string& path) {
+    std::error_code ec;
+    if (std::filesystem::exists(path, ec) && !std::filesystem::is_regular_file(path, ec))
+        throw Error(path + ": not a regular file");
     std::ifstream in(path, std::ios::binary | std::ios::ate);
     if (!in) throw Error(path + ": cannot open safetensors file: " + std::strerror(errno));
     const std::streamoff size = in.tellg();

@@ -16,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import resource
 import statistics
 import struct
 import sys
@@ -621,7 +622,10 @@ def run_bench(presets, points, cases, repeats, warmup, sample_steps, threads, se
                 print(json.dumps({"bench": "flow_torch", "case": f"{key}_{preset}_{n}",
                                   "preset": preset, "points": n, "ms": round(med, 3),
                                   "runs_ms": [round(x, 3) for x in all_ms], "threads": threads,
-                                  "torch": torch.__version__, "dtype": "float32"}), flush=True)
+                                  "torch": torch.__version__, "dtype": "float32",
+                                  "max_rss_mib": round(resource.getrusage(
+                                      resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)}),
+                      flush=True)
 
 
 def main():

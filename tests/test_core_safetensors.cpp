@@ -288,6 +288,11 @@ TEST_CASE("safetensors: every corruption is rejected with the file and tensor na
                         R"("a":{"dtype":"F32","shape":[2],"data_offsets":[8,16]}})";
         CHECK(has(parse_error(raw_file(h, std::vector<uint8_t>(16))), "names 'a' twice"));
     }
+    SUBCASE("null metadata is accepted as none") {
+        std::string h = R"({"__metadata__":null,)"
+                        R"("a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]}})";
+        CHECK(parse_error(raw_file(h, std::vector<uint8_t>(8))) == "");
+    }
     SUBCASE("metadata that is not a string map") {
         std::string h = R"({"__metadata__":{"epoch":3},)"
                         R"("a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]}})";
@@ -308,6 +313,7 @@ TEST_CASE("safetensors: reading names the file on disk; unreadable paths fail cl
         CHECK(has(e.what(), path));
     }
     CHECK_THROWS_AS(rpf::read_safetensors(dir.file("does-not-exist.safetensors")), rpf::Error);
+    CHECK_THROWS_AS(rpf::read_safetensors(dir.path.string()), rpf::Error);  // a directory
     // Writing into a directory that does not exist fails and leaves nothing behind.
     CHECK_THROWS_AS(rpf::write_safetensors(dir.file("no/such/dir/x.safetensors"),
                                            sample_tensors()),
