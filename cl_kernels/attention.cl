@@ -1,0 +1,490 @@
+// Variable-length multi-head attention, forward and backward (flash-attn varlen semantics:
+// segments given by int32 offsets cu[S+1], no mask, softmax(scale * q k^T) v per segment/head).
+// Row t, head h, dim d of q/k/v/o/dO/dq/dk/dv is X[X_off + t*X_rs + h*HEAD_DIM + d], so q, k,
+// v can be column blocks of a packed (T, 3*H*D) qkv tensor. lse (T, H): natural-log logsumexp
+// of the scaled scores; dd (T, H): rowsum(dO * O). Scores are computed in the log2 domain.
+// *_cpu kernels: VW queries (or keys) are the lanes of float16 vectors, keys walked in chunks
+// of KC rows and blocks of KB, no barriers, no local memory (one work-item per group of
+// NQB*VW queries). *_gpu kernels: one work-item per query (or key), K/V tiles in local memory.
+// The backward has no atomics: dQ by a pass over key blocks, dK/dV by a pass over query blocks.
+
+#ifndef HEAD_DIM
+#error "attention.cl needs -DHEAD_DIM (16 or 64)"
+#endif
+#define D HEAD_DIM
+#define ATT_LOG2E 1.4426950408889634f
+#define ATT_LN2 0.69314718055994531f
+
+// ---- tunables (host -D overrides) ----
+#ifndef VW
+#define VW 16  // lanes per vector (queries or keys per block)
+#endif
+#ifndef KB
+#define KB 16  // keys (queries) per inner block
+#endif
+#ifndef KS
+#define KS 4  // keys per register sub-block of the score loop
+#endif
+#ifndef DS
+#define DS 4  // head dims per register sub-block of the accumulate loop
+#endif
+#ifndef NQB
+#define NQB 8  // query blocks per work-item (fwd, dq)
+#endif
+#ifndef NKB
+#define NKB 4  // key blocks per work-item (dk/dv)
+#endif
+#ifndef KC
+#define KC 32  // rows per chunk shared by a work-item's blocks
+#endif
+#ifndef WG
+#define WG 64  // gpu: work-group size (queries per group)
+#endif
+#ifndef TK
+#define TK 32  // gpu: rows per local-memory tile
+#endif
+
+#if VW == 16
+typedef float16 vf;
+#define VLOAD vload16
+#define VSTORE vstore16
+#elif VW == 8
+typedef float8 vf;
+#define VLOAD vload8
+#define VSTORE vstore8
+#else
+#error "VW must be 8 or 16"
+#endif
+
+// ================================================================ CPU building blocks
+// x: private vectors over lanes (one per head dim); y: KB rows in global memory, row stride ys.
+
+// s[j] = sum_d x[d] * y[j*ys + d] for j < KB
+inline void att_dot_full(const vf* x, global const float* y, int ys, vf* s) {
+    for (int j0 = 0; j0 < KB; j0 += KS) {
+        vf a[KS];
+#pragma unroll
+        for (int j = 0; j < KS; ++j) a[j] = (vf)(0.0f);
+#pragma unroll 4
+        for (int d = 0; d < D; ++d) {
+            const vf xd = x[d];
+#pragma unroll
+            for (int j = 0; j < KS; ++j) a[j] = fma(xd, (vf)(y[(j0 + j) * ys + d]), a[j]);
+        }
+#pragma unroll
+        for (int j = 0; j < KS; ++j) s[j0 + j] = a[j];
+    }
+}
+
+// the same for j < n < KB
+inline void att_dot_tail(const vf* x, global const float* y, int ys, vf* s, int n) {
+    for (int j = 0; j < n; ++j) {
+        vf a = (vf)(0.0f);
+        for (int d = 0; d < D; ++d) a = fma(x[d], (vf)(y[j * ys + d]), a);
+        s[j] = a;
+    }
+}
+
+// acc[d] += sum_j p[j] * y[j*ys + d] for j < KB
+inline void att_acc_full(vf* acc, const vf* p, global const float* y, int ys) {
+    for (int d0 = 0; d0 < D; d0 += DS) {
+        vf a[DS];
+#pragma unroll
+        for (int i = 0; i < DS; ++i) a[i] = acc[d0 + i];
+#pragma unroll 4
+        for (int j = 0; j < KB; ++j) {
+            const vf pj = p[j];
+#pragma unroll
+            for (int i = 0; i < DS; ++i) a[i] = fma(pj, (vf)(y[j * ys + d0 + i]), a[i]);
+        }
+#pragma unroll
+        for (int i = 0; i < DS; ++i) acc[d0 + i] = a[i];
+    }
+}
+
+inline void att_acc_tail(vf* acc, const vf* p, global const float* y, int ys, int n) {
+    for (int j = 0; j < n; ++j)
+        for (int d = 0; d < D; ++d) acc[d] = fma(p[j], (vf)(y[j * ys + d]), acc[d]);
+}
+
+// Rows r0 .. r0+VW-1 of a (rows, D) view, times c, transposed into lanes; lanes past n repeat
+// row r0+n-1 (their results are never stored).
+inline void att_load_lanes(global const float* base, int rs, int r0, int n, float c, vf* x) {
+    float tmp[VW];
+    for (int d = 0; d < D; ++d) {
+        for (int l = 0; l < VW; ++l) tmp[l] = base[(size_t)(r0 + min(l, n - 1)) * rs + d] * c;
+        x[d] = VLOAD(0, tmp);
+    }
+}
+
+// base row r0+l, dim d  =  x[d][l] * c (+ beta * old when beta != 0), for lanes l < n.
+inline void att_store_lanes(global float* base, int rs, int r0, int n, vf c, const vf* x,
+                            float beta) {
+    float tmp[VW];
+    for (int d = 0; d < D; ++d) {
+        VSTORE(x[d] * c, 0, tmp);
+        for (int l = 0; l < n; ++l) {
+            global float* p = base + (size_t)(r0 + l) * rs + d;
+            *p = beta != 0.0f ? fma(beta, *p, tmp[l]) : tmp[l];
+        }
+    }
+}
+
+// One online-softmax step over n log2-domain scores s, turned into probabilities in place.
+// The running max m only moves up; acc and l are rescaled only when some lane's max grew.
+inline void att_softmax_step(vf* s, int n, vf* m, vf* l, vf* acc) {
+    vf mx = *m;
+    for (int j = 0; j < n; ++j) mx = fmax(mx, s[j]);
+    if (any(isgreater(mx, *m))) {
+        const vf alpha = exp2(*m - mx);
+        *l *= alpha;
+        for (int d = 0; d < D; ++d) acc[d] *= alpha;
+        *m = mx;
+    }
+    vf sum = (vf)(0.0f);
+    for (int j = 0; j < n; ++j) {
+        s[j] = exp2(s[j] - mx);
+        sum += s[j];
+    }
+    *l += sum;
+}
+
+// ================================================================ CPU kernels
+
+// Grid (ceil(max_seqlen / (NQB*VW)), S, H), local (1, 1, 1).
+kernel void attention_fwd_cpu(global const float* q, int q_off, int q_rs,
+                              global const float* k, int k_off, int k_rs,
+                              global const float* v, int v_off, int v_rs,
+                              global const int* cu, global float* o, int o_off, int o_rs,
+                              global float* lse, int lse_off, int H, float scale) {
+    const int blk = get_global_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int q0 = beg + blk * VW * NQB;
+    if (q0 >= end) return;
+    const int nb = min(NQB, (end - q0 + VW - 1) / VW);
+    vf qv[NQB][D], acc[NQB][D], m[NQB], l[NQB], s[KB];
+    for (int b = 0; b < nb; ++b) {
+        att_load_lanes(q + q_off + h * D, q_rs, q0 + b * VW, min(VW, end - q0 - b * VW),
+                       scale * ATT_LOG2E, qv[b]);
+        for (int d = 0; d < D; ++d) acc[b][d] = (vf)(0.0f);
+        m[b] = (vf)(-INFINITY);
+        l[b] = (vf)(0.0f);
+    }
+    global const float* kb = k + k_off + h * D;
+    global const float* vb = v + v_off + h * D;
+    for (int c0 = beg; c0 < end; c0 += KC) {
+        const int c1 = min(c0 + KC, end);
+        for (int b = 0; b < nb; ++b) {
+            int j = c0;
+            for (; j + KB <= c1; j += KB) {
+                att_dot_full(qv[b], kb + (size_t)j * k_rs, k_rs, s);
+                att_softmax_step(s, KB, &m[b], &l[b], acc[b]);
+                att_acc_full(acc[b], s, vb + (size_t)j * v_rs, v_rs);
+            }
+            if (j < c1) {
+                const int n = c1 - j;
+                att_dot_tail(qv[b], kb + (size_t)j * k_rs, k_rs, s, n);
+                att_softmax_step(s, n, &m[b], &l[b], acc[b]);
+                att_acc_tail(acc[b], s, vb + (size_t)j * v_rs, v_rs, n);
+            }
+        }
+    }
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = q0 + b * VW, nq = min(VW, end - r0);
+        att_store_lanes(o + o_off + h * D, o_rs, r0, nq, 1.0f / l[b], acc[b], 0.0f);
+        float tmp[VW];
+        VSTORE((m[b] + log2(l[b])) * ATT_LN2, 0, tmp);
+        for (int i = 0; i < nq; ++i) lse[lse_off + (size_t)(r0 + i) * H + h] = tmp[i];
+    }
+}
+
+// dd[t, h] = sum_d dO[t, h, d] * O[t, h, d]; grid (T, H). Any device.
+kernel void attention_bwd_dot(global const float* dout, int do_off, int do_rs,
+                              global const float* o, int o_off, int o_rs, int T, int H,
+                              global float* dd) {
+    const int t = get_global_id(0), h = get_global_id(1);
+    if (t >= T || h >= H) return;
+    global const float* a = dout + do_off + (size_t)t * do_rs + h * D;
+    global const float* b = o + o_off + (size_t)t * o_rs + h * D;
+    float sum = 0.0f;
+    for (int d = 0; d < D; ++d) sum = fma(a[d], b[d], sum);
+    dd[(size_t)t * H + h] = sum;
+}
+
+// dQ: queries as lanes, pass over key chunks. Grid as attention_fwd_cpu.
+kernel void attention_bwd_dq_cpu(global const float* q, int q_off, int q_rs,
+                                 global const float* k, int k_off, int k_rs,
+                                 global const float* v, int v_off, int v_rs,
+                                 global const float* dout, int do_off, int do_rs,
+                                 global const float* lse, int lse_off, global const float* dd,
+                                 global const int* cu, global float* dq, int dq_off, int dq_rs,
+                                 int H, float scale, float beta) {
+    const int blk = get_global_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int q0 = beg + blk * VW * NQB;
+    if (q0 >= end) return;
+    const int nb = min(NQB, (end - q0 + VW - 1) / VW);
+    vf qv[NQB][D], dov[NQB][D], acc[NQB][D], L2[NQB], Dv[NQB], s[KB], dp[KB];
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = q0 + b * VW, nq = min(VW, end - r0);
+        att_load_lanes(q + q_off + h * D, q_rs, r0, nq, scale * ATT_LOG2E, qv[b]);
+        att_load_lanes(dout + do_off + h * D, do_rs, r0, nq, 1.0f, dov[b]);
+        for (int d = 0; d < D; ++d) acc[b][d] = (vf)(0.0f);
+        float tl[VW], td[VW];
+        for (int i = 0; i < VW; ++i) {
+            const size_t r = (size_t)(r0 + min(i, nq - 1)) * H + h;
+            tl[i] = lse[lse_off + r] * ATT_LOG2E;
+            td[i] = dd[r];
+        }
+        L2[b] = VLOAD(0, tl);
+        Dv[b] = VLOAD(0, td);
+    }
+    global const float* kb = k + k_off + h * D;
+    global const float* vb = v + v_off + h * D;
+    for (int c0 = beg; c0 < end; c0 += KC) {
+        const int c1 = min(c0 + KC, end);
+        for (int b = 0; b < nb; ++b) {
+            int j = c0;
+            for (; j + KB <= c1; j += KB) {
+                att_dot_full(qv[b], kb + (size_t)j * k_rs, k_rs, s);
+                att_dot_full(dov[b], vb + (size_t)j * v_rs, v_rs, dp);
+                for (int i = 0; i < KB; ++i) s[i] = exp2(s[i] - L2[b]) * (dp[i] - Dv[b]);
+                att_acc_full(acc[b], s, kb + (size_t)j * k_rs, k_rs);
+            }
+            if (j < c1) {
+                const int n = c1 - j;
+                att_dot_tail(qv[b], kb + (size_t)j * k_rs, k_rs, s, n);
+                att_dot_tail(dov[b], vb + (size_t)j * v_rs, v_rs, dp, n);
+                for (int i = 0; i < n; ++i) s[i] = exp2(s[i] - L2[b]) * (dp[i] - Dv[b]);
+                att_acc_tail(acc[b], s, kb + (size_t)j * k_rs, k_rs, n);
+            }
+        }
+    }
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = q0 + b * VW;
+        att_store_lanes(dq + dq_off + h * D, dq_rs, r0, min(VW, end - r0), (vf)(scale), acc[b],
+                        beta);
+    }
+}
+
+// dK, dV: keys as lanes, pass over query chunks. Grid (ceil(max_seqlen/(NKB*VW)), S, H).
+kernel void attention_bwd_dkv_cpu(global const float* q, int q_off, int q_rs,
+                                  global const float* k, int k_off, int k_rs,
+                                  global const float* v, int v_off, int v_rs,
+                                  global const float* dout, int do_off, int do_rs,
+                                  global const float* lse, int lse_off, global const float* dd,
+                                  global const int* cu, global float* dk, int dk_off, int dk_rs,
+                                  global float* dv, int dv_off, int dv_rs, int H, float scale,
+                                  float beta) {
+    const int blk = get_global_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int k0 = beg + blk * VW * NKB;
+    if (k0 >= end) return;
+    const int nb = min(NKB, (end - k0 + VW - 1) / VW);
+    vf kv[NKB][D], vv[NKB][D], dka[NKB][D], dva[NKB][D], s[KB], dp[KB];
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = k0 + b * VW, nk = min(VW, end - r0);
+        att_load_lanes(k + k_off + h * D, k_rs, r0, nk, scale * ATT_LOG2E, kv[b]);
+        att_load_lanes(v + v_off + h * D, v_rs, r0, nk, 1.0f, vv[b]);
+        for (int d = 0; d < D; ++d) dka[b][d] = dva[b][d] = (vf)(0.0f);
+    }
+    global const float* qb = q + q_off + h * D;
+    global const float* ob = dout + do_off + h * D;
+    float l2[KB], di[KB];
+    for (int c0 = beg; c0 < end; c0 += KC) {
+        const int c1 = min(c0 + KC, end);
+        for (int b = 0; b < nb; ++b) {
+            for (int i = c0; i < c1; i += KB) {
+                const int n = min(KB, c1 - i);
+                for (int r = 0; r < n; ++r) {
+                    const size_t x = (size_t)(i + r) * H + h;
+                    l2[r] = lse[lse_off + x] * ATT_LOG2E;
+                    di[r] = dd[x];
+                }
+                if (n == KB) {
+                    att_dot_full(kv[b], qb + (size_t)i * q_rs, q_rs, s);
+                    att_dot_full(vv[b], ob + (size_t)i * do_rs, do_rs, dp);
+                    for (int r = 0; r < KB; ++r) {
+                        s[r] = exp2(s[r] - l2[r]);
+                        dp[r] = s[r] * (dp[r] - di[r]);
+                    }
+                    att_acc_full(dva[b], s, ob + (size_t)i * do_rs, do_rs);
+                    att_acc_full(dka[b], dp, qb + (size_t)i * q_rs, q_rs);
+                } else {
+                    att_dot_tail(kv[b], qb + (size_t)i * q_rs, q_rs, s, n);
+                    att_dot_tail(vv[b], ob + (size_t)i * do_rs, do_rs, dp, n);
+                    for (int r = 0; r < n; ++r) {
+                        s[r] = exp2(s[r] - l2[r]);
+                        dp[r] = s[r] * (dp[r] - di[r]);
+                    }
+                    att_acc_tail(dva[b], s, ob + (size_t)i * do_rs, do_rs, n);
+                    att_acc_tail(dka[b], dp, qb + (size_t)i * q_rs, q_rs, n);
+                }
+            }
+        }
+    }
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = k0 + b * VW, nk = min(VW, end - r0);
+        att_store_lanes(dk + dk_off + h * D, dk_rs, r0, nk, (vf)(scale), dka[b], beta);
+        att_store_lanes(dv + dv_off + h * D, dv_rs, r0, nk, (vf)(1.0f), dva[b], beta);
+    }
+}
+
+// ================================================================ GPU kernels
+// One work-item per query (fwd, dq) or key (dkv); work-group of WG rows of one segment and
+// head; tiles of TK rows of the other side staged in local memory.
+// Grid (ceil(max_seqlen/WG)*WG, S, H), local (WG, 1, 1).
+
+inline void att_stage_tile(local float (*a)[D + 1], local float (*b)[D + 1],
+                           global const float* x, int x_rs, global const float* y, int y_rs,
+                           int r0, int n, int lid) {
+    for (int i = lid; i < n * D; i += WG) {
+        const int r = i / D, d = i % D;
+        a[r][d] = x[(size_t)(r0 + r) * x_rs + d];
+        b[r][d] = y[(size_t)(r0 + r) * y_rs + d];
+    }
+}
+
+kernel void attention_fwd_gpu(global const float* q, int q_off, int q_rs,
+                              global const float* k, int k_off, int k_rs,
+                              global const float* v, int v_off, int v_rs,
+                              global const int* cu, global float* o, int o_off, int o_rs,
+                              global float* lse, int lse_off, int H, float scale) {
+    local float ks[TK][D + 1], vs[TK][D + 1];
+    const int lid = get_local_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int g0 = beg + (int)get_group_id(0) * WG;
+    if (g0 >= end) return;  // uniform over the work-group
+    const int t = g0 + lid, tr = min(t, end - 1);
+    const float c = scale * ATT_LOG2E;
+    float qv[D], acc[D];
+    for (int d = 0; d < D; ++d) {
+        qv[d] = q[q_off + (size_t)tr * q_rs + h * D + d] * c;
+        acc[d] = 0.0f;
+    }
+    float m = -INFINITY, l = 0.0f;
+    for (int j0 = beg; j0 < end; j0 += TK) {
+        const int n = min(TK, end - j0);
+        barrier(CLK_LOCAL_MEM_FENCE);
+        att_stage_tile(ks, vs, k + k_off + h * D, k_rs, v + v_off + h * D, v_rs, j0, n, lid);
+        barrier(CLK_LOCAL_MEM_FENCE);
+        for (int j = 0; j < n; ++j) {
+            float sj = 0.0f;
+            for (int d = 0; d < D; ++d) sj = fma(qv[d], ks[j][d], sj);
+            if (sj > m) {
+                const float alpha = exp2(m - sj);
+                l *= alpha;
+                for (int d = 0; d < D; ++d) acc[d] *= alpha;
+                m = sj;
+            }
+            const float p = exp2(sj - m);  // NaN scores propagate through p
+            l += p;
+            for (int d = 0; d < D; ++d) acc[d] = fma(p, vs[j][d], acc[d]);
+        }
+    }
+    if (t < end) {
+        const float inv = 1.0f / l;
+        for (int d = 0; d < D; ++d) o[o_off + (size_t)t * o_rs + h * D + d] = acc[d] * inv;
+        lse[lse_off + (size_t)t * H + h] = (m + log2(l)) * ATT_LN2;
+    }
+}
+
+kernel void attention_bwd_dq_gpu(global const float* q, int q_off, int q_rs,
+                                 global const float* k, int k_off, int k_rs,
+                                 global const float* v, int v_off, int v_rs,
+                                 global const float* dout, int do_off, int do_rs,
+                                 global const float* lse, int lse_off, global const float* dd,
+                                 global const int* cu, global float* dq, int dq_off, int dq_rs,
+                                 int H, float scale, float beta) {
+    local float ks[TK][D + 1], vs[TK][D + 1];
+    const int lid = get_local_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int g0 = beg + (int)get_group_id(0) * WG;
+    if (g0 >= end) return;
+    const int t = g0 + lid, tr = min(t, end - 1);
+    const float c = scale * ATT_LOG2E;
+    float qv[D], dov[D], acc[D];
+    for (int d = 0; d < D; ++d) {
+        qv[d] = q[q_off + (size_t)tr * q_rs + h * D + d] * c;
+        dov[d] = dout[do_off + (size_t)tr * do_rs + h * D + d];
+        acc[d] = 0.0f;
+    }
+    const float L2 = lse[lse_off + (size_t)tr * H + h] * ATT_LOG2E;
+    const float Di = dd[(size_t)tr * H + h];
+    for (int j0 = beg; j0 < end; j0 += TK) {
+        const int n = min(TK, end - j0);
+        barrier(CLK_LOCAL_MEM_FENCE);
+        att_stage_tile(ks, vs, k + k_off + h * D, k_rs, v + v_off + h * D, v_rs, j0, n, lid);
+        barrier(CLK_LOCAL_MEM_FENCE);
+        for (int j = 0; j < n; ++j) {
+            float sj = 0.0f, pj = 0.0f;
+            for (int d = 0; d < D; ++d) {
+                sj = fma(qv[d], ks[j][d], sj);
+                pj = fma(dov[d], vs[j][d], pj);
+            }
+            const float ds = exp2(sj - L2) * (pj - Di);
+            for (int d = 0; d < D; ++d) acc[d] = fma(ds, ks[j][d], acc[d]);
+        }
+    }
+    if (t < end) {
+        for (int d = 0; d < D; ++d) {
+            global float* p = dq + dq_off + (size_t)t * dq_rs + h * D + d;
+            *p = beta != 0.0f ? fma(beta, *p, acc[d] * scale) : acc[d] * scale;
+        }
+    }
+}
+
+kernel void attention_bwd_dkv_gpu(global const float* q, int q_off, int q_rs,
+                                  global const float* k, int k_off, int k_rs,
+                                  global const float* v, int v_off, int v_rs,
+                                  global const float* dout, int do_off, int do_rs,
+                                  global const float* lse, int lse_off, global const float* dd,
+                                  global const int* cu, global float* dk, int dk_off, int dk_rs,
+                                  global float* dv, int dv_off, int dv_rs, int H, float scale,
+                                  float beta) {
+    local float qs[TK][D + 1], os[TK][D + 1], ls[TK], ds[TK];
+    const int lid = get_local_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int g0 = beg + (int)get_group_id(0) * WG;
+    if (g0 >= end) return;
+    const int t = g0 + lid, tr = min(t, end - 1);
+    const float c = scale * ATT_LOG2E;
+    float kv[D], vv[D], dka[D], dva[D];
+    for (int d = 0; d < D; ++d) {
+        kv[d] = k[k_off + (size_t)tr * k_rs + h * D + d] * c;
+        vv[d] = v[v_off + (size_t)tr * v_rs + h * D + d];
+        dka[d] = dva[d] = 0.0f;
+    }
+    for (int i0 = beg; i0 < end; i0 += TK) {
+        const int n = min(TK, end - i0);
+        barrier(CLK_LOCAL_MEM_FENCE);
+        att_stage_tile(qs, os, q + q_off + h * D, q_rs, dout + do_off + h * D, do_rs, i0, n,
+                       lid);
+        for (int x = lid; x < n; x += WG) {
+            ls[x] = lse[lse_off + (size_t)(i0 + x) * H + h] * ATT_LOG2E;
+            ds[x] = dd[(size_t)(i0 + x) * H + h];
+        }
+        barrier(CLK_LOCAL_MEM_FENCE);
+        for (int i = 0; i < n; ++i) {
+            float si = 0.0f, pi = 0.0f;
+            for (int d = 0; d < D; ++d) {
+                si = fma(kv[d], qs[i][d], si);
+                pi = fma(vv[d], os[i][d], pi);
+            }
+            const float p = exp2(si - ls[i]);
+            const float dsi = p * (pi - ds[i]);
+            for (int d = 0; d < D; ++d) {
+                dva[d] = fma(p, os[i][d], dva[d]);
+                dka[d] = fma(dsi, qs[i][d], dka[d]);
+            }
+        }
+    }
+    if (t < end) {
+        for (int d = 0; d < D; ++d) {
+            global float* pk = dk + dk_off + (size_t)t * dk_rs + h * D + d;
+            global float* pv = dv + dv_off + (size_t)t * dv_rs + h * D + d;
+            *pk = beta != 0.0f ? fma(beta, *pk, dka[d] * scale) : dka[d] * scale;
+            *pv = beta != 0.0f ? fma(beta, *pv, dva[d]) : dva[d];
+        }
+    }
+}

@@ -1,0 +1,255 @@
+// Host wrappers of cl_kernels/attention.cl: segment validation, shape/stride checks, variant
+// choice (CPU SIMD-lane kernels vs GPU local-memory kernels) and the launches of the forward
+// and of the three backward passes (rowsum(dO*O), dQ over key blocks, dK/dV over query blocks).
+#include "host/ops/attention.hpp"
+
+#include <algorithm>
+#include <cstdlib>
+#include <cstring>
+#include <initializer_list>
+#include <limits>
+#include <string>
+
+namespace rpf::ops {
+
+namespace {
+
+// Must match the defaults in attention.cl.
+constexpr int64_t kVw = 16, kNqb = 8, kNkb = 4, kWg = 64;
+
+cl_int as_int(const char* op, const char* what, int64_t v) {
+    RPF_CHECK(v >= 0 && v <= std::numeric_limits<cl_int>::max(), op, ": ", what, " = ", v,
+              " does not fit the kernels' 32-bit indexing");
+    return static_cast<cl_int>(v);
+}
+
+// A (T, H*D) operand with unit column stride: (buffer, element offset, row stride).
+struct Rows {
+    cl_mem buf;
+    cl_int off, rs;
+};
+
+Rows rows_of(const char* op, const char* arg, const Tensor& t, int64_t T, int64_t width) {
+    check_dtype(op, arg, t, DType::F32);
+    check_shape(op, arg, t, {T, width});
+    RPF_CHECK(t.strides()[1] == 1, op, ": ", arg, " needs unit column stride, got ",
+              t.describe());
+    const int64_t rs = T == 1 ? width : t.strides()[0];
+    RPF_CHECK(rs >= width, op, ": ", arg, " rows overlap (row stride ", rs, " < ", width, ")");
+    // the largest element index the kernels form
+    as_int(op, (std::string(arg) + " extent").c_str(), t.offset() + (T - 1) * rs + width);
+    return {t.buffer(), as_int(op, arg, t.offset()), static_cast<cl_int>(rs)};
+}
+
+struct Geometry {
+    int64_t T, H, D;
+};
+
+Geometry geometry(const char* op, const Tensor& q, const AttnSegments& seg, int heads) {
+    check_dtype(op, "q", q, DType::F32);
+    check_nonempty(op, "q", q);
+    RPF_CHECK(q.ndim() == 2, op, ": q must be 2-D (T, H*D), got ", q.describe());
+    RPF_CHECK(heads >= 1 && q.size(1) % heads == 0, op, ": q width ", q.size(1),
+              " is not a multiple of heads = ", heads);
+    Geometry g{q.size(0), heads, q.size(1) / heads};
+    RPF_CHECK(g.D == 16 || g.D == 64, op, ": head dim ", g.D, " (q ", q.describe(), ", ", heads,
+              " heads) is not supported; supported: 16, 64");
+    RPF_CHECK(seg.cu.defined() && seg.count >= 1, op, ": segments are undefined");
+    RPF_CHECK(seg.tokens == g.T, op, ": segments cover ", seg.tokens, " tokens but q has ", g.T,
+              " rows");
+    check_same_device(op, q, seg.cu);
+    RPF_CHECK(seg.cu.offset() == 0 && seg.cu.dtype() == DType::I32, op,
+              ": segments must come from attention_segments()");
+    return g;
+}
+
+// -w: PoCL warns that float16 arguments change the ABI without AVX-512 (harmless, inlined).
+std::string options(const Geometry& g) { return "-w -DHEAD_DIM=" + std::to_string(g.D); }
+
+AttnVariant pick(const Device& dev, AttnVariant v) {
+    return v == AttnVariant::kAuto ? attention_default_variant(dev) : v;
+}
+
+// Global/local sizes for `per` rows per work-item (CPU) or per work-group (GPU).
+void grid(const AttnSegments& seg, const Geometry& g, AttnVariant v, int64_t per_cpu,
+          size_t global[3], size_t local[3]) {
+    if (v == AttnVariant::kCpu) {
+        global[0] = static_cast<size_t>((seg.max_len + per_cpu - 1) / per_cpu);
+        local[0] = 1;
+    } else {
+        global[0] = static_cast<size_t>((seg.max_len + kWg - 1) / kWg * kWg);
+        local[0] = kWg;
+    }
+    global[1] = static_cast<size_t>(seg.count);
+    global[2] = static_cast<size_t>(g.H);
+    local[1] = local[2] = 1;
+}
+
+AttnSegments validate_segments(Device& dev, const std::vector<int32_t>& cu, const char* src) {
+    const char* op = "attention_segments";
+    RPF_CHECK(cu.size() >= 2, op, ": cu_seqlens", src, " needs at least 2 entries (S+1), got ",
+              cu.size());
+    RPF_CHECK(cu[0] == 0, op, ": cu_seqlens", src, "[0] must be 0, got ", cu[0]);
+    int64_t max_len = 0;
+    for (size_t i = 1; i < cu.size(); ++i) {
+        RPF_CHECK(cu[i] >= cu[i - 1], op, ": cu_seqlens", src, " must be non-decreasing, but [",
+                  i - 1, "] = ", cu[i - 1], " > [", i, "] = ", cu[i]);
+        max_len = std::max<int64_t>(max_len, cu[i] - cu[i - 1]);
+    }
+    RPF_CHECK(cu.back() > 0, op, ": cu_seqlens", src, " covers no tokens");
+    AttnSegments s;
+    s.tokens = cu.back();
+    s.count = static_cast<int64_t>(cu.size()) - 1;
+    s.max_len = max_len;
+    s.cu = Tensor::from_host_i32(dev, {static_cast<int64_t>(cu.size())}, cu);
+    return s;
+}
+
+}  // namespace
+
+AttnVariant attention_default_variant(const Device& dev) {
+    if (const char* s = std::getenv("RPF_ATTN_VARIANT")) {
+        if (!std::strcmp(s, "cpu")) return AttnVariant::kCpu;
+        if (!std::strcmp(s, "gpu")) return AttnVariant::kGpu;
+        RPF_CHECK(!*s, "RPF_ATTN_VARIANT must be 'cpu' or 'gpu', got '", s, "'");
+    }
+    return dev.is_cpu() ? AttnVariant::kCpu : AttnVariant::kGpu;
+}
+
+AttnSegments attention_segments(Device& dev, const std::vector<int32_t>& cu_seqlens) {
+    return validate_segments(dev, cu_seqlens, "");
+}
+
+AttnSegments attention_segments(const Tensor& cu_seqlens) {
+    check_dtype("attention_segments", "cu_seqlens", cu_seqlens, DType::I32);
+    RPF_CHECK(cu_seqlens.ndim() == 1, "attention_segments: cu_seqlens must be 1-D, got ",
+              cu_seqlens.describe());
+    return validate_segments(cu_seqlens.device(), cu_seqlens.to_host_i32(), " (device)");
+}
+
+void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v,
+                        const AttnSegments& seg, int heads, float scale, Tensor& o, Tensor& lse,
+                        AttnVariant variant) {
+    const char* op = "attention_fwd";
+    const Geometry g = geometry(op, q, seg, heads);
+    const int64_t W = g.H * g.D;
+    const Rows rq = rows_of(op, "q", q, g.T, W), rk = rows_of(op, "k", k, g.T, W),
+               rv = rows_of(op, "v", v, g.T, W), ro = rows_of(op, "o", o, g.T, W);
+    check_dtype(op, "lse", lse, DType::F32);
+    check_shape(op, "lse", lse, {g.T, g.H});
+    RPF_CHECK(lse.is_contiguous(), op, ": lse must be contiguous, got ", lse.describe());
+    for (const Tensor* t : std::initializer_list<const Tensor*>{&k, &v, &o, &lse})
+        check_same_device(op, q, *t);
+    Device& dev = q.device();
+    const AttnVariant var = pick(dev, variant);
+    cl_kernel kr = dev.kernel("attention",
+                              var == AttnVariant::kCpu ? "attention_fwd_cpu" : "attention_fwd_gpu",
+                              options(g));
+    set_kernel_args(kr, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
+                    seg.cu.buffer(), ro.buf, ro.off, ro.rs, lse.buffer(),
+                    as_int(op, "lse offset", lse.offset()), static_cast<cl_int>(g.H), scale);
+    size_t global[3], local[3];
+    grid(seg, g, var, kVw * kNqb, global, local);
+    dev.launch(kr, 3, global, local);
+}
+
+AttentionOut attention_fwd(const Tensor& q, const Tensor& k, const Tensor& v,
+                           const AttnSegments& seg, int heads, float scale) {
+    const Geometry g = geometry("attention_fwd", q, seg, heads);
+    Device& dev = q.device();
+    AttentionOut out{Tensor::empty(dev, {g.T, g.H * g.D}), Tensor::empty(dev, {g.T, g.H})};
+    attention_fwd_into(q, k, v, seg, heads, scale, out.o, out.lse);
+    return out;
+}
+
+void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const Tensor& o,
+                        const Tensor& lse, const Tensor& dout, const AttnSegments& seg,
+                        int heads, float scale, Tensor& dq, Tensor& dk, Tensor& dv,
+                        float beta_acc, AttnVariant variant) {
+    const char* op = "attention_bwd";
+    const Geometry g = geometry(op, q, seg, heads);
+    const int64_t W = g.H * g.D;
+    const Rows rq = rows_of(op, "q", q, g.T, W), rk = rows_of(op, "k", k, g.T, W),
+               rv = rows_of(op, "v", v, g.T, W), ro = rows_of(op, "o", o, g.T, W),
+               rdo = rows_of(op, "dout", dout, g.T, W), rdq = rows_of(op, "dq", dq, g.T, W),
+               rdk = rows_of(op, "dk", dk, g.T, W), rdv = rows_of(op, "dv", dv, g.T, W);
+    check_dtype(op, "lse", lse, DType::F32);
+    check_shape(op, "lse", lse, {g.T, g.H});
+    RPF_CHECK(lse.is_contiguous(), op, ": lse must be contiguous, got ", lse.describe());
+    for (const Tensor* t :
+         std::initializer_list<const Tensor*>{&k, &v, &o, &lse, &dout, &dq, &dk, &dv})
+        check_same_device(op, q, *t);
+    Device& dev = q.device();
+    const AttnVariant var = pick(dev, variant);
+    const std::string opt = options(g);
+    const cl_int H = static_cast<cl_int>(g.H);
+    const cl_int lse_off = as_int(op, "lse offset", lse.offset());
+
+    // D_i = rowsum(dO * O), (T, H)
+    Tensor dd = Tensor::empty(dev, {g.T, g.H});
+    cl_kernel kd = dev.kernel("attention", "attention_bwd_dot", opt);
+    set_kernel_args(kd, rdo.buf, rdo.off, rdo.rs, ro.buf, ro.off, ro.rs,
+                    static_cast<cl_int>(g.T), H, dd.buffer());
+    const size_t gd[2] = {static_cast<size_t>(g.T), static_cast<size_t>(g.H)};
+    dev.launch(kd, 2, gd, nullptr);
+
+    const bool cpu = var == AttnVariant::kCpu;
+    size_t global[3], local[3];
+    cl_kernel kq = dev.kernel("attention", cpu ? "attention_bwd_dq_cpu" : "attention_bwd_dq_gpu",
+                              opt);
+    set_kernel_args(kq, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
+                    rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(),
+                    seg.cu.buffer(), rdq.buf, rdq.off, rdq.rs, H, scale, beta_acc);
+    grid(seg, g, var, kVw * kNqb, global, local);
+    dev.launch(kq, 3, global, local);
+
+    cl_kernel kkv = dev.kernel("attention",
+                               cpu ? "attention_bwd_dkv_cpu" : "attention_bwd_dkv_gpu", opt);
+    set_kernel_args(kkv, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
+                    rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(),
+                    seg.cu.buffer(), rdk.buf, rdk.off, rdk.rs, rdv.buf, rdv.off, rdv.rs, H,
+                    scale, beta_acc);
+    grid(seg, g, var, kVw * kNkb, global, local);
+    dev.launch(kkv, 3, global, local);
+}
+
+AttentionGrads attention_bwd(const Tensor& q, const Tensor& k, const Tensor& v, const Tensor& o,
+                             const Tensor& lse, const Tensor& dout, const AttnSegments& seg,
+                             int heads, float scale) {
+    const Geometry g = geometry("attention_bwd", q, seg, heads);
+    Device& dev = q.device();
+    const Shape s{g.T, g.H * g.D};
+    AttentionGrads r{Tensor::empty(dev, s), Tensor::empty(dev, s), Tensor::empty(dev, s)};
+    attention_bwd_into(q, k, v, o, lse, dout, seg, heads, scale, r.dq, r.dk, r.dv);
+    return r;
+}
+
+namespace {
+int64_t packed_width(const char* op, const Tensor& qkv, int heads) {
+    check_dtype(op, "qkv", qkv, DType::F32);
+    check_nonempty(op, "qkv", qkv);
+    RPF_CHECK(qkv.ndim() == 2 && qkv.size(1) % 3 == 0, op,
+              ": qkv must be (T, 3*H*D), got ", qkv.describe());
+    (void)heads;
+    return qkv.size(1) / 3;
+}
+}  // namespace
+
+AttentionOut attention_qkv_fwd(const Tensor& qkv, const AttnSegments& seg, int heads,
+                               float scale) {
+    const int64_t W = packed_width("attention_qkv_fwd", qkv, heads);
+    return attention_fwd(qkv.narrow(1, 0, W), qkv.narrow(1, W, W), qkv.narrow(1, 2 * W, W), seg,
+                         heads, scale);
+}
+
+Tensor attention_qkv_bwd(const Tensor& qkv, const Tensor& o, const Tensor& lse,
+                         const Tensor& dout, const AttnSegments& seg, int heads, float scale) {
+    const int64_t W = packed_width("attention_qkv_bwd", qkv, heads);
+    Tensor dqkv = Tensor::empty(qkv.device(), {qkv.size(0), 3 * W});
+    Tensor dq = dqkv.narrow(1, 0, W), dk = dqkv.narrow(1, W, W), dv = dqkv.narrow(1, 2 * W, W);
+    attention_bwd_into(qkv.narrow(1, 0, W), qkv.narrow(1, W, W), qkv.narrow(1, 2 * W, W), o, lse,
+                       dout, seg, heads, scale, dq, dk, dv);
+    return dqkv;
+}
+
+}  // namespace rpf::ops

@@ -1,0 +1,315 @@
+// Varlen multi-head attention against the double reference in tests/ref/attention.*: forward
+// (O, logsumexp) on unequal segments (lengths 0, 1, 7, ..., 2000; T = 1 .. 5000), head dims 16
+// and 64, packed qkv and separately strided q/k/v, both kernel variants (CPU lanes, GPU local
+// memory) on whatever device runs the tests, guard bands, NaN propagation; the reference
+// backward by finite differences; the device backward against the reference backward.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <functional>
+#include <limits>
+
+#include "host/ops/attention.hpp"
+#include "tests/ref/attention.hpp"
+#include "tests/ref_support.hpp"
+
+using namespace rpf;
+using test::Tol;
+using Vec = std::vector<double>;
+using ops::AttnVariant;
+
+namespace {
+
+struct Case {
+    std::vector<int32_t> lens;
+    int H, D;
+};
+// T = 1, 7, 93, 513, 5000 with segments of unequal length, including 0 and 1.
+const Case kCases[] = {
+    {{1}, 2, 16},
+    {{7}, 3, 64},
+    {{40, 1, 52}, 2, 16},
+    {{93, 0, 1, 7, 412}, 2, 64},
+    {{17, 33, 463}, 1, 16},
+    {{1, 2000, 999, 2000}, 1, 16},
+};
+const AttnVariant kVariants[] = {AttnVariant::kCpu, AttnVariant::kGpu};
+const char* variant_name(AttnVariant v) { return v == AttnVariant::kCpu ? "cpu" : "gpu"; }
+
+std::vector<int32_t> offsets(const std::vector<int32_t>& lens) {
+    std::vector<int32_t> cu{0};
+    for (int32_t l : lens) cu.push_back(cu.back() + l);
+    return cu;
+}
+
+// A device tensor holding `v` at element offset 5 of a larger buffer (exercises offsets).
+Tensor at_offset(Device& dev, const Shape& shape, const std::vector<float>& v) {
+    std::vector<float> buf(v.size() + 8, 1e30f);
+    std::copy(v.begin(), v.end(), buf.begin() + 5);
+    return Tensor::from_host(dev, {static_cast<int64_t>(buf.size())}, buf)
+        .narrow(0, 5, static_cast<int64_t>(v.size()))
+        .view(shape);
+}
+
+// Column block [c0, c0 + w) of a row-major (T, width) host matrix, as doubles.
+Vec columns(const std::vector<float>& m, int T, int width, int c0, int w) {
+    Vec out(size_t(T) * w);
+    for (int t = 0; t < T; ++t)
+        for (int c = 0; c < w; ++c) out[size_t(t) * w + c] = m[size_t(t) * width + c0 + c];
+    return out;
+}
+
+// Packed qkv (T, 3*H*D) with queries and keys scaled like QK-normed DiT inputs.
+std::vector<float> make_qkv(int T, int H, int D, uint64_t seed) {
+    auto qkv = test::randn(size_t(T) * 3 * H * D, seed, 1.5f);
+    for (int t = 0; t < T; ++t)  // v at unit scale
+        for (int c = 2 * H * D; c < 3 * H * D; ++c) qkv[size_t(t) * 3 * H * D + c] /= 1.5f;
+    return qkv;
+}
+
+double dot(const Vec& a, const Vec& b) {
+    double s = 0;
+    for (size_t i = 0; i < a.size(); ++i) s += a[i] * b[i];
+    return s;
+}
+
+}  // namespace
+
+TEST_CASE("attention forward matches the reference on packed qkv, both variants") {
+    Device& dev = test::device();
+    for (const auto& c : kCases) {
+        const auto cu = offsets(c.lens);
+        const int T = cu.back(), H = c.H, D = c.D, W = H * D;
+        const float scale = 1.0f / std::sqrt(float(D));
+        auto qkv = make_qkv(T, H, D, 100 + T);
+        Tensor tqkv = at_offset(dev, {T, 3 * W}, qkv);
+        auto seg = ops::attention_segments(dev, cu);
+        Vec ro, rl;
+        ref::attention_fwd(columns(qkv, T, 3 * W, 0, W), columns(qkv, T, 3 * W, W, W),
+                           columns(qkv, T, 3 * W, 2 * W, W), cu, H, D, scale, &ro, &rl);
+        for (AttnVariant var : kVariants) {
+            CAPTURE(T);
+            CAPTURE(H);
+            CAPTURE(D);
+            CAPTURE(variant_name(var));
+            test::Guarded o(dev, {T, W}), lse(dev, {T, H});
+            ops::attention_fwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
+                                    tqkv.narrow(1, 2 * W, W), seg, H, scale, o.tensor(),
+                                    lse.tensor(), var);
+            RPF_CHECK_CLOSE(o.tensor().to_host(), ro, (Tol{2e-5, 2e-4}), "o");
+            RPF_CHECK_CLOSE(lse.tensor().to_host(), rl, (Tol{2e-5, 1e-5}), "lse");
+            CHECK(o.guards_intact());
+            CHECK(lse.guards_intact());
+        }
+    }
+}
+
+TEST_CASE("attention forward on separately strided q, k, v into a strided output") {
+    Device& dev = test::device();
+    const std::vector<int32_t> cu = offsets({5, 1, 30, 64});
+    const int T = cu.back(), H = 2;
+    for (int D : {16, 64}) {
+        const int W = H * D;
+        const float scale = 0.37f;  // any scale, not only 1/sqrt(D)
+        auto hq = test::randn(size_t(T) * W, 1), hk = test::randn(size_t(T) * (W + 3), 2);
+        auto hv = test::randn(size_t(T) * 2 * W, 3);
+        Tensor q = Tensor::from_host(dev, {T, W}, hq);
+        Tensor k = Tensor::from_host(dev, {T, W + 3}, hk).narrow(1, 3, W);
+        Tensor v = Tensor::from_host(dev, {T, 2 * W}, hv).narrow(1, W, W);
+        auto seg = ops::attention_segments(dev, cu);
+        Vec ro, rl;
+        ref::attention_fwd(columns(hq, T, W, 0, W), columns(hk, T, W + 3, 3, W),
+                           columns(hv, T, 2 * W, W, W), cu, H, D, scale, &ro, &rl);
+        for (AttnVariant var : kVariants) {
+            CAPTURE(D);
+            CAPTURE(variant_name(var));
+            test::Guarded big(dev, {T, 3 * W});  // o written into its middle column block
+            big.tensor().zero_();
+            Tensor o = big.tensor().narrow(1, W, W);
+            test::Guarded lse(dev, {T, H});
+            ops::attention_fwd_into(q, k, v, seg, H, scale, o, lse.tensor(), var);
+            RPF_CHECK_CLOSE(o.to_host(), ro, (Tol{2e-5, 2e-4}), "o");
+            RPF_CHECK_CLOSE(lse.tensor().to_host(), rl, (Tol{2e-5, 1e-5}), "lse");
+            auto all = big.tensor().to_host();  // the other column blocks stay zero
+            bool untouched = true;
+            for (int t = 0; t < T; ++t)
+                for (int cc = 0; cc < 3 * W; ++cc)
+                    if ((cc < W || cc >= 2 * W) && all[size_t(t) * 3 * W + cc] != 0.0f)
+                        untouched = false;
+            CHECK(untouched);
+            CHECK(big.guards_intact());
+            CHECK(lse.guards_intact());
+        }
+    }
+}
+
+TEST_CASE("attention propagates NaN to the affected segment and head only") {
+    Device& dev = test::device();
+    const std::vector<int32_t> cu = offsets({20, 37, 9});
+    const int T = cu.back(), H = 2, D = 16, W = H * D;
+    auto qkv = make_qkv(T, H, D, 7);
+    qkv[size_t(30) * 3 * W + W + 5] = std::numeric_limits<float>::quiet_NaN();  // k, row 30, head 0
+    Tensor t = Tensor::from_host(dev, {T, 3 * W}, qkv);
+    auto seg = ops::attention_segments(dev, cu);
+    for (AttnVariant var : kVariants) {
+        CAPTURE(variant_name(var));
+        Tensor o = Tensor::empty(dev, {T, W}), lse = Tensor::empty(dev, {T, H});
+        ops::attention_fwd_into(t.narrow(1, 0, W), t.narrow(1, W, W), t.narrow(1, 2 * W, W), seg,
+                                H, 0.25f, o, lse, var);
+        auto ho = o.to_host();
+        int nan_in = 0, nan_out = 0;
+        for (int r = 0; r < T; ++r)
+            for (int cc = 0; cc < W; ++cc) {
+                const bool affected = r >= 20 && r < 57 && cc < D;
+                const bool is_nan = std::isnan(ho[size_t(r) * W + cc]);
+                nan_in += affected && is_nan;
+                nan_out += !affected && !std::isfinite(ho[size_t(r) * W + cc]);
+            }
+        CHECK(nan_in == 37 * D);
+        CHECK(nan_out == 0);
+    }
+}
+
+TEST_CASE("attention reference backward matches finite differences") {
+    const std::vector<int32_t> cu = offsets({1, 3, 5});
+    const int T = cu.back(), H = 2, D = 3, W = H * D;
+    const double scale = 0.7;
+    Vec q = test::to_double(test::randn(size_t(T) * W, 1, 1.2f));
+    Vec k = test::to_double(test::randn(size_t(T) * W, 2, 1.2f));
+    Vec v = test::to_double(test::randn(size_t(T) * W, 3));
+    Vec w = test::to_double(test::randn(size_t(T) * W, 4));  // L = sum w * O
+    Vec dq, dk, dv;
+    ref::attention_bwd(q, k, v, w, cu, H, D, scale, &dq, &dk, &dv);
+    auto loss = [&](const Vec& qq, const Vec& kk, const Vec& vv) {
+        Vec o, l;
+        ref::attention_fwd(qq, kk, vv, cu, H, D, scale, &o, &l);
+        return dot(w, o);
+    };
+    auto check = [&](const Vec& x, const Vec& analytic, int which, const char* what) {
+        auto fd = test::finite_diff(
+            [&](const Vec& xx) {
+                return loss(which == 0 ? xx : q, which == 1 ? xx : k, which == 2 ? xx : v);
+            },
+            x);
+        RPF_CHECK_CLOSE(test::to_float(analytic), fd, (Tol{1e-6, 1e-5}), what);
+    };
+    check(q, dq, 0, "ref dq");
+    check(k, dk, 1, "ref dk");
+    check(v, dv, 2, "ref dv");
+    // the logsumexp too: d lse_i / d q equals sum_j P_ij k_j * scale (spot check one row)
+    Vec o, lse;
+    ref::attention_fwd(q, k, v, cu, H, D, scale, &o, &lse);
+    auto fd = test::finite_diff(
+        [&](const Vec& qq) {
+            Vec oo, ll;
+            ref::attention_fwd(qq, k, v, cu, H, D, scale, &oo, &ll);
+            return ll[size_t(6) * H + 1];  // row 6 (segment 2), head 1
+        },
+        q, {size_t(6) * W + D, size_t(6) * W + D + 1, size_t(6) * W + D + 2});
+    Vec want(3, 0.0);
+    double mx = -INFINITY;
+    std::vector<double> s(5);
+    for (int j = 0; j < 5; ++j) {
+        double a = 0;
+        for (int d = 0; d < D; ++d) a += q[size_t(6) * W + D + d] * k[size_t(4 + j) * W + D + d];
+        s[j] = a * scale;
+        mx = std::max(mx, s[j]);
+    }
+    double z = 0;
+    for (double x : s) z += std::exp(x - mx);
+    for (int j = 0; j < 5; ++j)
+        for (int d = 0; d < D; ++d)
+            want[d] += std::exp(s[j] - mx) / z * k[size_t(4 + j) * W + D + d] * scale;
+    RPF_CHECK_CLOSE(test::to_float(fd), want, (Tol{1e-6, 1e-5}), "d lse / d q");
+}
+
+TEST_CASE("attention device backward matches the reference backward, both variants") {
+    Device& dev = test::device();
+    for (const auto& c : kCases) {
+        const auto cu = offsets(c.lens);
+        const int T = cu.back(), H = c.H, D = c.D, W = H * D;
+        const float scale = 1.0f / std::sqrt(float(D));
+        auto qkv = make_qkv(T, H, D, 300 + T);
+        auto dout = test::randn(size_t(T) * W, 400 + T);
+        Tensor tqkv = at_offset(dev, {T, 3 * W}, qkv), tdo = at_offset(dev, {T, W}, dout);
+        auto seg = ops::attention_segments(dev, cu);
+        const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
+                  v = columns(qkv, T, 3 * W, 2 * W, W);
+        Vec rdq, rdk, rdv;
+        ref::attention_bwd(q, k, v, test::to_double(dout), cu, H, D, scale, &rdq, &rdk, &rdv);
+        auto fwd = ops::attention_qkv_fwd(tqkv, seg, H, scale);
+        for (AttnVariant var : kVariants) {
+            for (float beta : {0.0f, 0.5f}) {
+                CAPTURE(T);
+                CAPTURE(H);
+                CAPTURE(D);
+                CAPTURE(variant_name(var));
+                CAPTURE(beta);
+                test::Guarded g(dev, {T, 3 * W});
+                auto prev = test::randn(size_t(T) * 3 * W, 500 + T);
+                g.tensor().write_host(prev);
+                Tensor dq = g.tensor().narrow(1, 0, W), dk = g.tensor().narrow(1, W, W),
+                       dv = g.tensor().narrow(1, 2 * W, W);
+                ops::attention_bwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
+                                        tqkv.narrow(1, 2 * W, W), fwd.o, fwd.lse, tdo, seg, H,
+                                        scale, dq, dk, dv, beta, var);
+                auto with_prev = [&](const Vec& r, int block) {
+                    Vec out = r;
+                    for (int t = 0; t < T; ++t)
+                        for (int cc = 0; cc < W; ++cc)
+                            out[size_t(t) * W + cc] +=
+                                beta * prev[size_t(t) * 3 * W + block * W + cc];
+                    return out;
+                };
+                RPF_CHECK_CLOSE(dq.to_host(), with_prev(rdq, 0), (Tol{1e-4, 1e-3}), "dq");
+                RPF_CHECK_CLOSE(dk.to_host(), with_prev(rdk, 1), (Tol{1e-4, 1e-3}), "dk");
+                RPF_CHECK_CLOSE(dv.to_host(), with_prev(rdv, 2), (Tol{1e-4, 1e-3}), "dv");
+                CHECK(g.guards_intact());
+            }
+        }
+        // the packed convenience form gives the same gradient
+        Tensor dqkv = ops::attention_qkv_bwd(tqkv, fwd.o, fwd.lse, tdo, seg, H, scale);
+        auto hg = dqkv.to_host();
+        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, W, W)), rdk, (Tol{1e-4, 1e-3}),
+                        "packed dk");
+    }
+}
+
+TEST_CASE("attention rejects bad input with clear errors") {
+    Device& dev = test::device();
+    CHECK_THROWS_WITH_AS(ops::attention_segments(dev, {0}), doctest::Contains("at least 2"),
+                         Error);
+    CHECK_THROWS_WITH_AS(ops::attention_segments(dev, {1, 4}), doctest::Contains("must be 0"),
+                         Error);
+    CHECK_THROWS_WITH_AS(ops::attention_segments(dev, {0, 5, 3}),
+                         doctest::Contains("non-decreasing"), Error);
+    CHECK_THROWS_WITH_AS(ops::attention_segments(dev, {0, 0}), doctest::Contains("no tokens"),
+                         Error);
+    auto seg = ops::attention_segments(dev, {0, 3, 8});
+    Tensor x = Tensor::zeros(dev, {8, 64});
+    CHECK_THROWS_WITH_AS(ops::attention_fwd(x, x, x, seg, 2, 0.1f),  // head dim 32
+                         doctest::Contains("head dim 32"), Error);
+    CHECK_THROWS_WITH_AS(ops::attention_fwd(x, x, x, seg, 3, 0.1f),
+                         doctest::Contains("not a multiple"), Error);
+    Tensor y = Tensor::zeros(dev, {9, 64});
+    CHECK_THROWS_WITH_AS(ops::attention_fwd(y, y, y, seg, 1, 0.1f),
+                         doctest::Contains("cover 8 tokens"), Error);
+    Tensor k7 = Tensor::zeros(dev, {7, 64});
+    CHECK_THROWS_WITH_AS(ops::attention_fwd(x, k7, x, seg, 1, 0.1f),
+                         doctest::Contains("attention_fwd: k expected shape"), Error);
+    Tensor xt = Tensor::zeros(dev, {64, 8}).transpose(0, 1);
+    CHECK_THROWS_WITH_AS(ops::attention_fwd(x, xt, x, seg, 1, 0.1f),
+                         doctest::Contains("unit column stride"), Error);
+    Tensor qkv5 = Tensor::zeros(dev, {8, 5});
+    CHECK_THROWS_WITH_AS(ops::attention_qkv_fwd(qkv5, seg, 1, 0.1f),
+                         doctest::Contains("(T, 3*H*D)"), Error);
+    Tensor cu_f = Tensor::zeros(dev, {3});
+    CHECK_THROWS_AS(ops::attention_segments(cu_f), Error);
+    // offsets already on the device are checked the same way
+    Tensor cu_bad = Tensor::from_host_i32(dev, {3}, {0, 4, 2});
+    CHECK_THROWS_WITH_AS(ops::attention_segments(cu_bad), doctest::Contains("non-decreasing"),
+                         Error);
+    auto ok = ops::attention_segments(Tensor::from_host_i32(dev, {3}, {0, 3, 8}));
+    CHECK(ok.max_len == 5);
+    CHECK(ok.count == 2);
+}
