@@ -3,7 +3,8 @@
 #pragma once
 
 namespace rpf::bench {
-// Options: --case MxKxN (repeatable; default: the six DiT shapes), --reps N (default 5),
+// Options: --case MxKxN (repeatable; default: the six DiT shapes), --pass fwd|bwd|all
+// (default fwd; bwd times linear_bwd: dx and dW), --reps N (default 5),
 // --device N. Returns 0 on success, 1 if a result disagrees with OpenBLAS.
 int bench_gemm(int argc, char** argv);
 }  // namespace rpf::bench
