@@ -77,3 +77,16 @@ __kernel void philox_normal(__global float* out, int o_off, int n, uint seed_lo,
         if (i < n) out[o_off + i] = mean + stdev * z[j];
     }
 }
+
+// Bernoulli draws for masks (e.g. DropPath): out[i] = u_i < p ? 1 : 0, u_i the uniform above.
+__kernel void philox_bernoulli(__global float* out, int o_off, int n, uint seed_lo,
+                               uint seed_hi, uint off_lo, uint off_hi, float p, float unused) {
+    int b = RPF_GID0;
+    if (b >= (n + 3) / 4) return;
+    uint4 w = rpf_philox_block((uint)b, off_lo, off_hi, seed_lo, seed_hi);
+    uint ws[4] = {w.x, w.y, w.z, w.w};
+    for (int j = 0; j < 4; ++j) {
+        int i = 4 * b + j;
+        if (i < n) out[o_off + i] = (float)(ws[j] >> 8) * 5.9604644775390625e-8f < p ? 1.0f : 0.0f;
+    }
+}

@@ -56,6 +56,17 @@ TEST_CASE("device uniform and normal draws equal the host Philox mapping") {
             CHECK(z.guards_intact());
         }
     }
+    // Bernoulli masks from the same uniforms
+    for (float p : {0.0f, 0.3f, 0.7f, 1.0f}) {
+        CAPTURE(p);
+        test::Guarded m(dev, {513});
+        ops::rand_bernoulli_(m.tensor(), p, 99, 11);
+        auto r = ref::philox_uniform(513, 99, 11);
+        std::vector<double> want(513);
+        for (int i = 0; i < 513; ++i) want[i] = r[i] < p ? 1.0 : 0.0;
+        RPF_CHECK_CLOSE(m.tensor().to_host(), want, (Tol{0, 0}), "bernoulli");
+        CHECK(m.guards_intact());
+    }
     // scaled forms
     auto u = ops::rand_uniform(dev, {999}, 5, 3, -2.0f, 3.0f).to_host();
     auto ru = ref::philox_uniform(999, 5, 3);
@@ -131,4 +142,10 @@ TEST_CASE("distribution moments of 2^20 uniform and normal draws") {
     for (float x : z) tail += std::fabs(x) > 2.0f;
     tail /= n;
     CHECK(std::fabs(tail - 0.0455003) < 5 * std::sqrt(0.0455 * 0.9545 / n));
+
+    Tensor mask = Tensor::empty(dev, {n});
+    ops::rand_bernoulli_(mask, 0.7f, 2026, 0);
+    double keep = 0;
+    for (float x : mask.to_host()) keep += x;
+    CHECK(std::fabs(keep / n - 0.7) < 5 * std::sqrt(0.21 / n));
 }

@@ -31,6 +31,11 @@ void rand_normal_(Tensor& out, uint64_t seed, uint64_t offset, float mean, float
     draw("rand_normal", "philox_normal", out, seed, offset, mean, stdev);
 }
 
+void rand_bernoulli_(Tensor& out, float p, uint64_t seed, uint64_t offset) {
+    RPF_CHECK(p >= 0.0f && p <= 1.0f, "rand_bernoulli: p must be in [0, 1], got ", p);
+    draw("rand_bernoulli", "philox_bernoulli", out, seed, offset, p, 0.0f);
+}
+
 Tensor rand_uniform(Device& dev, const Shape& shape, uint64_t seed, uint64_t offset, float lo,
                     float hi) {
     Tensor t = Tensor::empty(dev, shape);

@@ -17,6 +17,8 @@ void rand_uniform_(Tensor& out, uint64_t seed, uint64_t offset, float lo = 0.0f,
 // out filled with mean + std * N(0, 1).
 void rand_normal_(Tensor& out, uint64_t seed, uint64_t offset, float mean = 0.0f,
                   float stdev = 1.0f);
+// out filled with 1 where U[0, 1) < p, else 0 (same uniforms as rand_uniform_).
+void rand_bernoulli_(Tensor& out, float p, uint64_t seed, uint64_t offset);
 Tensor rand_uniform(Device& dev, const Shape& shape, uint64_t seed, uint64_t offset,
                     float lo = 0.0f, float hi = 1.0f);
 Tensor rand_normal(Device& dev, const Shape& shape, uint64_t seed, uint64_t offset,
