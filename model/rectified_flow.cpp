@@ -144,10 +144,14 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
             if (sc.integrator == Integrator::kEuler) {
                 x = axpy(x, -dt, vel(x, t));
             } else if (sc.integrator == Integrator::kRk2) {
+                // Heun, as the official sampler.py (@026b8d0): a full Euler predictor, the
+                // velocity there, then the average. (The v1.1-era variant predicts half a step
+                // but still averages, which is not a consistent second-order scheme.)
                 auto k1 = vel(x, t);
-                auto xm = axpy(x, -0.5f * dt, k1);
-                reset_anchor(xm);
-                x = axpy(x, -dt, vel(xm, t - 0.5f * dt));
+                auto xp = axpy(x, -dt, k1);
+                reset_anchor(xp);
+                auto k2 = vel(xp, std::max(0.0f, t - dt));
+                for (size_t i = 0; i < x.size(); ++i) x[i] -= 0.5f * dt * (k1[i] + k2[i]);
             } else {
                 auto k1 = vel(x, t);
                 auto x2 = axpy(x, -0.5f * dt, k1);
@@ -158,7 +162,7 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
                 auto k3 = vel(x3, t - 0.5f * dt);
                 auto x4 = axpy(x, -dt, k3);
                 reset_anchor(x4);
-                auto k4 = vel(x4, t - dt);
+                auto k4 = vel(x4, std::max(0.0f, t - dt));
                 for (size_t i = 0; i < x.size(); ++i)
                     x[i] -= dt / 6.0f * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
             }

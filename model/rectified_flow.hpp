@@ -2,6 +2,8 @@
 // t = 1 noise, x_t = (1-t) x0 + t eps, target eps - x0, U-shaped t with a = 4 clamped at 0.01,
 // MSE over all points, anchor-fixed and anchor-free modes) and the ODE sampler (Euler, RK2,
 // RK4 from t = 1 to 0, anchor reset in anchor-fixed mode, K generations sharing one encoding).
+// RK2 is Heun's method (v at t and at t - dt after an Euler predictor), as the official
+// sampler.py; RK4 evaluates at t, t - dt/2, t - dt/2, t - dt (clamped at 0).
 #pragma once
 #include <cstdint>
 #include <memory>
