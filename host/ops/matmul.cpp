@@ -20,17 +20,24 @@ struct CpuConfig {
 };
 
 // Register block by native float vector width: AVX2 (8) -> 6 x 16, AVX-512 (16) -> 12 x 32.
+// RPF_GEMM_VW=8|16 overrides the width (tests use it to cover both blocks on any CPU).
 CpuConfig cpu_config(const Device& dev) {
-    static std::map<cl_device_id, CpuConfig> cache;
-    auto it = cache.find(dev.info().device_id);
-    if (it != cache.end()) return it->second;
-    cl_uint w = 8;
-    if (clGetDeviceInfo(dev.info().device_id, CL_DEVICE_NATIVE_VECTOR_WIDTH_FLOAT, sizeof(w), &w,
-                        nullptr) != CL_SUCCESS)
-        w = 8;
-    CpuConfig c = w >= 16 ? CpuConfig{16, 12, 2} : CpuConfig{8, 6, 2};
-    cache.emplace(dev.info().device_id, c);
-    return c;
+    static std::map<cl_device_id, cl_uint> widths;
+    auto it = widths.find(dev.info().device_id);
+    if (it == widths.end()) {
+        cl_uint w = 8;
+        if (clGetDeviceInfo(dev.info().device_id, CL_DEVICE_NATIVE_VECTOR_WIDTH_FLOAT, sizeof(w),
+                            &w, nullptr) != CL_SUCCESS)
+            w = 8;
+        it = widths.emplace(dev.info().device_id, w).first;
+    }
+    cl_uint w = it->second;
+    if (const char* s = std::getenv("RPF_GEMM_VW")) {
+        RPF_CHECK(!std::strcmp(s, "8") || !std::strcmp(s, "16"),
+                  "RPF_GEMM_VW must be 8 or 16, got '", s, "'");
+        w = static_cast<cl_uint>(std::atoi(s));
+    }
+    return w >= 16 ? CpuConfig{16, 12, 2} : CpuConfig{8, 6, 2};
 }
 
 // K per launch of the CPU kernel: one launch up to 768, else near-equal chunks of <= 512
