@@ -50,6 +50,19 @@ TEST_CASE("sum_all and mean_all: reference values and a fixed, device-independen
     }
 }
 
+TEST_CASE("sum_all compensates rounding inside each partial (Kahan)") {
+    // Every partial sees one large value, then 999 values below half an ulp of it: a plain
+    // float sum would drop them all (an error of about 409 on a total of 4.1e7).
+    Device& dev = test::device();
+    const int g = ops::kReducePartials, n = g * 1000;
+    std::vector<float> x(n, 1e-4f);
+    for (int i = 0; i < g; ++i) x[i] = 1e4f;
+    double ref = 0;
+    for (float v : x) ref += v;
+    float got = ops::sum_all(Tensor::from_host(dev, {n}, x)).item();
+    CHECK(std::fabs(got - ref) < 16.0);  // float ulp at 4.1e7 is 4
+}
+
 TEST_CASE("mse_loss forward and backward") {
     Device& dev = test::device();
     for (int n : kSizes) {
