@@ -1,4 +1,5 @@
 // Host wrappers of cl_kernels/embed.cl: timestep (sinusoidal) and NeRF encodings.
+// Validation happens before any enqueue; outputs may be strided column blocks.
 #include "host/ops/embed.hpp"
 
 #include <cmath>

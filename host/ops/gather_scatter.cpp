@@ -1,4 +1,5 @@
 // Host wrappers of cl_kernels/gather_scatter.cl, and the host-side CSR build for scatter-add.
+// Validation happens before any enqueue; errors name the op and the shapes.
 #include "host/ops/gather_scatter.hpp"
 
 namespace rpf::ops {

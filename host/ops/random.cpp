@@ -1,4 +1,5 @@
 // Host wrappers of cl_kernels/random.cl (Philox4x32-10 uniform and normal draws).
+// 64-bit seeds and offsets are passed to the kernels as pairs of 32-bit words.
 #include "host/ops/random.hpp"
 
 namespace rpf::ops {

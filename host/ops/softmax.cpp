@@ -1,4 +1,5 @@
 // Host wrappers of cl_kernels/softmax.cl.
+// Validation (dtype, shape, non-empty) happens before any enqueue; one work-item per row.
 #include "host/ops/softmax.hpp"
 
 namespace rpf::ops {

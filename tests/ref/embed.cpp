@@ -1,4 +1,5 @@
 // Plain-loop double references for tests/ref/embed.hpp.
+// Frequencies in double: exp(-ln(max_period) k / (dim/2 - shift)) and 2^k via ldexp.
 #include "tests/ref/embed.hpp"
 
 #include <cmath>

@@ -1,4 +1,5 @@
 // Plain-loop references for tests/ref/gather_scatter.hpp.
+// Sums run in ascending source order; ties in max keep the first row in segment order.
 #include "tests/ref/gather_scatter.hpp"
 
 namespace rpf::ref {

@@ -1,4 +1,5 @@
 // Double-precision MSE and BCE-with-logits with gradients; float emulation of the device sum.
+// BCE uses max(x, 0) - x y + log1p(exp(-|x|)), which cannot overflow.
 #include "tests/ref/loss.hpp"
 
 #include <algorithm>

@@ -1,4 +1,5 @@
 // Double-precision references for tests/ref/norm.hpp, written directly from the formulas.
+// Plain row-major loops in double; LayerNorm/BatchNorm use the two-pass mean/variance.
 #include "tests/ref/norm.hpp"
 
 #include <algorithm>

@@ -1,4 +1,5 @@
 // Host Philox4x32-10 and the uniform / Box-Muller normal mappings (see tests/ref/random.hpp).
+// 32x32->64 products in uint64_t; the key is bumped by the Weyl constants after each round.
 #include "tests/ref/random.hpp"
 
 #include <cmath>

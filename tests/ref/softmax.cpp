@@ -1,4 +1,5 @@
 // Double-precision row softmax and its Jacobian-vector product.
+// The max shift keeps exp() finite; tests only.
 #include "tests/ref/softmax.hpp"
 
 #include <algorithm>

@@ -1,4 +1,5 @@
 // Double-precision reference of the row softmax (host/ops/softmax.hpp); tests only.
+// Rows of all -inf give zeros, as the device op does.
 #pragma once
 #include <vector>
 
