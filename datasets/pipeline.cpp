@@ -77,15 +77,19 @@ std::vector<uint8_t> remove_close_mask(const std::vector<double>& pts, double ra
     for (;;) {
         int64_t cells = 1;
         for (int k = 0; k < 3; ++k) { dims[k] = int64_t((hi[k] - lo[k]) / h) + 1; cells *= dims[k]; }
-        if (cells <= int64_t(8 * n) + 64) break;
+        if (cells <= int64_t(64 * n) + 64) break;
         h *= 1.5;
     }
     const size_t ncell = size_t(dims[0] * dims[1] * dims[2]);
     std::vector<int64_t> cell(n);
+    std::vector<int32_t> coord(3 * n);
     std::vector<uint32_t> start(ncell + 1, 0), items(n);
     for (size_t i = 0; i < n; ++i) {
         int64_t c[3];
-        for (int k = 0; k < 3; ++k) c[k] = std::min<int64_t>(dims[k] - 1, int64_t((pts[3 * i + k] - lo[k]) / h));
+        for (int k = 0; k < 3; ++k) {
+            c[k] = std::min<int64_t>(dims[k] - 1, int64_t((pts[3 * i + k] - lo[k]) / h));
+            coord[3 * i + k] = int32_t(c[k]);
+        }
         cell[i] = (c[2] * dims[1] + c[1]) * dims[0] + c[0];
         start[size_t(cell[i]) + 1]++;
     }
@@ -96,7 +100,7 @@ std::vector<uint8_t> remove_close_mask(const std::vector<double>& pts, double ra
     std::vector<std::pair<uint32_t, uint32_t>> pairs;
     std::vector<uint32_t> degree(n, 0);
     for (size_t i = 0; i < n; ++i) {
-        const int64_t cx = cell[i] % dims[0], cy = (cell[i] / dims[0]) % dims[1], cz = cell[i] / (dims[0] * dims[1]);
+        const int64_t cx = coord[3 * i], cy = coord[3 * i + 1], cz = coord[3 * i + 2];
         for (int64_t z = std::max<int64_t>(0, cz - 1); z <= std::min(dims[2] - 1, cz + 1); ++z)
             for (int64_t y = std::max<int64_t>(0, cy - 1); y <= std::min(dims[1] - 1, cy + 1); ++y)
                 for (int64_t x = std::max<int64_t>(0, cx - 1); x <= std::min(dims[0] - 1, cx + 1); ++x) {
