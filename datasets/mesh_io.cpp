@@ -398,10 +398,12 @@ static PartMesh read_with_openmesh(const std::string& path) {
         in >> tag >> nv >> nf;
         if (tag.find("OFF") != std::string::npos && nv >= 0 && nf >= 0 &&
             (mesh.n_vertices() < size_t(nv) || mesh.n_faces() < size_t(nf)))
-            throw DataError(path, "", "truncated OFF file: " + std::to_string(nv) + " vertices and " +
-                                          std::to_string(nf) + " faces declared, " +
+            throw DataError(path, "", "OFF file declares " + std::to_string(nv) + " vertices and " +
+                                          std::to_string(nf) + " faces but only " +
                                           std::to_string(mesh.n_vertices()) + " and " +
-                                          std::to_string(mesh.n_faces()) + " read");
+                                          std::to_string(mesh.n_faces()) +
+                                          " could be read (truncated file, or faces OpenMesh rejects "
+                                          "as non-manifold)");
     }
     PartMesh part;
     part.name = fs::path(path).stem().string();

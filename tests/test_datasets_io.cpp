@@ -113,7 +113,7 @@ TEST_CASE("OBJ, OFF and STL through OpenMesh give the same triangles") {
     CHECK(s.num_faces() == 1);
     CHECK(mesh_area(s) == doctest::Approx(2.0));
     write_bytes(t / "broken.off", "OFF\n5 3 0\n0 0\n");
-    CHECK_THROWS_WITH_AS(read_part_file(t / "broken.off"), doctest::Contains("truncated"), DataError);
+    CHECK_THROWS_WITH_AS(read_part_file(t / "broken.off"), doctest::Contains("truncated file"), DataError);
 }
 
 // Writes an HDF5 file the way the Objaverse converter does (raw C API, independent of our writer).

@@ -9,6 +9,7 @@
 #include <numeric>
 
 #include "datasets/dataset.hpp"
+#include "datasets/mesh_io.hpp"
 #include "datasets/overlap.hpp"
 #include "datasets/pipeline.hpp"
 #include "tests/test_datasets_support.hpp"
@@ -386,4 +387,50 @@ TEST_CASE("overlap labels: FLANN radius search equals the O(N^2) reference") {
             CHECK(got == ref);
         }
     }
+}
+
+TEST_CASE("assemble input: part files of any type/placement/units, centred only, poses map back") {
+    TempDir t;
+    // three parts in millimetres, scattered and rotated as a user might give them
+    PartMesh a = box_mesh({0, 0, 0}, {100, 50, 20}), b = box_mesh({300, 0, 0}, {340, 40, 40});
+    write_ply(t / "a.ply", a);
+    std::string obj;
+    for (size_t i = 0; i < b.num_vertices(); ++i)
+        obj += "v " + std::to_string(b.vertices[3 * i]) + " " + std::to_string(b.vertices[3 * i + 1]) + " " +
+               std::to_string(b.vertices[3 * i + 2]) + "\n";
+    for (size_t f = 0; f < b.num_faces(); ++f)
+        obj += "f " + std::to_string(b.faces[3 * f] + 1) + " " + std::to_string(b.faces[3 * f + 1] + 1) + " " +
+               std::to_string(b.faces[3 * f + 2] + 1) + "\n";
+    write_bytes(t / "b.obj", obj);
+    write_bytes(t / "c.stl", "solid c\nfacet normal 0 0 1\nouter loop\nvertex -50 -50 5\nvertex -10 -50 5\n"
+                             "vertex -50 -10 5\nendloop\nendfacet\nfacet normal 0 0 -1\nouter loop\n"
+                             "vertex -50 -50 5\nvertex -50 -10 5\nvertex -10 -50 5\nendloop\nendfacet\nendsolid c\n");
+    ObjectData o = load_part_files({t / "a.ply", t / "b.obj", t / "c.stl"});
+    REQUIRE(o.parts.size() == 3);
+    const PipelineOptions opt = PipelineOptions::for_assembly(900);
+    Sample s = make_sample(o, opt, UpAxis::Z, 17);
+    CHECK(!s.up_swapped);
+    check_sample_contract(s, opt);
+    for (int p = 0; p < 3; ++p) {
+        for (int k = 0; k < 9; ++k) CHECK(s.rotations[9 * p + k] == float(k % 4 == 0));  // not rotated
+        RigidPose gt;
+        for (int k = 0; k < 3; ++k) gt.t[k] = s.translations[3 * p + k];
+        RigidPose f = pose_in_file_frame(s, p, gt);  // predicting the given placement = identity
+        for (int k = 0; k < 3; ++k) CHECK(std::fabs(f.t[k]) < 1e-3);  // mm
+    }
+    // input points map back to the parts' own file coordinates
+    std::vector<float> back(3 * size_t(s.points_per_part[0]));
+    input_to_file(s, 0, s.pointclouds.data(), size_t(s.points_per_part[0]), back.data());
+    for (size_t i = 0; i < back.size(); i += 3) {
+        CHECK(back[i] >= -1e-3f);
+        CHECK(back[i] <= 100.001f);
+        CHECK(back[i + 2] <= 20.001f);
+    }
+    // bad inputs name the file
+    PartMesh nan = a;
+    nan.vertices[5] = NAN;
+    write_ply(t / "nan.ply", nan);
+    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply", t / "nan.ply"}), doctest::Contains("nan.ply"), DataError);
+    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply"}), doctest::Contains("at least 2"), DataError);
+    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply", t / "nope.obj"}), doctest::Contains("nope.obj"), DataError);
 }
