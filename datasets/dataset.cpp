@@ -180,6 +180,11 @@ std::vector<std::shared_ptr<Dataset>> open_data_root(const std::string& root,
         if (!names.empty() && std::find(names.begin(), names.end(), nm) == names.end()) continue;
         out.push_back(Dataset::open(c, opt));
     }
+    for (size_t i = 0; i < out.size(); ++i)
+        for (size_t j = i + 1; j < out.size(); ++j)
+            if (out[i]->name() == out[j]->name())
+                warn(root + ": dataset '" + out[i]->name() + "' found twice (" + out[i]->path() + " and " +
+                     out[j]->path() + "); both are used");
     if (!names.empty())
         for (const auto& n : names) {
             bool got = false;
