@@ -173,7 +173,9 @@ std::vector<ObjectMetrics> evaluate_batch(const float* cond, const float* gt, co
 // ---- Aggregation ------------------------------------------------------------------------------
 
 // Mean of every scalar metric (and recall / overlap entry) over generations or objects; per-part
-// vectors are dropped. Throws on an empty list or mismatched threshold lists.
+// vectors are dropped and the part counts summed. Throws on an empty list or mismatched threshold
+// lists. For K generations per object: avg = mean_metrics(gens) per object, then mean_metrics over
+// objects; best-of-n = best_of_n(gens) per object, then mean_metrics over objects.
 ObjectMetrics mean_metrics(const std::vector<ObjectMetrics>& items);
 // Best of n generations of ONE object, each metric independently (§11.3): max for part accuracy,
 // recalls and overlap ratios, min for everything else. Per-part vectors are dropped.

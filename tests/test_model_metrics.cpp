@@ -329,7 +329,8 @@ TEST_CASE("part accuracy threshold is in file units; CD scales with scale^2") {
     const double cd1 = rpf::chamfer_distance(b, b_pred);
     REQUIRE(cd1 < 0.01);
     REQUIRE(cd1 * 9.0 > 0.01);
-    const rpf::ObjectMetrics m1 = rpf::evaluate_object(make_object({a, b}, {a, b_pred}, I2, 0), cfg);
+    const rpf::ObjectMetrics m1 =
+        rpf::evaluate_object(make_object({a, b}, {a, b_pred}, I2, 0), cfg);
     const rpf::ObjectMetrics m3 =
         rpf::evaluate_object(make_object({a, b}, {a, b_pred}, I2, 0, 3.0), cfg);
     CHECK(m1.part_accuracy == 1.0);

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <random>
 
+#include "datasets/pipeline.hpp"
 #include "host/error.hpp"
 #include "model/pose.hpp"
 
@@ -242,5 +243,47 @@ TEST_CASE("file_to_assembled composes the loader frames with a predicted pose") 
         // Without the output frame the swap is left in: a reflection, which is refused.
         CHECK_THROWS_WITH_AS(rpf::file_to_assembled(pre, moved), doctest::Contains("rotation"),
                              rpf::Error);
+    }
+}
+
+TEST_CASE("file_to_assembled agrees with datasets' pose_in_file_frame on a loader Sample") {
+    // Two independent derivations of the same map (datasets/pipeline.cpp works in row form).
+    std::mt19937_64 rng(13);
+    rpf::data::Sample s;
+    s.num_parts = 3;
+    s.scale = 2.75f;
+    s.center = {0.5, -1.25, 3.0};
+    s.up_swapped = true;
+    const Eigen::Matrix3d G = random_rotation(rng);
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) s.init_rotation[3 * r + c] = G(r, c);
+    Eigen::Matrix3d S;
+    S << 1, 0, 0, 0, 0, 1, 0, 1, 0;
+    const Eigen::Matrix3d M = G * S;
+    const Eigen::Vector3d center(s.center[0], s.center[1], s.center[2]);
+    for (int p = 0; p < s.num_parts; ++p) {
+        const Eigen::Matrix3d R = random_rotation(rng);
+        for (int k = 0; k < 9; ++k) s.rotations.push_back(float(R(k / 3, k % 3)));
+        for (int k = 0; k < 3; ++k) s.translations.push_back(float(0.1 * (p + 1) * (k - 1)));
+    }
+    for (int p = 0; p < s.num_parts; ++p) {
+        Eigen::Matrix3d R_gt;
+        Eigen::Vector3d t_gt;
+        for (int k = 0; k < 9; ++k) R_gt(k / 3, k % 3) = s.rotations[9 * p + k];
+        for (int k = 0; k < 3; ++k) t_gt[k] = s.translations[3 * p + k];
+        rpf::PartPose pred;
+        pred.R = random_rotation(rng);
+        pred.t = Eigen::Vector3d(0.2, -0.1, 0.3) * (p + 1);
+        rpf::data::RigidPose rp;
+        for (int k = 0; k < 9; ++k) rp.R[k] = pred.R(k / 3, k % 3);
+        for (int k = 0; k < 3; ++k) rp.t[k] = pred.t[k];
+        const rpf::data::RigidPose theirs = rpf::data::pose_in_file_frame(s, p, rp);
+        // Both sides read the same float-stored R_gt / t_gt, so they agree to rounding.
+        const Eigen::Matrix4d ours = rpf::file_to_assembled(
+            rpf::loader_pre_transform(R_gt, t_gt, M, center, s.scale), pred,
+            rpf::loader_output_frame(M, center));
+        for (int k = 0; k < 9; ++k)
+            CHECK(std::abs(ours(k / 3, k % 3) - theirs.R[k]) < 1e-12);
+        for (int k = 0; k < 3; ++k) CHECK(std::abs(ours(k, 3) - theirs.t[k]) < 1e-12);
     }
 }
