@@ -354,6 +354,14 @@ TEST_CASE("gemm and linear reject bad input with messages naming the op and shap
     g.k = 2;
     CHECK_THROWS_WITH_AS(ops::gemm(dev, g), doctest::Contains("gemm: every size must be >= 1"),
                          Error);
+    Tensor buf = Tensor::zeros(dev, {64});
+    ops::GemmArgs o;
+    o.batch = 2;
+    o.m = o.n = o.k = 2;
+    o.a = o.b = o.c = buf.buffer();
+    o.a_rs = o.b_ks = o.c_rs = 2;
+    o.c_bs = 2;  // second batch's C overlaps the first
+    CHECK_THROWS_WITH_AS(ops::gemm(dev, o), doctest::Contains("overlap"), Error);
     Tensor dy = Tensor::zeros(dev, {5, 3});
     CHECK_THROWS_WITH_AS(ops::linear_bwd(a, w2, dy, nullptr, nullptr),
                          doctest::Contains("different row counts"), Error);

@@ -149,6 +149,8 @@ void gemm(Device& dev, const GemmArgs& g) {
               "gemm: every size must be >= 1, got ", gemm_desc(g));
     RPF_CHECK(g.a && g.b && g.c, "gemm: missing buffer (a, b or c) for ", gemm_desc(g));
     RPF_CHECK(g.c_rs >= g.n, "gemm: C row stride ", g.c_rs, " < n for ", gemm_desc(g));
+    RPF_CHECK(g.batch == 1 || g.c_bs >= g.m * g.c_rs, "gemm: C batch stride ", g.c_bs,
+              " makes the batch outputs overlap for ", gemm_desc(g));
     RPF_CHECK(g.a_off >= 0 && g.b_off >= 0 && g.c_off >= 0 && g.bias_off >= 0,
               "gemm: negative offset for ", gemm_desc(g));
     for (int64_t v : {g.m, g.n, g.k, g.a_rs, g.a_ks, g.b_ks, g.b_ns, g.c_rs}) as_int("size", v);
