@@ -157,6 +157,18 @@ struct ObjectMetrics {
     int num_parts = 0, num_evaluated_parts = 0;  // valid parts; non-anchor valid parts
 };
 
+// The steps, in the official order (eval/evaluator.py, eval/metrics.py), with the quirk flags
+// that change each one:
+//   1. per-part poses cond -> pred by Kabsch (unless given), on the unaligned prediction;
+//   2. gt and pred multiplied by scale (file units);
+//   3. anchor-free mode: ICP(pred anchor -> gt anchor), applied to the whole prediction [Q1, Q2];
+//   4. object CD; CD of every GT x predicted part pair; Hungarian on the binary cost [T1]; PA
+//      (anchor included);
+//   5. per non-anchor GT part p with match j: ICP(GT_p -> placed_j) in the normalised frame,
+//      RE from its rotation, TE from its translation times scale [Q4, Q5]; means [Q3]; recalls;
+//   6. rigidity (paper appendix; the official evaluator has no such step).
+// Not reproduced: the official float32 arithmetic (we compute in double), Q6 (its best-of-n over a
+// batch) and Q7 (a naming matter: thresholds are in file units, named by value).
 // Throws rpf::Error on inconsistent shapes, counts, or a non-finite coordinate.
 ObjectMetrics evaluate_object(const ObjectEvalInput& in, const MetricsConfig& cfg);
 
