@@ -195,13 +195,17 @@ void gemm_gpu(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs
     __global const float* Bz = B + b_off + z * b_bs;
     for (int kt = 0; kt < K; kt += GK) {
         // 1024 elements per tile, 4 per work-item
+        // Neighbouring work-items read neighbouring addresses: along k when that stride is 1.
         for (int e = 0; e < 4; ++e) {
             int idx = tid + e * 256;
-            int kk = idx / GT, mm = idx % GT;  // A tile: (GT rows, GK cols) stored As[k][m]
+            int kk = a_ks == 1 ? idx % GK : idx / GT, mm = a_ks == 1 ? idx / GK : idx % GT;
             int gm = m0 + mm, gk = kt + kk;
             As[kk][mm] = (gm < M && gk < K) ? Az[(size_t)gm * a_rs + (size_t)gk * a_ks] : 0.0f;
-            int gn = n0 + mm;
-            Bs[kk][mm] = (gn < N && gk < K) ? Bz[(size_t)gk * b_ks + (size_t)gn * b_ns] : 0.0f;
+            kk = b_ks == 1 ? idx % GK : idx / GT;
+            int nn = b_ks == 1 ? idx / GK : idx % GT;
+            int gn = n0 + nn;
+            gk = kt + kk;
+            Bs[kk][nn] = (gn < N && gk < K) ? Bz[(size_t)gk * b_ks + (size_t)gn * b_ns] : 0.0f;
         }
         barrier(CLK_LOCAL_MEM_FENCE);
         for (int kk = 0; kk < GK; ++kk) {
