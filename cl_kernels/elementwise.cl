@@ -27,6 +27,25 @@ __kernel void binary_bcast_fwd(__global const float* a, int a_off, int8 a_stride
     out[out_off + i] = r;
 }
 
+// Fast paths: same-shape contiguous operands, and a row vector b (C) broadcast over rows of a.
+__kernel void binary_same_fwd(__global const float* a, int a_off, __global const float* b,
+                              int b_off, __global float* out, int out_off, int n, int op) {
+    int i = RPF_GID0;
+    if (i >= n) return;
+    float x = a[a_off + i], y = b[b_off + i];
+    out[out_off + i] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
+}
+
+// 2-D range (cols, rows): out[r, c] = a[r, c] op b[c].
+__kernel void binary_rowvec_fwd(__global const float* a, int a_off, __global const float* b,
+                                int b_off, __global float* out, int out_off, int rows, int cols,
+                                int op) {
+    int c = (int)get_global_id(0), r = (int)get_global_id(1);
+    if (c >= cols || r >= rows) return;
+    float x = a[a_off + r * cols + c], y = b[b_off + c];
+    out[out_off + r * cols + c] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
+}
+
 // out[i] = sum over the elements of `in` (shape `size`, contiguous) that map onto output
 // element i through `out_stride` (0 on reduced dims). One work-item per output element; the
 // reduced elements are enumerated by the reduced sub-shape `rsize`/`rstride` (strides into in).
@@ -79,20 +98,21 @@ __kernel void activation_bwd(__global const float* x, int x_off, __global const 
 }
 
 // GEGLU as diffusers computes it: x (rows, 2H) -> [a, g] halves; y = a * gelu(g), (rows, H).
+// 2-D range (h, rows).
 __kernel void geglu_fwd(__global const float* x, int x_off, __global float* y, int y_off,
                         int rows, int h) {
-    int i = RPF_GID0;
-    if (i >= rows * h) return;
-    int r = i / h, c = i % h;
+    int c = (int)get_global_id(0), r = (int)get_global_id(1);
+    if (c >= h || r >= rows) return;
+    int i = r * h + c;
     float a = x[x_off + r * 2 * h + c], g = x[x_off + r * 2 * h + h + c];
     y[y_off + i] = a * rpf_gelu_erf(g);
 }
 
 __kernel void geglu_bwd(__global const float* x, int x_off, __global const float* dy, int dy_off,
                         __global float* dx, int dx_off, int rows, int h) {
-    int i = RPF_GID0;
-    if (i >= rows * h) return;
-    int r = i / h, c = i % h;
+    int c = (int)get_global_id(0), r = (int)get_global_id(1);
+    if (c >= h || r >= rows) return;
+    int i = r * h + c;
     float a = x[x_off + r * 2 * h + c], g = x[x_off + r * 2 * h + h + c];
     float d = dy[dy_off + i];
     dx[dx_off + r * 2 * h + c] = d * rpf_gelu_erf(g);

@@ -40,3 +40,14 @@ STRIDED_COPY(strided_copy_u64, ulong)
     }
 STRIDED_COPY2(strided_copy2_u32, uint)
 STRIDED_COPY2(strided_copy2_u64, ulong)
+
+// 2-D views (cols, rows range): dst[r*dst_ld + c] = src[r*src_ld + c*src_cs].
+#define COPY2D(NAME, T)                                                                   \
+    __kernel void NAME(__global const T* src, int src_off, int src_ld, int src_cs,        \
+                       __global T* dst, int dst_off, int dst_ld, int rows, int cols) {    \
+        int c = (int)get_global_id(0), r = (int)get_global_id(1);                         \
+        if (c >= cols || r >= rows) return;                                               \
+        dst[dst_off + r * dst_ld + c] = src[src_off + r * src_ld + c * src_cs];           \
+    }
+COPY2D(copy2d_u32, uint)
+COPY2D(copy2d_u64, ulong)

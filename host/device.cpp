@@ -2,9 +2,12 @@
 // cache, launches and transfers, and the size-bucketed buffer pool.
 #include "host/device.hpp"
 
+#include <algorithm>
+#include <chrono>
 #include <cstdlib>
 #include <cstring>
 #include <iostream>
+#include <sstream>
 
 #include "host/cl_sources.hpp"
 #include "host/program_cache.hpp"
@@ -179,6 +182,7 @@ Device::Device(int index) {
                     std::to_string(devs.size()) + " device(s) exist (see `rpf devices`)");
     info_ = devs[index];
     debug_ = env_int("RPF_DEBUG", 0);
+    profile_ = env_int("RPF_PROFILE", 0) > 0;
     cl_int st = CL_SUCCESS;
     cl_context_properties props[] = {CL_CONTEXT_PLATFORM,
                                      reinterpret_cast<cl_context_properties>(info_.platform_id), 0};
@@ -191,6 +195,7 @@ Device::Device(int index) {
 
 Device::~Device() {
     if (queue_) clFinish(queue_.get());
+    if (profile_ && !profile_table_.empty()) std::cerr << profile_report();
     kernels_.clear();
     programs_.clear();
     pool_.reset();
@@ -273,7 +278,17 @@ void Device::launch(cl_kernel k, int dims, const size_t* global, const size_t* l
         if (g[i] == 0) return;  // nothing to do
         if (local && local[i]) g[i] = (g[i] + local[i] - 1) / local[i] * local[i];
     }
+    auto t0 = std::chrono::steady_clock::now();
+    if (profile_) clFinish(queue_.get());
     cl_int st = clEnqueueNDRangeKernel(queue_.get(), k, dims, nullptr, g, local, 0, nullptr, nullptr);
+    if (profile_ && st == CL_SUCCESS) {
+        clFinish(queue_.get());
+        char name[256] = {0};
+        clGetKernelInfo(k, CL_KERNEL_FUNCTION_NAME, sizeof(name) - 1, name, nullptr);
+        auto& e = profile_table_[name];
+        e.ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        e.calls++;
+    }
     if (st != CL_SUCCESS) {
         char name[256] = {0};
         clGetKernelInfo(k, CL_KERNEL_FUNCTION_NAME, sizeof(name) - 1, name, nullptr);
@@ -310,5 +325,21 @@ void Device::fill_zero(cl_mem dst, size_t off, size_t bytes) {
     }
 }
 void Device::finish() { RPF_CL_CHECK(clFinish(queue_.get())); }
+
+std::string Device::profile_report() const {
+    std::vector<std::pair<std::string, KernelTime>> rows(profile_table_.begin(), profile_table_.end());
+    std::sort(rows.begin(), rows.end(), [](auto& a, auto& b) { return a.second.ms > b.second.ms; });
+    double total = 0;
+    for (auto& r : rows) total += r.second.ms;
+    std::ostringstream os;
+    os << "rpf profile (" << info_.name << "): " << total << " ms in kernels\n";
+    for (auto& [name, t] : rows) {
+        char line[256];
+        std::snprintf(line, sizeof(line), "  %-32s %10.2f ms %6.1f %% %8lld calls\n", name.c_str(), t.ms,
+                      total > 0 ? 100.0 * t.ms / total : 0.0, (long long)t.calls);
+        os << line;
+    }
+    return os.str();
+}
 
 }  // namespace rpf

@@ -122,6 +122,8 @@ public:
     void copy(cl_mem src, size_t src_off, cl_mem dst, size_t dst_off, size_t bytes);
     void fill_zero(cl_mem dst, size_t offset_bytes, size_t bytes);
     void finish();
+    // With RPF_PROFILE=1: the per-kernel wall-time table so far (also printed at destruction).
+    std::string profile_report() const;
 
     // Number of programs compiled from source (not loaded from the disk cache) so far.
     int programs_compiled() const { return programs_compiled_; }
@@ -138,6 +140,12 @@ private:
     std::map<std::string, ClKernel> kernels_;    // key: program key + '\n' + name
     int programs_compiled_ = 0, programs_loaded_ = 0;
     int debug_ = 0;
+    bool profile_ = false;  // RPF_PROFILE=1: finish after each launch, time per kernel name
+    struct KernelTime {
+        double ms = 0;
+        int64_t calls = 0;
+    };
+    std::map<std::string, KernelTime> profile_table_;
 };
 
 }  // namespace rpf

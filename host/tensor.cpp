@@ -199,6 +199,18 @@ void Tensor::copy_from(const Tensor& src) {
     if (numel() == 0) return;
     Device& dev = device();
     size_t es = dtype_size(dtype_);
+    // 2-D fast path: destination rows with unit column stride (e.g. column blocks).
+    if (ndim() == 2 && strides_[1] == 1 && src.strides_[0] >= 0) {
+        cl_kernel k = dev.kernel("tensor", es == 8 ? "copy2d_u64" : "copy2d_u32");
+        cl_int rows = static_cast<cl_int>(shape_[0]), cols = static_cast<cl_int>(shape_[1]);
+        set_kernel_args(k, src.buffer(), static_cast<cl_int>(src.offset_),
+                        static_cast<cl_int>(src.strides_[0]), static_cast<cl_int>(src.strides_[1]),
+                        buffer(), static_cast<cl_int>(offset_), static_cast<cl_int>(strides_[0]),
+                        rows, cols);
+        size_t g[2] = {static_cast<size_t>(cols), static_cast<size_t>(rows)};
+        dev.launch(k, 2, g);
+        return;
+    }
     if (!is_contiguous()) {
         RPF_CHECK(ndim() <= 8, "copy_from: more than 8 dimensions in ", describe());
         cl_int8 sz{}, ss{}, ds{};

@@ -51,6 +51,26 @@ Tensor binary(Binary op, const Tensor& a, const Tensor& b) {
     Shape out_shape = broadcast_shape(name, a.shape(), b.shape());
     Device& dev = a.device();
     Tensor out = Tensor::empty(dev, out_shape);
+    if (a.is_contiguous() && a.shape() == out_shape) {
+        if (b.is_contiguous() && b.numel() == a.numel()) {
+            cl_kernel k = dev.kernel("elementwise", "binary_same_fwd");
+            cl_int n = as_int(out.numel());
+            set_kernel_args(k, a.buffer(), as_int(a.offset()), b.buffer(), as_int(b.offset()),
+                            out.buffer(), as_int(out.offset()), n, static_cast<cl_int>(op));
+            dev.launch1d(k, n);
+            return out;
+        }
+        int64_t cols = out_shape.empty() ? 1 : out_shape.back();
+        if (b.is_contiguous() && b.numel() == cols && b.shape().back() == cols) {
+            cl_kernel k = dev.kernel("elementwise", "binary_rowvec_fwd");
+            cl_int rows = as_int(out.numel() / cols), c = as_int(cols);
+            set_kernel_args(k, a.buffer(), as_int(a.offset()), b.buffer(), as_int(b.offset()),
+                            out.buffer(), as_int(out.offset()), rows, c, static_cast<cl_int>(op));
+            size_t g[2] = {static_cast<size_t>(c), static_cast<size_t>(rows)};
+            dev.launch(k, 2, g);
+            return out;
+        }
+    }
     cl_kernel k = dev.kernel("elementwise", "binary_bcast_fwd");
     cl_int n = as_int(out.numel());
     set_kernel_args(k, a.buffer(), as_int(a.offset()), pack8(bcast_strides(a, out_shape), 0),
@@ -163,7 +183,8 @@ Tensor geglu_fwd(const Tensor& x) {
     cl_kernel k = dev.kernel("elementwise", "geglu_fwd");
     cl_int rows = as_int(x.numel() / c), h = as_int(c / 2);
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), y.buffer(), as_int(y.offset()), rows, h);
-    dev.launch1d(k, static_cast<size_t>(rows) * h);
+    size_t g[2] = {static_cast<size_t>(h), static_cast<size_t>(rows)};
+    dev.launch(k, 2, g);
     return y;
 }
 
@@ -180,7 +201,8 @@ Tensor geglu_bwd(const Tensor& x, const Tensor& dy) {
     cl_int rows = as_int(x.numel() / c), h = as_int(c / 2);
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), dyc.buffer(), as_int(dyc.offset()),
                     dx.buffer(), as_int(dx.offset()), rows, h);
-    dev.launch1d(k, static_cast<size_t>(rows) * h);
+    size_t g[2] = {static_cast<size_t>(h), static_cast<size_t>(rows)};
+    dev.launch(k, 2, g);
     return dx;
 }
 
