@@ -116,7 +116,7 @@ def st_read(path):
 # (48 wide, 3 heads of 16, so that weights and gradients each stay under 1 MiB).
 PRESETS = {
     "official": dict(in_dim=64, embed_dim=512, num_layers=6, num_heads=8),
-    "small": dict(in_dim=32, embed_dim=128, num_layers=4, num_heads=4),
+    "small": dict(in_dim=32, embed_dim=128, num_layers=4, num_heads=2),
     "tiny": dict(in_dim=16, embed_dim=64, num_layers=2, num_heads=4),
     "golden": dict(in_dim=16, embed_dim=48, num_layers=2, num_heads=3),
 }
