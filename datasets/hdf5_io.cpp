@@ -80,6 +80,13 @@ std::vector<T> read_n3(hid_t group, const char* name, hid_t memtype, const std::
     }
     if (rank != 2 || dims[1] != 3)
         throw DataError(file, object, std::string("dataset '") + name + "' is not an (n, 3) array");
+    // corrupt headers can claim absurd sizes: compare with the bytes actually stored
+    const hsize_t stored = H5Dget_storage_size(ds);
+    H dt(H5Dget_type(ds), H5Tclose);
+    const size_t elem = H5Tget_size(dt);
+    if (dims[0] > (hsize_t(1) << 31) || (stored > 0 && stored < dims[0] * 3 * elem / 64))
+        throw DataError(file, object, std::string("dataset '") + name + "' claims " + std::to_string(dims[0]) +
+                                          " rows but stores " + std::to_string(stored) + " bytes (corrupt file?)");
     std::vector<T> out(size_t(dims[0]) * 3);
     if (!out.empty() && H5Dread(ds, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
         throw DataError(file, object, std::string("cannot read dataset '") + name +

@@ -211,6 +211,13 @@ public:
         pos_ += n;
         return v;
     }
+    // Guards allocations against corrupt counts: every element needs at least `min_bytes`
+    // (binary) or 2 characters per value (ascii) of the remaining data.
+    void require(size_t count, size_t min_bytes, const char* what) {
+        const size_t left = b_.size() > pos_ ? b_.size() - pos_ : 0;
+        const size_t per = fmt_ == Format::Ascii ? 2 * std::max<size_t>(1, min_bytes / 4) : min_bytes;
+        if (per && count > left / per) truncated(what);
+    }
     [[noreturn]] void truncated(const char* what) {
         throw DataError(path_, "", std::string("truncated PLY file: data ends while reading ") + what);
     }
@@ -244,6 +251,9 @@ PartMesh parse_ply(const std::string& b, const std::string& path) {
             if (ix < 0 || iy < 0 || iz < 0)
                 throw DataError(path, "", "PLY vertex element lacks x, y or z");
             const bool normals = inx >= 0 && iny >= 0 && inz >= 0;
+            size_t min_bytes = 0;
+            for (const auto& p : e.props) min_bytes += type_size(p.count_type != PType::None ? p.count_type : p.type);
+            rd.require(e.count, min_bytes, "vertices");
             part.vertices.resize(3 * e.count);
             if (normals) part.normals.resize(3 * e.count);
             std::vector<double> vals(e.props.size());
@@ -274,6 +284,9 @@ PartMesh parse_ply(const std::string& b, const std::string& path) {
                     (e.props[k].name == "vertex_indices" || e.props[k].name == "vertex_index" || il < 0))
                     il = int(k);
             if (il < 0 && e.count > 0) throw DataError(path, "", "PLY face element has no index list");
+            size_t min_bytes = 0;
+            for (const auto& p : e.props) min_bytes += type_size(p.count_type != PType::None ? p.count_type : p.type);
+            rd.require(e.count, min_bytes, "faces");
             part.faces.reserve(3 * e.count);
             std::vector<int64_t> poly;
             for (size_t i = 0; i < e.count; ++i) {

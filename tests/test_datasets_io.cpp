@@ -278,3 +278,34 @@ TEST_CASE("demo data: PLY folders discovered, every part readable, values match 
     CHECK(open_data_root(root, {"ikea"}, {"val"}).size() == 1);
     CHECK_THROWS_WITH_AS(open_data_root(root, {"nope"}, {"val"}), doctest::Contains("nope"), DataError);
 }
+
+TEST_CASE("corrupted PLY bytes never crash: a clean result or a DataError") {
+    PartMesh m = box_mesh({0, 0, 0}, {1, 2, 3});
+    m.normals.assign(m.vertices.size(), 0.5f);
+    const std::string good = encode_ply(m);
+    const std::string ascii = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                        "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+                        "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+    rpf::data::Rng rng(12345);
+    int ok = 0, errors = 0;
+    for (const std::string* src : {&good, &ascii})
+        for (int trial = 0; trial < 300; ++trial) {
+            std::string b = *src;
+            const int flips = 1 + int(rng.below(4));
+            for (int f = 0; f < flips; ++f) b[rng.below(b.size())] = char(rng.below(256));
+            if (rng.below(4) == 0) b.resize(rng.below(b.size()));
+            try {
+                (void)parse_ply(b, "fuzz.ply");
+                ++ok;
+            } catch (const DataError& e) {
+                ++errors;
+                CHECK(std::string(e.what()).find("fuzz.ply") != std::string::npos);
+            }
+        }
+    CHECK(ok + errors == 600);
+    CHECK(errors > 0);
+    // a header claiming 10^12 vertices is rejected before any allocation
+    const std::string huge = "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\n"
+                             "property float x\nproperty float y\nproperty float z\nend_header\n" + std::string(64, '\0');
+    CHECK_THROWS_WITH_AS(parse_ply(huge, "huge.ply"), doctest::Contains("truncated"), DataError);
+}
