@@ -76,6 +76,25 @@ inline vf exp2_fast(vf x) {
 #endif
 }
 
+// 2^x for x <= 0 by the 1.5*2^23 rounding trick; x < -126 gives 2^-126. NaN is NOT kept.
+inline vf exp2_fast2(vf x) {
+    x = fmax(x, (vf)(-126.0f));
+    const vf t = x + (vf)(12582912.0f);
+    const vf n = t - (vf)(12582912.0f);
+    const vf f = x - n;
+    vf p = fma((vf)(1.535336188319500e-4f), f, (vf)(1.339887440266574e-3f));
+    p = fma(p, f, (vf)(9.618437357674640e-3f));
+    p = fma(p, f, (vf)(5.550332471162809e-2f));
+    p = fma(p, f, (vf)(2.402264791363012e-1f));
+    p = fma(p, f, (vf)(6.931472028550421e-1f));
+    p = fma(p, f, (vf)(1.0f));
+#if VW == 16
+    return p * as_float16((as_int16(t) - (int16)(0x4B400000 - 127)) << 23);
+#else
+    return p * as_float8((as_int8(t) - (int8)(0x4B400000 - 127)) << 23);
+#endif
+}
+
 // ---- register-blocked building blocks (x: private vectors over lanes; y: rows in global) ----
 
 // s[j] = sum_d x[d] * y[j*ys + d], j < KB (full block)
@@ -105,11 +124,14 @@ inline void dot_tail(const vf* x, global const float* y, int ys, vf* s, int n) {
 }
 
 // acc[d] += sum_j p[j] * y[j*ys + d], j < KB
-inline void acc_full(vf* acc, const vf* p, global const float* y, int ys) {
+inline void acc_full_s(vf* acc, const vf* p, global const float* y, int ys, vf alpha) {
+#ifdef SKIPACC
+    return;
+#endif
     for (int d0 = 0; d0 < D; d0 += DS) {
         vf a[DS];
 #pragma unroll
-        for (int i = 0; i < DS; ++i) a[i] = acc[d0 + i];
+        for (int i = 0; i < DS; ++i) a[i] = acc[d0 + i] * alpha;
 #pragma unroll 4
         for (int j = 0; j < KB; ++j) {
             vf pj = p[j];
@@ -119,6 +141,10 @@ inline void acc_full(vf* acc, const vf* p, global const float* y, int ys) {
 #pragma unroll
         for (int i = 0; i < DS; ++i) acc[d0 + i] = a[i];
     }
+}
+
+inline void acc_full(vf* acc, const vf* p, global const float* y, int ys) {
+    acc_full_s(acc, p, y, ys, (vf)(1.0f));
 }
 
 inline void acc_tail(vf* acc, const vf* p, global const float* y, int ys, int n) {
@@ -145,6 +171,9 @@ inline void store_lanes(global float* base, int rs, int r0, int n, vf c, const v
 
 // One online-softmax step over n scores s (log2 domain); turns s into probabilities.
 inline void softmax_step(vf* s, int n, vf* m, vf* l, vf* acc) {
+#ifdef SKIPSM
+    return;
+#endif
     vf mx = *m;
     for (int j = 0; j < n; ++j) mx = fmax(mx, s[j]);
     if (any(isgreater(mx, *m))) {
@@ -159,6 +188,21 @@ inline void softmax_step(vf* s, int n, vf* m, vf* l, vf* acc) {
         sum += s[j];
     }
     *l += sum;
+}
+
+// Online-softmax step that leaves the rescale of acc to the caller: returns alpha.
+inline vf softmax_step2(vf* s, int n, vf* m, vf* l) {
+    vf mx = *m;
+    for (int j = 0; j < n; ++j) mx = fmax(mx, s[j]);
+    const vf alpha = EXP2(*m - mx);
+    *m = mx;
+    vf sum = (vf)(0.0f);
+    for (int j = 0; j < n; ++j) {
+        s[j] = EXP2(s[j] - mx);
+        sum += s[j];
+    }
+    *l = fma(*l, alpha, sum);
+    return alpha;
 }
 
 // ---- forward, CPU variant ----
@@ -191,8 +235,13 @@ kernel void attn_fwd_vec(global const float* q, int q_off, int q_rs,
             int j = c0;
             for (; j + KB <= c1; j += KB) {
                 dot_full(qv[b], kb + (size_t)j * k_rs, k_rs, s);
+#ifdef FOLD
+                const vf alpha = softmax_step2(s, KB, &m[b], &l[b]);
+                acc_full_s(acc[b], s, vb + (size_t)j * v_rs, v_rs, alpha);
+#else
                 softmax_step(s, KB, &m[b], &l[b], acc[b]);
                 acc_full(acc[b], s, vb + (size_t)j * v_rs, v_rs);
+#endif
             }
             if (j < c1) {
                 const int n = c1 - j;

@@ -312,6 +312,10 @@ static Variant parse_variant(const std::string& s) {
         else if (tok.rfind("kc", 0) == 0) v.kc = std::atoi(tok.c_str() + 2);
         else if (tok == "rp") v.rp = true;
         else if (tok == "fexp") v.extra += " -DEXP2=exp2_fast";
+        else if (tok == "skipsm") v.extra += " -DSKIPSM";
+        else if (tok == "skipacc") v.extra += " -DSKIPACC";
+        else if (tok == "fold") v.extra += " -DFOLD";
+        else if (tok == "fexp2") v.extra += " -DEXP2=exp2_fast2";
         else if (tok == "nexp") v.extra += " -DEXP2=native_exp2";
         else if (tok == "fm") v.extra += " -cl-fast-relaxed-math";
         else if (tok == "mad") v.extra += " -cl-mad-enable";
@@ -326,6 +330,7 @@ struct Runner {
     cl_program prog;
     cl_kernel kf, kdot, kdq, kdkv, krp;
     cl_mem qkv, dout, cu, o, lse, dd, dqkv, scratch;
+    int pad = 0;
     Runner(Cl& c, Variant v, const Problem& pr) : cl(c), var(v), p(pr) {
         std::string opts = "-cl-std=CL1.2 -DHEAD_DIM=" + std::to_string(p.D) +
                            " -DVW=" + std::to_string(var.vw) + " -DKB=" + std::to_string(var.kb) +
@@ -345,13 +350,20 @@ struct Runner {
         kdkv = clCreateKernel(prog, var.wi ? "attn_bwd_dkv_wi" : "attn_bwd_dkv_vec", &e);
         CK(e);
         const int HD = p.H * p.D;
-        qkv = cl.buf(p.qkv.size(), p.qkv.data());
+        pad = std::getenv("LAB_PAD") ? std::atoi(std::getenv("LAB_PAD")) : 0;
+        {
+            const size_t W0 = 3 * HD, W1 = W0 + pad;
+            std::vector<float> tmp(size_t(p.T) * W1, 0.f);
+            for (int t = 0; t < p.T; ++t)
+                std::copy(&p.qkv[t * W0], &p.qkv[t * W0] + W0, &tmp[t * W1]);
+            qkv = cl.buf(tmp.size(), tmp.data());
+        }
         dout = cl.buf(p.dout.size(), p.dout.data());
         cu = cl.buf(p.cu.size(), p.cu.data());
         o = cl.buf(size_t(p.T) * HD);
         lse = cl.buf(size_t(p.T) * p.H);
         dd = cl.buf(size_t(p.T) * p.H);
-        dqkv = cl.buf(size_t(p.T) * 3 * HD);
+        dqkv = cl.buf(size_t(p.T) * (3 * HD + pad));
         scratch = cl.buf(size_t(p.T) * 2 * HD);
     }
     template <class T>
@@ -370,7 +382,7 @@ struct Runner {
         l[1] = l[2] = 1;
     }
     void fwd() {
-        const int HD = p.H * p.D, W = 3 * HD, S = int(p.cu.size()) - 1;
+        const int HD = p.H * p.D, W = 3 * HD + pad, S = int(p.cu.size()) - 1;
         (void)S;
         int a = 0;
         arg(kf, a++, qkv); arg(kf, a++, 0); arg(kf, a++, W);
@@ -398,7 +410,7 @@ struct Runner {
         CK(clFinish(cl.q));
     }
     void bwd() {
-        const int HD = p.H * p.D, W = 3 * HD;
+        const int HD = p.H * p.D, W = 3 * HD + pad;
         int a = 0;
         arg(kdot, a++, dout); arg(kdot, a++, 0); arg(kdot, a++, HD);
         arg(kdot, a++, o); arg(kdot, a++, 0); arg(kdot, a++, HD);
