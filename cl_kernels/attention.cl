@@ -44,6 +44,10 @@
 #define TK 32  // gpu: rows per local-memory tile
 #endif
 
+#if (D % DS) != 0 || (KB % KS) != 0 || (KC % KB) != 0
+#error "attention.cl: DS must divide HEAD_DIM, KS must divide KB, KB must divide KC"
+#endif
+
 #if VW == 16
 typedef float16 vf;
 #define VLOAD vload16
