@@ -70,6 +70,15 @@ AttnVariant pick(const Device& dev, AttnVariant v) {
     return v == AttnVariant::kAuto ? attention_default_variant(dev) : v;
 }
 
+// The GPU kernels need work-groups of kWg work-items; a device (or kernel build) that cannot
+// run that many gets the CPU kernels instead, which run anywhere with work-groups of one.
+bool gpu_fits(const Device& dev, cl_kernel k) {
+    size_t wg = 0;
+    RPF_CL_CHECK(clGetKernelWorkGroupInfo(k, dev.info().device_id, CL_KERNEL_WORK_GROUP_SIZE,
+                                          sizeof wg, &wg, nullptr));
+    return wg >= static_cast<size_t>(kWg);
+}
+
 // Global/local sizes for `per` rows per work-item (CPU) or per work-group (GPU).
 void grid(const AttnSegments& seg, const Geometry& g, AttnVariant v, int64_t per_cpu,
           size_t global[3], size_t local[3]) {
@@ -141,10 +150,13 @@ void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v,
     for (const Tensor* t : std::initializer_list<const Tensor*>{&k, &v, &o, &lse})
         check_same_device(op, q, *t);
     Device& dev = q.device();
-    const AttnVariant var = pick(dev, variant);
-    cl_kernel kr = dev.kernel("attention",
-                              var == AttnVariant::kCpu ? "attention_fwd_cpu" : "attention_fwd_gpu",
-                              options(g));
+    AttnVariant var = pick(dev, variant);
+    cl_kernel kr = nullptr;
+    if (var == AttnVariant::kGpu) {
+        kr = dev.kernel("attention", "attention_fwd_gpu", options(g));
+        if (!gpu_fits(dev, kr)) var = AttnVariant::kCpu;
+    }
+    if (var == AttnVariant::kCpu) kr = dev.kernel("attention", "attention_fwd_cpu", options(g));
     set_kernel_args(kr, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
                     seg.cu.buffer(), ro.buf, ro.off, ro.rs, lse.buffer(),
                     as_int(op, "lse offset", lse.offset()), static_cast<cl_int>(g.H), scale);
@@ -180,8 +192,12 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
          std::initializer_list<const Tensor*>{&k, &v, &o, &lse, &dout, &dq, &dk, &dv})
         check_same_device(op, q, *t);
     Device& dev = q.device();
-    const AttnVariant var = pick(dev, variant);
+    AttnVariant var = pick(dev, variant);
     const std::string opt = options(g);
+    if (var == AttnVariant::kGpu &&
+        !(gpu_fits(dev, dev.kernel("attention", "attention_bwd_dq_gpu", opt)) &&
+          gpu_fits(dev, dev.kernel("attention", "attention_bwd_dkv_gpu", opt))))
+        var = AttnVariant::kCpu;
     const cl_int H = static_cast<cl_int>(g.H);
     const cl_int lse_off = as_int(op, "lse offset", lse.offset());
 
