@@ -339,13 +339,41 @@ kernel void attention_bwd_dkv_cpu(global const float* q, int q_off, int q_rs,
 // head; tiles of TK rows of the other side staged in local memory.
 // Grid (ceil(max_seqlen/WG)*WG, S, H), local (WG, 1, 1).
 
-inline void att_stage_tile(local float (*a)[D + 1], local float (*b)[D + 1],
+// Rows r0 .. r0+n-1 of two (rows, D) views into local float4 tiles. Every work-item later
+// reads the same tile row (a broadcast), so the tiles need no padding against bank conflicts.
+inline void att_stage_tile(local float4 (*a)[D / 4], local float4 (*b)[D / 4],
                            global const float* x, int x_rs, global const float* y, int y_rs,
                            int r0, int n, int lid) {
-    for (int i = lid; i < n * D; i += WG) {
-        const int r = i / D, d = i % D;
-        a[r][d] = x[(size_t)(r0 + r) * x_rs + d];
-        b[r][d] = y[(size_t)(r0 + r) * y_rs + d];
+    for (int i = lid; i < n * (D / 4); i += WG) {
+        const int r = i / (D / 4), c = i % (D / 4);
+        a[r][c] = vload4(c, x + (size_t)(r0 + r) * x_rs);
+        b[r][c] = vload4(c, y + (size_t)(r0 + r) * y_rs);
+    }
+}
+
+// sum_d x[d] * t[d] for a private x and a local float4 tile row t
+inline float att_dot_row(const float* x, local const float4* t) {
+    float s = 0.0f;
+#pragma unroll
+    for (int c = 0; c < D / 4; ++c) {
+        const float4 w = t[c];
+        s = fma(x[4 * c], w.x, s);
+        s = fma(x[4 * c + 1], w.y, s);
+        s = fma(x[4 * c + 2], w.z, s);
+        s = fma(x[4 * c + 3], w.w, s);
+    }
+    return s;
+}
+
+// acc[d] += p * t[d]
+inline void att_axpy_row(float* acc, float p, local const float4* t) {
+#pragma unroll
+    for (int c = 0; c < D / 4; ++c) {
+        const float4 w = t[c];
+        acc[4 * c] = fma(p, w.x, acc[4 * c]);
+        acc[4 * c + 1] = fma(p, w.y, acc[4 * c + 1]);
+        acc[4 * c + 2] = fma(p, w.z, acc[4 * c + 2]);
+        acc[4 * c + 3] = fma(p, w.w, acc[4 * c + 3]);
     }
 }
 
@@ -354,7 +382,7 @@ kernel void attention_fwd_gpu(global const float* q, int q_off, int q_rs,
                               global const float* v, int v_off, int v_rs,
                               global const int* cu, global float* o, int o_off, int o_rs,
                               global float* lse, int lse_off, int H, float scale) {
-    local float ks[TK][D + 1], vs[TK][D + 1];
+    local float4 ks[TK][D / 4], vs[TK][D / 4];
     const int lid = get_local_id(0), seg = get_global_id(1), h = get_global_id(2);
     const int beg = cu[seg], end = cu[seg + 1];
     const int g0 = beg + (int)get_group_id(0) * WG;
@@ -373,8 +401,7 @@ kernel void attention_fwd_gpu(global const float* q, int q_off, int q_rs,
         att_stage_tile(ks, vs, k + k_off + h * D, k_rs, v + v_off + h * D, v_rs, j0, n, lid);
         barrier(CLK_LOCAL_MEM_FENCE);
         for (int j = 0; j < n; ++j) {
-            float sj = 0.0f;
-            for (int d = 0; d < D; ++d) sj = fma(qv[d], ks[j][d], sj);
+            const float sj = att_dot_row(qv, ks[j]);
             if (sj > m) {
                 const float alpha = exp2(m - sj);
                 l *= alpha;
@@ -383,7 +410,7 @@ kernel void attention_fwd_gpu(global const float* q, int q_off, int q_rs,
             }
             const float p = exp2(sj - m);  // NaN scores propagate through p
             l += p;
-            for (int d = 0; d < D; ++d) acc[d] = fma(p, vs[j][d], acc[d]);
+            att_axpy_row(acc, p, vs[j]);
         }
     }
     if (t < end) {
@@ -400,7 +427,7 @@ kernel void attention_bwd_dq_gpu(global const float* q, int q_off, int q_rs,
                                  global const float* lse, int lse_off, global const float* dd,
                                  global const int* cu, global float* dq, int dq_off, int dq_rs,
                                  int H, float scale, float beta) {
-    local float ks[TK][D + 1], vs[TK][D + 1];
+    local float4 ks[TK][D / 4], vs[TK][D / 4];
     const int lid = get_local_id(0), seg = get_global_id(1), h = get_global_id(2);
     const int beg = cu[seg], end = cu[seg + 1];
     const int g0 = beg + (int)get_group_id(0) * WG;
@@ -421,13 +448,9 @@ kernel void attention_bwd_dq_gpu(global const float* q, int q_off, int q_rs,
         att_stage_tile(ks, vs, k + k_off + h * D, k_rs, v + v_off + h * D, v_rs, j0, n, lid);
         barrier(CLK_LOCAL_MEM_FENCE);
         for (int j = 0; j < n; ++j) {
-            float sj = 0.0f, pj = 0.0f;
-            for (int d = 0; d < D; ++d) {
-                sj = fma(qv[d], ks[j][d], sj);
-                pj = fma(dov[d], vs[j][d], pj);
-            }
+            const float sj = att_dot_row(qv, ks[j]), pj = att_dot_row(dov, vs[j]);
             const float ds = exp2(sj - L2) * (pj - Di);
-            for (int d = 0; d < D; ++d) acc[d] = fma(ds, ks[j][d], acc[d]);
+            att_axpy_row(acc, ds, ks[j]);
         }
     }
     if (t < end) {
@@ -446,7 +469,8 @@ kernel void attention_bwd_dkv_gpu(global const float* q, int q_off, int q_rs,
                                   global const int* cu, global float* dk, int dk_off, int dk_rs,
                                   global float* dv, int dv_off, int dv_rs, int H, float scale,
                                   float beta) {
-    local float qs[TK][D + 1], os[TK][D + 1], ls[TK], ds[TK];
+    local float4 qs[TK][D / 4], os[TK][D / 4];
+    local float ls[TK], ds[TK];
     const int lid = get_local_id(0), seg = get_global_id(1), h = get_global_id(2);
     const int beg = cu[seg], end = cu[seg + 1];
     const int g0 = beg + (int)get_group_id(0) * WG;
@@ -470,17 +494,11 @@ kernel void attention_bwd_dkv_gpu(global const float* q, int q_off, int q_rs,
         }
         barrier(CLK_LOCAL_MEM_FENCE);
         for (int i = 0; i < n; ++i) {
-            float si = 0.0f, pi = 0.0f;
-            for (int d = 0; d < D; ++d) {
-                si = fma(kv[d], qs[i][d], si);
-                pi = fma(vv[d], os[i][d], pi);
-            }
+            const float si = att_dot_row(kv, qs[i]), pi = att_dot_row(vv, os[i]);
             const float p = exp2(si - ls[i]);
             const float dsi = p * (pi - ds[i]);
-            for (int d = 0; d < D; ++d) {
-                dva[d] = fma(p, os[i][d], dva[d]);
-                dka[d] = fma(dsi, qs[i][d], dka[d]);
-            }
+            att_axpy_row(dva, p, os[i]);
+            att_axpy_row(dka, dsi, qs[i]);
         }
     }
     if (t < end) {
