@@ -485,4 +485,28 @@ void write_safetensors(const std::string& path, const std::map<std::string, StTe
     }
 }
 
+uint16_t st_float_to_half(float f) {
+    uint32_t x;
+    std::memcpy(&x, &f, 4);
+    uint32_t sign = (x >> 16) & 0x8000u;
+    uint32_t mag = x & 0x7fffffffu;
+    if (mag >= 0x7f800000u) return static_cast<uint16_t>(sign | 0x7c00u | (mag > 0x7f800000u ? 0x200u : 0u));
+    if (mag >= 0x477ff000u) return static_cast<uint16_t>(sign | 0x7c00u);  // rounds to inf
+    if (mag < 0x38800000u) {  // subnormal half (or zero)
+        if (mag < 0x33000000u) return static_cast<uint16_t>(sign);
+        uint32_t e = mag >> 23;
+        uint32_t m = (mag & 0x7fffffu) | 0x800000u;
+        uint32_t sh = 126 - e;  // value = m 2^(e-150); in units of 2^-24: m >> (126 - e)
+        uint32_t q = m >> sh, rem = m & ((1u << sh) - 1), mid = 1u << (sh - 1);
+        if (rem > mid || (rem == mid && (q & 1u))) ++q;
+        return static_cast<uint16_t>(sign | q);
+    }
+    uint32_t e = (mag >> 23) - 112;  // rebias 127 -> 15
+    uint32_t m = mag & 0x7fffffu;
+    uint32_t q = (e << 10) | (m >> 13);
+    uint32_t rem = m & 0x1fffu;
+    if (rem > 0x1000u || (rem == 0x1000u && (q & 1u))) ++q;  // may carry into the exponent
+    return static_cast<uint16_t>(sign | q);
+}
+
 }  // namespace rpf

@@ -43,6 +43,8 @@ StTensor st_from_bool(const std::vector<int64_t>& shape, const std::vector<uint8
 
 // Half-precision bit patterns to float (exact: every F16 / BF16 value is a float).
 float st_half_to_float(uint16_t bits);
+// float to IEEE half, rounding to nearest even (overflow to inf, NaN kept NaN).
+uint16_t st_float_to_half(float f);
 float st_bf16_to_float(uint16_t bits);
 
 // A parsed file. `source` is the path (or label) used in error messages.

@@ -378,3 +378,25 @@ TEST_CASE("safetensors: the golden DiT files written by scripts/dit_reference.py
         CHECK(o.get("grad." + name).shape == w.get(name).shape);
     }
 }
+
+TEST_CASE("float to half rounds to nearest even and round-trips every half") {
+    for (uint32_t b = 0; b < 65536; ++b) {
+        uint16_t h = static_cast<uint16_t>(b);
+        bool nan = (h & 0x7c00u) == 0x7c00u && (h & 0x3ffu);
+        float f = rpf::st_half_to_float(h);
+        if (nan) {
+            CHECK(std::isnan(rpf::st_half_to_float(rpf::st_float_to_half(f))));
+            continue;
+        }
+        if (rpf::st_float_to_half(f) != h) {
+            FAIL_CHECK("half " << b << " does not round-trip");
+            break;
+        }
+    }
+    // Ties: 1 + 2^-11 lies halfway between 1 and 1 + 2^-10 -> even (1); 1 + 3*2^-11 -> 1 + 2^-9.
+    CHECK(rpf::st_float_to_half(1.0f + std::ldexp(1.0f, -11)) == 0x3c00u);
+    CHECK(rpf::st_float_to_half(1.0f + 3 * std::ldexp(1.0f, -11)) == 0x3c02u);
+    CHECK(rpf::st_float_to_half(70000.0f) == 0x7c00u);
+    CHECK(rpf::st_float_to_half(-std::ldexp(1.0f, -25)) == 0x8000u);         // tie to even zero
+    CHECK(rpf::st_float_to_half(std::ldexp(3.0f, -26)) == 0x0001u);         // 0.75 ulp -> 1 ulp
+}
