@@ -152,6 +152,61 @@ inline void acc_tail(vf* acc, const vf* p, global const float* y, int ys, int n)
         for (int d = 0; d < D; ++d) acc[d] = fma(p[j], (vf)(y[j * ys + d]), acc[d]);
 }
 
+// private-memory copies of the building blocks (chunk staged in private memory)
+inline void dot_full_p(const vf* x, const float* y, int ys, vf* s) {
+    for (int j0 = 0; j0 < KB; j0 += KS) {
+        vf a[KS];
+#pragma unroll
+        for (int j = 0; j < KS; ++j) a[j] = (vf)(0.0f);
+#pragma unroll 4
+        for (int d = 0; d < D; ++d) {
+            vf xd = x[d];
+#pragma unroll
+            for (int j = 0; j < KS; ++j) a[j] = fma(xd, (vf)(y[(j0 + j) * ys + d]), a[j]);
+        }
+#pragma unroll
+        for (int j = 0; j < KS; ++j) s[j0 + j] = a[j];
+    }
+}
+
+// s[j] for j < n (tail block, n < KB)
+inline void dot_tail_p(const vf* x, const float* y, int ys, vf* s, int n) {
+    for (int j = 0; j < n; ++j) {
+        vf a = (vf)(0.0f);
+        for (int d = 0; d < D; ++d) a = fma(x[d], (vf)(y[j * ys + d]), a);
+        s[j] = a;
+    }
+}
+
+// acc[d] += sum_j p[j] * y[j*ys + d], j < KB
+inline void acc_full_s_p(vf* acc, const vf* p, const float* y, int ys, vf alpha) {
+#ifdef SKIPACC
+    return;
+#endif
+    for (int d0 = 0; d0 < D; d0 += DS) {
+        vf a[DS];
+#pragma unroll
+        for (int i = 0; i < DS; ++i) a[i] = acc[d0 + i] * alpha;
+#pragma unroll 4
+        for (int j = 0; j < KB; ++j) {
+            vf pj = p[j];
+#pragma unroll
+            for (int i = 0; i < DS; ++i) a[i] = fma(pj, (vf)(y[j * ys + d0 + i]), a[i]);
+        }
+#pragma unroll
+        for (int i = 0; i < DS; ++i) acc[d0 + i] = a[i];
+    }
+}
+
+inline void acc_full_p(vf* acc, const vf* p, const float* y, int ys) {
+    acc_full_s_p(acc, p, y, ys, (vf)(1.0f));
+}
+
+inline void acc_tail_p(vf* acc, const vf* p, const float* y, int ys, int n) {
+    for (int j = 0; j < n; ++j)
+        for (int d = 0; d < D; ++d) acc[d] = fma(p[j], (vf)(y[j * ys + d]), acc[d]);
+}
+
 // Loads rows r0 .. r0+VW-1 (clamped to r0+n-1) of a (rows, D) view, transposed into lanes.
 inline void load_lanes(global const float* base, int rs, int r0, int n, float c, vf* x) {
     float tmp[VW];
@@ -205,6 +260,13 @@ inline vf softmax_step2(vf* s, int n, vf* m, vf* l) {
     return alpha;
 }
 
+// Copies rows r0..r0+n-1 (D floats each, row stride rs) into a contiguous private buffer.
+inline void stage_rows(global const float* src, int rs, int r0, int n, float* dst) {
+    for (int r = 0; r < n; ++r)
+        for (int d = 0; d < D; d += 4)
+            vstore4(vload4(0, src + (size_t)(r0 + r) * rs + d), 0, dst + r * D + d);
+}
+
 // ---- forward, CPU variant ----
 // q/k/v: element (t, h, d) at X[X_off + t*X_rs + h*D + d]; o likewise; lse (T, H) natural log.
 // A work-item owns NQB blocks of VW queries and walks the keys in chunks of KC rows, so that a
@@ -248,6 +310,60 @@ kernel void attn_fwd_vec(global const float* q, int q_off, int q_rs,
                 dot_tail(qv[b], kb + (size_t)j * k_rs, k_rs, s, n);
                 softmax_step(s, n, &m[b], &l[b], acc[b]);
                 acc_tail(acc[b], s, vb + (size_t)j * v_rs, v_rs, n);
+            }
+        }
+    }
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = q0 + b * VW, nq = min(VW, end - r0);
+        store_lanes(o + o_off + h * D, o_rs, r0, nq, 1.0f / l[b], acc[b]);
+        float tmp[VW];
+        VSTORE((m[b] + log2(l[b])) * LN2, 0, tmp);
+        for (int i = 0; i < nq; ++i) lse[(size_t)(r0 + i) * H + h] = tmp[i];
+    }
+}
+
+kernel void attn_fwd_vecp(global const float* q, int q_off, int q_rs,
+                         global const float* k, int k_off, int k_rs, int k_hs,
+                         global const float* v, int v_off, int v_rs, int v_hs,
+                         global const int* cu, global float* o, int o_off, int o_rs,
+                         global float* lse, int H, float scale) {
+    const int blk = get_global_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int q0 = beg + blk * VW * NQB;
+    if (q0 >= end) return;
+    const int nb = min(NQB, (end - q0 + VW - 1) / VW);
+    vf qv[NQB][D], acc[NQB][D], m[NQB], l[NQB], s[KB];
+    for (int b = 0; b < nb; ++b) {
+        load_lanes(q + q_off + h * D, q_rs, q0 + b * VW, min(VW, end - q0 - b * VW),
+                   scale * LOG2E, qv[b]);
+        for (int d = 0; d < D; ++d) acc[b][d] = (vf)(0.0f);
+        m[b] = (vf)(-INFINITY);
+        l[b] = (vf)(0.0f);
+    }
+    global const float* kb = k + k_off + (size_t)h * k_hs;
+    global const float* vb = v + v_off + (size_t)h * v_hs;
+    float kp[KC * D], vp[KC * D];
+    for (int c0 = beg; c0 < end; c0 += KC) {
+        const int c1 = min(c0 + KC, end);
+        stage_rows(kb, k_rs, c0, c1 - c0, kp);
+        stage_rows(vb, v_rs, c0, c1 - c0, vp);
+        for (int b = 0; b < nb; ++b) {
+            int j = c0;
+            for (; j + KB <= c1; j += KB) {
+                dot_full_p(qv[b], kp + (j - c0) * D, D, s);
+#ifdef FOLD
+                const vf alpha = softmax_step2(s, KB, &m[b], &l[b]);
+                acc_full_s_p(acc[b], s, vp + (j - c0) * D, D, alpha);
+#else
+                softmax_step(s, KB, &m[b], &l[b], acc[b]);
+                acc_full_p(acc[b], s, vp + (j - c0) * D, D);
+#endif
+            }
+            if (j < c1) {
+                const int n = c1 - j;
+                dot_tail_p(qv[b], kp + (j - c0) * D, D, s, n);
+                softmax_step(s, n, &m[b], &l[b], acc[b]);
+                acc_tail_p(acc[b], s, vp + (j - c0) * D, D, n);
             }
         }
     }
@@ -344,6 +460,63 @@ kernel void attn_bwd_dq_vec(global const float* q, int q_off, int q_rs,
     }
 }
 
+kernel void attn_bwd_dq_vecp(global const float* q, int q_off, int q_rs,
+                            global const float* k, int k_off, int k_rs,
+                            global const float* v, int v_off, int v_rs,
+                            global const float* dout, int do_off, int do_rs,
+                            global const float* lse, global const float* dd,
+                            global const int* cu, global float* dq, int dq_off, int dq_rs,
+                            int H, float scale) {
+    const int blk = get_global_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int q0 = beg + blk * VW * NQB;
+    if (q0 >= end) return;
+    const int nb = min(NQB, (end - q0 + VW - 1) / VW);
+    vf qv[NQB][D], dov[NQB][D], acc[NQB][D], L2[NQB], Dv[NQB], s[KB], dp[KB];
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = q0 + b * VW, nq = min(VW, end - r0);
+        load_lanes(q + q_off + h * D, q_rs, r0, nq, scale * LOG2E, qv[b]);
+        load_lanes(dout + do_off + h * D, do_rs, r0, nq, 1.0f, dov[b]);
+        for (int d = 0; d < D; ++d) acc[b][d] = (vf)(0.0f);
+        float tl[VW], td[VW];
+        for (int i = 0; i < VW; ++i) {
+            const size_t r = (size_t)(r0 + min(i, nq - 1)) * H + h;
+            tl[i] = lse[r] * LOG2E;
+            td[i] = dd[r];
+        }
+        L2[b] = VLOAD(0, tl);
+        Dv[b] = VLOAD(0, td);
+    }
+    global const float* kb = k + k_off + h * D;
+    global const float* vb = v + v_off + h * D;
+    float kp[KC * D], vp[KC * D];
+    for (int c0 = beg; c0 < end; c0 += KC) {
+        const int c1 = min(c0 + KC, end);
+        stage_rows(kb, k_rs, c0, c1 - c0, kp);
+        stage_rows(vb, v_rs, c0, c1 - c0, vp);
+        for (int b = 0; b < nb; ++b) {
+            int j = c0;
+            for (; j + KB <= c1; j += KB) {
+                dot_full_p(qv[b], kp + (j - c0) * D, D, s);
+                dot_full_p(dov[b], vp + (j - c0) * D, D, dp);
+                for (int i = 0; i < KB; ++i) s[i] = EXP2(s[i] - L2[b]) * (dp[i] - Dv[b]);
+                acc_full_p(acc[b], s, kp + (j - c0) * D, D);
+            }
+            if (j < c1) {
+                const int n = c1 - j;
+                dot_tail_p(qv[b], kp + (j - c0) * D, D, s, n);
+                dot_tail_p(dov[b], vp + (j - c0) * D, D, dp, n);
+                for (int i = 0; i < n; ++i) s[i] = EXP2(s[i] - L2[b]) * (dp[i] - Dv[b]);
+                acc_tail_p(acc[b], s, kp + (j - c0) * D, D, n);
+            }
+        }
+    }
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = q0 + b * VW;
+        store_lanes(dq + dq_off + h * D, dq_rs, r0, min(VW, end - r0), (vf)(scale), acc[b]);
+    }
+}
+
 // ---- backward dK, dV, CPU variant: NKB blocks of VW keys as lanes, pass over query chunks ----
 kernel void attn_bwd_dkv_vec(global const float* q, int q_off, int q_rs,
                              global const float* k, int k_off, int k_rs,
@@ -396,6 +569,71 @@ kernel void attn_bwd_dkv_vec(global const float* q, int q_off, int q_rs,
                     }
                     acc_tail(dva[b], s, ob + (size_t)i * do_rs, do_rs, n);
                     acc_tail(dka[b], dp, qb + (size_t)i * q_rs, q_rs, n);
+                }
+            }
+        }
+    }
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = k0 + b * VW, nk = min(VW, end - r0);
+        store_lanes(dk + dk_off + h * D, dk_rs, r0, nk, (vf)(scale), dka[b]);
+        store_lanes(dv + dv_off + h * D, dv_rs, r0, nk, (vf)(1.0f), dva[b]);
+    }
+}
+
+kernel void attn_bwd_dkv_vecp(global const float* q, int q_off, int q_rs,
+                             global const float* k, int k_off, int k_rs,
+                             global const float* v, int v_off, int v_rs,
+                             global const float* dout, int do_off, int do_rs,
+                             global const float* lse, global const float* dd,
+                             global const int* cu, global float* dk, int dk_off, int dk_rs,
+                             global float* dv, int dv_off, int dv_rs, int H, float scale) {
+    const int blk = get_global_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1];
+    const int k0 = beg + blk * VW * NKB;
+    if (k0 >= end) return;
+    const int nb = min(NKB, (end - k0 + VW - 1) / VW);
+    vf kv[NKB][D], vv[NKB][D], dka[NKB][D], dva[NKB][D], s[KB], dp[KB];
+    for (int b = 0; b < nb; ++b) {
+        const int r0 = k0 + b * VW, nk = min(VW, end - r0);
+        load_lanes(k + k_off + h * D, k_rs, r0, nk, scale * LOG2E, kv[b]);
+        load_lanes(v + v_off + h * D, v_rs, r0, nk, 1.0f, vv[b]);
+        for (int d = 0; d < D; ++d) dka[b][d] = dva[b][d] = (vf)(0.0f);
+    }
+    global const float* qb = q + q_off + h * D;
+    global const float* ob = dout + do_off + h * D;
+    float l2[KB], di[KB];
+    float qp[KC * D], op[KC * D];
+    for (int c0 = beg; c0 < end; c0 += KC) {
+        const int c1 = min(c0 + KC, end);
+        stage_rows(qb, q_rs, c0, c1 - c0, qp);
+        stage_rows(ob, do_rs, c0, c1 - c0, op);
+        for (int b = 0; b < nb; ++b) {
+            int i = c0;
+            for (; i < c1; i += KB) {
+                const int n = min(KB, c1 - i);
+                for (int r = 0; r < n; ++r) {
+                    const size_t x = (size_t)(i + r) * H + h;
+                    l2[r] = lse[x] * LOG2E;
+                    di[r] = dd[x];
+                }
+                if (n == KB) {
+                    dot_full_p(kv[b], qp + (i - c0) * D, D, s);
+                    dot_full_p(vv[b], op + (i - c0) * D, D, dp);
+                    for (int r = 0; r < KB; ++r) {
+                        s[r] = EXP2(s[r] - l2[r]);
+                        dp[r] = s[r] * (dp[r] - di[r]);
+                    }
+                    acc_full_p(dva[b], s, op + (i - c0) * D, D);
+                    acc_full_p(dka[b], dp, qp + (i - c0) * D, D);
+                } else {
+                    dot_tail_p(kv[b], qp + (i - c0) * D, D, s, n);
+                    dot_tail_p(vv[b], op + (i - c0) * D, D, dp, n);
+                    for (int r = 0; r < n; ++r) {
+                        s[r] = EXP2(s[r] - l2[r]);
+                        dp[r] = s[r] * (dp[r] - di[r]);
+                    }
+                    acc_tail_p(dva[b], s, op + (i - c0) * D, D, n);
+                    acc_tail_p(dka[b], dp, qp + (i - c0) * D, D, n);
                 }
             }
         }

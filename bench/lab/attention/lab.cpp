@@ -286,7 +286,7 @@ struct Variant {
     std::string name;  // vec16, vec8, wi
     std::string extra;
     int vw = 16, kb = 16, ks = 4, ds = 4, wg = 64, tk = 32, nqb = 4, kc = 64, nkb = 2;
-    bool wi = false, rp = false;
+    bool wi = false, rp = false, cp = false;
 };
 
 static Variant parse_variant(const std::string& s) {
@@ -311,6 +311,7 @@ static Variant parse_variant(const std::string& s) {
         else if (tok.rfind("nkb", 0) == 0) v.nkb = std::atoi(tok.c_str() + 3);
         else if (tok.rfind("kc", 0) == 0) v.kc = std::atoi(tok.c_str() + 2);
         else if (tok == "rp") v.rp = true;
+        else if (tok == "cp") v.cp = true;
         else if (tok == "fexp") v.extra += " -DEXP2=exp2_fast";
         else if (tok == "skipsm") v.extra += " -DSKIPSM";
         else if (tok == "skipacc") v.extra += " -DSKIPACC";
@@ -339,15 +340,15 @@ struct Runner {
                            " -DNKB=" + std::to_string(var.nkb) + " -DKC=" + std::to_string(var.kc) + var.extra;
         prog = cl.build(opts);
         cl_int e;
-        kf = clCreateKernel(prog, var.wi ? "attn_fwd_wi" : "attn_fwd_vec", &e);
+        kf = clCreateKernel(prog, var.wi ? "attn_fwd_wi" : var.cp ? "attn_fwd_vecp" : "attn_fwd_vec", &e);
         CK(e);
         krp = clCreateKernel(prog, "attn_repack_kv", &e);
         CK(e);
         kdot = clCreateKernel(prog, "attn_bwd_dot", &e);
         CK(e);
-        kdq = clCreateKernel(prog, var.wi ? "attn_bwd_dq_wi" : "attn_bwd_dq_vec", &e);
+        kdq = clCreateKernel(prog, var.wi ? "attn_bwd_dq_wi" : var.cp ? "attn_bwd_dq_vecp" : "attn_bwd_dq_vec", &e);
         CK(e);
-        kdkv = clCreateKernel(prog, var.wi ? "attn_bwd_dkv_wi" : "attn_bwd_dkv_vec", &e);
+        kdkv = clCreateKernel(prog, var.wi ? "attn_bwd_dkv_wi" : var.cp ? "attn_bwd_dkv_vecp" : "attn_bwd_dkv_vec", &e);
         CK(e);
         const int HD = p.H * p.D;
         pad = std::getenv("LAB_PAD") ? std::atoi(std::getenv("LAB_PAD")) : 0;
