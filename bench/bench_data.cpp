@@ -8,6 +8,8 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -15,6 +17,7 @@
 #include "datasets/generators.hpp"
 #include "datasets/loader.hpp"
 #include "datasets/pipeline.hpp"
+#include "datasets/tools.hpp"
 
 using namespace rpf::data;
 
@@ -109,18 +112,35 @@ int bench_data(int argc, char** argv) {
     emit_pipeline_case("cylinders-2parts", cyl, UpAxis::Y, points, seconds, false);
     emit_pipeline_case("torus-fracture-8parts", frac, UpAxis::Y, points, seconds, false);
     emit_pipeline_case("torus-fracture-8parts", frac, UpAxis::Y, points, seconds, true);
-    if (data_root.empty()) return 0;
-    // real datasets: pipeline only (objects pre-loaded), then load + pipeline through the loader
-    auto sets = open_data_root(data_root, {}, {"val", OnBad::Skip});
-    for (auto& d : sets) {
-        if (!d->size()) continue;
-        std::vector<ObjectData> objs;
-        for (size_t i = 0; i < d->size(); ++i) objs.push_back(d->load(i));
-        emit_pipeline_case(d->name(), objs, d->up_axis(), points, seconds, false);
+    // real datasets: pipeline only (objects pre-loaded)
+    if (!data_root.empty()) {
+        auto sets = open_data_root(data_root, {}, {"val", OnBad::Skip});
+        for (auto& d : sets) {
+            if (!d->size()) continue;
+            std::vector<ObjectData> objs;
+            for (size_t i = 0; i < d->size(); ++i) objs.push_back(d->load(i));
+            emit_pipeline_case(d->name(), objs, d->up_axis(), points, seconds, false);
+        }
     }
+    // loader (read from disk + pipeline + collate), 0 vs N workers: a temporary PLY dataset of
+    // 64 fractured tori (8 parts each)
+    char tmpl[] = "/tmp/rpf_bench_data_XXXXXX";
+    if (!mkdtemp(tmpl)) throw std::runtime_error("data bench: mkdtemp failed");
+    const std::string tmp = tmpl;
+    {
+        auto w = make_dataset_writer(tmp, "tori", "ply");
+        std::vector<std::string> keys;
+        for (int i = 0; i < 64; ++i) {
+            const std::string key = "tori/t" + std::to_string(i) + "/0";
+            w->add_object(key, frac[size_t(i) % frac.size()]);
+            keys.push_back(key);
+        }
+        w->finish({}, keys);
+    }
+    auto sets = open_data_root(tmp, {}, {"val", OnBad::Fail});
     for (int w : {0, workers}) {
         LoaderOptions lo;
-        lo.batch_size = 4;
+        lo.batch_size = 8;
         lo.num_workers = w;
         lo.keep_samples = false;
         lo.pipeline.num_points = points;
@@ -136,11 +156,12 @@ int bench_data(int argc, char** argv) {
             el = std::chrono::duration<double>(clk::now() - t0).count();
         }
         std::printf("{\"bench\":\"data\",\"case\":\"loader/%s/%dpts/workers=%d\",\"threads\":%d,\"ms\":%.4f,"
-                    "\"objects_per_s\":%.1f,\"baseline\":\"none\"}\n",
-                    data_root.substr(data_root.find_last_of('/') + 1).c_str(), points, w, std::max(1, w),
-                    1e3 * el / double(objects), double(objects) / el);
+                    "\"objects_per_s\":%.1f,\"baseline\":\"none\",\"timing\":\"wall\"}\n",
+                    "tori-8parts-ply", points, w, std::max(1, w), 1e3 * el / double(objects),
+                    double(objects) / el);
         std::fflush(stdout);
     }
+    std::filesystem::remove_all(tmp);
     return 0;
 }
 
