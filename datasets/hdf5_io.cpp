@@ -143,9 +143,12 @@ std::vector<std::string> Hdf5Reader::split_keys(const std::string& name, const s
         for (char* s : buf) keys.emplace_back(s ? s : "");
         H5Dvlen_reclaim(mt, sp, H5P_DEFAULT, buf.data());
     } else {
-        const size_t len = H5Tget_size(ft);
+        // memory type one byte longer: HDF5 null-terminates, and a NULLPAD/SPACEPAD string of
+        // exactly `len` characters (numpy 'S' arrays) must not lose its last character
+        const size_t len = H5Tget_size(ft) + 1;
         H mt(H5Tcopy(H5T_C_S1), H5Tclose);
         H5Tset_size(mt, len);
+        H5Tset_strpad(mt, H5T_STR_NULLTERM);
         std::vector<char> buf(size_t(n) * len);
         if (H5Dread(ds, mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()) < 0)
             throw DataError(path_, "", "cannot read split list '" + p + "' (corrupt file?)");

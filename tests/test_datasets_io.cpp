@@ -137,10 +137,14 @@ static void write_official_style_h5(const std::string& path, int nparts_obj0) {
             H5Dclose(dv); H5Dclose(dfc); H5Sclose(s); H5Sclose(sf); H5Gclose(grp);
         }
     }
-    // fixed-length (not variable) strings, one key listed but missing
-    const char keys[3][16] = {"toy/obj0/frag", "toy/obj1/frag", "toy/ghost/frag"};
+    // fixed-length (not variable), null-padded strings as numpy 'S13' writes them: the first two
+    // keys fill all 13 bytes (no terminator); one key listed but missing
+    const char keys[3][13] = {{'t','o','y','/','o','b','j','0','/','f','r','a','g'},
+                              {'t','o','y','/','o','b','j','1','/','f','r','a','g'},
+                              {'t','o','y','/','g','h','o','s','t','/','f','r'}};
     hid_t st = H5Tcopy(H5T_C_S1);
-    H5Tset_size(st, 16);
+    H5Tset_size(st, 13);
+    H5Tset_strpad(st, H5T_STR_NULLPAD);
     hsize_t n = 3;
     hid_t s = H5Screate_simple(1, &n, nullptr);
     hid_t ds = H5Dcreate2(f, "data_split/toy/train", st, s, lcpl, H5P_DEFAULT, H5P_DEFAULT);
@@ -153,7 +157,7 @@ TEST_CASE("HDF5 official layout: sorted part names, int64 faces, double vertices
     write_official_style_h5(t / "toy.v2.hdf5", 11);
     CHECK(hdf5_dataset_name(t / "toy.v2.hdf5") == "toy");
     CHECK_THROWS_WITH_AS(Dataset::open(t / "toy.v2.hdf5", {"train", OnBad::Fail}),
-                         doctest::Contains("toy/ghost/frag"), DataError);
+                         doctest::Contains("toy/ghost/fr'"), DataError);
     std::vector<std::string> warnings;
     set_warning_sink([&](const std::string& w) { warnings.push_back(w); });
     auto ds = Dataset::open(t / "toy.v2.hdf5", {"train", OnBad::Skip});
