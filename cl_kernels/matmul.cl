@@ -1,4 +1,5 @@
-// GEMM family: C = act(alpha * op(A) * B + beta * C + bias), batched through strides.
+// GEMM family: C = act(alpha * op(A) * B + beta * C + bias), batched through strides,
+// optionally also storing the pre-activation (for the backward of a fused activation).
 // CPU variant (gemm_cpu): B packed once per call into column panels of NR = NV * VW floats
 // (gemm_pack_b); one work-item holds an MR x NR block of C in registers (explicit floatVW
 // vectors, fully unrolled), no barriers and no local memory; K is split over launches by the
@@ -74,25 +75,30 @@ __kernel void gemm_pack_b(__global const float* B, long b_off, int b_ks, int b_n
 #endif  // GEMM_CPU_PROGRAM
 
 // Epilogue of one row vector: x = alpha*acc (+ beta*C_old on the first K chunk, + C_old on
-// later chunks), then bias and activation on the last chunk.
-inline floatv gemm_epi_v(floatv acc, __global float* cp, __global const float* bp, float alpha,
-                         float beta, int first, int last, int act) {
+// later chunks), then on the last chunk: bias, the pre-activation stored to pp (when given),
+// and the activation.
+inline floatv gemm_epi_v(floatv acc, __global float* cp, __global const float* bp,
+                         __global float* pp, float alpha, float beta, int first, int last,
+                         int act) {
     floatv x = alpha * acc;
     if (!first) x += VLOAD(0, cp);
     else if (beta != 0.0f) x += beta * VLOAD(0, cp);
     if (last) {
         if (bp) x += VLOAD(0, bp);
+        if (pp) VSTORE(x, 0, pp);
         x = gemm_act_v(x, act);
     }
     return x;
 }
-inline float gemm_epi_s(float acc, __global float* cp, __global const float* bp, float alpha,
-                        float beta, int first, int last, int act) {
+inline float gemm_epi_s(float acc, __global float* cp, __global const float* bp,
+                        __global float* pp, float alpha, float beta, int first, int last,
+                        int act) {
     float x = alpha * acc;
     if (!first) x += *cp;
     else if (beta != 0.0f) x += beta * *cp;
     if (last) {
         if (bp) x += *bp;
+        if (pp) *pp = x;
         x = gemm_act_s(x, act);
     }
     return x;
@@ -106,6 +112,7 @@ __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, 
                        __global const float* Bp, int ps, long bp_bs,
                        __global float* C, long c_off, int ldc, long c_bs,
                        __global const float* bias, long bias_off, int has_bias,
+                       __global float* P, long p_off, int has_p,
                        int M, int N, int p0, int k0, int k1, float alpha, float beta,
                        int first, int last, int act) {
     int pj = get_global_id(0) + p0;
@@ -150,20 +157,22 @@ __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, 
 #pragma unroll
     for (int r = 0; r < MR; ++r) {
         if (i0 + r < M) {
-            __global float* cr = C + c_off + z * c_bs + (size_t)(i0 + r) * ldc + j0;
+            size_t ro = z * c_bs + (size_t)(i0 + r) * ldc + j0;
+            __global float* cr = C + c_off + ro;
+            __global float* pr = has_p ? P + p_off + ro : 0;
             if (full_n) {
 #pragma unroll
                 for (int v = 0; v < NV; ++v)
-                    VSTORE(gemm_epi_v(c[r][v], cr + v * VW, bb ? bb + v * VW : 0, alpha, beta,
-                                      first, last, act),
+                    VSTORE(gemm_epi_v(c[r][v], cr + v * VW, bb ? bb + v * VW : 0,
+                                      pr ? pr + v * VW : 0, alpha, beta, first, last, act),
                            0, cr + v * VW);
             } else {
                 float t[NR];
 #pragma unroll
                 for (int v = 0; v < NV; ++v) VSTORE(c[r][v], v, t);
                 for (int j = 0; j < N - j0; ++j)
-                    cr[j] = gemm_epi_s(t[j], cr + j, bb ? bb + j : 0, alpha, beta, first, last,
-                                       act);
+                    cr[j] = gemm_epi_s(t[j], cr + j, bb ? bb + j : 0, pr ? pr + j : 0, alpha,
+                                       beta, first, last, act);
             }
         }
     }
@@ -182,6 +191,7 @@ void gemm_gpu(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs
               __global const float* B, long b_off, int b_ks, int b_ns, long b_bs,
               __global float* C, long c_off, int ldc, long c_bs,
               __global const float* bias, long bias_off, int has_bias,
+              __global float* P, long p_off, int has_p,
               int M, int N, int K, float alpha, float beta, int act) {
     __local float As[GK][GT + 1];
     __local float Bs[GK][GT + 1];
@@ -223,9 +233,10 @@ void gemm_gpu(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs
         for (int j = 0; j < 4; ++j) {
             int n = n0 + tx + 16 * j;
             if (n >= N) continue;
-            __global float* cp = C + c_off + z * c_bs + (size_t)m * ldc + n;
-            *cp = gemm_epi_s(acc[i][j], cp, has_bias ? bias + bias_off + n : 0, alpha, beta, 1,
-                             1, act);
+            size_t o = z * c_bs + (size_t)m * ldc + n;
+            __global float* cp = C + c_off + o;
+            *cp = gemm_epi_s(acc[i][j], cp, has_bias ? bias + bias_off + n : 0,
+                             has_p ? P + p_off + o : 0, alpha, beta, 1, 1, act);
         }
     }
 }

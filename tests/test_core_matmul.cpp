@@ -28,6 +28,7 @@ struct Case {
     float alpha, beta;
     bool bias;
     int act;
+    bool pre = false;     // also store the pre-activation
 };
 
 std::string case_str(const Case& c, ops::GemmVariant v) {
@@ -35,7 +36,8 @@ std::string case_str(const Case& c, ops::GemmVariant v) {
                                   " m", c.m, " n", c.n, " k", c.k, c.ta ? " tA" : "",
                                   c.tb ? " tB" : "", c.a_general ? " genA" : "",
                                   c.share_b ? " sharedB" : "", " alpha", c.alpha, " beta",
-                                  c.beta, c.bias ? " bias" : "", " act", c.act);
+                                  c.beta, c.bias ? " bias" : "", " act", c.act,
+                                  c.pre ? " pre" : "");
 }
 
 void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
@@ -114,6 +116,11 @@ void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
     g.beta = c.beta;
     g.act = static_cast<ops::GemmAct>(c.act);
     g.variant = variant;
+    Guarded pre_out(dev, {c_n});
+    if (c.pre) {
+        g.pre = pre_out.tensor().buffer();
+        g.pre_off = pre_out.tensor().offset();
+    }
     ops::gemm(dev, g);
 
     std::vector<double> ref_c = to_double(hc);
@@ -121,9 +128,15 @@ void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
     ref::gemm(c.batch, c.m, c.n, c.k, to_double(ha), a_rs, a_ks, a_bs, to_double(hb), b_ks, b_ns,
               b_bs, ref_c, c_rs, c_bs, c.bias ? to_double(hbias) : no_bias, c.alpha, c.beta,
               c.act);
+    std::vector<double> ref_pre = to_double(hc);
+    if (c.pre)
+        ref::gemm(c.batch, c.m, c.n, c.k, to_double(ha), a_rs, a_ks, a_bs, to_double(hb), b_ks,
+                  b_ns, b_bs, ref_pre, c_rs, c_bs, c.bias ? to_double(hbias) : no_bias, c.alpha,
+                  c.beta, 0);
     std::vector<float> got = out.tensor().to_host();
-    std::vector<float> got_data;
-    std::vector<double> ref_data;
+    std::vector<float> got_pre = c.pre ? pre_out.tensor().to_host() : std::vector<float>();
+    std::vector<float> got_data, got_pre_data;
+    std::vector<double> ref_data, ref_pre_data;
     bool pad_intact = true;
     for (int64_t z = 0; z < c.batch; ++z)
         for (int64_t i = 0; i < c.m; ++i)
@@ -132,6 +145,10 @@ void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
                 if (j < c.n) {
                     got_data.push_back(got[o]);
                     ref_data.push_back(ref_c[o]);
+                    if (c.pre) {
+                        got_pre_data.push_back(got_pre[o]);
+                        ref_pre_data.push_back(ref_pre[o]);
+                    }
                 } else {
                     uint32_t bits;
                     std::memcpy(&bits, &got[o], 4);
@@ -142,9 +159,11 @@ void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
     Tol tol{1e-5 + 2e-7 * kk * std::fabs(c.alpha), 1e-4};
     std::string what = case_str(c, variant);
     RPF_CHECK_CLOSE(got_data, ref_data, tol, what);
+    if (c.pre) RPF_CHECK_CLOSE(got_pre_data, ref_pre_data, tol, what << " (pre-activation)");
     INFO(what);
     CHECK(pad_intact);
     CHECK(out.guards_intact());
+    CHECK(pre_out.guards_intact());
 }
 
 const ops::GemmVariant kVariants[] = {ops::GemmVariant::kCpu, ops::GemmVariant::kGpu};
@@ -181,6 +200,16 @@ TEST_CASE("gemm: alpha, beta accumulate, bias and activation epilogues, K split"
             run_case({1, 93, 45, 37, false, true, 0, false, 1.0f, 0.0f, true, act}, v, seed++);
             run_case({2, 13, 40, 29, true, false, 0, false, 0.5f, 1.0f, act % 2 == 0, act}, v,
                      seed++);
+        }
+    // the pre-activation output, with and without K split
+    for (auto v : kVariants)
+        for (int act = 1; act < 4; ++act) {
+            Case c{1, 93, 45, 37, false, true, 0, false, 1.0f, 0.0f, true, act};
+            c.pre = true;
+            run_case(c, v, seed++);
+            Case d{2, 9, 20, 1025, true, false, 0, false, 0.5f, 1.0f, true, act};
+            d.pre = true;
+            run_case(d, v, seed++);
         }
     // K > 768 makes the CPU variant split K over launches: beta applies on the first chunk only,
     // bias and activation on the last only.
@@ -265,11 +294,17 @@ TEST_CASE("linear forward with bias and activation") {
                  hb = randn(n, seed++);
             Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw),
                    b = Tensor::from_host(dev, {n}, hb);
-            Tensor y = ops::linear_fwd(x, w, b, static_cast<ops::GemmAct>(act));
+            Tensor pre;
+            Tensor y = ops::linear_fwd(x, w, b, static_cast<ops::GemmAct>(act), &pre);
             CHECK(y.shape() == Shape{m, n});
+            CHECK(pre.shape() == Shape{m, n});
             auto ref = ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n, act);
+            auto ref_pre =
+                ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n, 0);
             RPF_CHECK_CLOSE(y.to_host(), ref, (Tol{1e-5, 1e-4}),
                             "linear " << m << "x" << k << "x" << n << " act " << act);
+            RPF_CHECK_CLOSE(pre.to_host(), ref_pre, (Tol{1e-5, 1e-4}),
+                            "linear pre-activation " << m << "x" << k << "x" << n);
         }
     // leading batch dims and no bias
     auto hx = randn(2 * 3 * 5, 1), hw = randn(4 * 5, 2);

@@ -75,12 +75,13 @@ std::string gemm_desc(const GemmArgs& g) {
 
 void gemm_gpu(Device& dev, const GemmArgs& g) {
     cl_kernel kr = dev.kernel("matmul", "gemm_gpu");
-    cl_mem bias = g.bias ? g.bias : g.c;
+    cl_mem bias = g.bias ? g.bias : g.c, pre = g.pre ? g.pre : g.c;
     set_kernel_args(kr, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs), as_int("a_ks", g.a_ks),
                     (cl_long)g.a_bs, g.b, (cl_long)g.b_off, as_int("b_ks", g.b_ks),
                     as_int("b_ns", g.b_ns), (cl_long)g.b_bs, g.c, (cl_long)g.c_off,
                     as_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
-                    (cl_int)(g.bias != nullptr), as_int("m", g.m), as_int("n", g.n),
+                    (cl_int)(g.bias != nullptr), pre, (cl_long)g.pre_off,
+                    (cl_int)(g.pre != nullptr), as_int("m", g.m), as_int("n", g.n),
                     as_int("k", g.k), g.alpha, g.beta, (cl_int)g.act);
     size_t global[3] = {static_cast<size_t>((g.n + 63) / 64 * 16),
                         static_cast<size_t>((g.m + 63) / 64 * 16), static_cast<size_t>(g.batch)};
@@ -111,7 +112,7 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
     dev.launch(kp, 3, pg, pl);
 
     cl_kernel kr = dev.kernel("matmul", "gemm_cpu", opts);
-    cl_mem bias = g.bias ? g.bias : g.c;
+    cl_mem bias = g.bias ? g.bias : g.c, pre = g.pre ? g.pre : g.c;
     int64_t kc = cpu_k_chunk(g.k);
     int64_t pc = cpu_panel_chunk(kc, nr, panels);
     size_t local[3] = {16, 1, 1};
@@ -125,7 +126,8 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
                             as_int("a_ks", g.a_ks), (cl_long)g.a_bs, packed->mem(), (cl_int)ps,
                             (cl_long)bp_bs, g.c, (cl_long)g.c_off, as_int("c_rs", g.c_rs),
                             (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
-                            (cl_int)(g.bias != nullptr), (cl_int)g.m, (cl_int)g.n, (cl_int)p0,
+                            (cl_int)(g.bias != nullptr), pre, (cl_long)g.pre_off,
+                            (cl_int)(g.pre != nullptr), (cl_int)g.m, (cl_int)g.n, (cl_int)p0,
                             (cl_int)k0, (cl_int)k1, g.alpha, g.beta, (cl_int)(k0 == 0),
                             (cl_int)(k1 == g.k), (cl_int)g.act);
             dev.launch(kr, 3, global, local);
@@ -237,7 +239,8 @@ Shape with_last(const Shape& s, int64_t last) {
 }
 }  // namespace
 
-Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct act) {
+Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct act,
+                  Tensor* pre_act) {
     check_dtype("linear_fwd", "w", w, DType::F32);
     check_nonempty("linear_fwd", "w", w);
     RPF_CHECK(w.ndim() == 2, "linear_fwd: w must be (N, K), got ", w.describe());
@@ -274,7 +277,14 @@ Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct 
         g.bias_off = bc.offset();
     }
     g.act = act;
+    Tensor pre;
+    if (pre_act) {
+        pre = Tensor::empty(dev, {x2.size(0), n});
+        g.pre = pre.buffer();
+        g.pre_off = pre.offset();
+    }
     gemm(dev, g);
+    if (pre_act) *pre_act = pre.view(with_last(x.shape(), n));
     return out.view(with_last(x.shape(), n));
 }
 

@@ -29,6 +29,8 @@ struct GemmArgs {
     int64_t c_off = 0, c_rs = 0, c_bs = 0;
     cl_mem bias = nullptr;
     int64_t bias_off = 0;
+    cl_mem pre = nullptr;  // when set: also stores the pre-activation value, laid out like C
+    int64_t pre_off = 0;
     float alpha = 1.0f, beta = 0.0f;
     GemmAct act = GemmAct::kNone;
     GemmVariant variant = GemmVariant::kAuto;
@@ -45,9 +47,10 @@ GemmVariant gemm_default_variant(const Device& dev);
 Tensor matmul(const Tensor& a, const Tensor& b, bool trans_a = false, bool trans_b = false);
 
 // Torch nn.Linear: y = act(x @ w^T + bias). x (..., K), w (N, K), bias (N) or an undefined
-// Tensor; returns (..., N).
+// Tensor; returns (..., N). With pre_act, *pre_act receives x @ w^T + bias (..., N) from the
+// same pass (what ops::activation_bwd needs for the backward of the fused activation).
 Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias,
-                  GemmAct act = GemmAct::kNone);
+                  GemmAct act = GemmAct::kNone, Tensor* pre_act = nullptr);
 
 // Backward of linear_fwd without activation, given dy = dL/dy (..., N):
 //   returns dx = dy @ w (..., K) (undefined Tensor when want_dx is false),
