@@ -407,7 +407,24 @@ RigidPose pose_in_file_frame(const Sample& s, int part, const RigidPose& pred) {
     return out;
 }
 
-ObjectData load_part_files(const std::vector<std::string>& paths) {
+std::vector<std::string> list_part_files(const std::string& dir) {
+    std::vector<std::string> files;
+    std::error_code ec;
+    if (!std::filesystem::is_directory(dir, ec)) throw DataError(dir, "", "not a folder");
+    for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+        if (!e.is_regular_file()) continue;
+        std::string ext = e.path().extension().string();
+        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+        if (ext == ".ply" || ext == ".obj" || ext == ".stl" || ext == ".off") files.push_back(e.path().string());
+    }
+    std::sort(files.begin(), files.end());
+    if (files.empty()) throw DataError(dir, "", "no part files (.ply .obj .stl .off) in the folder");
+    return files;
+}
+
+ObjectData load_part_files(const std::vector<std::string>& paths_in) {
+    std::vector<std::string> paths = paths_in;
+    if (paths.size() == 1 && std::filesystem::is_directory(paths[0])) paths = list_part_files(paths[0]);
     ObjectData obj;
     obj.dataset = "assemble";
     obj.key = "assemble";

@@ -94,6 +94,9 @@ void norm_to_file(const Sample& s, const float* norm, size_t n, float* out);
 void input_to_file(const Sample& s, int part, const float* in, size_t n, float* out);
 
 // `rpf assemble` input: one part per file (.ply .obj .stl .off), in any placement and units.
+// A single folder stands for its part files in sorted order. Validated (throws DataError
+// naming the offending file).
 ObjectData load_part_files(const std::vector<std::string>& paths);
+std::vector<std::string> list_part_files(const std::string& dir);
 
 }  // namespace rpf::data
