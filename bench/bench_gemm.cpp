@@ -34,6 +34,13 @@ double median(std::vector<double> v) {
     return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 void pause_ms(int ms) { std::this_thread::sleep_for(std::chrono::milliseconds(ms)); }
+// Median over rounds of baseline_time / our_time within the same round (robust to slow drifts
+// of the load on a shared machine).
+double paired_ratio(const std::vector<double>& ours, const std::vector<double>& blas) {
+    std::vector<double> r;
+    for (size_t i = 0; i < ours.size(); ++i) r.push_back(blas[i] / ours[i]);
+    return median(r);
+}
 }  // namespace
 
 // Backward of the linear layer: dx = dy @ w and dw += dy^T @ x (linear_bwd without db) vs the
@@ -99,12 +106,12 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
                 "dW+=dy^T@x\",\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,"
                 "\"ms_median\":%.3f,\"first_ms\":%.3f,\"baseline\":\"openblas\","
                 "\"baseline_ms\":%.3f,\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,"
-                "\"ratio\":%.3f,\"stat\":\"min of %d rounds\",\"openblas_env_unset\":%s,"
-                "\"max_abs_err\":%.3g,\"ok\":%s}\n",
+                "\"ratio\":%.3f,\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
+                "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
                 (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms,
                 flop / ms * 1e-6, median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6,
-                median(blas) * 1e3, bms / ms, reps, env_unset ? "true" : "false",
-                std::max(ex, ew), ok ? "true" : "false");
+                median(blas) * 1e3, bms / ms, paired_ratio(ours, blas), reps,
+                env_unset ? "true" : "false", std::max(ex, ew), ok ? "true" : "false");
     std::fflush(stdout);
     return ok ? 0 : 1;
 }
@@ -193,11 +200,13 @@ int bench_gemm(int argc, char** argv) {
                     "\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,"
                     "\"first_ms\":%.3f,\"baseline\":\"openblas\",\"baseline_ms\":%.3f,"
                     "\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,\"ratio\":%.3f,"
-                    "\"stat\":\"min of %d rounds\",\"openblas_env_unset\":%s,"
+                    "\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
+                    "\"openblas_env_unset\":%s,"
                     "\"max_abs_err\":%.3g,\"ok\":%s}\n",
                     (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms,
                     flop / ms * 1e-6, median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6,
-                    median(blas) * 1e3, bms / ms, reps, env_unset ? "true" : "false", max_err,
+                    median(blas) * 1e3, bms / ms, paired_ratio(ours, blas), reps,
+                    env_unset ? "true" : "false", max_err,
                     ok ? "true" : "false");
         std::fflush(stdout);
     }
