@@ -99,24 +99,27 @@ std::vector<uint8_t> remove_close_mask(const std::vector<double>& pts, double ra
     const double r2 = radius * radius;
     std::vector<std::pair<uint32_t, uint32_t>> pairs;
     std::vector<uint32_t> degree(n, 0);
-    for (size_t i = 0; i < n; ++i) {
+    // Visit points in cell order (cache friendly); for each (z, y) row the three x-cells are
+    // contiguous in `items`, so 9 ranges cover the 27 neighbouring cells.
+    for (size_t si = 0; si < n; ++si) {
+        const uint32_t i = items[si];
         const int64_t cx = coord[3 * i], cy = coord[3 * i + 1], cz = coord[3 * i + 2];
+        const int64_t x0 = std::max<int64_t>(0, cx - 1), x1 = std::min(dims[0] - 1, cx + 1);
+        const double px = pts[3 * i], py = pts[3 * i + 1], pz = pts[3 * i + 2];
         for (int64_t z = std::max<int64_t>(0, cz - 1); z <= std::min(dims[2] - 1, cz + 1); ++z)
-            for (int64_t y = std::max<int64_t>(0, cy - 1); y <= std::min(dims[1] - 1, cy + 1); ++y)
-                for (int64_t x = std::max<int64_t>(0, cx - 1); x <= std::min(dims[0] - 1, cx + 1); ++x) {
-                    const size_t c = size_t((z * dims[1] + y) * dims[0] + x);
-                    for (uint32_t s = start[c]; s < start[c + 1]; ++s) {
-                        const uint32_t j = items[s];
-                        if (j <= i) continue;
-                        const double dx = pts[3 * i] - pts[3 * j], dy = pts[3 * i + 1] - pts[3 * j + 1],
-                                     dz = pts[3 * i + 2] - pts[3 * j + 2];
-                        if (dx * dx + dy * dy + dz * dz <= r2) {
-                            pairs.emplace_back(uint32_t(i), j);
-                            degree[i]++;
-                            degree[j]++;
-                        }
+            for (int64_t y = std::max<int64_t>(0, cy - 1); y <= std::min(dims[1] - 1, cy + 1); ++y) {
+                const size_t row = size_t((z * dims[1] + y) * dims[0]);
+                for (uint32_t s = start[row + size_t(x0)]; s < start[row + size_t(x1) + 1]; ++s) {
+                    const uint32_t j = items[s];
+                    if (j <= i) continue;
+                    const double dx = px - pts[3 * j], dy = py - pts[3 * j + 1], dz = pz - pts[3 * j + 2];
+                    if (dx * dx + dy * dy + dz * dz <= r2) {
+                        pairs.emplace_back(i, j);
+                        degree[i]++;
+                        degree[j]++;
                     }
                 }
+            }
     }
     for (const auto& [i, j] : pairs) keep[degree[j] > degree[i] ? j : i] = 0;
     return keep;
