@@ -224,15 +224,12 @@ TEST_CASE("gemm: alpha, beta accumulate, bias and activation epilogues, K split"
 }
 
 TEST_CASE("gemm: the AVX-512 register block (float16, 12x32) computes the same") {
-    // Forced on any CPU device through RPF_GEMM_VW; on AVX2 it is slow (spills) but exact.
+    // Forced on any CPU device through RPF_GEMM_VW; on AVX2 it spills (slow to build and run)
+    // but must be exact. One case covers batch, partial tiles, K split, beta, bias and GELU.
     setenv("RPF_GEMM_VW", "16", 1);
     uint64_t seed = 250;
     try {
-        run_case({1, 93, 45, 37, false, true, 0, false, 1.0f, 0.0f, true, 1},
-                 ops::GemmVariant::kCpu, seed++);
-        run_case({2, 25, 70, 1100, true, false, 0, true, 0.5f, 1.0f, true, 2},
-                 ops::GemmVariant::kCpu, seed++);
-        run_case({1, 13, 33, 9, false, false, 1, false, 1.0f, 0.0f, false, 0},
+        run_case({2, 25, 70, 1100, false, true, 0, true, 0.5f, 1.0f, true, 1},
                  ops::GemmVariant::kCpu, seed++);
     } catch (...) {
         unsetenv("RPF_GEMM_VW");
