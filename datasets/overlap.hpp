@@ -1,7 +1,7 @@
 // Overlap labels for encoder pretraining (reference-model §10): point i is positive when a
 // point of ANOTHER part lies within tau (Euclidean, inclusive) in the assembled frame.
-// FLANN radius search on one k-d tree, with a per-part nearest-neighbour fallback when the
-// radius query saturates, so the cost stays bounded whatever tau is.
+// FLANN k-d trees per part: a point asks the parts whose tau-grown bounding box holds it for
+// their nearest point, so the cost stays bounded whatever tau is (inclusive test, as cdist <= tau).
 #pragma once
 #include <cstdint>
 #include <vector>

@@ -370,7 +370,7 @@ TEST_CASE("overlap labels: FLANN radius search equals the O(N^2) reference") {
             CHECK(pos < ref.size());
         }
     }
-    SUBCASE("saturated radius query (dense own part) falls back correctly") {
+    SUBCASE("a dense own part and tau from tiny to larger than the parts") {
         Rng rng(5);
         std::vector<float> pts;
         for (int i = 0; i < 400; ++i)
