@@ -179,6 +179,21 @@ TEST_CASE("registration pairs: two views with the requested overlap ratio") {
         CHECK(o.parts[0].normals.size() == o.parts[0].vertices.size());
         validate_object(o);
     }
+    // from a point cloud: its own vertices and normals, split the same way
+    PartMesh cloud;
+    for (int i = 0; i < 1000; ++i) {
+        const double a = 2 * M_PI * rng.uniform(), z = rng.uniform(-1, 1);
+        cloud.vertices.insert(cloud.vertices.end(), {float(std::cos(a)), float(std::sin(a)), float(z)});
+        cloud.normals.insert(cloud.normals.end(), {float(std::cos(a)), float(std::sin(a)), 0.f});
+    }
+    ObjectData pc = make_registration_pair(cloud, 0.5, 0, rng);
+    CHECK(pc.parts[0].num_vertices() == 667);  // round(1000 / 1.5)
+    CHECK(pc.parts[1].num_vertices() == 667);
+    for (size_t i = 0; i < pc.parts[1].num_vertices(); ++i) {
+        const float* v = &pc.parts[1].vertices[3 * i];
+        const float* n = &pc.parts[1].normals[3 * i];
+        CHECK(std::fabs(v[0] - n[0]) + std::fabs(v[1] - n[1]) < 1e-6);  // normals travel with points
+    }
 }
 
 TEST_CASE("writers, export/import round trip and the info summary") {

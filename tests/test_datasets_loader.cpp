@@ -292,3 +292,43 @@ TEST_CASE("bad objects in an HDF5 dataset: 65 parts, empty part, NaN, skip or fa
     e.source = r.path();
     CHECK_THROWS_WITH_AS(validate_object(e), doctest::Contains("no vertices"), DataError);
 }
+
+TEST_CASE("loader over an HDF5 dataset: worker threads share the serial HDF5 library safely") {
+    TempDir t;
+    {
+        Hdf5Writer w(t / "h.hdf5", "h");
+        std::vector<std::string> keys;
+        for (int i = 0; i < 10; ++i) {
+            ObjectData o;
+            o.parts = {box_mesh({0, 0, 0}, {1, 1, 1 + 0.2 * i}), box_mesh({1, 0, 0}, {1.5, 1, 1}),
+                       box_mesh({0, 1, 0}, {1, 1.3, 1})};
+            keys.push_back("h/o" + std::to_string(i) + "/0");
+            w.add_object(keys.back(), o);
+        }
+        w.finish(keys, {});
+    }
+    auto ds = Dataset::open(t / "h.hdf5", {"train"});
+    auto run = [&](int workers) {
+        LoaderOptions lo;
+        lo.batch_size = 2;
+        lo.num_workers = workers;
+        lo.seed = 5;
+        lo.pipeline.num_points = 400;
+        lo.pipeline.train = true;
+        lo.pipeline.compute_overlap = true;
+        DataLoader loader({ds}, lo);
+        std::vector<float> all;
+        std::vector<uint8_t> ov;
+        Batch b;
+        while (loader.next(b)) {
+            all.insert(all.end(), b.pointclouds.begin(), b.pointclouds.end());
+            ov.insert(ov.end(), b.overlap.begin(), b.overlap.end());
+            CHECK(b.overlap.size() == size_t(b.B) * 400);
+        }
+        return std::make_pair(all, ov);
+    };
+    auto a = run(0), b = run(3);
+    CHECK(a.first.size() == 10u * 400 * 3);
+    CHECK(a.first == b.first);
+    CHECK(a.second == b.second);
+}
