@@ -5,8 +5,9 @@
 // vectors, fully unrolled), no barriers and no local memory; K is split over launches by the
 // host (first/last flags) to keep the A and B slices in cache. GPU variant (gemm_gpu):
 // local-memory tiles, reads A and B through their strides. Plus gemm_colsum for bias grads.
-// Build options: -DVW=8|16 -DMR=.. -DNV=.. -DA_MODE=0|1|2 (0: a_ks == 1, rows of A contiguous;
-// 1: a_rs == 1, A stored transposed; 2: general strides).
+// Build options: -DVW=8|16 -DMR=.. -DNV=.. -DA_MODE=0|1|2|3 (0: a_ks == 1, rows of A read in
+// place; 1: a_rs == 1, A stored transposed, read in place; 2: general strides, in place;
+// 3: A packed by gemm_pack_a into row tiles [tile][k][MR], what the host uses unless a_ks == 1).
 
 #ifndef VW
 #define VW 8
@@ -72,6 +73,27 @@ __kernel void gemm_pack_b(__global const float* B, long b_off, int b_ks, int b_n
     }
 }
 
+
+// Packs A (M, K) read through (a_rs, a_ks) strides into row tiles: Ap[z][t][k][r] with
+// m = t * MR + r, zero beyond M. Tile stride ts, batch stride ap_bs (floats). One work-item
+// packs 16 k of one tile, so that a work-group (16 tiles) reads a 16 x 16*MR block of a
+// transposed A row by row. Grid: (tiles, ceil(K / 16), batch).
+__kernel void gemm_pack_a(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs,
+                          int M, int K, __global float* Ap, int ts, long ap_bs) {
+    int t = get_global_id(0), kb = get_global_id(1) * 16, z = get_global_id(2);
+    if (t * MR >= M || kb >= K) return;
+    __global const float* src = A + a_off + z * a_bs;
+    __global float* dst = Ap + z * ap_bs + (size_t)t * ts;
+    int kn = min(16, K - kb);
+    for (int kk = 0; kk < kn; ++kk) {
+        int k = kb + kk;
+#pragma unroll
+        for (int r = 0; r < MR; ++r) {
+            int m = t * MR + r;
+            dst[(size_t)k * MR + r] = m < M ? src[(size_t)m * a_rs + (size_t)k * a_ks] : 0.0f;
+        }
+    }
+}
 #endif  // GEMM_CPU_PROGRAM
 
 // Epilogue of one row vector: x = alpha*acc (+ beta*C_old on the first K chunk, + C_old on
@@ -107,7 +129,9 @@ inline float gemm_epi_s(float acc, __global float* cp, __global const float* bp,
 #if GEMM_CPU_PROGRAM
 // Grid: (panels of this launch, ceil(M / MR), batch), local (16, 1, 1). Covers panels from p0
 // on and k in [k0, k1) (the host splits N and K so that a launch's B slice stays in cache).
-// A element (m, k) of batch z: A[a_off + z*a_bs + m*a_rs + k*a_ks] (see A_MODE). C element (m, n): C[c_off + z*c_bs + m*ldc + n].
+// A element (m, k) of batch z: A[a_off + z*a_bs + m*a_rs + k*a_ks] (A_MODE 0-2); with A_MODE
+// 3, A is gemm_pack_a's output and a_rs its tile stride. C element (m, n):
+// C[c_off + z*c_bs + m*ldc + n].
 __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs,
                        __global const float* Bp, int ps, long bp_bs,
                        __global float* C, long c_off, int ldc, long c_bs,
@@ -130,12 +154,18 @@ __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, 
 #define A_KS 1
 #endif
     __global const float* bpn = Bp + z * bp_bs + (size_t)pj * ps + (size_t)k0 * NR;
-    __global const float* a[MR];
     floatv c[MR][NV];
+#if A_MODE == 3
+    __global const float* ap = A + a_off + z * a_bs + (size_t)(i0 / MR) * a_rs + (size_t)k0 * MR;
+#else
+    __global const float* a[MR];
+#endif
 #pragma unroll
     for (int r = 0; r < MR; ++r) {
+#if A_MODE != 3
         int ii = min(i0 + r, M - 1);  // rows past M repeat the last row; never stored
         a[r] = A + a_off + z * a_bs + (size_t)ii * A_RS + (size_t)k0 * A_KS;
+#endif
 #pragma unroll
         for (int v = 0; v < NV; ++v) c[r][v] = (floatv)0.0f;
     }
@@ -146,7 +176,11 @@ __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, 
         for (int v = 0; v < NV; ++v) b[v] = VLOAD(v, bpn + k * NR);
 #pragma unroll
         for (int r = 0; r < MR; ++r) {
+#if A_MODE == 3
+            floatv av = (floatv)(ap[k * MR + r]);
+#else
             floatv av = (floatv)(a[r][(size_t)k * A_KS]);
+#endif
 #pragma unroll
             for (int v = 0; v < NV; ++v) c[r][v] = fma(av, b[v], c[r][v]);
         }

@@ -193,6 +193,22 @@ TEST_CASE("gemm: general A strides, batches, shared B") {
     }
 }
 
+TEST_CASE("gemm: A read in place through its strides (RPF_GEMM_A=direct)") {
+    // By default a transposed or general A is packed first; the in-place modes stay correct.
+    setenv("RPF_GEMM_A", "direct", 1);
+    uint64_t seed = 150;
+    try {
+        run_case({2, 29, 40, 17, true, false, 0, false, 1.0f, 0.0f, true, 2},
+                 ops::GemmVariant::kCpu, seed++);
+        run_case({1, 93, 37, 45, false, true, 1, false, 0.5f, 1.0f, false, 0},
+                 ops::GemmVariant::kCpu, seed++);
+    } catch (...) {
+        unsetenv("RPF_GEMM_A");
+        throw;
+    }
+    unsetenv("RPF_GEMM_A");
+}
+
 TEST_CASE("gemm: alpha, beta accumulate, bias and activation epilogues, K split") {
     uint64_t seed = 200;
     for (auto v : kVariants)

@@ -92,10 +92,42 @@ void gemm_gpu(Device& dev, const GemmArgs& g) {
 void gemm_cpu(Device& dev, const GemmArgs& g) {
     CpuConfig cfg = cpu_config(dev);
     const int nr = cfg.nr();
-    // A access mode: 0 k-contiguous rows, 1 m-contiguous (A stored transposed), 2 general.
-    int a_mode = g.a_ks == 1 ? 0 : g.a_rs == 1 ? 1 : 2;
+    // A is read in place when its rows are contiguous (A_MODE 0); otherwise (transposed or
+    // general strides, e.g. dy^T in dW = dy^T x) it is packed into MR-row tiles first
+    // (A_MODE 3): in place, every k step of a transposed A would touch a new page.
+    // RPF_GEMM_A=direct reads any A in place (modes 1, 2), RPF_GEMM_A=pack packs any A.
+    int a_mode = g.a_ks == 1 ? 0 : 3;
+    if (const char* s = std::getenv("RPF_GEMM_A")) {
+        if (!std::strcmp(s, "direct")) a_mode = g.a_ks == 1 ? 0 : g.a_rs == 1 ? 1 : 2;
+        else if (!std::strcmp(s, "pack")) a_mode = 3;
+        else RPF_CHECK(!*s, "RPF_GEMM_A must be 'direct' or 'pack', got '", s, "'");
+    }
     std::string opts = detail::concat_message("-DVW=", cfg.vw, " -DMR=", cfg.mr, " -DNV=", cfg.nv,
                                               " -DA_MODE=", a_mode);
+    cl_mem a_mem = g.a;
+    int64_t a_off = g.a_off, a_rs = g.a_rs, a_ks = g.a_ks, a_bs = g.a_bs;
+    std::shared_ptr<Buffer> packed_a;
+    if (a_mode == 3) {
+        int64_t tiles = (g.m + cfg.mr - 1) / cfg.mr;
+        int64_t ts = g.k * cfg.mr;
+        int64_t na = g.a_bs == 0 ? 1 : g.batch;
+        packed_a = dev.pool().alloc(static_cast<size_t>(na * tiles * ts) * sizeof(float));
+        cl_kernel kpa = dev.kernel("matmul", "gemm_pack_a", opts);
+        int64_t ap_bs = g.a_bs == 0 ? 0 : tiles * ts;
+        set_kernel_args(kpa, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs),
+                        as_int("a_ks", g.a_ks), (cl_long)g.a_bs, as_int("m", g.m),
+                        as_int("k", g.k), packed_a->mem(), as_int("tile size", ts),
+                        (cl_long)ap_bs);
+        size_t pg[3] = {static_cast<size_t>(tiles), static_cast<size_t>((g.k + 15) / 16),
+                        static_cast<size_t>(na)};
+        size_t pl[3] = {16, 1, 1};
+        dev.launch(kpa, 3, pg, pl);
+        a_mem = packed_a->mem();
+        a_off = 0;
+        a_rs = ts;
+        a_ks = 1;
+        a_bs = ap_bs;
+    }
     // Pack B once for the call (shared across the batch when b_bs == 0).
     int64_t panels = (g.n + nr - 1) / nr;
     int64_t ps = g.k * nr;
@@ -122,8 +154,8 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
                             static_cast<size_t>(g.batch)};
         for (int64_t k0 = 0; k0 < g.k; k0 += kc) {
             int64_t k1 = std::min(g.k, k0 + kc);
-            set_kernel_args(kr, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs),
-                            as_int("a_ks", g.a_ks), (cl_long)g.a_bs, packed->mem(), (cl_int)ps,
+            set_kernel_args(kr, a_mem, (cl_long)a_off, as_int("a_rs", a_rs),
+                            as_int("a_ks", a_ks), (cl_long)a_bs, packed->mem(), (cl_int)ps,
                             (cl_long)bp_bs, g.c, (cl_long)g.c_off, as_int("c_rs", g.c_rs),
                             (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
                             (cl_int)(g.bias != nullptr), pre, (cl_long)g.pre_off,
