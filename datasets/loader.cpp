@@ -146,7 +146,7 @@ void DataLoader::worker_main() {
         }
         {
             std::lock_guard<std::mutex> lock(mu_);
-            if (err) errors_[job] = err;
+            if (err) errors_[job] = std::move(err);  // the worker keeps no reference
             else done_[job] = std::move(batch);
         }
         cv_done_.notify_all();
@@ -163,7 +163,7 @@ bool DataLoader::next(Batch& out) {
     std::unique_lock<std::mutex> lock(mu_);
     cv_done_.wait(lock, [&] { return done_.count(next_out_) || errors_.count(next_out_); });
     if (errors_.count(next_out_)) {
-        auto e = errors_[next_out_];
+        auto e = std::move(errors_[next_out_]);
         errors_.erase(next_out_);
         ++next_out_;
         lock.unlock();
