@@ -260,6 +260,29 @@ TEST_CASE("writers, export/import round trip and the info summary") {
     CHECK(demo[2].parts_min == 2);
     CHECK(demo[2].parts_max == 11);
     CHECK(demo[2].meshes);
+    // problems are reported, not fatal: a missing key, a 1-part object, a corrupt part header
+    {
+        auto w = make_dataset_writer(t / "root3", "msg", "ply");
+        w->add_object("msg/good/0", objs[0]);
+        w->add_object("msg/bad/0", objs[1]);
+        ObjectData one;
+        one.parts = {objs[2].parts[0]};
+        w->add_object("msg/one/0", one);
+        w->finish({"msg/good/0", "msg/bad/0", "msg/one/0", "msg/ghost/0"}, {});
+    }
+    td::write_bytes(t / "root3/msg/msg/bad/0/part_001.ply", "ply\nformat binary_little_endian 1.0\nelement vertex");
+    auto sum = summarize(t / "root3", false);
+    REQUIRE(sum.size() == 2);  // train, and the empty val split
+    CHECK(sum[0].split == "train");
+    CHECK(sum[1].objects == 0);
+    CHECK(sum[0].objects == 1);
+    CHECK(sum[0].meshes);
+    REQUIRE(sum[0].problems.size() == 3);
+    std::string all;
+    for (auto& pr : sum[0].problems) all += pr + "\n";
+    CHECK(all.find("msg/ghost/0") != std::string::npos);
+    CHECK(all.find("msg/one/0") != std::string::npos);
+    CHECK(all.find("part_001.ply") != std::string::npos);
     // an aborted writer leaves nothing behind
     { auto w = make_dataset_writer(t / "root2", "gone", "ply"); w->add_object("gone/a/0", objs[0]); }
     { auto w = make_dataset_writer(t / "root2", "gone", "hdf5"); w->add_object("gone/a/0", objs[0]); }
