@@ -20,6 +20,51 @@ double sample_t_ushaped(std::mt19937_64& rng, double a, double t_min) {
     return std::min(1.0, std::max(t_min, t));
 }
 
+std::vector<float> integrate_flow(const VelocityFn& vel, std::vector<float> x, int steps,
+                                  Integrator integrator,
+                                  const std::function<void(std::vector<float>&)>& reset_fn) {
+    RPF_CHECK(steps >= 1, "sampler: steps must be >= 1, got ", steps);
+    auto reset = [&](std::vector<float>& v) {
+        if (reset_fn) reset_fn(v);
+    };
+    auto axpy = [](std::vector<float> y, float a, const std::vector<float>& v) {
+        for (size_t i = 0; i < y.size(); ++i) y[i] += a * v[i];
+        return y;
+    };
+    const float dt = 1.0f / static_cast<float>(steps);
+    reset(x);
+    for (int s = 0; s < steps; ++s) {
+        float t = 1.0f - static_cast<float>(s) * dt;
+        if (integrator == Integrator::kEuler) {
+            x = axpy(x, -dt, vel(x, t));
+        } else if (integrator == Integrator::kRk2) {
+            // Heun, as the official sampler.py (@026b8d0): a full Euler predictor, the
+            // velocity there, then the average. (The v1.1-era variant predicts half a step
+            // but still averages, which is not a consistent second-order scheme.)
+            auto k1 = vel(x, t);
+            auto xp = axpy(x, -dt, k1);
+            reset(xp);
+            auto k2 = vel(xp, std::max(0.0f, t - dt));
+            for (size_t i = 0; i < x.size(); ++i) x[i] -= 0.5f * dt * (k1[i] + k2[i]);
+        } else {
+            auto k1 = vel(x, t);
+            auto x2 = axpy(x, -0.5f * dt, k1);
+            reset(x2);
+            auto k2 = vel(x2, t - 0.5f * dt);
+            auto x3 = axpy(x, -0.5f * dt, k2);
+            reset(x3);
+            auto k3 = vel(x3, t - 0.5f * dt);
+            auto x4 = axpy(x, -dt, k3);
+            reset(x4);
+            auto k4 = vel(x4, std::max(0.0f, t - dt));
+            for (size_t i = 0; i < x.size(); ++i)
+                x[i] -= dt / 6.0f * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+        }
+        reset(x);
+    }
+    return x;
+}
+
 DeviceBatch upload_batch(Device& dev, const data::Batch& b) {
     DeviceBatch db;
     const int64_t B = b.B, N = b.N, T = B * N;
@@ -129,45 +174,11 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
         std::vector<float> tt(B, t);
         return velocity(tape, db, feats, x, tt)->value.to_host();
     };
-    auto axpy = [](std::vector<float> x, float a, const std::vector<float>& v) {
-        for (size_t i = 0; i < x.size(); ++i) x[i] += a * v[i];
-        return x;
-    };
     std::vector<std::vector<float>> out;
-    const float dt = 1.0f / static_cast<float>(sc.steps);
     for (int k = 0; k < sc.generations; ++k) {
         std::vector<float> x(T * 3);
         for (auto& e : x) e = nd(rng);
-        reset_anchor(x);
-        for (int s = 0; s < sc.steps; ++s) {
-            float t = 1.0f - static_cast<float>(s) * dt;
-            if (sc.integrator == Integrator::kEuler) {
-                x = axpy(x, -dt, vel(x, t));
-            } else if (sc.integrator == Integrator::kRk2) {
-                // Heun, as the official sampler.py (@026b8d0): a full Euler predictor, the
-                // velocity there, then the average. (The v1.1-era variant predicts half a step
-                // but still averages, which is not a consistent second-order scheme.)
-                auto k1 = vel(x, t);
-                auto xp = axpy(x, -dt, k1);
-                reset_anchor(xp);
-                auto k2 = vel(xp, std::max(0.0f, t - dt));
-                for (size_t i = 0; i < x.size(); ++i) x[i] -= 0.5f * dt * (k1[i] + k2[i]);
-            } else {
-                auto k1 = vel(x, t);
-                auto x2 = axpy(x, -0.5f * dt, k1);
-                reset_anchor(x2);
-                auto k2 = vel(x2, t - 0.5f * dt);
-                auto x3 = axpy(x, -0.5f * dt, k2);
-                reset_anchor(x3);
-                auto k3 = vel(x3, t - 0.5f * dt);
-                auto x4 = axpy(x, -dt, k3);
-                reset_anchor(x4);
-                auto k4 = vel(x4, std::max(0.0f, t - dt));
-                for (size_t i = 0; i < x.size(); ++i)
-                    x[i] -= dt / 6.0f * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
-            }
-            reset_anchor(x);
-        }
+        x = integrate_flow(vel, std::move(x), sc.steps, sc.integrator, reset_anchor);
         out.push_back(std::move(x));
     }
     return out;

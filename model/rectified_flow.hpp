@@ -6,6 +6,7 @@
 // sampler.py; RK4 evaluates at t, t - dt/2, t - dt/2, t - dt (clamped at 0).
 #pragma once
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <random>
 #include <string>
@@ -35,6 +36,13 @@ struct SamplerConfig {
     int generations = 1;   // K
     uint64_t seed = 0;
 };
+
+// Integrates dx/dt = v(x, t) from t = 1 to t = 0 in `steps` steps (x <- x - dt v for Euler);
+// `reset` (may be empty) is applied after every step and sub-step (anchor reset).
+using VelocityFn = std::function<std::vector<float>(const std::vector<float>& x, float t)>;
+std::vector<float> integrate_flow(const VelocityFn& v, std::vector<float> x, int steps,
+                                  Integrator integrator,
+                                  const std::function<void(std::vector<float>&)>& reset = {});
 
 // Device tensors of one batch, shared by training and sampling.
 struct DeviceBatch {

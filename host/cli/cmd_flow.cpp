@@ -13,6 +13,7 @@
 #include "datasets/mesh_io.hpp"
 #include "host/cli/command.hpp"
 #include "host/safetensors.hpp"
+#include "model/assemble.hpp"
 #include "model/bundle.hpp"
 #include "model/pose.hpp"
 #include "model/trainer.hpp"
@@ -252,27 +253,7 @@ int cmd_assemble(int argc, char** argv) {
     sc.seed = seed;
     auto gens = m->rf->sample(db, m->objective, sc);
 
-    struct Hyp {
-        double score;
-        std::vector<data::RigidPose> poses;
-    };
-    std::vector<Hyp> hyps;
-    for (auto& g : gens) {
-        BatchPoses bp = fit_part_poses(b.pointclouds.data(), g.data(), 1, b.N, b.points_per_part.data(), b.max_parts);
-        Hyp h;
-        h.score = object_fit_rmse(bp, 0) * s.scale;  // file units; lower = more rigid
-        for (int p = 0; p < s.num_parts; ++p) {
-            data::RigidPose pred;
-            const PartPose& pp = bp.at(0, p);
-            for (int i = 0; i < 3; ++i) {
-                for (int j = 0; j < 3; ++j) pred.R[i * 3 + j] = pp.R(i, j);
-                pred.t[i] = pp.t(i);
-            }
-            h.poses.push_back(data::pose_in_file_frame(s, p, pred));
-        }
-        hyps.push_back(std::move(h));
-    }
-    std::stable_sort(hyps.begin(), hyps.end(), [](const Hyp& a, const Hyp& c) { return a.score < c.score; });
+    auto hyps = rank_assembly_hypotheses(s, b, gens);
 
     mkdir(out.c_str(), 0755);
     RPF_CHECK(exists(out), "assemble: cannot create output folder ", out);

@@ -1,0 +1,159 @@
+// The flow pipeline around the DiT: ODE integrators against the exact solution of linear
+// fields (orders 1, 2, 4 and the sub-step times), anchor resets, the U-shaped t distribution,
+// assembly poses mapped back to the files (a perfect prediction gives identity transforms and
+// ranks first), and resumable training (2 steps + resume to 4 = 4 steps straight).
+#include <doctest/doctest.h>
+
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+
+#include "datasets/generators.hpp"
+#include "datasets/tools.hpp"
+#include "host/safetensors.hpp"
+#include "model/assemble.hpp"
+#include "model/trainer.hpp"
+#include "tests/ref_support.hpp"
+
+using namespace rpf;
+
+TEST_CASE("integrators converge with orders 1, 2 and 4 on dx/dt = t x") {
+    // From t = 1 to 0: x(0) = x(1) exp(-(1 - 0^2)/2) = x(1) e^{-1/2}.
+    VelocityFn v = [](const std::vector<float>& x, float t) {
+        std::vector<float> out(x.size());
+        for (size_t i = 0; i < x.size(); ++i) out[i] = t * x[i];
+        return out;
+    };
+    const double exact = std::exp(-0.5);
+    struct Case { Integrator in; double order; };
+    for (auto c : {Case{Integrator::kEuler, 1}, Case{Integrator::kRk2, 2}, Case{Integrator::kRk4, 4}}) {
+        auto err = [&](int steps) { return std::fabs(integrate_flow(v, {1.0f}, steps, c.in)[0] - exact); };
+        int s1 = c.order == 4 ? 2 : 32;
+        double e1 = err(s1), e2 = err(2 * s1);
+        double observed = std::log2(e1 / e2);
+        INFO("integrator order " << c.order << ": errors " << e1 << ", " << e2);
+        // At least the nominal order (a wrong sub-step time drops RK4 to 2 or 3); Euler and Heun
+        // are also at most their order (RK4's coarse-step ratio on this field is near 5).
+        CHECK(observed > c.order - 0.3);
+        if (c.order < 4) CHECK(observed < c.order + 0.3);
+    }
+    CHECK(std::fabs(integrate_flow(v, {1.0f}, 50, Integrator::kEuler)[0] - exact) < 1e-2);
+}
+
+TEST_CASE("anchor reset holds the anchor at its condition points at every step") {
+    VelocityFn v = [](const std::vector<float>& x, float) { return std::vector<float>(x.size(), 1.0f); };
+    int calls = 0;
+    auto reset = [&](std::vector<float>& x) {
+        ++calls;
+        x[0] = 0.25f;
+    };
+    auto out = integrate_flow(v, {5.0f, 5.0f}, 10, Integrator::kRk4, reset);
+    CHECK(out[0] == 0.25f);
+    CHECK(out[1] == doctest::Approx(4.0f));  // x - 1 * 1
+    CHECK(calls == 1 + 10 * 4);
+}
+
+TEST_CASE("U-shaped timestep sampling: density a cosh(a(2t-1))/sinh a, clamped at 0.01") {
+    std::mt19937_64 rng(5);
+    const int n = 200000;
+    int below01 = 0, mid = 0, at_min = 0, outside = 0;
+    for (int i = 0; i < n; ++i) {
+        double t = sample_t_ushaped(rng, 4.0, 0.01);
+        outside += t < 0.01 || t > 1.0;
+        below01 += t < 0.1;
+        mid += t > 0.4 && t < 0.6;
+        at_min += t == 0.01;
+    }
+    CHECK(outside == 0);
+    // CDF F(t) = (sinh(a(2t-1)) + sinh a) / (2 sinh a)
+    auto F = [](double t) { return (std::sinh(4 * (2 * t - 1)) + std::sinh(4.0)) / (2 * std::sinh(4.0)); };
+    CHECK(below01 / double(n) == doctest::Approx(F(0.1)).epsilon(0.03));
+    CHECK(mid / double(n) == doctest::Approx(F(0.6) - F(0.4)).epsilon(0.1));
+    CHECK(at_min / double(n) == doctest::Approx(F(0.01)).epsilon(0.05));
+}
+
+TEST_CASE("assembly: a perfect prediction maps every part file onto itself and ranks first") {
+    data::Rng rng(3);
+    data::ObjectData obj = data::make_cut_cylinder(0.7, 0.4, data::CylinderCut::Random, rng);
+    // Move the parts' files somewhere arbitrary: the assembled frame is then that of the files.
+    data::PipelineOptions po = data::PipelineOptions::for_assembly(400);
+    data::Sample s = data::make_sample(obj, po, data::UpAxis::Y, 11);
+    data::Batch b = data::collate({s}, true);
+    std::vector<float> noisy = b.pointclouds_gt;
+    std::mt19937_64 r(1);
+    std::normal_distribution<float> nd(0.0f, 0.05f);
+    for (auto& x : noisy) x += nd(r);
+    auto hyps = rank_assembly_hypotheses(s, b, {noisy, b.pointclouds_gt});
+    REQUIRE(hyps.size() == 2);
+    CHECK(hyps[0].generation == 1);
+    CHECK(hyps[0].score < 1e-5);
+    CHECK(hyps[1].score > 1e-3);
+    for (const auto& p : hyps[0].poses) {
+        for (int i = 0; i < 3; ++i) {
+            for (int j = 0; j < 3; ++j) CHECK(p.R[i * 3 + j] == doctest::Approx(i == j ? 1.0 : 0.0).epsilon(1e-4).scale(1));
+            CHECK(std::fabs(p.t[i]) < 1e-4);
+        }
+    }
+}
+
+namespace {
+bool exists(const std::string& p) {
+    struct stat st;
+    return stat(p.c_str(), &st) == 0;
+}
+}  // namespace
+
+TEST_CASE("training resumes from its checkpoint exactly where it stopped") {
+    char tmpl[] = "/tmp/rpf-train-test-XXXXXX";
+    REQUIRE(mkdtemp(tmpl) != nullptr);
+    const std::string root = tmpl;
+    {
+        auto w = data::make_dataset_writer(root + "/data", "cyl", "hdf5");
+        data::Rng rng(1);
+        std::vector<std::string> train, val;
+        for (int i = 0; i < 10; ++i) {
+            std::string key = "cyl/obj" + std::to_string(i) + "/0";
+            w->add_object(key, data::make_cut_cylinder(rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0),
+                                                       data::CylinderCut::Horizontal, rng));
+            (i < 8 ? train : val).push_back(key);
+        }
+        w->finish(train, val);
+    }
+    Device& dev = test::device();
+    TrainOptions o;
+    o.data_root = root + "/data";
+    o.preset = "tiny";
+    o.num_points = 64;
+    o.batch_size = 2;
+    o.encoder_hidden = 16;
+    o.workers = 0;
+    o.val_limit = 2;
+    o.val_steps = 2;
+    o.ckpt_every = 2;
+    o.seed = 9;
+    o.lr = 1e-3f;
+    o.milestones = {3};
+    o.steps = 4;
+    o.out_dir = root + "/straight";
+    TrainSummary a = train_flow(dev, o);
+    CHECK(a.steps_done == 4);
+    o.out_dir = root + "/resumed";
+    o.steps = 2;
+    train_flow(dev, o);
+    o.steps = 4;
+    TrainSummary b = train_flow(dev, o);
+    CHECK(b.steps_done == 4);
+    SafeTensors sa = read_safetensors(root + "/straight/last.safetensors");
+    SafeTensors sb = read_safetensors(root + "/resumed/last.safetensors");
+    REQUIRE(sa.names() == sb.names());
+    double worst = 0;
+    for (const auto& name : sa.names()) {
+        auto x = sa.get_f32(name), y = sb.get_f32(name);
+        for (size_t i = 0; i < x.size(); ++i) worst = std::max(worst, double(std::fabs(x[i] - y[i])));
+    }
+    CHECK(worst < 1e-6);
+    CHECK(exists(root + "/resumed/log.jsonl"));
+    CHECK(std::system(("rm -rf " + root).c_str()) == 0);
+}
