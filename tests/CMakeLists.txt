@@ -25,3 +25,9 @@ foreach(area core datasets model encoder)
     set_tests_properties(${area} PROPERTIES TIMEOUT 1200)
   endif()
 endforeach()
+
+# No OpenCL object may outlive its owner: the core suite under PoCL's refcount tracing.
+if(TARGET test_core)
+  add_test(NAME core_leaks COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_leaks.sh $<TARGET_FILE:test_core>)
+  set_tests_properties(core_leaks PROPERTIES TIMEOUT 1200)
+endif()
