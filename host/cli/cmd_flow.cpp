@@ -241,6 +241,9 @@ int cmd_assemble(int argc, char** argv) {
             n = nlohmann::json::parse(it->second).value("num_points", n);
     }
     data::ObjectData obj = data::load_part_files(parts);
+    for (size_t p = 0; p < obj.parts.size(); ++p)
+        RPF_CHECK(obj.parts[p].num_vertices() >= 3, parts[p], ": a part needs at least 3 points, this one has ",
+                  obj.parts[p].num_vertices());
     data::PipelineOptions po = data::PipelineOptions::for_assembly(n);
     po.anchor_free = m->objective.anchor_free;
     data::Sample s = data::make_sample(obj, po, data::UpAxis::Y, seed);
