@@ -86,6 +86,10 @@ int64_t ParamStore::num_parameters() const {
 }
 
 AdamW::AdamW(ParamStore& params, ops::AdamWConfig cfg) : params_(params), cfg_(cfg) {
+    // Gradients are allocated up front, so the first step already holds the same buffers as
+    // every later one and the pool serves all later steps without new allocations.
+    for (auto& p : params_.all())
+        if (!p->grad.defined()) p->grad = Tensor::zeros(p->value.device(), p->value.shape());
     for (auto& p : params_.all()) {
         m_.push_back(Tensor::zeros(p->value.device(), p->value.shape()));
         v_.push_back(Tensor::zeros(p->value.device(), p->value.shape()));

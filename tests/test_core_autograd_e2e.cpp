@@ -115,7 +115,7 @@ TEST_CASE("two-layer network trained for 50 steps matches the double-precision r
         double rl = ref.step_loss(dX, dY, n, cfg.lr, step, cfg, 1.0);
         CHECK_MESSAGE(std::fabs(l - rl) <= 1e-4 + 1e-3 * std::fabs(rl), "step " << step << ": device " << l << ", reference " << rl);
         if (step == 1) first = l;
-        if (step == 2) creates_after_first = dev.pool().stats().creates;
+        if (step == 1) creates_after_first = dev.pool().stats().creates;
         last = l, ref_last = rl;
     }
     CHECK(dev.pool().stats().creates == creates_after_first);
