@@ -120,6 +120,20 @@ std::vector<double> finite_diff(const std::function<double(const std::vector<dou
     return g;
 }
 
+Tensor at_offset(Device& dev, const Shape& shape, const std::vector<float>& v) {
+    std::vector<float> buf(v.size() + 8, 1e30f);
+    std::copy(v.begin(), v.end(), buf.begin() + 5);
+    return Tensor::from_host(dev, {static_cast<int64_t>(buf.size())}, buf)
+        .narrow(0, 5, static_cast<int64_t>(v.size()))
+        .view(shape);
+}
+
+double dot(const std::vector<double>& a, const std::vector<double>& b) {
+    double s = 0;
+    for (size_t i = 0; i < a.size(); ++i) s += a[i] * b[i];
+    return s;
+}
+
 std::vector<size_t> sample_indices(size_t n, size_t max_n, uint64_t seed) {
     std::vector<size_t> all(n);
     std::iota(all.begin(), all.end(), 0);

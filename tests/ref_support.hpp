@@ -56,6 +56,11 @@ private:
 std::vector<double> finite_diff(const std::function<double(const std::vector<double>&)>& f,
                                 std::vector<double> x, const std::vector<size_t>& idx = {},
                                 double eps = 1e-6);
+// A device tensor holding v at element offset 5 of a larger buffer (sentinels 1e30 around it),
+// so kernels are exercised with non-zero offsets.
+Tensor at_offset(Device& dev, const Shape& shape, const std::vector<float>& v);
+double dot(const std::vector<double>& a, const std::vector<double>& b);
+
 // Up to `max_n` distinct indices in [0, n), drawn from `seed`.
 std::vector<size_t> sample_indices(size_t n, size_t max_n, uint64_t seed);
 

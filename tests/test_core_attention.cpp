@@ -14,6 +14,8 @@
 #include "tests/ref_support.hpp"
 
 using namespace rpf;
+using test::at_offset;
+using test::dot;
 using test::Tol;
 using Vec = std::vector<double>;
 using ops::AttnVariant;
@@ -43,14 +45,6 @@ std::vector<int32_t> offsets(const std::vector<int32_t>& lens) {
 }
 
 // A device tensor holding `v` at element offset 5 of a larger buffer (exercises offsets).
-Tensor at_offset(Device& dev, const Shape& shape, const std::vector<float>& v) {
-    std::vector<float> buf(v.size() + 8, 1e30f);
-    std::copy(v.begin(), v.end(), buf.begin() + 5);
-    return Tensor::from_host(dev, {static_cast<int64_t>(buf.size())}, buf)
-        .narrow(0, 5, static_cast<int64_t>(v.size()))
-        .view(shape);
-}
-
 // Column block [c0, c0 + w) of a row-major (T, width) host matrix, as doubles.
 Vec columns(const std::vector<float>& m, int T, int width, int c0, int w) {
     Vec out(size_t(T) * w);
@@ -65,12 +59,6 @@ std::vector<float> make_qkv(int T, int H, int D, uint64_t seed) {
     for (int t = 0; t < T; ++t)  // v at unit scale
         for (int c = 2 * H * D; c < 3 * H * D; ++c) qkv[size_t(t) * 3 * H * D + c] /= 1.5f;
     return qkv;
-}
-
-double dot(const Vec& a, const Vec& b) {
-    double s = 0;
-    for (size_t i = 0; i < a.size(); ++i) s += a[i] * b[i];
-    return s;
 }
 
 }  // namespace

@@ -16,7 +16,7 @@ using namespace rpf::test;
 
 namespace {
 struct RefNet {
-    int in, hid, out;
+    int in = 0, hid = 0, out = 0;
     std::vector<double> W1, b1, W2, b2;                 // torch layout (out, in)
     std::vector<double> mW1, vW1, mb1, vb1, mW2, vW2, mb2, vb2;
     double step_loss(const std::vector<double>& X, const std::vector<double>& Y, int n, double lr,
@@ -94,7 +94,9 @@ TEST_CASE("two-layer network trained for 50 steps matches the double-precision r
     ag::Var bb2 = ps.add("l2.bias", Tensor::from_host(dev, {out}, b2));
     ops::AdamWConfig cfg{1e-2f, 0.9f, 0.999f, 1e-8f, 1e-2f};
     ag::AdamW opt(ps, cfg);
-    RefNet ref{in, hid, out, to_double(W1), to_double(b1), to_double(W2), to_double(b2)};
+    RefNet ref;
+    ref.in = in, ref.hid = hid, ref.out = out;
+    ref.W1 = to_double(W1), ref.b1 = to_double(b1), ref.W2 = to_double(W2), ref.b2 = to_double(b2);
     for (auto* v : {&ref.mW1, &ref.vW1}) v->assign(hid * in, 0);
     for (auto* v : {&ref.mb1, &ref.vb1}) v->assign(hid, 0);
     for (auto* v : {&ref.mW2, &ref.vW2}) v->assign(out * hid, 0);

@@ -12,26 +12,14 @@
 #include "tests/ref_support.hpp"
 
 using namespace rpf;
+using test::at_offset;
+using test::dot;
 using test::Tol;
 using Vec = std::vector<double>;
 
 namespace {
 
 // A device tensor holding `v` at element offset 5 of a larger buffer (exercises offsets).
-Tensor at_offset(Device& dev, const Shape& shape, const std::vector<float>& v) {
-    std::vector<float> buf(v.size() + 8, 1e30f);
-    std::copy(v.begin(), v.end(), buf.begin() + 5);
-    return Tensor::from_host(dev, {static_cast<int64_t>(buf.size())}, buf)
-        .narrow(0, 5, static_cast<int64_t>(v.size()))
-        .view(shape);
-}
-
-double dot(const Vec& a, const Vec& b) {
-    double s = 0;
-    for (size_t i = 0; i < a.size(); ++i) s += a[i] * b[i];
-    return s;
-}
-
 // Finite differences of L(x) = sum w * fwd(x) at sampled coordinates against `analytic`.
 void check_fd(const std::function<Vec(const Vec&)>& fwd, const Vec& x, const Vec& w,
               const Vec& analytic, const char* what, Tol tol = {1e-6, 1e-5}) {
