@@ -78,6 +78,9 @@ if(TARGET OpenMeshCore)
   target_link_libraries(rpf_datasets PUBLIC OpenMeshCore)
 endif()
 target_compile_definitions(rpf_datasets PUBLIC _USE_MATH_DEFINES)
+# OpenMesh 9's PropertyT<VectorT>::push_back trips GCC 12's -Wmaybe-uninitialized when inlined
+# (a false positive inside the library's headers); silence it for the one file that uses them.
+set_source_files_properties(datasets/mesh_io.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
 
 # ---- rpf_model: encoders, flow model, sampler, pose recovery, metrics ----
 file(GLOB_RECURSE RPF_MODEL_SRC CONFIGURE_DEPENDS model/*.cpp)
