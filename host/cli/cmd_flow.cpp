@@ -59,6 +59,20 @@ std::string default_checkpoint() {
                 "<exe>/../share/rpf-cl/weights)");
 }
 
+// Loads a checkpoint; when points_per_object <= 0 it becomes the value the model was trained
+// with (train_state.num_points), else the preset's.
+std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
+                                                      int& points_per_object) {
+    SafeTensors st;
+    auto m = load_model(dev, ckpt, &st);
+    if (points_per_object <= 0) {
+        points_per_object = m->cfg.num_points;
+        if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
+            points_per_object = nlohmann::json::parse(it->second).value("num_points", points_per_object);
+    }
+    return m;
+}
+
 std::vector<int64_t> parse_int_list(const std::string& s) {
     std::vector<int64_t> out;
     std::stringstream ss(s);
@@ -144,14 +158,8 @@ int cmd_sample(int argc, char** argv) {
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     if (ckpt.empty()) ckpt = default_checkpoint();
     Device dev(device);
-    SafeTensors st;
-    auto m = load_model(dev, ckpt, &st);
     int n = num_points;
-    if (n <= 0) {
-        n = m->cfg.num_points;
-        if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
-            n = nlohmann::json::parse(it->second).value("num_points", n);
-    }
+    auto m = load_model_for_inference(dev, ckpt, n);
     data::DatasetOptions dopt;
     dopt.split = split;
     dopt.on_bad = data::parse_on_bad(on_bad);
@@ -232,14 +240,8 @@ int cmd_assemble(int argc, char** argv) {
               data::kMaxParts, " parts are supported, got ", parts.size());
     if (ckpt.empty()) ckpt = default_checkpoint();
     Device dev(device);
-    SafeTensors st;
-    auto m = load_model(dev, ckpt, &st);
     int n = num_points;
-    if (n <= 0) {
-        n = m->cfg.num_points;
-        if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
-            n = nlohmann::json::parse(it->second).value("num_points", n);
-    }
+    auto m = load_model_for_inference(dev, ckpt, n);
     data::ObjectData obj = data::load_part_files(parts);
     for (size_t p = 0; p < obj.parts.size(); ++p)
         RPF_CHECK(obj.parts[p].num_vertices() >= 3, parts[p], ": a part needs at least 3 points, this one has ",
