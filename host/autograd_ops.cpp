@@ -3,6 +3,7 @@
 
 #include <cmath>
 
+#include "host/ops/loss.hpp"
 #include "host/ops/optim.hpp"
 
 namespace rpf::ag {
@@ -226,15 +227,10 @@ Var qk_norm_packed(Tape& tape, const Var& qkv, const Var& gq, const Var& gk, int
 
 Var mse_loss(Tape& tape, const Var& pred, const Tensor& target) {
     check_shape("mse_loss", "target", target, pred->value.shape());
-    Tensor diff = ops::sub(pred->value, target);
-    double n = static_cast<double>(diff.numel());
-    double sse = ops::sum_of_squares(diff);
-    Var out = constant(Tensor::full(pred->value.device(), {1}, static_cast<float>(sse / n)));
+    Var out = constant(ops::mse_loss_fwd(pred->value, target));
     if (tape.needs({&pred}))
-        tape.record(out, [pred, diff, n](const Tensor& g) {
-            // d/dpred = 2 (pred - target) / n * g
-            float gs = g.item();
-            accumulate(*pred, ops::scale(diff, static_cast<float>(2.0 / n) * gs));
+        tape.record(out, [pred, target](const Tensor& g) {
+            accumulate(*pred, ops::mse_loss_bwd(pred->value, target, g));
         });
     return out;
 }

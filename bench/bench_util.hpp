@@ -1,0 +1,21 @@
+// Timing helpers shared by the rpf-bench suites.
+#pragma once
+#include <algorithm>
+#include <chrono>
+#include <thread>
+#include <vector>
+
+namespace rpf::bench {
+
+inline double now_s() {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
+        .count();
+}
+inline double median(std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    size_t n = v.size();
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+inline void pause_ms(int ms) { std::this_thread::sleep_for(std::chrono::milliseconds(ms)); }
+
+}  // namespace rpf::bench
