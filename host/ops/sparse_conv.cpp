@@ -1,0 +1,295 @@
+// Host side of the submanifold sparse conv (see sparse_conv.hpp): argument checks, the host
+// build of the transpose CSR, weight re-layouts, and the chunk loops that gather GEMM operands
+// (cl_kernels/sparse_conv.cl) into a pooled buffer and call ops::gemm on them.
+#include "host/ops/sparse_conv.hpp"
+
+#include <algorithm>
+#include <climits>
+#include <cstdlib>
+#include <vector>
+
+#include "host/ops/elementwise.hpp"
+#include "host/ops/matmul.hpp"
+
+namespace rpf::ops {
+
+namespace {
+
+cl_int as_int(const char* op, const char* what, int64_t v) {
+    RPF_CHECK(v >= INT_MIN && v <= INT_MAX, op, ": ", what, " = ", v,
+              " does not fit the kernels' 32-bit index");
+    return static_cast<cl_int>(v);
+}
+
+struct ConvDims {
+    int64_t n_src, n_dst, koff, cin, cout;
+};
+
+// Validates x, nbr, w (and bias when defined) and returns the sizes.
+ConvDims check_conv(const char* op, const Tensor& x, const Tensor& nbr, const Tensor& w,
+                    const Tensor& bias) {
+    check_dtype(op, "x", x, DType::F32);
+    check_dtype(op, "nbr", nbr, DType::I32);
+    check_dtype(op, "w", w, DType::F32);
+    RPF_CHECK(x.ndim() == 2, op, ": x must be (N, Cin), got ", x.describe());
+    RPF_CHECK(nbr.ndim() == 2 && nbr.size(1) >= 1, op, ": nbr must be (N, K) with K >= 1, got ",
+              nbr.describe());
+    RPF_CHECK(w.ndim() >= 3, op, ": w must be (Cout, K, Cin) (or (Cout, kx, ky, kz, Cin)), got ",
+              w.describe());
+    ConvDims d{x.size(0), nbr.size(0), nbr.size(1), x.size(1), w.size(0)};
+    int64_t wk = 1;
+    for (int i = 1; i + 1 < w.ndim(); ++i) wk *= w.size(i);
+    RPF_CHECK(w.size(-1) == d.cin && wk == d.koff && d.cout >= 1 && d.cin >= 1, op, ": w ",
+              w.describe(), " does not fit x ", x.describe(), " and nbr ", nbr.describe(),
+              " (want (Cout, ", d.koff, ", ", d.cin, "))");
+    RPF_CHECK(d.n_src >= 1 || d.n_dst == 0, op, ": x ", x.describe(),
+              " has no rows but nbr ", nbr.describe(), " has");
+    check_same_device(op, x, nbr);
+    check_same_device(op, x, w);
+    if (bias.defined()) {
+        check_dtype(op, "bias", bias, DType::F32);
+        check_shape(op, "bias", bias, {d.cout});
+        check_same_device(op, x, bias);
+    }
+    as_int(op, "N * K", d.n_dst * d.koff);
+    as_int(op, "N_src * K", d.n_src * d.koff + 1);
+    as_int(op, "N * Cout", d.n_dst * d.cout);
+    as_int(op, "N_src * Cin", d.n_src * d.cin);
+    return d;
+}
+
+// (Cout, KC) -> (KC, Cout): the forward's B operand with unit column stride.
+Tensor weight_kc_cout(const Tensor& wc, int64_t cout, int64_t kc) {
+    Device& dev = wc.device();
+    Tensor wk = Tensor::empty(dev, {kc, cout});
+    cl_kernel k = dev.kernel("sparse_conv", "spconv_transpose_w");
+    set_kernel_args(k, wc.buffer(), static_cast<cl_int>(wc.offset()), static_cast<cl_int>(cout),
+                    static_cast<cl_int>(kc), wk.buffer());
+    size_t g[2] = {static_cast<size_t>(cout), static_cast<size_t>(kc)};
+    dev.launch(k, 2, g, nullptr);
+    return wk;
+}
+
+// (Cout, K, Cin) -> (K, Cout, Cin): the data gradient's B operand.
+Tensor weight_k_cout_cin(const Tensor& wc, int64_t cout, int64_t koff, int64_t cin) {
+    Device& dev = wc.device();
+    Tensor wt = Tensor::empty(dev, {koff * cout, cin});
+    cl_kernel k = dev.kernel("sparse_conv", "spconv_relayout_w");
+    set_kernel_args(k, wc.buffer(), static_cast<cl_int>(wc.offset()), static_cast<cl_int>(cout),
+                    static_cast<cl_int>(koff), static_cast<cl_int>(cin), wt.buffer());
+    dev.launch1d(k, static_cast<size_t>(koff * cout));
+    return wt;
+}
+
+void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDims& d,
+                  int64_t row0, int64_t rows, cl_mem col) {
+    cl_kernel k = dev.kernel("sparse_conv", "spconv_im2col");
+    set_kernel_args(k, xc.buffer(), static_cast<cl_int>(xc.offset()),
+                    static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
+                    static_cast<cl_int>(nc.offset()), static_cast<cl_int>(d.koff),
+                    static_cast<cl_int>(row0), static_cast<cl_int>(rows), col,
+                    static_cast<cl_int>(0));
+    dev.launch1d(k, static_cast<size_t>(rows * d.koff));
+}
+
+}  // namespace
+
+int64_t sparse_conv_chunk_rows(int64_t width, int64_t rows) {
+    int64_t r = 0;
+    if (const char* s = std::getenv("RPF_SPCONV_CHUNK_ROWS")) r = std::atol(s);
+    if (r <= 0) r = std::max<int64_t>(256, (int64_t(8) << 20) / std::max<int64_t>(width, 1));
+    return std::max<int64_t>(1, std::min(r, rows));
+}
+
+SparseConvCsr sparse_conv_transpose(const Tensor& nbr, int64_t n_src) {
+    const char* op = "sparse_conv_transpose";
+    check_dtype(op, "nbr", nbr, DType::I32);
+    RPF_CHECK(nbr.ndim() == 2 && nbr.size(1) >= 1, op, ": nbr must be (N, K), got ",
+              nbr.describe());
+    RPF_CHECK(n_src >= 0, op, ": bad source count ", n_src);
+    const int64_t n_dst = nbr.size(0), koff = nbr.size(1);
+    const int64_t keys = n_src * koff;
+    as_int(op, "N_src * K + 1", keys + 1);
+    as_int(op, "N * K", n_dst * koff);
+    std::vector<int32_t> h = n_dst > 0 ? nbr.to_host_i32() : std::vector<int32_t>();
+    std::vector<int32_t> off(static_cast<size_t>(keys) + 1, 0);
+    for (int64_t i = 0; i < n_dst; ++i)
+        for (int64_t k = 0; k < koff; ++k) {
+            int32_t j = h[i * koff + k];
+            RPF_CHECK(j >= -1 && j < n_src, op, ": nbr[", i, ", ", k, "] = ", j,
+                      " is outside [-1, ", n_src, ") for nbr ", nbr.describe());
+            if (j >= 0) off[j * koff + k + 1]++;
+        }
+    for (int64_t q = 0; q < keys; ++q) off[q + 1] += off[q];
+    const int64_t pairs = off[keys];
+    std::vector<int32_t> fill(off.begin(), off.end() - 1), rows(static_cast<size_t>(pairs));
+    for (int64_t i = 0; i < n_dst; ++i)  // ascending i: each key's list is sorted
+        for (int64_t k = 0; k < koff; ++k) {
+            int32_t j = h[i * koff + k];
+            if (j >= 0) rows[fill[j * koff + k]++] = static_cast<int32_t>(i);
+        }
+    Device& dev = nbr.device();
+    SparseConvCsr csr;
+    csr.offsets = Tensor::from_host_i32(dev, {keys + 1}, off);
+    if (pairs > 0) csr.rows = Tensor::from_host_i32(dev, {pairs}, rows);
+    csr.n_src = n_src;
+    csr.n_dst = n_dst;
+    csr.koff = koff;
+    csr.pairs = pairs;
+    return csr;
+}
+
+void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
+                          const Tensor& bias, Tensor& y) {
+    const char* op = "sparse_conv_fwd";
+    ConvDims d = check_conv(op, x, nbr, w, bias);
+    check_dtype(op, "y", y, DType::F32);
+    check_shape(op, "y", y, {d.n_dst, d.cout});
+    RPF_CHECK(y.is_contiguous(), op, ": y must be contiguous, got ", y.describe());
+    if (d.n_dst == 0) return;
+    Device& dev = x.device();
+    Tensor xc = x.contiguous(), nc = nbr.contiguous(), wc = w.contiguous();
+    Tensor bc = bias.defined() ? bias.contiguous() : Tensor();
+    const int64_t kc = d.koff * d.cin;
+    Tensor wk = weight_kc_cout(wc, d.cout, kc);  // once per call
+    const int64_t chunk = sparse_conv_chunk_rows(kc, d.n_dst);
+    auto col = dev.pool().alloc(static_cast<size_t>(chunk * kc) * sizeof(float));
+    for (int64_t r0 = 0; r0 < d.n_dst; r0 += chunk) {
+        const int64_t rows = std::min(chunk, d.n_dst - r0);
+        im2col_chunk(dev, xc, nc, d, r0, rows, col->mem());
+        GemmArgs g;  // y[r0:r0+rows] = col (rows, KC) @ wk (KC, Cout) + bias
+        g.m = rows;
+        g.n = d.cout;
+        g.k = kc;
+        g.a = col->mem();
+        g.a_rs = kc;
+        g.a_ks = 1;
+        g.b = wk.buffer();
+        g.b_off = wk.offset();
+        g.b_ks = d.cout;
+        g.b_ns = 1;
+        g.c = y.buffer();
+        g.c_off = y.offset() + r0 * d.cout;
+        g.c_rs = d.cout;
+        if (bc.defined()) {
+            g.bias = bc.buffer();
+            g.bias_off = bc.offset();
+        }
+        gemm(dev, g);
+    }
+}
+
+Tensor sparse_conv_fwd(const Tensor& x, const Tensor& nbr, const Tensor& w, const Tensor& bias) {
+    ConvDims d = check_conv("sparse_conv_fwd", x, nbr, w, bias);
+    Tensor y = Tensor::empty(x.device(), {d.n_dst, d.cout});
+    sparse_conv_fwd_into(x, nbr, w, bias, y);
+    return y;
+}
+
+Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* csr,
+                       const Tensor& w, const Tensor& dy, Tensor* dw, Tensor* db, bool want_dx,
+                       float grad_beta) {
+    const char* op = "sparse_conv_bwd";
+    ConvDims d = check_conv(op, x, nbr, w, Tensor());
+    check_dtype(op, "dy", dy, DType::F32);
+    check_shape(op, "dy", dy, {d.n_dst, d.cout});
+    check_same_device(op, x, dy);
+    if (dw) {
+        check_dtype(op, "dw", *dw, DType::F32);
+        check_shape(op, "dw", *dw, w.shape());
+        RPF_CHECK(dw->is_contiguous(), op, ": dw must be contiguous, got ", dw->describe());
+    }
+    if (db) {
+        check_dtype(op, "db", *db, DType::F32);
+        check_shape(op, "db", *db, {d.cout});
+        RPF_CHECK(db->is_contiguous(), op, ": db must be contiguous, got ", db->describe());
+    }
+    if (want_dx) {
+        RPF_CHECK(csr, op, ": the data gradient needs the transpose CSR of nbr");
+        RPF_CHECK(csr->n_src == d.n_src && csr->n_dst == d.n_dst && csr->koff == d.koff &&
+                      csr->offsets.defined() && csr->offsets.numel() == d.n_src * d.koff + 1,
+                  op, ": transpose CSR (", csr->n_dst, " x ", csr->koff, " -> ", csr->n_src,
+                  " sources) does not match nbr ", nbr.describe(), " and x ", x.describe());
+    }
+    Device& dev = x.device();
+    const int64_t kc = d.koff * d.cin;
+    Tensor dyc = d.n_dst > 0 ? dy.contiguous() : dy;
+    Tensor dx;
+    if (want_dx) dx = Tensor::empty(dev, {d.n_src, d.cin});
+
+    if (d.n_dst == 0) {  // no rows: dx = 0, parameter grads only scaled by grad_beta
+        if (want_dx && d.n_src > 0) dx.zero_();
+        for (Tensor* t : {dw, db}) {
+            if (!t || grad_beta == 1.0f) continue;
+            if (grad_beta == 0.0f) t->zero_();
+            else t->copy_from(scale(*t, grad_beta));
+        }
+        return dx;
+    }
+    Tensor xc = x.contiguous(), nc = nbr.contiguous(), wc = w.contiguous();
+
+    if (dw) {  // dw (Cout, KC) = grad_beta * dw + sum over chunks of dy^T @ im2col(x)
+        const int64_t chunk = sparse_conv_chunk_rows(kc, d.n_dst);
+        auto col = dev.pool().alloc(static_cast<size_t>(chunk * kc) * sizeof(float));
+        for (int64_t r0 = 0; r0 < d.n_dst; r0 += chunk) {
+            const int64_t rows = std::min(chunk, d.n_dst - r0);
+            im2col_chunk(dev, xc, nc, d, r0, rows, col->mem());
+            GemmArgs g;
+            g.m = d.cout;
+            g.n = kc;
+            g.k = rows;
+            g.a = dyc.buffer();
+            g.a_off = dyc.offset() + r0 * d.cout;
+            g.a_rs = 1;
+            g.a_ks = d.cout;
+            g.b = col->mem();
+            g.b_ks = kc;
+            g.b_ns = 1;
+            g.c = dw->buffer();
+            g.c_off = dw->offset();
+            g.c_rs = kc;
+            g.beta = r0 == 0 ? grad_beta : 1.0f;
+            gemm(dev, g);
+        }
+    }
+    if (db) sum_rows_into(dyc, *db, grad_beta);
+
+    if (want_dx && d.n_src > 0) {  // dx[j] = sum_k W_k^T (sum_{i: nbr[i,k]=j} dy[i])
+        Tensor wt = weight_k_cout_cin(wc, d.cout, d.koff, d.cin);
+        const int64_t width = d.koff * d.cout;
+        const int64_t chunk = sparse_conv_chunk_rows(width, d.n_src);
+        auto s = dev.pool().alloc(static_cast<size_t>(chunk * width) * sizeof(float));
+        cl_kernel kg = dev.kernel("sparse_conv", "spconv_gather_t");
+        // With no pairs at all the CSR has no rows tensor; every list is empty, so any buffer
+        // serves as the (unread) index argument.
+        const Tensor& ridx = csr->pairs > 0 ? csr->rows : csr->offsets;
+        for (int64_t r0 = 0; r0 < d.n_src; r0 += chunk) {
+            const int64_t rows = std::min(chunk, d.n_src - r0);
+            set_kernel_args(kg, dyc.buffer(), static_cast<cl_int>(dyc.offset()),
+                            static_cast<cl_int>(d.cout), csr->offsets.buffer(),
+                            static_cast<cl_int>(csr->offsets.offset()), ridx.buffer(),
+                            static_cast<cl_int>(ridx.offset()), static_cast<cl_int>(d.koff),
+                            static_cast<cl_int>(r0), static_cast<cl_int>(rows), s->mem(),
+                            static_cast<cl_int>(0));
+            dev.launch1d(kg, static_cast<size_t>(rows * d.koff));
+            GemmArgs g;  // dx[r0:r0+rows] = S (rows, K*Cout) @ wt (K*Cout, Cin)
+            g.m = rows;
+            g.n = d.cin;
+            g.k = width;
+            g.a = s->mem();
+            g.a_rs = width;
+            g.a_ks = 1;
+            g.b = wt.buffer();
+            g.b_off = wt.offset();
+            g.b_ks = d.cin;
+            g.b_ns = 1;
+            g.c = dx.buffer();
+            g.c_off = dx.offset() + r0 * d.cin;
+            g.c_rs = d.cin;
+            gemm(dev, g);
+        }
+    }
+    return dx;
+}
+
+}  // namespace rpf::ops
