@@ -169,6 +169,8 @@ class Stage:
         self.layout = None  # (pad, unpad, cu_seqlens) set by the first block (patch size)
         self.cluster = None  # pooling_inverse from the finer stage (stage >= 1)
         self.idx_ptr = None
+        self.conv = "dense"  # how SubMConv3d is evaluated: "dense" (conv3d) or "gather"
+        self.nbr = {}  # kernel size -> neighbour table, for conv == "gather"
 
 
 def draw_perm(n, deterministic, gen):
@@ -270,13 +272,32 @@ def neighbour_table(grid, obj, k):
     return torch.from_numpy(out)
 
 
+def neighbour_table_sorted(grid, obj, k):
+    """The same table, vectorised: binary search of packed (object, x, y, z) keys in a stable
+    sort (the first point of a voxel wins, as in the dictionary version)."""
+    r = k // 2
+
+    def pack(g):
+        return (obj << 51) | ((g[:, 0] + r) << 34) | ((g[:, 1] + r) << 17) | (g[:, 2] + r)
+
+    sk, si = torch.sort(pack(grid), stable=True)
+    offs = [(a - r, b - r, c - r) for a in range(k) for b in range(k) for c in range(k)]
+    out = torch.empty((grid.shape[0], k ** 3), dtype=torch.int64)
+    for j, d in enumerate(offs):
+        nk = pack(grid + torch.tensor(d))
+        pos = torch.searchsorted(sk, nk).clamp(max=sk.shape[0] - 1)
+        out[:, j] = torch.where(sk[pos] == nk, si[pos], torch.full_like(pos, -1))
+    out[:, (k ** 3) // 2] = torch.arange(grid.shape[0])
+    return out
+
+
 def subm_conv_gather(x, weight, bias, nbr):
-    """The same conv through a neighbour table (used by --selftest only)."""
+    """The same conv through a neighbour table (--selftest, and --bench --conv gather)."""
     cout, k = weight.shape[0], weight.shape[1]
     w = weight.reshape(cout, k ** 3, -1)
     xz = torch.cat([x, x.new_zeros((1, x.shape[1]))], dim=0)
     g = xz[torch.where(nbr < 0, torch.full_like(nbr, x.shape[0]), nbr)]  # (N, K3, Cin)
-    y = torch.einsum("nkc,okc->no", g, w)
+    y = g.reshape(g.shape[0], -1) @ w.reshape(cout, -1).T
     return y if bias is None else y + bias
 
 
@@ -302,6 +323,11 @@ class SubMConv3d(nn.Module):
             nn.init.uniform_(self.bias, -bound, bound)
 
     def forward(self, x, st):
+        if st.conv == "gather":
+            k = self.weight.shape[1]
+            if k not in st.nbr:
+                st.nbr[k] = neighbour_table_sorted(st.grid, st.obj, k)
+            return subm_conv_gather(x, self.weight, self.bias, st.nbr[k])
         return subm_conv_dense(x, self.weight, self.bias, st)
 
 
@@ -408,6 +434,7 @@ class SerializedPooling(nn.Module):
         coarse = Stage(st.grid[head] >> shift, st.obj[head], st.depth - shift, ccode[perm],
                        order[perm], inverse[perm], [st.rows[p] for p in perm])
         coarse.cluster, coarse.idx_ptr = cluster, idx_ptr
+        coarse.conv = st.conv
         feat = segment_max(self.proj(x), cluster, idx_ptr)
         return F.gelu(self.norm[0](feat)), coarse
 
@@ -463,7 +490,8 @@ class PTv3(nn.Module):
                                                 i % n_orders))
             self.dec.add_module(f"dec{s}", d)
 
-    def forward(self, coord32, feat, obj, deterministic=True, gen=None, record=None):
+    def forward(self, coord32, feat, obj, deterministic=True, gen=None, record=None,
+                conv="dense", decoder_quirk=True):
         """coord32 (N, 3) float32 (grid only), feat (N, in_channels) model dtype, obj (N) int64
         object index (non-decreasing). Returns the decoder output (N, dec_channels[0]) in the
         input order. record: optional dict receiving stages and per-stage features."""
@@ -473,6 +501,7 @@ class PTv3(nn.Module):
         grid, depth = grid_coords(coord32, c["grid_size"])
         perm = draw_perm(len(c["order"]), deterministic, gen)
         st = serialize(grid, obj, depth, list(c["order"]), perm)
+        st.conv = conv
         x = self.embedding(feat, st)
         stages, skips = [], []
         for s in range(S):
@@ -491,7 +520,8 @@ class PTv3(nn.Module):
             d = getattr(self.dec, f"dec{s}")
             x, x_sp = d.up(x, skips[s], stages[s + 1].cluster)
             for i in range(c["dec_depths"][s]):
-                x = getattr(d, f"block{i}")(x, x_sp if i == 0 else x, stages[s], ctx)
+                x = getattr(d, f"block{i}")(x, x_sp if i == 0 and decoder_quirk else x,
+                                            stages[s], ctx)
             if record is not None:
                 record["dec"][s] = x
         return x
@@ -689,8 +719,12 @@ def run_golden(outdir, seed):
         "loss_weight": lw.reshape(B, N, C0).to(torch.float32),
         "loss": torch.tensor(loss.item(), dtype=torch.float64),
     }
+    gmax = max(gr.abs().max().item() for gr in grads)
+    zero_grads = []
     for (name, _), gr in zip(params.items(), grads):
         out[f"grad.{name}"] = gr.to(torch.float32)
+        if gr.abs().max().item() < 1e-10 * gmax:
+            zero_grads.append(name)
     for name, mod in model.named_modules():  # running statistics after the train forward
         if isinstance(mod, nn.BatchNorm1d):
             out[f"updated.{name}.running_mean"] = mod.running_mean.to(torch.float32)
@@ -741,12 +775,16 @@ def run_golden(outdir, seed):
                  "nbr1_stage0 (k=3): -1 absent, centre = self, offset k^2*a + k*b + c over "
                  "(x, y, z) offsets (a-r, b-r, c-r); per stage s: pad/unpad/cu_seqlens/depth/"
                  "counts; s >= 1: cluster.s (N_{s-1}) = pooling_inverse, idx_ptr.s (M+1), "
-                 "grid.s, code.s, order.s. Stage-s features are in stage-s point order.")})
+                 "grid.s, code.s, order.s. Stage-s features are in stage-s point order."),
+        "zero_grads": json.dumps(zero_grads),
+        "zero_grads_note": ("gradients that are exactly zero in exact arithmetic (a per-channel "
+                            "constant feeding a train-mode BatchNorm); stored values are f64 "
+                            "round-off: compare them with an absolute tolerance")})
     sizes = {p: os.path.getsize(p) for p in (wp, bp, op)}
     n_params = sum(p.numel() for p in model.parameters())
     print(json.dumps({"golden": outdir, "depth": depth, "counts": [st.counts for st in stages],
                       "patches": [len(st.layout[2]) - 1 for st in stages],
-                      "params": n_params, "bytes": sizes, "total_bytes": sum(sizes.values()),
+                      "params": n_params, "zero_grads": zero_grads, "bytes": sizes, "total_bytes": sum(sizes.values()),
                       "loss": loss.item()}))
 
 
@@ -961,6 +999,8 @@ def selftest():
         w = torch.randn(8, k, k, k, 6, dtype=torch.float64, generator=g)
         b = torch.randn(8, dtype=torch.float64, generator=g)
         nbr = neighbour_table(cells, obj, k)
+        report(f"neighbour table: dictionary == sorted binary search, k={k}",
+               torch.equal(nbr, neighbour_table_sorted(cells, obj, k)))
         dense = subm_conv_dense(xin, w, b, st)
         gath = subm_conv_gather(xin, w, b, nbr)
         sym = all(int(nbr[j, k ** 3 - 1 - kk]) == i
@@ -1026,8 +1066,14 @@ def selftest():
     model.eval()
     with torch.no_grad():
         fe = model(coord32, feat, obj)
+        fq = model(coord32, feat, obj, decoder_quirk=False)
+        fs = model(coord32, feat, obj, deterministic=False, gen=torch.Generator().manual_seed(5))
     report("eval (running stats) and train (batch stats) outputs differ",
-           (fe - f0).abs().max().item() > 1e-3)
+           (fe - f0).abs().max().item() > 1e-3, f"{(fe - f0).abs().max().item():.2f}")
+    report("the golden config detects a missing decoder quirk (CPE conv fed the full sum)",
+           (fq - f0).abs().max().item() > 1e-3, f"{(fq - f0).abs().max().item():.2f}")
+    report("the golden config's output depends on the order rows (objects span patches)",
+           (fs - f0).abs().max().item() > 1e-3, f"shuffled rows: {(fs - f0).abs().max().item():.2f}")
     return ok
 
 
@@ -1063,7 +1109,7 @@ def bench_batch(B, N, seed):
     return np.stack(pcs).astype(np.float32), np.stack(nrms).astype(np.float32)
 
 
-def run_bench(config, points, batch, reps, warmup, threads, seed, batch_file):
+def run_bench(config, points, batch, reps, warmup, threads, seed, batch_file, conv):
     torch.set_num_threads(threads)
     cfg = PRESETS[config]
     model = randomize(PTv3(cfg), seed)
@@ -1082,31 +1128,35 @@ def run_bench(config, points, batch, reps, warmup, threads, seed, batch_file):
 
     def forward():
         with torch.no_grad():
-            model(coord32, feat, obj, deterministic=False, gen=gen)
+            model(coord32, feat, obj, deterministic=False, gen=gen, conv=conv)
 
     def train():
         model.zero_grad(set_to_none=True)
-        (model(coord32, feat, obj, deterministic=False, gen=gen) * lw).sum().backward()
+        (model(coord32, feat, obj, deterministic=False, gen=gen, conv=conv) * lw).sum().backward()
 
     res = {}
     for name, fn in (("forward", forward), ("train", train)):
         for _ in range(warmup):
             fn()
-        ms = []
+        ms, cpu = [], []
         for _ in range(reps):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
             ms.append(1000.0 * (time.perf_counter() - t0))
+            cpu.append(1000.0 * (time.process_time() - c0))
         res[name] = ms
+        res[name + "_cpu"] = cpu
     print(json.dumps({
         "impl": "pytorch", "case": f"{config}-b{B}-n{N}",
         "forward_ms": round(statistics.median(res["forward"]), 2),
         "train_ms": round(statistics.median(res["train"]), 2),
         "forward_runs_ms": [round(x, 2) for x in res["forward"]],
         "train_runs_ms": [round(x, 2) for x in res["train"]],
-        "conv": "dense", "dtype": "float32", "threads": threads, "reps": reps,
+        "forward_cpu_ms": round(statistics.median(res["forward_cpu"]), 2),
+        "train_cpu_ms": round(statistics.median(res["train_cpu"]), 2),
+        "conv": conv, "dtype": "float32", "threads": threads, "reps": reps,
         "warmup": warmup, "distinct_voxel_frac": round(distinct / (B * N), 4),
-        "torch": torch.__version__,
+        "torch": torch.__version__, "load_avg_1m": round(os.getloadavg()[0], 2),
         "max_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)}),
         flush=True)
 
@@ -1126,6 +1176,8 @@ def main():
     ap.add_argument("--warmup", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--batch-file", help="--bench on this batch safetensors instead")
+    ap.add_argument("--conv", choices=("dense", "gather"), default="dense",
+                    help="--bench: sparse conv as dense conv3d (the baseline) or gather-GEMM")
     ap.add_argument("--seed", type=int, default=20251213)
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float64")
     a = ap.parse_args()
@@ -1145,7 +1197,7 @@ def main():
             if a.points < 2 or a.batch < 1 or a.reps < 1:
                 sys.exit("--bench: need --points >= 2, --batch >= 1, --reps >= 1")
             run_bench(a.config, a.points, a.batch, a.reps, a.warmup, a.threads, a.seed,
-                      a.batch_file)
+                      a.batch_file, a.conv)
         else:
             ap.print_help()
             sys.exit(2)
