@@ -38,6 +38,7 @@ struct TrainOptions {
     int64_t log_every = 10;
     bool resume = true;          // continue from DIR/last.safetensors when it exists
     std::string init_ckpt;       // start from these weights (fine-tuning)
+    std::string encoder_ckpt;    // pretrained encoder weights (`rpf pretrain` DIR/encoder.safetensors)
     std::string on_bad = "fail";
 };
 

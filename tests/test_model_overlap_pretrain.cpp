@@ -1,0 +1,307 @@
+// Encoder pretraining end to end on generated cylinders (tiny MLP encoder, a few dozen steps):
+// the BCE loss decreases, validation reports metrics that agree with a recount from the saved
+// encoder, a run resumed from its checkpoint equals an uninterrupted one, `rpf overlap` writes
+// PLYs that the datasets reader reads back (points on the parts, colours and probabilities
+// consistent with overlap.json), bad input is refused, and `rpf train --encoder-ckpt` starts
+// the flow model from the pretrained encoder.
+#include <doctest/doctest.h>
+
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "datasets/generators.hpp"
+#include "datasets/mesh_io.hpp"
+#include "datasets/tools.hpp"
+#include "host/safetensors.hpp"
+#include "model/pretrainer.hpp"
+#include "model/trainer.hpp"
+#include "tests/ref_support.hpp"
+
+using namespace rpf;
+
+namespace {
+
+struct TempDir {
+    std::string path;
+    TempDir() {
+        char tmpl[] = "/tmp/rpf-pretrain-test-XXXXXX";
+        REQUIRE(mkdtemp(tmpl) != nullptr);
+        path = tmpl;
+    }
+    ~TempDir() { std::system(("rm -rf " + path).c_str()); }
+};
+
+void write_cylinders(const std::string& dir, int n_train, int n_val, uint64_t seed) {
+    auto w = data::make_dataset_writer(dir, "cyl", "hdf5");
+    data::Rng rng(seed);
+    std::vector<std::string> train, val;
+    for (int i = 0; i < n_train + n_val; ++i) {
+        std::string key = "cyl/obj" + std::to_string(i) + "/0";
+        w->add_object(key, data::make_cut_cylinder(rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0),
+                                                   data::CylinderCut::Horizontal, rng));
+        (i < n_train ? train : val).push_back(key);
+    }
+    w->finish(train, val);
+}
+
+PretrainOptions tiny_options(const std::string& data, const std::string& out) {
+    PretrainOptions o;
+    o.data_root = data;
+    o.out_dir = out;
+    o.encoder.kind = "mlp";
+    o.encoder.preset = "tiny";
+    o.encoder.mlp_hidden = 16;
+    o.num_points = 96;
+    o.batch_size = 2;
+    o.workers = 0;
+    o.lr = 5e-3f;
+    o.seed = 4;
+    o.val_limit = 4;
+    o.ckpt_every = 2;
+    o.log_every = 1;
+    o.progress = false;
+    return o;
+}
+
+std::vector<double> logged(const std::string& log, const char* key) {
+    std::ifstream f(log);
+    std::vector<double> v;
+    std::string line;
+    while (std::getline(f, line)) {
+        auto j = nlohmann::json::parse(line);
+        if (j.contains(key)) v.push_back(j[key].get<double>());
+    }
+    return v;
+}
+
+double max_abs_diff(const SafeTensors& a, const SafeTensors& b) {
+    REQUIRE(a.names() == b.names());
+    double worst = 0;
+    for (const auto& name : a.names()) {
+        if (a.get(name).dtype != "F32") continue;
+        auto x = a.get_f32(name), y = b.get_f32(name);
+        REQUIRE(x.size() == y.size());
+        for (size_t i = 0; i < x.size(); ++i) worst = std::max(worst, double(std::fabs(x[i] - y[i])));
+    }
+    return worst;
+}
+
+}  // namespace
+
+TEST_CASE("pretraining: the loss decreases and validation metrics agree with a recount") {
+    TempDir tmp;
+    write_cylinders(tmp.path + "/data", 12, 4, 1);
+    Device& dev = test::device();
+    PretrainOptions o = tiny_options(tmp.path + "/data", tmp.path + "/run");
+    o.steps = 60;
+    o.restart_period = 60;
+    o.val_every = 30;
+    o.ckpt_every = 0;
+    PretrainSummary s = pretrain_encoder(dev, o);
+    CHECK(s.steps_done == 60);
+    auto loss = logged(tmp.path + "/run/log.jsonl", "loss");
+    REQUIRE(loss.size() == 60);
+    double first = 0, last = 0;
+    for (int i = 0; i < 10; ++i) first += loss[i] / 10, last += loss[50 + i] / 10;
+    INFO("mean loss of steps 1-10 " << first << ", of steps 51-60 " << last);
+    CHECK(last < first - 0.04);
+    CHECK(logged(tmp.path + "/run/log.jsonl", "val_f1").size() == 2);
+    REQUIRE(s.last_val.objects == 4);
+    CHECK(s.last_val.counts.total() == 4 * 96);
+    CHECK(s.last_val.metrics.positive_rate > 0.02);  // cylinder cuts: a band of positives
+    CHECK(s.last_val.metrics.positive_rate < 0.9);
+
+    // encoder.safetensors loads back, and recomputing validation from it gives the same counts
+    REQUIRE(!s.encoder_path.empty());
+    SafeTensors st;
+    auto m = load_overlap_model(dev, s.encoder_path, &st);
+    CHECK(m->spec.kind == "mlp");
+    CHECK(st.contains("encoder.mlp.0.weight"));
+    CHECK(st.contains("norm.weight"));
+    CHECK(st.contains("overlap_head.2.bias"));
+    CHECK(!st.contains("optimizer.exp_avg.norm.weight"));
+    data::DatasetOptions dopt;
+    dopt.split = "val";
+    data::LoaderOptions lo;
+    lo.batch_size = 3;  // other batching than the run's: counts must not depend on it
+    lo.seed = o.seed;   // the same surface samples
+    lo.pipeline.num_points = 96;
+    lo.pipeline.compute_overlap = true;
+    data::DataLoader val(data::open_data_root(tmp.path + "/data", {}, dopt), lo);
+    OverlapEval e = evaluate_overlap(*m, val, 0, false);
+    CHECK(e.counts.tp == s.last_val.counts.tp);
+    CHECK(e.counts.fp == s.last_val.counts.fp);
+    CHECK(e.counts.tn == s.last_val.counts.tn);
+    CHECK(e.counts.fn == s.last_val.counts.fn);
+    CHECK(e.loss == doctest::Approx(s.last_val.loss).epsilon(1e-6));
+}
+
+TEST_CASE("pretraining resumes from its checkpoint exactly where it stopped") {
+    TempDir tmp;
+    write_cylinders(tmp.path + "/data", 8, 2, 2);
+    Device& dev = test::device();
+    PretrainOptions o = tiny_options(tmp.path + "/data", tmp.path + "/straight");
+    o.restart_period = 4;  // a restart inside the run
+    o.steps = 7;           // 4 batches per epoch: crosses an epoch boundary after the resume
+    PretrainSummary a = pretrain_encoder(dev, o);
+    CHECK(a.steps_done == 7);
+    o.out_dir = tmp.path + "/resumed";
+    o.steps = 3;
+    pretrain_encoder(dev, o);
+    o.steps = 7;
+    o.require_resume = true;
+    PretrainSummary b = pretrain_encoder(dev, o);
+    CHECK(b.steps_done == 7);
+    SafeTensors sa = read_safetensors(tmp.path + "/straight/last.safetensors");
+    SafeTensors sb = read_safetensors(tmp.path + "/resumed/last.safetensors");
+    CHECK(sa.contains("optimizer.exp_avg_sq.overlap_head.0.weight"));
+    CHECK(max_abs_diff(sa, sb) < 1e-7);
+    CHECK(sa.metadata.at("optimizer_step") == "7");
+    CHECK(sb.metadata.at("optimizer_step") == "7");
+    auto la = logged(tmp.path + "/straight/log.jsonl", "loss"), lb = logged(tmp.path + "/resumed/log.jsonl", "loss");
+    REQUIRE(la.size() == 7);
+    REQUIRE(lb.size() == 7);
+    for (int i = 0; i < 7; ++i) CHECK(la[i] == doctest::Approx(lb[i]).epsilon(1e-6));
+    // --resume with nothing to resume is refused
+    o.out_dir = tmp.path + "/empty";
+    CHECK_THROWS_AS(pretrain_encoder(dev, o), Error);
+}
+
+TEST_CASE("rpf overlap writes coloured PLYs that read back, and refuses bad input") {
+    TempDir tmp;
+    write_cylinders(tmp.path + "/data", 4, 2, 3);
+    Device& dev = test::device();
+    PretrainOptions o = tiny_options(tmp.path + "/data", tmp.path + "/run");
+    o.steps = 4;
+    PretrainSummary s = pretrain_encoder(dev, o);
+    REQUIRE(!s.encoder_path.empty());
+
+    // a user's parts: a cut cylinder moved away from the origin, one PLY per part
+    data::Rng rng(9);
+    data::ObjectData obj = data::make_cut_cylinder(0.6, 0.5, data::CylinderCut::Random, rng);
+    std::vector<std::string> files;
+    for (size_t p = 0; p < obj.parts.size(); ++p) {
+        data::PartMesh part = obj.parts[p];
+        for (size_t v = 0; v < part.num_vertices(); ++v) part.vertices[3 * v] += 3.0f;
+        files.push_back(tmp.path + "/part" + std::to_string(p) + ".ply");
+        data::write_ply(files.back(), part);
+        obj.parts[p] = part;
+    }
+    OverlapFilesOptions fo;
+    fo.num_points = 200;
+    fo.seed = 5;
+    auto res = predict_overlap_files(dev, s.encoder_path, files, tmp.path + "/out", fo);
+    REQUIRE(res.size() == files.size());
+    nlohmann::json j = nlohmann::json::parse(data::read_file_bytes(tmp.path + "/out/overlap.json"));
+    REQUIRE(j["parts"].size() == files.size());
+    int64_t total = 0;
+    for (size_t p = 0; p < files.size(); ++p) {
+        INFO("part " << p);
+        const std::string ply = tmp.path + "/out/" + std::to_string(p) + "_part" + std::to_string(p) + ".ply";
+        CHECK(res[p].ply == ply);
+        data::PartMesh back = data::read_ply(ply);  // the datasets reader
+        REQUIRE(back.num_vertices() == size_t(res[p].points));
+        REQUIRE(back.normals.size() == back.vertices.size());
+        total += res[p].points;
+        // points on the part: inside its bounding box (file frame, translated by +3 in x)
+        float lo[3] = {1e30f, 1e30f, 1e30f}, hi[3] = {-1e30f, -1e30f, -1e30f};
+        for (size_t v = 0; v < obj.parts[p].num_vertices(); ++v)
+            for (int k = 0; k < 3; ++k)
+                lo[k] = std::min(lo[k], obj.parts[p].vertices[3 * v + k]),
+                hi[k] = std::max(hi[k], obj.parts[p].vertices[3 * v + k]);
+        for (size_t v = 0; v < back.num_vertices(); ++v) {
+            for (int k = 0; k < 3; ++k) {
+                CHECK(back.vertices[3 * v + k] >= lo[k] - 1e-4f);
+                CHECK(back.vertices[3 * v + k] <= hi[k] + 1e-4f);
+            }
+            double len = 0;
+            for (int k = 0; k < 3; ++k) len += double(back.normals[3 * v + k]) * back.normals[3 * v + k];
+            CHECK(std::sqrt(len) == doctest::Approx(1.0).epsilon(1e-4));
+        }
+        // the body after the header: 6 floats, 3 colour bytes, the probability
+        std::string bytes = data::read_file_bytes(ply);
+        CHECK(bytes.find("property uchar red") != std::string::npos);
+        size_t body = bytes.find("end_header\n");
+        REQUIRE(body != std::string::npos);
+        body += 11;
+        REQUIRE(bytes.size() == body + back.num_vertices() * 31);
+        double sum = 0;
+        int64_t above = 0;
+        for (size_t v = 0; v < back.num_vertices(); ++v) {
+            const char* rec = bytes.data() + body + v * 31;
+            float prob;
+            std::memcpy(&prob, rec + 27, 4);
+            const uint8_t r = uint8_t(rec[24]), g = uint8_t(rec[25]), b = uint8_t(rec[26]);
+            CHECK(prob >= 0.0f);
+            CHECK(prob <= 1.0f);
+            CHECK(g == 0);
+            CHECK(int(r) + int(b) == 255);
+            CHECK(std::fabs(r - 255.0 * prob) <= 0.5 + 1e-4);
+            sum += prob;
+            above += prob > 0.5f;
+        }
+        CHECK(j["parts"][p]["points"].get<int64_t>() == res[p].points);
+        CHECK(j["parts"][p]["mean_probability"].get<double>() == doctest::Approx(sum / back.num_vertices()));
+        CHECK(j["parts"][p]["fraction_above_0.5"].get<double>() == doctest::Approx(double(above) / back.num_vertices()));
+    }
+    CHECK(total == 200);
+
+    // bad input: one part, a missing file, a checkpoint without an overlap head
+    CHECK_THROWS_AS(predict_overlap_files(dev, s.encoder_path, {files[0]}, tmp.path + "/o2", fo), Error);
+    CHECK_THROWS(predict_overlap_files(dev, s.encoder_path, {files[0], tmp.path + "/nope.ply"}, tmp.path + "/o3", fo));
+    write_safetensors(tmp.path + "/flow.safetensors", {{"x", st_from_f32({1}, {1.0f})}}, {});
+    CHECK_THROWS_AS(predict_overlap_files(dev, tmp.path + "/flow.safetensors", files, tmp.path + "/o4", fo), Error);
+    struct stat sb;
+    CHECK(stat((tmp.path + "/o4/overlap.json").c_str(), &sb) != 0);
+}
+
+TEST_CASE("rpf train --encoder-ckpt starts the flow model from the pretrained encoder") {
+    TempDir tmp;
+    write_cylinders(tmp.path + "/data", 4, 2, 4);
+    Device& dev = test::device();
+    PretrainOptions po = tiny_options(tmp.path + "/data", tmp.path + "/pre");
+    po.steps = 3;
+    PretrainSummary s = pretrain_encoder(dev, po);
+    SafeTensors enc = read_safetensors(s.encoder_path);
+    EncoderCheckpointInfo info = encoder_checkpoint_info(enc);
+    CHECK(info.kind == "mlp");
+    CHECK(info.out_dim == 16);  // the tiny flow preset's in_dim
+    CHECK(info.hidden == 16);
+
+    TrainOptions o;
+    o.data_root = tmp.path + "/data";
+    o.preset = "tiny";
+    o.num_points = 64;
+    o.batch_size = 2;
+    o.workers = 0;
+    o.val_limit = 1;
+    o.val_steps = 1;
+    o.steps = 1;
+    o.lr = 0.0f;  // AdamW with lr 0 moves nothing: the encoder must be exactly the pretrained one
+    o.encoder_hidden = 64;  // overridden by the checkpoint's width
+    o.encoder_ckpt = s.encoder_path;
+    o.out_dir = tmp.path + "/flow";
+    train_flow(dev, o);
+    SafeTensors flow = read_safetensors(tmp.path + "/flow/last.safetensors");
+    for (const char* n : {"encoder.mlp.0.weight", "encoder.mlp.2.bias", "encoder.mlp.4.weight"}) {
+        INFO(n);
+        CHECK(flow.get_f32(n) == enc.get_f32(n));
+    }
+    CHECK(!flow.contains("overlap_head.0.weight"));
+
+    // a width mismatch is refused with a message naming the file
+    o.preset = "small";
+    o.out_dir = tmp.path + "/flow2";
+    try {
+        train_flow(dev, o);
+        CHECK(false);
+    } catch (const Error& e) {
+        CHECK(std::string(e.what()).find("encoder.safetensors") != std::string::npos);
+    }
+}
