@@ -16,6 +16,8 @@
 #include <set>
 
 #include "host/ops/serialize.hpp"
+#include <nlohmann/json.hpp>
+
 #include "host/safetensors.hpp"
 #include "tests/ref/serialize_ref.hpp"
 #include "tests/ref_support.hpp"
@@ -470,4 +472,63 @@ TEST_CASE("serialize: pooling at depth 0 merges duplicates only") {
     CHECK(pl.clusters == 2);
     CHECK(pl.cluster.to_host_i32() == I32{0, 0, 1, 1});
     CHECK(pl.coarse.depth == 0);
+}
+
+TEST_CASE("serialize: golden PTv3 stage walk (tests/data/ptv3_tiny_*, deterministic rows)") {
+    Device& dev = test::device();
+    const SafeTensors batch = read_safetensors(RPF_TEST_DATA_DIR "/ptv3_tiny_batch.safetensors");
+    const SafeTensors out = read_safetensors(RPF_TEST_DATA_DIR "/ptv3_tiny_out.safetensors");
+    REQUIRE(out.metadata.count("config"));
+    const nlohmann::json cfg = nlohmann::json::parse(out.metadata.at("config"));
+    const float grid_size = cfg.at("grid_size").get<float>();
+    const std::vector<int> patch = cfg.at("enc_patch_size").get<std::vector<int>>();
+    std::vector<CurveOrder> orders;
+    for (const auto& name : cfg.at("order")) orders.push_back(ops::curve_order_from_name(name));
+    const StTensor& pc = batch.get("pointclouds");
+    REQUIRE(pc.shape.size() == 3);
+    const int64_t B = pc.shape[0], N = pc.shape[1], n = B * N;
+    std::vector<float> coord = batch.get_f32("pointclouds");
+    I32 obj(n);
+    for (int64_t i = 0; i < n; ++i) obj[i] = static_cast<int32_t>(i / N);
+    auto i32 = [&](const std::string& name) {
+        I32 v = out.get_i32(name);
+        return v;
+    };
+    auto counts_of = [&](const std::string& name) {
+        I64 v = out.get_i64(name);
+        return std::vector<int64_t>(v.begin(), v.end());
+    };
+    std::vector<int> ident(orders.size());
+    std::iota(ident.begin(), ident.end(), 0);
+
+    ops::GridCoords g = ops::grid_coords(Tensor::from_host(dev, {n, 3}, coord), grid_size);
+    Tensor object = Tensor::from_host_i32(dev, {n}, obj);
+    ops::Serialization s = ops::serialize(g, object, orders, ident);
+    Tensor grid = g.grid;
+    CHECK(grid.to_host_i32() == i32("grid.0"));
+    CHECK(s.code.to_host_i64() == out.get_i64("code"));
+    CHECK(s.order.to_host_i32() == i32("order"));
+    CHECK(s.inverse.to_host_i32() == i32("inverse"));
+    CHECK(ops::neighbour_table(s, grid, object, 5).to_host_i32() == i32("nbr0"));
+    CHECK(ops::neighbour_table(s, grid, object, 3).to_host_i32() == i32("nbr1_stage0"));
+    const int stages = static_cast<int>(patch.size());
+    for (int st = 0; st < stages; ++st) {
+        CAPTURE(st);
+        const std::string sfx = "." + std::to_string(st);
+        if (st > 0) {
+            ops::Pooling pl = ops::serialized_pool(s, grid, object, orders, ident);
+            CHECK(pl.cluster.to_host_i32() == i32("cluster" + sfx));
+            CHECK(pl.idx_ptr.to_host_i32() == i32("idx_ptr" + sfx));
+            s = pl.coarse, grid = pl.grid, object = pl.object;
+            CHECK(grid.to_host_i32() == i32("grid" + sfx));
+            CHECK(s.code.to_host_i64() == out.get_i64("code" + sfx));
+            CHECK(s.order.to_host_i32() == i32("order" + sfx));
+        }
+        CHECK(s.depth == out.get_i64("depth" + sfx).at(0));
+        CHECK(s.object_counts == counts_of("counts" + sfx));
+        ops::PatchLayout pl = ops::patch_layout(dev, s.object_counts, patch[st]);
+        CHECK(pl.pad.to_host_i32() == i32("pad" + sfx));
+        CHECK(pl.unpad.to_host_i32() == i32("unpad" + sfx));
+        CHECK(pl.cu.cu.to_host_i32() == i32("cu_seqlens" + sfx));
+    }
 }
