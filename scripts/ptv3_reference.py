@@ -930,12 +930,14 @@ def selftest():
            encode(q, torch.tensor([0]), 2, "z-trans").item() == z_order(q[:, [1, 0, 2]], 2).item())
     report("object bits packed above 3*depth",
            encode(q, torch.tensor([5]), 2, "z").item() == (5 << 6) | z_order(q, 2).item())
-    gt = torch.tensor([[0.0, 0.0, 0.0], [0.06, 0.02, 0.0399], [0.13, 0.0, 0.0]],
-                      dtype=torch.float32)
+    x = float(np.float32(5) * np.float32(0.02))  # fp32: x / 0.02f = 5 but x * 50f < 5
+    gt = torch.tensor([[0.0, 0.0, 0.0], [x, 0.02, 0.0399], [0.13, 0.0, 0.0]], dtype=torch.float32)
     gg, d = grid_coords(gt, 0.02)
-    report("grid: fp32 true division, depth = bit_length(max g)",
-           gg.tolist() == [[0, 0, 0], [int(np.float32(0.06) / np.float32(0.02)), 1, 1], [6, 0, 0]]
-           and d == 3, f"{gg.tolist()}, depth {d}")
+    by_mul = int(torch.trunc(gt[1, 0] * torch.tensor(50.0, dtype=torch.float32)))
+    by_f64 = int(np.trunc(np.float64(np.float32(x)) / 0.02))
+    report("grid: fp32 true division (not * 50, not f64), depth = bit_length(max g)",
+           gg.tolist() == [[0, 0, 0], [5, 1, 1], [6, 0, 0]] and d == 3 and by_mul == 4
+           and by_f64 == 4, f"{gg.tolist()}, depth {d}; x*50 -> {by_mul}, f64 -> {by_f64}")
 
     # Padding -----------------------------------------------------------------------------
     rng = np.random.default_rng(3)
