@@ -788,17 +788,17 @@ def run_golden(outdir, seed):
                       "loss": loss.item()}))
 
 
-def run_forward(weights, batch_path, out_path, dtype, train):
+def run_forward(weights, batch_path, out_path, dtype, train, conv):
     model = load_model(weights, dtype)
     model.train(train)
     b, _ = st_read(batch_path)
     coord32, feat, obj = batch_inputs(b["pointclouds"], b["pointclouds_normals"], dtype)
     B, N, _ = b["pointclouds"].shape
     with torch.no_grad():
-        f = model(coord32, feat, obj, deterministic=True)
+        f = model(coord32, feat, obj, deterministic=True, conv=conv)
     st_write(out_path, {"features": f.reshape(B, N, -1).to(torch.float32)},
              metadata={"producer": "scripts/ptv3_reference.py --forward",
-                       "mode": "train" if train else "eval"})
+                       "mode": "train" if train else "eval", "conv": conv})
 
 
 # --------------------------------------------------------------------------------------------
@@ -1069,13 +1069,17 @@ def selftest():
     with torch.no_grad():
         fe = model(coord32, feat, obj)
         fq = model(coord32, feat, obj, decoder_quirk=False)
+        fg = model(coord32, feat, obj, conv="gather")
         fs = model(coord32, feat, obj, deterministic=False, gen=torch.Generator().manual_seed(5))
     report("eval (running stats) and train (batch stats) outputs differ",
            (fe - f0).abs().max().item() > 1e-3, f"{(fe - f0).abs().max().item():.2f}")
+    report("whole model: dense conv3d path == neighbour-table gather path (no shared voxels)",
+           torch.allclose(fe, fg, atol=1e-10, rtol=0), f"{(fe - fg).abs().max().item():.1e}")
     report("the golden config detects a missing decoder quirk (CPE conv fed the full sum)",
-           (fq - f0).abs().max().item() > 1e-3, f"{(fq - f0).abs().max().item():.2f}")
+           (fq - fe).abs().max().item() > 1e-3, f"max change {(fq - fe).abs().max().item():.3f}")
     report("the golden config's output depends on the order rows (objects span patches)",
-           (fs - f0).abs().max().item() > 1e-3, f"shuffled rows: {(fs - f0).abs().max().item():.2f}")
+           (fs - fe).abs().max().item() > 1e-3,
+           f"shuffled rows: max change {(fs - fe).abs().max().item():.3f}")
     return ok
 
 
@@ -1179,7 +1183,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--batch-file", help="--bench on this batch safetensors instead")
     ap.add_argument("--conv", choices=("dense", "gather"), default="dense",
-                    help="--bench: sparse conv as dense conv3d (the baseline) or gather-GEMM")
+                    help="--bench/--forward: sparse conv as dense conv3d (the baseline) or as a "
+                         "gather-GEMM over the neighbour table (rule R1 for shared voxels)")
     ap.add_argument("--seed", type=int, default=20251213)
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float64")
     a = ap.parse_args()
@@ -1187,7 +1192,7 @@ def main():
         if a.golden:
             run_golden(a.golden, a.seed)
         elif a.forward:
-            run_forward(*a.forward, getattr(torch, a.dtype), a.train_mode)
+            run_forward(*a.forward, getattr(torch, a.dtype), a.train_mode, a.conv)
         elif a.check_names is not None:
             listing = a.check_names or os.path.join(
                 os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "docs",
