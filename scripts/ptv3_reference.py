@@ -784,7 +784,8 @@ def run_golden(outdir, seed):
     n_params = sum(p.numel() for p in model.parameters())
     print(json.dumps({"golden": outdir, "depth": depth, "counts": [st.counts for st in stages],
                       "patches": [len(st.layout[2]) - 1 for st in stages],
-                      "params": n_params, "zero_grads": zero_grads, "bytes": sizes, "total_bytes": sum(sizes.values()),
+                      "params": n_params, "zero_grads": zero_grads, "bytes": sizes,
+                      "total_bytes": sum(sizes.values()),
                       "loss": loss.item()}))
 
 
