@@ -26,6 +26,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+import torch.utils.checkpoint
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from dit_reference import st_read, st_write  # noqa: E402  (hand-written safetensors I/O)
@@ -171,6 +172,7 @@ class Stage:
         self.idx_ptr = None
         self.conv = "dense"  # how SubMConv3d is evaluated: "dense" (conv3d) or "gather"
         self.nbr = {}  # kernel size -> neighbour table, for conv == "gather"
+        self.checkpoint = False  # dense conv: recompute the boxes in backward
 
 
 def draw_perm(n, deterministic, gen):
@@ -232,10 +234,18 @@ def patch_attention(qkv_pad, cu, heads, scale):
 # Submanifold sparse convolution, computed densely (§4.1)
 # --------------------------------------------------------------------------------------------
 
+def _dense_one(xs, w, bias, idx, dims, pad):
+    """One object's conv on its voxel box: scatter (n, Cin) into the box, conv3d, read back."""
+    dense = xs.new_zeros((dims[0], dims[1], dims[2], xs.shape[1])).index_put(idx, xs)
+    y = F.conv3d(dense.permute(3, 0, 1, 2).unsqueeze(0), w, bias, padding=pad)
+    return y[0].permute(1, 2, 3, 0)[idx]
+
+
 def subm_conv_dense(x, weight, bias, st):
     """x (N, Cin) at stage st; weight (Cout, k, k, k, Cin) spconv KRSC; cross-correlation with
     padding k//2 evaluated at the active sites, separately per object (points of one object are
-    contiguous). Exact when no two points of an object share a voxel."""
+    contiguous). Exact when no two points of an object share a voxel. With st.checkpoint the
+    dense boxes are recomputed in the backward pass instead of kept (memory for large batches)."""
     k = weight.shape[1]
     w = weight.permute(0, 4, 1, 2, 3)
     outs = []
@@ -246,10 +256,13 @@ def subm_conv_dense(x, weight, bias, st):
         dims = (g.max(dim=0).values - lo + 1).tolist()
         gl = g - lo
         idx = (gl[:, 0], gl[:, 1], gl[:, 2])
-        dense = x.new_zeros((dims[0], dims[1], dims[2], x.shape[1])).index_put(
-            idx, x[start:start + n])
-        y = F.conv3d(dense.permute(3, 0, 1, 2).unsqueeze(0), w, bias, padding=k // 2)
-        outs.append(y[0].permute(1, 2, 3, 0)[idx])
+        xs = x[start:start + n]
+        if st.checkpoint and torch.is_grad_enabled() and xs.requires_grad:
+            outs.append(torch.utils.checkpoint.checkpoint(
+                lambda a, b, c, idx=idx, dims=dims: _dense_one(a, b, c, idx, dims, k // 2),
+                xs, w, bias, use_reentrant=False))
+        else:
+            outs.append(_dense_one(xs, w, bias, idx, dims, k // 2))
         start += n
     return torch.cat(outs, dim=0)
 
@@ -434,7 +447,7 @@ class SerializedPooling(nn.Module):
         coarse = Stage(st.grid[head] >> shift, st.obj[head], st.depth - shift, ccode[perm],
                        order[perm], inverse[perm], [st.rows[p] for p in perm])
         coarse.cluster, coarse.idx_ptr = cluster, idx_ptr
-        coarse.conv = st.conv
+        coarse.conv, coarse.checkpoint = st.conv, st.checkpoint
         feat = segment_max(self.proj(x), cluster, idx_ptr)
         return F.gelu(self.norm[0](feat)), coarse
 
@@ -491,7 +504,7 @@ class PTv3(nn.Module):
             self.dec.add_module(f"dec{s}", d)
 
     def forward(self, coord32, feat, obj, deterministic=True, gen=None, record=None,
-                conv="dense", decoder_quirk=True):
+                conv="dense", decoder_quirk=True, checkpoint=False):
         """coord32 (N, 3) float32 (grid only), feat (N, in_channels) model dtype, obj (N) int64
         object index (non-decreasing). Returns the decoder output (N, dec_channels[0]) in the
         input order. record: optional dict receiving stages and per-stage features."""
@@ -501,7 +514,7 @@ class PTv3(nn.Module):
         grid, depth = grid_coords(coord32, c["grid_size"])
         perm = draw_perm(len(c["order"]), deterministic, gen)
         st = serialize(grid, obj, depth, list(c["order"]), perm)
-        st.conv = conv
+        st.conv, st.checkpoint = conv, checkpoint
         x = self.embedding(feat, st)
         stages, skips = [], []
         for s in range(S):
@@ -1066,6 +1079,11 @@ def selftest():
         good &= rel < 1e-6
     report(f"directional finite differences vs autograd over all {len(names)} parameters "
            "(train-mode BN, 3 directions)", good, f"worst rel {worst:.1e}")
+    fc = model(coord32, feat, obj, checkpoint=True)
+    gc = torch.autograd.grad((fc * lw).sum(), list(model.parameters()))
+    report("checkpointed dense conv: same output and gradients",
+           torch.allclose(fc, f0, atol=1e-12, rtol=0) and
+           all(torch.allclose(a, b, atol=1e-9, rtol=1e-9) for a, b in zip(gc, grads)))
     model.eval()
     with torch.no_grad():
         fe = model(coord32, feat, obj)
@@ -1116,7 +1134,8 @@ def bench_batch(B, N, seed):
     return np.stack(pcs).astype(np.float32), np.stack(nrms).astype(np.float32)
 
 
-def run_bench(config, points, batch, reps, warmup, threads, seed, batch_file, conv):
+def run_bench(config, points, batch, reps, warmup, threads, seed, batch_file, conv,
+              cases, checkpoint):
     torch.set_num_threads(threads)
     cfg = PRESETS[config]
     model = randomize(PTv3(cfg), seed)
@@ -1139,10 +1158,14 @@ def run_bench(config, points, batch, reps, warmup, threads, seed, batch_file, co
 
     def train():
         model.zero_grad(set_to_none=True)
-        (model(coord32, feat, obj, deterministic=False, gen=gen, conv=conv) * lw).sum().backward()
+        out = model(coord32, feat, obj, deterministic=False, gen=gen, conv=conv,
+                    checkpoint=checkpoint)
+        (out * lw).sum().backward()
 
     res = {}
     for name, fn in (("forward", forward), ("train", train)):
+        if name not in cases:
+            continue
         for _ in range(warmup):
             fn()
         ms, cpu = [], []
@@ -1153,19 +1176,21 @@ def run_bench(config, points, batch, reps, warmup, threads, seed, batch_file, co
             cpu.append(1000.0 * (time.process_time() - c0))
         res[name] = ms
         res[name + "_cpu"] = cpu
-    print(json.dumps({
-        "impl": "pytorch", "case": f"{config}-b{B}-n{N}",
-        "forward_ms": round(statistics.median(res["forward"]), 2),
-        "train_ms": round(statistics.median(res["train"]), 2),
-        "forward_runs_ms": [round(x, 2) for x in res["forward"]],
-        "train_runs_ms": [round(x, 2) for x in res["train"]],
-        "forward_cpu_ms": round(statistics.median(res["forward_cpu"]), 2),
-        "train_cpu_ms": round(statistics.median(res["train_cpu"]), 2),
-        "conv": conv, "dtype": "float32", "threads": threads, "reps": reps,
+    line = {"impl": "pytorch", "case": f"{config}-b{B}-n{N}"}
+    for name in ("forward", "train"):
+        if name in res:
+            line[f"{name}_ms"] = round(statistics.median(res[name]), 2)
+    for name in ("forward", "train"):
+        if name in res:
+            line[f"{name}_runs_ms"] = [round(x, 2) for x in res[name]]
+            line[f"{name}_cpu_ms"] = round(statistics.median(res[name + "_cpu"]), 2)
+    line.update({
+        "conv": conv + ("-checkpointed" if checkpoint and conv == "dense" else ""),
+        "dtype": "float32", "threads": threads, "reps": reps,
         "warmup": warmup, "distinct_voxel_frac": round(distinct / (B * N), 4),
         "torch": torch.__version__, "load_avg_1m": round(os.getloadavg()[0], 2),
-        "max_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)}),
-        flush=True)
+        "max_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)})
+    print(json.dumps(line), flush=True)
 
 
 def main():
@@ -1186,6 +1211,9 @@ def main():
     ap.add_argument("--conv", choices=("dense", "gather"), default="dense",
                     help="--bench/--forward: sparse conv as dense conv3d (the baseline) or as a "
                          "gather-GEMM over the neighbour table (rule R1 for shared voxels)")
+    ap.add_argument("--cases", default="forward,train", help="--bench: forward,train")
+    ap.add_argument("--checkpoint-conv", action="store_true",
+                    help="--bench: recompute dense conv boxes in backward (batch 8 memory)")
     ap.add_argument("--seed", type=int, default=20251213)
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float64")
     a = ap.parse_args()
@@ -1204,8 +1232,11 @@ def main():
         elif a.bench:
             if a.points < 2 or a.batch < 1 or a.reps < 1:
                 sys.exit("--bench: need --points >= 2, --batch >= 1, --reps >= 1")
+            cases = [c for c in a.cases.split(",") if c]
+            if not cases or any(c not in ("forward", "train") for c in cases):
+                sys.exit("--cases: a comma list of forward, train")
             run_bench(a.config, a.points, a.batch, a.reps, a.warmup, a.threads, a.seed,
-                      a.batch_file, a.conv)
+                      a.batch_file, a.conv, cases, a.checkpoint_conv)
         else:
             ap.print_help()
             sys.exit(2)
