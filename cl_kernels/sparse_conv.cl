@@ -64,11 +64,159 @@ __kernel void spconv_relayout_w(__global const float* w, int w_off, int cout, in
     for (int c = 0; c < cin; ++c) dst[c] = src[c];
 }
 
-// wk[kk, o] = w[o, kk] for the flattened (Cout, KC) weight, KC = K*Cin: the (KC, Cout) GEMM
-// operand of the forward. Grid: (cout, kc).
-__kernel void spconv_transpose_w(__global const float* w, int w_off, int cout, int kc,
-                                 __global float* wk) {
+// Weight gradient without im2col, present neighbours only: partial[s, o, k, c] =
+// sum over rows i in split s (rows [s*rps, min((s+1)*rps, n)) ) with j = nbr[i, k] >= 0 of
+// dy[i, o] * x[j, c], ascending i. One work-item holds a DW_MR (o) x 16 (c) block of one
+// offset k in registers (two float8). Grid: (o tiles * c tiles, koff, splits), local (16,1,1).
+#define DW_MR 6
+__kernel void spconv_dw_partial(__global const float* x, int x_off, int n_src, int cin,
+                                __global const int* nbr, int nbr_off, int koff,
+                                __global const float* dy, int dy_off, int cout, int n,
+                                int rps, __global float* partial) {
+    int t = get_global_id(0), k = get_global_id(1), s = get_global_id(2);
+    int ct = (cin + 15) / 16, ot = (cout + DW_MR - 1) / DW_MR;
+    if (t >= ct * ot) return;
+    int o0 = (t / ct) * DW_MR, c0 = (t % ct) * 16;
+    int i0 = s * rps, i1 = min(n, i0 + rps);
+    float8 a0[DW_MR], a1[DW_MR];
+#pragma unroll
+    for (int r = 0; r < DW_MR; ++r) a0[r] = a1[r] = (float8)(0.0f);
+    int oc[DW_MR];
+#pragma unroll
+    for (int r = 0; r < DW_MR; ++r) oc[r] = min(o0 + r, cout - 1);  // rows past cout: unused
+    const bool full = c0 + 16 <= cin;
+    __global const int* nb = nbr + nbr_off + k;
+    __global const float* dyp = dy + dy_off;
+    for (int i = i0; i < i1; ++i) {
+        int j = nb[(long)i * koff];
+        if (j < 0 || j >= n_src) continue;
+        __global const float* xr = x + x_off + (long)j * cin + c0;
+        float8 x0, x1;
+        if (full) {
+            x0 = vload8(0, xr);
+            x1 = vload8(1, xr);
+        } else {
+            float tmp[16];
+            for (int c = 0; c < 16; ++c) tmp[c] = c0 + c < cin ? xr[c] : 0.0f;
+            x0 = vload8(0, tmp);
+            x1 = vload8(1, tmp);
+        }
+        __global const float* dr = dyp + (long)i * cout;
+#pragma unroll
+        for (int r = 0; r < DW_MR; ++r) {
+            float8 d = (float8)(dr[oc[r]]);
+            a0[r] = fma(d, x0, a0[r]);
+            a1[r] = fma(d, x1, a1[r]);
+        }
+    }
+    __global float* out = partial + (long)s * cout * koff * cin;
+#pragma unroll
+    for (int r = 0; r < DW_MR; ++r) {
+        if (o0 + r >= cout) continue;
+        __global float* orow = out + ((long)(o0 + r) * koff + k) * cin + c0;
+        if (full) {
+            vstore8(a0[r], 0, orow);
+            vstore8(a1[r], 1, orow);
+        } else {
+            float tmp[16];
+            vstore8(a0[r], 0, tmp);
+            vstore8(a1[r], 1, tmp);
+            for (int c = 0; c < 16 && c0 + c < cin; ++c) orow[c] = tmp[c];
+        }
+    }
+}
+
+// dw[e] = beta * dw[e] + sum_{s < splits} partial[s, e], s ascending (beta 0 never reads dw).
+__kernel void spconv_dw_reduce(__global const float* partial, int splits, int numel,
+                               __global float* dw, int dw_off, float beta) {
+    int e = RPF_GID0;
+    if (e >= numel) return;
+    float acc = 0.0f;
+    for (int s = 0; s < splits; ++s) acc += partial[(long)s * numel + e];
+    __global float* d = dw + dw_off + e;
+    *d = beta == 0.0f ? acc : beta * *d + acc;
+}
+
+// Direct (implicit-GEMM) forward: one work-item holds FW_MR rows x 16 outputs in registers and
+// loops over the offsets k and input channels c, reading x rows through nbr (absent rows point
+// at zrow, a row of cin zeros; an offset absent for all FW_MR rows is skipped). wp is the
+// weight packed in panels of 16 outputs, (cpad / 16, K*Cin, 16), zero padded beyond Cout
+// (spconv_pack_w), so that the inner loop reads it contiguously.
+// Grid: (cpad / 16, ceil(n / FW_MR)), local (1, 16).
+#define FW_MR 6
+__kernel void spconv_fwd_direct(__global const float* x, int x_off, int n_src, int cin,
+                                __global const int* nbr, int nbr_off, int koff,
+                                __global const float* wp,
+                                __global const float* bias, int bias_off, int has_bias,
+                                __global float* y, int y_off, int cout, int n,
+                                __global const float* zrow) {
+    int pj = get_global_id(0), i0 = get_global_id(1) * FW_MR;
+    if (pj * 16 >= cout || i0 >= n) return;
+    float8 a0[FW_MR], a1[FW_MR];
+#pragma unroll
+    for (int r = 0; r < FW_MR; ++r) a0[r] = a1[r] = (float8)(0.0f);
+    __global const float* xr[FW_MR];
+    for (int k = 0; k < koff; ++k) {
+        int any = 0;
+#pragma unroll
+        for (int r = 0; r < FW_MR; ++r) {
+            int ii = min(i0 + r, n - 1);  // rows past n repeat the last row; never stored
+            int j = nbr[nbr_off + (long)ii * koff + k];
+            int ok = j >= 0 && j < n_src;
+            xr[r] = ok ? x + x_off + (long)j * cin : zrow;
+            any |= ok;
+        }
+        if (!any) continue;
+        __global const float* wk = wp + ((long)pj * koff * cin + (long)k * cin) * 16;
+        for (int c = 0; c < cin; ++c) {
+            float8 w0 = vload8(0, wk + c * 16), w1 = vload8(1, wk + c * 16);
+#pragma unroll
+            for (int r = 0; r < FW_MR; ++r) {
+                float8 a = (float8)(xr[r][c]);
+                a0[r] = fma(a, w0, a0[r]);
+                a1[r] = fma(a, w1, a1[r]);
+            }
+        }
+    }
+    int o0 = pj * 16;
+    float8 b0 = (float8)(0.0f), b1 = (float8)(0.0f);
+    if (has_bias) {
+        float tb[16];
+        for (int o = 0; o < 16; ++o) tb[o] = o0 + o < cout ? bias[bias_off + o0 + o] : 0.0f;
+        b0 = vload8(0, tb);
+        b1 = vload8(1, tb);
+    }
+    const bool full = o0 + 16 <= cout;
+#pragma unroll
+    for (int r = 0; r < FW_MR; ++r) {
+        if (i0 + r >= n) continue;
+        __global float* yr = y + y_off + (long)(i0 + r) * cout + o0;
+        if (full) {
+            vstore8(a0[r] + b0, 0, yr);
+            vstore8(a1[r] + b1, 1, yr);
+        } else {
+            float t[16];
+            vstore8(a0[r] + b0, 0, t);
+            vstore8(a1[r] + b1, 1, t);
+            for (int o = 0; o < 16 && o0 + o < cout; ++o) yr[o] = t[o];
+        }
+    }
+}
+
+// wp[kk, o] = w[o, kk] for o < cout, 0 for cout <= o < cpad: (KC, cpad). Grid: (cpad, kc).
+__kernel void spconv_pad_w(__global const float* w, int w_off, int cout, int kc, int cpad,
+                           __global float* wp) {
     int o = get_global_id(0), kk = get_global_id(1);
-    if (o >= cout || kk >= kc) return;
-    wk[(long)kk * cout + o] = w[w_off + (long)o * kc + kk];
+    if (o >= cpad || kk >= kc) return;
+    wp[(long)kk * cpad + o] = o < cout ? w[w_off + (long)o * kc + kk] : 0.0f;
+}
+
+// wp[p, kk, q] = w[16 p + q, kk] (0 beyond cout): the direct forward's panels, (P, KC, 16).
+// Grid: (16 * P, kc).
+__kernel void spconv_pack_w(__global const float* w, int w_off, int cout, int kc,
+                            __global float* wp) {
+    int o = get_global_id(0), kk = get_global_id(1);
+    if (kk >= kc || o >= (cout + 15) / 16 * 16) return;
+    int p = o / 16, q = o % 16;
+    wp[((long)p * kc + kk) * 16 + q] = o < cout ? w[w_off + (long)o * kc + kk] : 0.0f;
 }

@@ -3,7 +3,8 @@
 // random tables with absent (-1) entries, N in {1, 7, 93, 513, 5000}, the official channel
 // shapes (6->32 with 125 offsets, 32->32, 48->16, 64->64), several chunk sizes, guard bands;
 // the reference backward against finite differences; device dX, dW, db against the reference
-// backward (accumulation included), run-to-run bitwise determinism, and input validation.
+// backward (accumulation included) for both forward variants and both dW variants (direct
+// kernel, chunked GEMM), run-to-run bitwise determinism, and input validation.
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -96,14 +97,16 @@ struct Shapes {
 const Shapes kShapes[] = {{5, 6, 32}, {3, 32, 32}, {3, 48, 16}, {3, 64, 64}};
 const int kNs[] = {1, 7, 93, 513, 5000};
 
-// Sets RPF_SPCONV_CHUNK_ROWS for one scope (0: automatic).
-struct ChunkRows {
-    explicit ChunkRows(int rows) {
-        if (rows > 0) setenv("RPF_SPCONV_CHUNK_ROWS", std::to_string(rows).c_str(), 1);
-        else unsetenv("RPF_SPCONV_CHUNK_ROWS");
+// Sets an environment variable for one scope (empty value: unset).
+struct ScopedEnv {
+    ScopedEnv(const char* name, const std::string& value) : name_(name) {
+        if (!value.empty()) setenv(name, value.c_str(), 1);
+        else unsetenv(name);
     }
-    ~ChunkRows() { unsetenv("RPF_SPCONV_CHUNK_ROWS"); }
+    ~ScopedEnv() { unsetenv(name_); }
+    const char* name_;
 };
+std::string chunk_str(int rows) { return rows > 0 ? std::to_string(rows) : std::string(); }
 
 }  // namespace
 
@@ -130,9 +133,12 @@ TEST_CASE("sparse_conv forward matches the double reference (R1 and random table
                 Vec want = ref::sparse_conv_fwd(test::to_double(p.x), p.nbr,
                                                 test::to_double(p.w),
                                                 with_bias ? test::to_double(p.b) : Vec(), p.d);
-                // automatic chunking, and a small chunk that splits every N > 37 unevenly
-                for (int chunk : {0, 37}) {
-                    ChunkRows cr(chunk);
+                // the direct kernel (default), and im2col + GEMM with automatic chunking and
+                // with a small chunk that splits every N > 37 unevenly
+                for (int variant : {0, 1, 2}) {
+                    CAPTURE(variant);
+                    ScopedEnv fv("RPF_SPCONV_FWD", variant == 0 ? "direct" : "gemm");
+                    ScopedEnv cr("RPF_SPCONV_CHUNK_ROWS", chunk_str(variant == 2 ? 37 : 0));
                     test::Guarded y(dev, {n, s.cout});
                     ops::sparse_conv_fwd_into(x, nb, w, with_bias ? b : Tensor(), y.tensor());
                     RPF_CHECK_CLOSE(y.tensor().to_host(), want, (Tol{2e-4, 2e-4}), "forward");
@@ -194,13 +200,17 @@ TEST_CASE("sparse_conv device backward matches the reference backward") {
         Shapes s;
         bool geometric;
         int chunk;
+        const char* dw;  // RPF_SPCONV_DW: "" automatic, "direct", "gemm"
     };
     const Case cases[] = {
-        {1, 1, {3, 32, 32}, true, 0},      {7, 7, {5, 6, 32}, true, 0},
-        {93, 93, {3, 48, 16}, true, 0},    {93, 50, {3, 16, 24}, false, 0},
-        {513, 513, {3, 64, 64}, true, 0},  {513, 513, {3, 32, 32}, false, 0},
-        {513, 513, {5, 6, 32}, true, 100}, {5000, 5000, {3, 32, 32}, true, 0},
-        {5000, 5000, {5, 6, 32}, true, 0}, {5000, 5000, {3, 48, 16}, true, 777},
+        {1, 1, {3, 32, 32}, true, 0, ""},          {7, 7, {5, 6, 32}, true, 0, ""},
+        {7, 7, {5, 6, 32}, true, 0, "direct"},     {93, 93, {3, 48, 16}, true, 0, ""},
+        {93, 93, {3, 48, 16}, true, 0, "gemm"},    {93, 50, {3, 16, 24}, false, 0, ""},
+        {93, 50, {3, 20, 7}, false, 0, "direct"},  {513, 513, {3, 64, 64}, true, 0, ""},
+        {513, 513, {3, 32, 32}, false, 0, ""},     {513, 513, {5, 6, 32}, true, 100, ""},
+        {513, 513, {5, 6, 32}, true, 0, "direct"}, {5000, 5000, {3, 32, 32}, true, 0, ""},
+        {5000, 5000, {3, 32, 32}, true, 0, "gemm"}, {5000, 5000, {5, 6, 32}, true, 0, ""},
+        {5000, 5000, {3, 48, 16}, true, 777, ""},
     };
     for (const Case& c : cases) {
         CAPTURE(c.n);
@@ -209,7 +219,9 @@ TEST_CASE("sparse_conv device backward matches the reference backward") {
         CAPTURE(c.s.cout);
         CAPTURE(c.s.ks);
         CAPTURE(c.chunk);
-        ChunkRows cr(c.chunk);
+        CAPTURE(c.dw);
+        ScopedEnv cr("RPF_SPCONV_CHUNK_ROWS", chunk_str(c.chunk));
+        ScopedEnv dv("RPF_SPCONV_DW", c.dw);
         Problem p = make_problem(c.n, c.n_src, c.s.ks, c.s.cin, c.s.cout, c.geometric,
                                  2000 + c.n + c.s.cin);
         const int koff = p.d.koff, cin = c.s.cin, cout = c.s.cout;

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <climits>
 #include <cstdlib>
+#include <cstring>
 #include <vector>
 
 #include "host/ops/elementwise.hpp"
@@ -58,14 +59,15 @@ ConvDims check_conv(const char* op, const Tensor& x, const Tensor& nbr, const Te
     return d;
 }
 
-// (Cout, KC) -> (KC, Cout): the forward's B operand with unit column stride.
-Tensor weight_kc_cout(const Tensor& wc, int64_t cout, int64_t kc) {
+// (Cout, KC) -> (KC, cpad), zero beyond Cout: the forward's weight operand with unit column
+// stride (cpad = Cout for the GEMM, Cout rounded up to 16 for the direct kernel).
+Tensor weight_kc_cout(const Tensor& wc, int64_t cout, int64_t kc, int64_t cpad) {
     Device& dev = wc.device();
-    Tensor wk = Tensor::empty(dev, {kc, cout});
-    cl_kernel k = dev.kernel("sparse_conv", "spconv_transpose_w");
+    Tensor wk = Tensor::empty(dev, {kc, cpad});
+    cl_kernel k = dev.kernel("sparse_conv", "spconv_pad_w");
     set_kernel_args(k, wc.buffer(), static_cast<cl_int>(wc.offset()), static_cast<cl_int>(cout),
-                    static_cast<cl_int>(kc), wk.buffer());
-    size_t g[2] = {static_cast<size_t>(cout), static_cast<size_t>(kc)};
+                    static_cast<cl_int>(kc), static_cast<cl_int>(cpad), wk.buffer());
+    size_t g[2] = {static_cast<size_t>(cpad), static_cast<size_t>(kc)};
     dev.launch(k, 2, g, nullptr);
     return wk;
 }
@@ -90,6 +92,39 @@ void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDim
                     static_cast<cl_int>(row0), static_cast<cl_int>(rows), col,
                     static_cast<cl_int>(0));
     dev.launch1d(k, static_cast<size_t>(rows * d.koff));
+}
+
+// Rows of the direct forward's register block (FW_MR in cl_kernels/sparse_conv.cl).
+constexpr int64_t kFwMr = 6;
+
+// RPF_SPCONV_FWD=gemm|direct picks the forward: chunked im2col + GEMM, or the direct kernel.
+bool fwd_direct() {
+    const char* s = std::getenv("RPF_SPCONV_FWD");
+    if (!s || !*s) return true;
+    RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
+              "RPF_SPCONV_FWD must be 'direct' or 'gemm', got '", s, "'");
+    return !std::strcmp(s, "direct");
+}
+
+// Rows of dW's register block in spconv_dw_partial (DW_MR there).
+constexpr int64_t kDwMr = 6;
+
+// dW variant: the direct kernel (present neighbours only) when Cin is a multiple of its
+// 16-channel block, else chunked dy^T @ im2col GEMMs (the stem's Cin = 6 would waste most of
+// a block). RPF_SPCONV_DW=direct|gemm forces one.
+bool dw_via_gemm(int64_t cin) {
+    const char* s = std::getenv("RPF_SPCONV_DW");
+    if (!s || !*s) return cin % 16 != 0;
+    RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
+              "RPF_SPCONV_DW must be 'direct' or 'gemm', got '", s, "'");
+    return !std::strcmp(s, "gemm");
+}
+
+// N splits of the direct dW kernel: enough work-items to fill the device (about 4096), but at
+// least 128 rows per split. A function of the shapes only, so results are reproducible.
+int64_t dw_splits(int64_t work_items, int64_t n) {
+    int64_t s = (4096 + work_items - 1) / work_items;
+    return std::max<int64_t>(1, std::min(s, (n + 127) / 128));
 }
 
 }  // namespace
@@ -151,7 +186,32 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
     Tensor xc = x.contiguous(), nc = nbr.contiguous(), wc = w.contiguous();
     Tensor bc = bias.defined() ? bias.contiguous() : Tensor();
     const int64_t kc = d.koff * d.cin;
-    Tensor wk = weight_kc_cout(wc, d.cout, kc);  // once per call
+    if (fwd_direct()) {
+        const int64_t cpad = (d.cout + 15) / 16 * 16;
+        Tensor wp = Tensor::empty(dev, {cpad * kc});  // panels, once per call
+        cl_kernel kw = dev.kernel("sparse_conv", "spconv_pack_w");
+        set_kernel_args(kw, wc.buffer(), static_cast<cl_int>(wc.offset()),
+                        static_cast<cl_int>(d.cout), static_cast<cl_int>(kc), wp.buffer());
+        size_t gw[2] = {static_cast<size_t>(cpad), static_cast<size_t>(kc)};
+        dev.launch(kw, 2, gw, nullptr);
+        Tensor zrow = Tensor::zeros(dev, {d.cin});
+        cl_kernel k = dev.kernel("sparse_conv", "spconv_fwd_direct");
+        set_kernel_args(k, xc.buffer(), static_cast<cl_int>(xc.offset()),
+                        static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
+                        static_cast<cl_int>(nc.offset()), static_cast<cl_int>(d.koff),
+                        wp.buffer(),
+                        bc.defined() ? bc.buffer() : wp.buffer(),
+                        static_cast<cl_int>(bc.defined() ? bc.offset() : 0),
+                        static_cast<cl_int>(bc.defined()), y.buffer(),
+                        static_cast<cl_int>(y.offset()), static_cast<cl_int>(d.cout),
+                        static_cast<cl_int>(d.n_dst), zrow.buffer());
+        size_t g[2] = {static_cast<size_t>(cpad / 16),
+                       static_cast<size_t>((d.n_dst + kFwMr - 1) / kFwMr)};
+        size_t l[2] = {1, 16};
+        dev.launch(k, 2, g, l);
+        return;
+    }
+    Tensor wk = weight_kc_cout(wc, d.cout, kc, d.cout);  // once per call
     const int64_t chunk = sparse_conv_chunk_rows(kc, d.n_dst);
     auto col = dev.pool().alloc(static_cast<size_t>(chunk * kc) * sizeof(float));
     for (int64_t r0 = 0; r0 < d.n_dst; r0 += chunk) {
@@ -228,7 +288,7 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
     }
     Tensor xc = x.contiguous(), nc = nbr.contiguous(), wc = w.contiguous();
 
-    if (dw) {  // dw (Cout, KC) = grad_beta * dw + sum over chunks of dy^T @ im2col(x)
+    if (dw && dw_via_gemm(d.cin)) {  // dw (Cout, KC) = grad_beta * dw + sum over chunks of dy^T @ im2col(x)
         const int64_t chunk = sparse_conv_chunk_rows(kc, d.n_dst);
         auto col = dev.pool().alloc(static_cast<size_t>(chunk * kc) * sizeof(float));
         for (int64_t r0 = 0; r0 < d.n_dst; r0 += chunk) {
@@ -251,6 +311,28 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
             g.beta = r0 == 0 ? grad_beta : 1.0f;
             gemm(dev, g);
         }
+    } else if (dw) {  // direct: present neighbours only, split-N partials, fixed-order reduce
+        const int64_t tiles = (d.cout + kDwMr - 1) / kDwMr * ((d.cin + 15) / 16);
+        const int64_t splits = dw_splits(tiles * d.koff, d.n_dst);
+        const int64_t rps = (d.n_dst + splits - 1) / splits;
+        const int64_t numel = d.cout * kc;
+        auto partial = dev.pool().alloc(static_cast<size_t>(splits * numel) * sizeof(float));
+        cl_kernel kp = dev.kernel("sparse_conv", "spconv_dw_partial");
+        set_kernel_args(kp, xc.buffer(), static_cast<cl_int>(xc.offset()),
+                        static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
+                        static_cast<cl_int>(nc.offset()), static_cast<cl_int>(d.koff),
+                        dyc.buffer(), static_cast<cl_int>(dyc.offset()),
+                        static_cast<cl_int>(d.cout), static_cast<cl_int>(d.n_dst),
+                        static_cast<cl_int>(rps), partial->mem());
+        size_t g[3] = {static_cast<size_t>(tiles), static_cast<size_t>(d.koff),
+                       static_cast<size_t>(splits)};
+        size_t l[3] = {16, 1, 1};
+        dev.launch(kp, 3, g, l);
+        cl_kernel kr = dev.kernel("sparse_conv", "spconv_dw_reduce");
+        set_kernel_args(kr, partial->mem(), static_cast<cl_int>(splits),
+                        static_cast<cl_int>(numel), dw->buffer(), static_cast<cl_int>(dw->offset()),
+                        grad_beta);
+        dev.launch1d(kr, static_cast<size_t>(numel));
     }
     if (db) sum_rows_into(dyc, *db, grad_beta);
 
