@@ -2,11 +2,14 @@
 // points) and the point-wise MLP encoder (the paper's "MLP, no pre-training" ablation). The
 // PTv3 encoder implements the same interface, so it plugs in without touching the flow model.
 #pragma once
+#include <map>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "host/autograd.hpp"
 #include "host/ops/attention.hpp"
+#include "host/safetensors.hpp"
 
 namespace rpf {
 
@@ -26,6 +29,12 @@ public:
     virtual int out_dim() const = 0;
     virtual std::string kind() const = 0;      // "mlp", "ptv3"
     virtual std::string config_json() const = 0;  // stored in checkpoints
+    // Train/eval mode (BatchNorm statistics, DropPath); encoders without such layers ignore it.
+    virtual void set_training(bool) {}
+    // Non-parameter state saved beside the parameters in checkpoints (BatchNorm running
+    // statistics), by full tensor name, and its restore (returns the names it consumed).
+    virtual std::map<std::string, StTensor> buffers() const { return {}; }
+    virtual std::vector<std::string> load_buffers(const SafeTensors&) { return {}; }
 };
 
 // feat = Linear(6->h) GELU Linear(h->h) GELU Linear(h->out) on concat(coord, normal).

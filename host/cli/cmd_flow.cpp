@@ -20,6 +20,10 @@
 
 using namespace rpf;
 
+namespace rpf::cli {
+int cmd_debug_encoder_forward(int argc, char** argv);  // host/cli/cmd_debug_encoder.cpp
+}
+
 namespace {
 
 int parse_or_exit(CLI::App& app, int argc, char** argv) {
@@ -320,6 +324,8 @@ int cmd_assemble(int argc, char** argv) {
 
 // ------------------------------------------------------------------ rpf debug
 int cmd_debug(int argc, char** argv) {
+    if (argc >= 2 && std::string(argv[1]) == "encoder-forward")
+        return rpf::cli::cmd_debug_encoder_forward(argc - 1, argv + 1);
     CLI::App app{"Debug entry points that compare rpf-cl with any reference"};
     app.require_subcommand(1);
     auto* ff = app.add_subcommand("flow-forward", "one DiT forward pass on a batch given as tensors");
@@ -434,4 +440,4 @@ RPF_COMMAND("export", "write a checkpoint's weights without optimizer state", cm
 RPF_COMMAND("train", "train the flow model on datasets (resumable)", cmd_train);
 RPF_COMMAND("sample", "sample poses on a dataset and print metrics", cmd_sample);
 RPF_COMMAND("assemble", "assemble unposed part files: poses.json + assembled PLY", cmd_assemble);
-RPF_COMMAND("debug", "debug entry points (flow-forward)", cmd_debug);
+RPF_COMMAND("debug", "debug entry points (flow-forward, encoder-forward)", cmd_debug);

@@ -1,0 +1,200 @@
+// `rpf-bench encoder`: PTv3 encoder forward (no tape) and forward+backward (loss =
+// sum(features * w)), both in train mode (BN batch statistics, DropPath, shuffled orders) as
+// flow training runs it, at the official and small presets on synthetic 5,000-point objects
+// (surface samples of a box, 4 parts, extent 1: depth 6), batch 1 and 8. With --baseline,
+// scripts/ptv3_reference.py --bench (Debian's python3-torch, dense-conv path, 2 threads) runs the
+// same cases on the same batch (passed as a file) in the same invocation, with OPENBLAS_CORETYPE
+// and OPENBLAS_L2_SIZE unset; each line then carries baseline_ms and ratio (> 1: we are faster).
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <string>
+
+#include "bench/bench_util.hpp"
+#include "bench/registry.hpp"
+#include "host/autograd_ops.hpp"
+#include "model/ptv3/encoder.hpp"
+#include "model/ptv3/inputs.hpp"
+
+namespace {
+using namespace rpf;
+
+std::vector<std::string> split(const std::string& s) {
+    std::vector<std::string> out;
+    size_t p = 0;
+    while (p <= s.size()) {
+        size_t q = s.find(',', p);
+        if (q == std::string::npos) q = s.size();
+        if (q > p) out.push_back(s.substr(p, q - p));
+        p = q + 1;
+    }
+    return out;
+}
+
+// Points on the surface of a box [-0.5, 0.5] x [-0.4, 0.4] x [-0.3, 0.3] with face normals,
+// split into 4 parts (34/28/22/16 %).
+EncoderInputs synthetic_batch(Device& dev, int64_t B, int64_t N, uint64_t seed) {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+    std::uniform_int_distribution<int> face(0, 5);
+    const float ext[3] = {0.5f, 0.4f, 0.3f};
+    std::vector<float> c(B * N * 3), n(B * N * 3, 0.0f);
+    for (int64_t i = 0; i < B * N; ++i) {
+        int f = face(rng), ax = f / 2;
+        float sgn = f % 2 ? 1.0f : -1.0f;
+        for (int d = 0; d < 3; ++d) c[i * 3 + d] = u(rng) * ext[d];
+        c[i * 3 + ax] = sgn * ext[ax];
+        n[i * 3 + ax] = sgn;
+    }
+    std::vector<int64_t> counts;
+    for (double f : {0.34, 0.28, 0.22}) counts.push_back(static_cast<int64_t>(std::llround(N * f)));
+    counts.push_back(N - counts[0] - counts[1] - counts[2]);
+    return encoder_inputs_from_host(dev, B, N, c, n, std::vector<std::vector<int64_t>>(B, counts));
+}
+
+// The reference's line for one (preset, batch): {"forward_ms":..,"train_ms":..} on the same
+// batch (written to a temporary file), keyed "<preset>_<mode>_b<B>_n<N>" (mode fwd | fwd_bwd).
+std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int reps,
+                                                 const std::string& preset, std::string* note) {
+    std::map<std::string, double> out;
+    const std::string script = std::string(RPF_SOURCE_DIR) + "/scripts/ptv3_reference.py";
+    struct stat sb;
+    if (stat(script.c_str(), &sb) != 0) {
+        *note = "scripts/ptv3_reference.py absent: no baseline";
+        return out;
+    }
+    const int64_t B = in.batch, N = in.points;
+    const std::string file = "/tmp/rpf_bench_encoder_" + std::to_string(::getpid()) + ".safetensors";
+    std::vector<int32_t> pcu = in.part_segments.cu.to_host_i32();
+    std::vector<int64_t> ppp(B * 64, 0);
+    for (size_t q = 0, k = 0; q + 1 < pcu.size(); ++q) {
+        const int64_t b = pcu[q] / N;  // parts never straddle objects
+        k = q > 0 && pcu[q - 1] / N == b ? k + 1 : 0;
+        ppp[b * 64 + static_cast<int64_t>(k)] = pcu[q + 1] - pcu[q];
+    }
+    write_safetensors(file, {{"pointclouds", st_from_f32({B, N, 3}, in.coords.to_host())},
+                             {"pointclouds_normals", st_from_f32({B, N, 3}, in.normals.to_host())},
+                             {"points_per_part", st_from_i64({B, 64}, ppp)}});
+    std::string cmd = "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 " + script +
+                      " --bench --points " + std::to_string(N) + " --batch " + std::to_string(B) +
+                      " --reps " + std::to_string(reps) + " --warmup 1 --config " + preset +
+                      " --batch-file " + file + " 2>/dev/null";
+    FILE* f = popen(cmd.c_str(), "r");
+    if (!f) {
+        *note = "could not start the baseline";
+        std::remove(file.c_str());
+        return out;
+    }
+    const std::string tag = "_b" + std::to_string(B) + "_n" + std::to_string(N);
+    char line[16384];
+    while (std::fgets(line, sizeof(line), f)) {
+        try {
+            auto j = nlohmann::json::parse(line);
+            if (j.contains("forward_ms")) out[preset + "_fwd" + tag] = j["forward_ms"].get<double>();
+            if (j.contains("train_ms")) out[preset + "_fwd_bwd" + tag] = j["train_ms"].get<double>();
+        } catch (...) {
+        }
+    }
+    int rc = pclose(f);
+    std::remove(file.c_str());
+    if (out.empty()) *note = "baseline gave no timing (exit status " + std::to_string(rc) + ")";
+    return out;
+}
+
+int bench_encoder(int argc, char** argv) {
+    std::string presets = "official,small", batches = "1,8", modes = "fwd,fwd_bwd";
+    int64_t N = 5000;
+    int reps = 3;
+    bool baseline = false;
+    for (int i = 1; i < argc; ++i) {
+        std::string a = argv[i];
+        auto val = [&]() -> std::string {
+            if (i + 1 >= argc) throw Error("rpf-bench encoder: " + a + " needs a value");
+            return argv[++i];
+        };
+        if (a == "--presets") presets = val();
+        else if (a == "--batches") batches = val();
+        else if (a == "--modes") modes = val();
+        else if (a == "--points") N = std::stoll(val());
+        else if (a == "--reps") reps = std::stoi(val());
+        else if (a == "--baseline") baseline = true;
+        else throw Error("rpf-bench encoder: unknown option " + a +
+                         " (--presets official,small --batches 1,8 --modes fwd,fwd_bwd "
+                         "--points N --reps R --baseline)");
+    }
+    Device dev;
+    for (const auto& preset : split(presets)) {
+        Ptv3Config cfg = ptv3_preset(preset);
+        ag::ParamStore ps;
+        Ptv3Encoder enc(dev, ps, cfg, "encoder.", 7);
+        enc.set_seed(1);
+        for (const auto& bs : split(batches)) {
+            const int64_t B = std::stoll(bs);
+            EncoderInputs in = synthetic_batch(dev, B, N, 3);
+            std::map<std::string, double> base;
+            std::string note;
+            if (baseline) base = run_torch_baseline(in, reps, preset, &note);
+            const int64_t T = B * N, C = enc.out_dim();
+            std::vector<float> wv(T * C);
+            std::mt19937_64 rng(5);
+            std::normal_distribution<float> nd;
+            for (auto& x : wv) x = nd(rng);
+            Tensor w = Tensor::from_host(dev, {T * C, 1}, wv);
+            // Both modes in train mode (BN batch statistics, DropPath, shuffled orders), as the
+            // reference's bench and RPF flow training run the encoder.
+            auto forward = [&] {
+                enc.set_training(true);
+                ag::Tape tape;
+                tape.enabled = false;
+                enc.encode(tape, in)->value.to_host();
+            };
+            auto fwd_bwd = [&] {
+                enc.set_training(true);
+                ag::Tape tape;
+                ps.zero_grad();
+                ag::Var f = enc.encode(tape, in);
+                ag::Var l = ag::matmul(tape, ag::view(tape, f, {1, T * C}), ag::constant(w));
+                tape.backward(l);
+                dev.finish();
+            };
+            for (const auto& mode : split(modes)) {
+                auto fn = mode == "fwd" ? std::function<void()>(forward) : std::function<void()>(fwd_bwd);
+                double t0 = bench::now_s();
+                fn();  // first call: kernel builds / cache loads, fresh buffers
+                double first = (bench::now_s() - t0) * 1e3;
+                std::vector<double> runs;
+                for (int r = 0; r < reps; ++r) {
+                    double t1 = bench::now_s();
+                    fn();
+                    runs.push_back((bench::now_s() - t1) * 1e3);
+                }
+                double ms = bench::median(runs);
+                std::string key = preset + "_" + mode + "_b" + bs + "_n" + std::to_string(N);
+                nlohmann::json j = {{"bench", "encoder"}, {"case", key}, {"preset", preset},
+                                    {"mode", mode}, {"batch", B}, {"points", N}, {"ms", ms},
+                                    {"first_call_ms", first}, {"reps", reps},
+                                    {"points_per_s", T / (ms * 1e-3)},
+                                    {"device", dev.info().name}};
+                if (base.count(key)) {
+                    j["baseline"] = "pytorch-cpu (scripts/ptv3_reference.py, dense conv)";
+                    j["baseline_ms"] = base[key];
+                    j["ratio"] = base[key] / ms;
+                } else if (baseline) {
+                    j["baseline_note"] = note.empty() ? "no baseline line for this case" : note;
+                }
+                std::printf("%s\n", j.dump().c_str());
+                std::fflush(stdout);
+            }
+        }
+    }
+    return 0;
+}
+}  // namespace
+
+RPF_BENCH("encoder", "PTv3 encoder forward / forward+backward (optionally vs PyTorch)", bench_encoder);
