@@ -3,7 +3,7 @@
 // object-count read-back) -- for 1, 8 and 40 objects of 5000 points (points on a unit sphere
 // per object, grid 0.02, depth 7), against a CPU std::stable_sort of (code, index) std::pairs
 // of the same four rows in the same process (single thread). Also the sort alone, the k=5 and
-// k=3 neighbour tables and one pooling step (no baseline). Minimum over rounds; JSON lines.
+// k=3 neighbour tables (k=3 also cut out of the k=5 one) and one pooling step (no baseline). Minimum over rounds; JSON lines.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -122,6 +122,14 @@ int bench_serialize(int argc, char** argv) {
                 dev.finish();
             });
             line(kernel == 5 ? "nbr125" : "nbr27", nms, nf, 0);
+        }
+        {
+            Tensor t5 = ops::neighbour_table(s, g.grid, tobj, 5);
+            auto [f3, ms3] = time_min(reps, [&] {
+                Tensor t = ops::neighbour_table_inner3(t5);
+                dev.finish();
+            });
+            line("nbr27-from-125", ms3, f3, 0);
         }
         auto [pf, pms] = time_min(reps, [&] {
             ops::Pooling p = ops::serialized_pool(s, g.grid, tobj, orders, perm);

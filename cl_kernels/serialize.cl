@@ -78,24 +78,24 @@ inline ulong morton3(uint x, uint y, uint z) {
     return spread3(x) << 2 | spread3(y) << 1 | spread3(z);
 }
 
-// Skilling transpose on X = (x, y, z) over nb bits, interleave with X0 most significant, Gray
-// decode by prefix XOR.
+// Skilling transpose on X = (x0, x1, x2) over nb bits (levels q = 2^(nb-1) .. 2; per axis i:
+// bit q of X_i set -> flip the low bits of X0, else swap the low bits of X0 and X_i), interleave
+// with X0 most significant, Gray decode by prefix XOR. Branch-free scalar form.
 inline ulong hilbert3(uint x0, uint x1, uint x2, int nb) {
-    uint mask = nb >= 32 ? 0xffffffffu : ((1u << nb) - 1u);
-    uint X[3] = {x0 & mask, x1 & mask, x2 & mask};
     for (int lvl = nb - 1; lvl >= 1; --lvl) {
-        uint q = 1u << lvl, p = q - 1u;
-        for (int i = 0; i < 3; ++i) {
-            if (X[i] & q) {
-                X[0] ^= p;
-            } else {
-                uint t = (X[0] ^ X[i]) & p;
-                X[0] ^= t;
-                X[i] ^= t;
-            }
-        }
+        uint p = (1u << lvl) - 1u;
+        // axis 0: flip when set (the swap with itself is a no-op)
+        x0 ^= p & (0u - ((x0 >> lvl) & 1u));
+        uint m1 = 0u - ((x1 >> lvl) & 1u);
+        x0 ^= p & m1;
+        uint t1 = (x0 ^ x1) & p & ~m1;
+        x0 ^= t1, x1 ^= t1;
+        uint m2 = 0u - ((x2 >> lvl) & 1u);
+        x0 ^= p & m2;
+        uint t2 = (x0 ^ x2) & p & ~m2;
+        x0 ^= t2, x2 ^= t2;
     }
-    ulong h = spread3(X[0]) << 2 | spread3(X[1]) << 1 | spread3(X[2]);
+    ulong h = spread3(x0) << 2 | spread3(x1) << 1 | spread3(x2);
     h ^= h >> 1;
     h ^= h >> 2;
     h ^= h >> 4;
@@ -264,38 +264,134 @@ __kernel void compose_index(__global const int* outer, int a_off, int n_outer,
 }
 
 // ---------------------------------------------------------------- neighbour table
-// One work-item per (point, offset). sorted (n) ascending z codes of the "z" row, zorder (n) its
-// order. nbr[p * K3 + k], k = K^2 a + K b + c, offset (a - r, b - r, c - r).
-__kernel void neighbour_table(__global const int* grid, int g_off, __global const int* object,
-                              int o_off, __global const long* sorted, int s_off,
-                              __global const int* zorder, int z_off, int n, int depth, int K,
-                              __global int* nbr) {
+// lower_bound of key in a[lo, hi) (conditional moves, no data-dependent branch).
+inline int lower_bound_l(__global const long* a, int lo, int hi, long key) {
+    int len = hi - lo;
+    while (len > 0) {
+        int hf = len >> 1, mid = lo + hf;
+        int lt = a[mid] < key;
+        lo = lt ? mid + 1 : lo;
+        len = lt ? len - hf - 1 : hf;
+    }
+    return lo;
+}
+
+// One work-item per point p. sorted (n): ascending codes of the "z" row, zorder (n) its order;
+// obj_off (B+1): object i occupies sorted positions [obj_off[i], obj_off[i+1]).
+// nbr[p * K3 + k], k = K^2 a + K b + c, offset (a - r, b - r, c - r); centre = p (rule R1).
+// The K^3 box lies in at most 2 x 2 x 2 aligned super-cells of side 2^L >= K; each is one
+// contiguous code range. The 16 range bounds are found by searches in lockstep over the
+// object's positions (equal lengths: uniform loop), then each row (a, b) of K offsets searches
+// its super-cells' ranges in lockstep, so the K probe chains overlap (the search is
+// latency-bound). K is a literal at each call, so the lane loops unroll into registers.
+inline void neighbours_of_point(__global const int* grid, int g_off, __global const int* object,
+                                int o_off, __global const long* a, __global const int* zorder,
+                                int z_off, __global const int* obj_off, int depth, int p,
+                                const int K, __global int* out) {
+    const int K3 = K * K * K, r = K / 2, L = K <= 4 ? 2 : 3;
+    const int lim = 1 << depth;
+    const uint ob = (uint)object[o_off + p];
+    const int lo0 = obj_off[ob], hi0 = obj_off[ob + 1];
+    const ulong prefix = (ulong)ob << (3 * depth);
+    const int gx = grid[g_off + 3 * p], gy = grid[g_off + 3 * p + 1], gz = grid[g_off + 3 * p + 2];
+    const int sx = max(gx - r, 0) >> L, sy = max(gy - r, 0) >> L, sz = max(gz - r, 0) >> L;
+    const int nx = (min(gx + r, lim - 1) >> L) - sx, ny = (min(gy + r, lim - 1) >> L) - sy,
+              nz = (min(gz + r, lim - 1) >> L) - sz;  // 0 or 1: extra super-cells per axis
+    // range bounds of the (nx+1)(ny+1)(nz+1) super-cells that exist, in lanes 0..nb-1:
+    // bkey[2t] = first code of cell t, bkey[2t+1] = first code after it; slot[q] = lane of q
+    long bkey[16];
+    int bpos[16], slot[8];
+    int nb = 0;
+    for (int q = 0; q < 8; ++q) {
+        slot[q] = 0;
+        if ((q >> 2) > nx || ((q >> 1) & 1) > ny || (q & 1) > nz) continue;
+        ulong cell = morton3((uint)(sx + (q >> 2)), (uint)(sy + ((q >> 1) & 1)),
+                             (uint)(sz + (q & 1)));
+        slot[q] = nb;
+        bkey[nb] = (long)(prefix + (cell << (3 * L)));
+        bkey[nb + 1] = (long)(prefix + ((cell + 1UL) << (3 * L)));  // hi0 bounds it
+        bpos[nb] = bpos[nb + 1] = lo0;
+        nb += 2;
+    }
+    int len = hi0 - lo0;
+    while (len > 1) {  // equal lengths in every lane: one loop count
+        int hf = len >> 1;
+        for (int i = 0; i < nb; ++i) bpos[i] = a[bpos[i] + hf] < bkey[i] ? bpos[i] + hf : bpos[i];
+        len -= hf;
+    }
+    if (len == 1)
+        for (int i = 0; i < nb; ++i) bpos[i] += a[bpos[i]] < bkey[i];
+    for (int da = 0; da < K; ++da)
+        for (int db = 0; db < K; ++db) {
+            const int x = gx + da - r, y = gy + db - r;
+            const int row_ok = x >= 0 && y >= 0 && x < lim && y < lim;
+            const int qxy = row_ok ? (((x >> L) - sx) << 2 | ((y >> L) - sy) << 1) : 0;
+            const int xy_ok = row_ok && (x >> L) - sx <= nx && (y >> L) - sy <= ny &&
+                              (x >> L) >= sx && (y >> L) >= sy;
+            long key[5];
+            int base[5], n[5], end[5];
+            for (int dc = 0; dc < K; ++dc) {
+                const int z = gz + dc - r;
+                const int qz = (z >> L) - sz;
+                const int ok = xy_ok && z >= 0 && z < lim && qz >= 0 && qz <= nz;
+                const int q = qxy | (ok ? qz : 0);
+                key[dc] = (long)(prefix | morton3((uint)x, (uint)y, (uint)z));
+                base[dc] = bpos[slot[q]];
+                end[dc] = bpos[slot[q] + 1];
+                n[dc] = ok ? end[dc] - base[dc] : 0;
+                if (!ok) end[dc] = base[dc];  // no match possible
+            }
+            for (;;) {  // lower_bound in every lane, probes interleaved
+                int any = 0;
+                for (int dc = 0; dc < K; ++dc) {
+                    if (n[dc] > 0) {
+                        any = 1;
+                        int hf = n[dc] >> 1, mid = base[dc] + hf;
+                        int lt = a[mid] < key[dc];
+                        base[dc] = lt ? mid + 1 : base[dc];
+                        n[dc] = lt ? n[dc] - hf - 1 : hf;
+                    }
+                }
+                if (!any) break;
+            }
+            for (int dc = 0; dc < K; ++dc) {
+                int j = base[dc];
+                int res = (j < end[dc] && a[j] == key[dc]) ? zorder[z_off + j] : -1;
+                out[(da * K + db) * K + dc] = res;
+            }
+        }
+    out[K3 / 2] = p;  // centre: self (rule R1)
+}
+
+__kernel void neighbour_table_k3(__global const int* grid, int g_off, __global const int* object,
+                                 int o_off, __global const long* sorted, int s_off,
+                                 __global const int* zorder, int z_off,
+                                 __global const int* obj_off, int n, int depth,
+                                 __global int* nbr) {
+    int p = RPF_GID0;
+    if (p >= n) return;
+    neighbours_of_point(grid, g_off, object, o_off, sorted + s_off, zorder, z_off, obj_off, depth,
+                        p, 3, nbr + (long)p * 27);
+}
+
+__kernel void neighbour_table_k5(__global const int* grid, int g_off, __global const int* object,
+                                 int o_off, __global const long* sorted, int s_off,
+                                 __global const int* zorder, int z_off,
+                                 __global const int* obj_off, int n, int depth,
+                                 __global int* nbr) {
+    int p = RPF_GID0;
+    if (p >= n) return;
+    neighbours_of_point(grid, g_off, object, o_off, sorted + s_off, zorder, z_off, obj_off, depth,
+                        p, 5, nbr + (long)p * 125);
+}
+
+// The inner 3^3 table of a 5^3 table: out[p, 9a + 3b + c] = nbr5[p, 25(a+1) + 5(b+1) + (c+1)].
+__kernel void neighbour_inner3(__global const int* nbr5, int off, int n, __global int* out) {
     int i = RPF_GID0;
-    int K3 = K * K * K;
-    if (i >= n * K3) return;
-    int p = i / K3, k = i % K3;
-    int r = K / 2;
-    if (k == K3 / 2) {  // centre: self (rule R1)
-        nbr[i] = p;
-        return;
-    }
-    int a = k / (K * K), b = (k / K) % K, c = k % K;
-    int x = grid[g_off + 3 * p] + a - r, y = grid[g_off + 3 * p + 1] + b - r,
-        z = grid[g_off + 3 * p + 2] + c - r;
-    int lim = 1 << depth;
-    if (x < 0 || y < 0 || z < 0 || x >= lim || y >= lim || z >= lim) {
-        nbr[i] = -1;
-        return;
-    }
-    ulong ob = (ulong)(uint)object[o_off + p];
-    long key = (long)((ob << (3 * depth)) | morton3((uint)x, (uint)y, (uint)z));
-    int lo = 0, hi = n;  // lower_bound
-    while (lo < hi) {
-        int mid = (lo + hi) >> 1;
-        if (sorted[s_off + mid] < key) lo = mid + 1;
-        else hi = mid;
-    }
-    nbr[i] = (lo < n && sorted[s_off + lo] == key) ? zorder[z_off + lo] : -1;
+    if (i >= 27 * n) return;
+    int p = i / 27, k = i % 27;
+    int a = k / 9, b = (k / 3) % 3, c = k % 3;
+    out[i] = nbr5[off + p * 125 + 25 * (a + 1) + 5 * (b + 1) + (c + 1)];
 }
 
 // ---------------------------------------------------------------- serialized pooling

@@ -356,9 +356,10 @@ TEST_CASE("serialize: compose_index (order_pad and inv_pad)") {
 
 TEST_CASE("serialize: neighbour table (rule R1) vs a voxel map, kernels 3 and 5") {
     Device& dev = test::device();
-    for (int trial = 0; trial < 3; ++trial) {
+    const float extents[] = {0.6f, 0.6f, 0.15f, 0.05f, 0.025f, 2.0f};  // depths 5, 5, 3, 2, 1, 7
+    for (int trial = 0; trial < 6; ++trial) {
         CAPTURE(trial);
-        Cloud c = make_cloud({700, 2, 400}, trial == 2 ? 0.15f : 0.6f, 71 + trial);
+        Cloud c = make_cloud({700, 2, 400}, extents[trial], 71 + trial);
         const int64_t n = c.object.size();
         ops::GridCoords g = ops::grid_coords(Tensor::from_host(dev, {n, 3}, c.coord), 0.02f);
         Tensor obj = Tensor::from_host_i32(dev, {n}, c.object);
@@ -366,12 +367,18 @@ TEST_CASE("serialize: neighbour table (rule R1) vs a voxel map, kernels 3 and 5"
         if (trial == 1) perm = {0, 1, 2, 3};
         ops::Serialization s = ops::serialize(g, obj, kOrders, perm);
         I32 grid = g.grid.to_host_i32();
+        CAPTURE(g.depth);
         int found = 0, dup_hits = 0;
         for (int kernel : {3, 5}) {
             CAPTURE(kernel);
             I32 got = ops::neighbour_table(s, g.grid, obj, kernel).to_host_i32();
             I32 want = ref::neighbour_table(grid, c.object, g.depth, kernel);
             CHECK(got == want);
+            if (kernel == 5) {
+                Tensor t5 = ops::neighbour_table(s, g.grid, obj, 5);
+                CHECK(ops::neighbour_table_inner3(t5).to_host_i32() ==
+                      ref::neighbour_table(grid, c.object, g.depth, 3));
+            }
             const int k3 = kernel * kernel * kernel;
             for (int64_t p = 0; p < n; ++p) {
                 CHECK(got[p * k3 + k3 / 2] == p);

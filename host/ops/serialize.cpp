@@ -414,13 +414,34 @@ Tensor neighbour_table(const Serialization& s, const Tensor& grid, const Tensor&
     Device& dev = grid.device();
     Tensor out = Tensor::empty(dev, {n, k3}, DType::I32);
     if (n == 0) return out;
+    std::vector<int32_t> off{0};
+    for (int64_t c : s.object_counts) off.push_back(static_cast<int32_t>(off.back() + c));
+    RPF_CHECK(off.back() == n, op, ": object counts (", off.back(), " points) do not match ", n,
+              " points");
+    Tensor toff = Tensor::from_host_i32(dev, {static_cast<int64_t>(off.size())}, off);
     Tensor gc = grid.contiguous(), oc = object.contiguous();
     Tensor sc = s.sorted_code.select(0, zr), zo = s.order.select(0, zr);
-    cl_kernel k = kern(dev, "neighbour_table");
+    cl_kernel k = kern(dev, kernel == 3 ? "neighbour_table_k3" : "neighbour_table_k5");
     set_kernel_args(k, gc.buffer(), as_int(gc.offset()), oc.buffer(), as_int(oc.offset()),
-                    sc.buffer(), as_int(sc.offset()), zo.buffer(), as_int(zo.offset()), as_int(n),
-                    as_int(s.depth), as_int(kernel), out.buffer());
-    dev.launch1d(k, static_cast<size_t>(n * k3));
+                    sc.buffer(), as_int(sc.offset()), zo.buffer(), as_int(zo.offset()),
+                    toff.buffer(), as_int(n), as_int(s.depth), out.buffer());
+    dev.launch1d(k, static_cast<size_t>(n));
+    return out;
+}
+
+Tensor neighbour_table_inner3(const Tensor& nbr5) {
+    const char* op = "neighbour_table_inner3";
+    check_dtype(op, "nbr5", nbr5, DType::I32);
+    RPF_CHECK(nbr5.ndim() == 2 && nbr5.size(1) == 125, op, ": nbr5 must be (N, 125) i32, got ",
+              nbr5.describe());
+    Device& dev = nbr5.device();
+    const int64_t n = nbr5.size(0);
+    Tensor out = Tensor::empty(dev, {n, 27}, DType::I32);
+    if (n == 0) return out;
+    Tensor c = nbr5.contiguous();
+    cl_kernel k = kern(dev, "neighbour_inner3");
+    set_kernel_args(k, c.buffer(), as_int(c.offset()), as_int(n), out.buffer());
+    dev.launch1d(k, static_cast<size_t>(27 * n));
     return out;
 }
 

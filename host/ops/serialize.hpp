@@ -108,6 +108,9 @@ Tensor compose_index(const Tensor& outer, const Tensor& inner);
 // coordinates outside [0, 2^depth) are skipped. kernel is 3 or 5. Throws if s has no "z" row.
 Tensor neighbour_table(const Serialization& s, const Tensor& grid /* (N,3) i32 */,
                        const Tensor& object /* (N) i32 */, int kernel);
+// The kernel-3 table cut out of a kernel-5 one (equal to neighbour_table(..., 3); stage 0 needs
+// both): (N, 125) -> (N, 27).
+Tensor neighbour_table_inner3(const Tensor& nbr5);
 
 // Serialized pooling (§6.5), shift s = 1 (3 code bits) or 0 when fine.depth == 0:
 // - clusters from row 0 of `fine` (whatever order kind row 0 holds): fine points with equal
