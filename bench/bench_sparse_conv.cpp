@@ -4,6 +4,8 @@
 // for dW and dX (backward), gather times included. Rounds alternate the two with short sleeps;
 // the minimum over rounds is reported. GFLOP/s are given both for the dense-equivalent count
 // 2*N*K*Cin*Cout ("gflops", what both sides execute) and for present neighbours only.
+// gemm_variant_ms: the same op through the im2col/gather + GEMM paths (RPF_SPCONV_FWD/DW/DX=
+// gemm), timed in the same rounds, for the choice between the two implementations.
 #include <cblas.h>
 
 #include <algorithm>
@@ -29,11 +31,16 @@ struct ConvCase {
     int ks;
     int points_per_object;  // objects of this many points, each its own sphere
     double radius;          // sphere radius in voxels
+    bool unique;            // one point per voxel (pooled stages), else duplicates as sampled
 };
 
 // R1 table (centre = self, other offsets = lowest index in the neighbour voxel of the same
-// object) for `n` points on spheres of `radius` voxels, `per_obj` points per object.
-std::vector<int32_t> sphere_table(int64_t n, int per_obj, double radius, int ks, uint64_t seed) {
+// object) for `n` points on spheres of `radius` voxels, `per_obj` points per object; with
+// `unique`, points are redrawn until every voxel holds one (as after pooling). *dup_fraction
+// receives the fraction of points that share their voxel with a lower index.
+std::vector<int32_t> sphere_table(int64_t n, int per_obj, double radius, int ks, bool unique,
+                                  uint64_t seed, double* dup_fraction) {
+    int64_t dups = 0;
     std::mt19937_64 rng(seed);
     std::normal_distribution<double> nd(0.0, 1.0);
     const int koff = ks * ks * ks, r = ks / 2;
@@ -43,11 +50,19 @@ std::vector<int32_t> sphere_table(int64_t n, int per_obj, double radius, int ks,
         std::vector<std::array<int, 3>> g(m);
         std::map<std::array<int, 3>, int32_t> first;
         for (int64_t i = 0; i < m; ++i) {
-            double v[3] = {nd(rng), nd(rng), nd(rng)};
-            double len = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 1e-12;
-            for (int a = 0; a < 3; ++a)
-                g[i][a] = static_cast<int>(std::floor(radius * (1.0 + v[a] / len)));
-            first.emplace(g[i], static_cast<int32_t>(o0 + i));
+            for (int tries = 0;; ++tries) {
+                double v[3] = {nd(rng), nd(rng), nd(rng)};
+                double len = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 1e-12;
+                for (int a = 0; a < 3; ++a)
+                    g[i][a] = static_cast<int>(std::floor(radius * (1.0 + v[a] / len)));
+                bool fresh = first.emplace(g[i], static_cast<int32_t>(o0 + i)).second;
+                RPF_CHECK(tries < 100000, "sparse_conv bench: sphere of radius ", radius,
+                          " has too few voxels for ", m, " unique points");
+                if (fresh || !unique) {
+                    dups += !fresh;
+                    break;
+                }
+            }
         }
         for (int64_t i = 0; i < m; ++i)
             for (int a = 0; a < ks; ++a)
@@ -64,6 +79,7 @@ std::vector<int32_t> sphere_table(int64_t n, int per_obj, double radius, int ks,
                         nbr[static_cast<size_t>(o0 + i) * koff + k] = j;
                     }
     }
+    *dup_fraction = static_cast<double>(dups) / static_cast<double>(std::max<int64_t>(n, 1));
     return nbr;
 }
 
@@ -90,6 +106,23 @@ double max_err(const std::vector<float>& a, const std::vector<float>& b, double*
     return e;
 }
 
+// Runs f with the im2col/gather + GEMM variants selected (RPF_SPCONV_FWD/DW/DX=gemm) and
+// returns its wall time; the environment is restored to the defaults (direct) afterwards.
+template <typename F>
+double time_gemm_variant(Device& dev, F&& f) {
+    setenv("RPF_SPCONV_FWD", "gemm", 1);
+    setenv("RPF_SPCONV_DW", "gemm", 1);
+    setenv("RPF_SPCONV_DX", "gemm", 1);
+    double t0 = now_s();
+    f();
+    dev.finish();
+    double t = now_s() - t0;
+    unsetenv("RPF_SPCONV_FWD");
+    unsetenv("RPF_SPCONV_DW");
+    unsetenv("RPF_SPCONV_DX");
+    return t;
+}
+
 std::string case_name(const ConvCase& c) {
     char buf[96];
     std::snprintf(buf, sizeof buf, "N%lld_Cin%lld_Cout%lld_K%d", (long long)c.n, (long long)c.cin,
@@ -103,8 +136,8 @@ int bench_sparse_conv(int argc, char** argv) {
     int reps = 5, device_index = -1;
     bool fwd = true, bwd = true, custom = false;
     std::vector<ConvCase> cases = {
-        {5000, 32, 32, 3, 5000, 14.0},   {40000, 32, 32, 3, 5000, 14.0},
-        {5000, 6, 32, 5, 5000, 14.0},    {1500, 256, 256, 3, 1500, 6.0},
+        {5000, 32, 32, 3, 5000, 20.0, false},  {40000, 32, 32, 3, 5000, 20.0, false},
+        {5000, 6, 32, 5, 5000, 20.0, false},   {1500, 256, 256, 3, 1500, 12.0, true},
     };
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
@@ -126,7 +159,10 @@ int bench_sparse_conv(int argc, char** argv) {
                       "sparse_conv bench: --case wants NxCinxCoutxKS (KS 3 or 5), got '",
                       argv[i], "'");
             if (!custom) cases.clear(), custom = true;  // --case replaces the defaults
-            cases.push_back({n, ci, co, ks, 5000, 14.0});
+            // stage-0-like tables (duplicates) for C <= 64, pooled-stage-like (unique) above
+            bool uniq = ci > 64;
+            cases.push_back({n, ci, co, ks, uniq ? (int)std::min<long long>(n, 1500) : 5000,
+                             uniq ? 12.0 : 20.0, uniq});
         } else {
             RPF_CHECK(false, "sparse_conv bench: unknown option '", a,
                       "' (options: --case NxCinxCoutxKS, --pass fwd|bwd|all, --reps N, "
@@ -141,7 +177,9 @@ int bench_sparse_conv(int argc, char** argv) {
     for (const ConvCase& c : cases) {
         const int64_t n = c.n, cin = c.cin, cout = c.cout, koff = c.ks * c.ks * c.ks;
         const int64_t kc = koff * cin;
-        std::vector<int32_t> nbr = sphere_table(n, c.points_per_object, c.radius, c.ks, 17);
+        double dup = 0;
+        std::vector<int32_t> nbr =
+            sphere_table(n, c.points_per_object, c.radius, c.ks, c.unique, 17, &dup);
         int64_t pairs = 0;
         for (int32_t v : nbr) pairs += v >= 0;
         std::vector<float> hx(n * cin), hw(cout * kc), hb(cout), hdy(n * cout);
@@ -161,8 +199,9 @@ int bench_sparse_conv(int argc, char** argv) {
         if (fwd) {
             std::vector<float> ref(n * cout);
             Tensor y = ops::sparse_conv_fwd(x, nb, w, b);  // warm-up: kernels, pool
+            time_gemm_variant(dev, [&] { ops::sparse_conv_fwd(x, nb, w, b); });
             dev.finish();
-            std::vector<double> ours, blas;
+            std::vector<double> ours, blas, alt;
             for (int r = 0; r < reps + 1; ++r) {
                 double t0 = now_s();
                 host_im2col(hx, nbr, n, koff, cin, col);
@@ -177,7 +216,9 @@ int bench_sparse_conv(int argc, char** argv) {
                 dev.finish();
                 double to = now_s() - t0;
                 pause_ms(50);
-                if (r > 0) ours.push_back(to), blas.push_back(tb);
+                double ta = time_gemm_variant(dev, [&] { ops::sparse_conv_fwd(x, nb, w, b); });
+                pause_ms(50);
+                if (r > 0) ours.push_back(to), blas.push_back(tb), alt.push_back(ta);
             }
             double mref = 0, e = max_err(y.to_host(), ref, &mref);
             bool ok = e <= 1e-5 * mref * std::sqrt((double)kc) + 1e-4;
@@ -186,15 +227,17 @@ int bench_sparse_conv(int argc, char** argv) {
             double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
             std::printf("{\"bench\":\"sparse_conv\",\"case\":\"fwd:%s\",\"device\":\"%s\","
                         "\"ms\":%.3f,\"ms_median\":%.3f,\"gflops\":%.1f,\"gflops_present\":%.1f,"
-                        "\"present_fraction\":%.3f,\"flop_count\":\"gflops: 2*N*K*Cin*Cout "
+                        "\"present_fraction\":%.3f,\"duplicate_fraction\":%.3f,\"flop_count\":\"gflops: 2*N*K*Cin*Cout "
                         "(dense, executed); gflops_present: present neighbours only\","
+                        "\"gemm_variant_ms\":%.3f,"
                         "\"baseline\":\"openblas sgemm on host im2col (gather included)\","
                         "\"baseline_ms\":%.3f,\"baseline_ms_median\":%.3f,"
                         "\"baseline_gflops\":%.1f,\"ratio\":%.3f,\"stat\":\"min of %d rounds\","
                         "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
                         name.c_str(), dev.info().name.c_str(), ms, median(ours) * 1e3,
                         flop_all / ms * 1e-6, flop_present / ms * 1e-6,
-                        (double)pairs / (double)(n * koff), bms, median(blas) * 1e3,
+                        (double)pairs / (double)(n * koff), dup,
+                        *std::min_element(alt.begin(), alt.end()) * 1e3, bms, median(blas) * 1e3,
                         flop_all / bms * 1e-6, bms / ms, reps, env_unset ? "true" : "false", e,
                         ok ? "true" : "false");
             std::fflush(stdout);
@@ -211,8 +254,10 @@ int bench_sparse_conv(int argc, char** argv) {
             std::vector<float> wt(koff * cout * cin);  // (K, Cout, Cin)
             Tensor dw = Tensor::zeros(dev, {cout, koff, cin}), db = Tensor::zeros(dev, {cout});
             Tensor dx = ops::sparse_conv_bwd(x, nb, &csr, w, dy, &dw, &db, true, 0.0f);
+            auto run_alt = [&] { ops::sparse_conv_bwd(x, nb, &csr, w, dy, &dw, &db, true, 0.0f); };
+            time_gemm_variant(dev, run_alt);
             dev.finish();
-            std::vector<double> ours, blas;
+            std::vector<double> ours, blas, alt;
             for (int r = 0; r < reps + 1; ++r) {
                 t0 = now_s();
                 host_im2col(hx, nbr, n, koff, cin, col);
@@ -235,11 +280,14 @@ int bench_sparse_conv(int argc, char** argv) {
                 double tb = now_s() - t0;
                 pause_ms(300);
                 t0 = now_s();
+                double ta = time_gemm_variant(dev, run_alt);
+                pause_ms(50);
+                t0 = now_s();
                 dx = ops::sparse_conv_bwd(x, nb, &csr, w, dy, &dw, &db, true, 0.0f);
                 dev.finish();
                 double to = now_s() - t0;
                 pause_ms(50);
-                if (r > 0) ours.push_back(to), blas.push_back(tb);
+                if (r > 0) ours.push_back(to), blas.push_back(tb), alt.push_back(ta);
             }
             double rx = 0, rw = 0;
             double ex = max_err(dx.to_host(), rdx, &rx), ew = max_err(dw.to_host(), rdw, &rw);
@@ -252,12 +300,14 @@ int bench_sparse_conv(int argc, char** argv) {
                         "\"device\":\"%s\",\"ms\":%.3f,\"ms_median\":%.3f,\"gflops\":%.1f,"
                         "\"gflops_present\":%.1f,\"csr_build_ms\":%.3f,\"flop_count\":\"2 "
                         "GEMMs: 4*N*K*Cin*Cout (dense) or 4*pairs*Cin*Cout (present)\","
+                        "\"gemm_variant_ms\":%.3f,"
                         "\"baseline\":\"openblas: host im2col + sgemm (dW), host transpose "
                         "gather + sgemm (dX)\",\"baseline_ms\":%.3f,\"baseline_ms_median\":%.3f,"
                         "\"baseline_gflops\":%.1f,\"ratio\":%.3f,\"stat\":\"min of %d rounds\","
                         "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
                         name.c_str(), dev.info().name.c_str(), ms, median(ours) * 1e3,
-                        2 * flop_all / ms * 1e-6, 2 * flop_present / ms * 1e-6, csr_ms, bms,
+                        2 * flop_all / ms * 1e-6, 2 * flop_present / ms * 1e-6, csr_ms,
+                        *std::min_element(alt.begin(), alt.end()) * 1e3, bms,
                         median(blas) * 1e3, 2 * flop_all / bms * 1e-6, bms / ms, reps,
                         env_unset ? "true" : "false", std::max(ex, ew), ok ? "true" : "false");
             std::fflush(stdout);

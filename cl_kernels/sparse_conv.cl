@@ -220,3 +220,76 @@ __kernel void spconv_pack_w(__global const float* w, int w_off, int cout, int kc
     int p = o / 16, q = o % 16;
     wp[((long)p * kc + kk) * 16 + q] = o < cout ? w[w_off + (long)o * kc + kk] : 0.0f;
 }
+
+// Direct data gradient through the transpose CSR: one work-item holds DX_MR source rows j x 16
+// input channels; for every offset k it walks the destination lists of (j, k) in layers
+// t = 0, 1, ... (ascending destination order; rows with a shorter list read zrow, Cout zeros)
+// and accumulates dy[i] . W[:, k, c]. Offsets with empty lists for all DX_MR rows are
+// skipped. wq: the weight packed as (ceil(Cin/16), K*Cout, 16), wq[p, k*cout + o, q] =
+// w[o, k, 16 p + q] (spconv_pack_wt). Grid: (ceil(Cin/16), ceil(n_src / DX_MR)), local (1, 16).
+#define DX_MR 6
+__kernel void spconv_dx_direct(__global const float* dy, int dy_off, int cout,
+                               __global const int* off, int off_off, __global const int* ridx,
+                               int r_off, int koff, __global const float* wq,
+                               __global float* dx, int dx_off, int cin, int n_src,
+                               __global const float* zrow) {
+    int pj = get_global_id(0), j0 = get_global_id(1) * DX_MR;
+    if (pj * 16 >= cin || j0 >= n_src) return;
+    float8 a0[DX_MR], a1[DX_MR];
+#pragma unroll
+    for (int r = 0; r < DX_MR; ++r) a0[r] = a1[r] = (float8)(0.0f);
+    __global const float* dr[DX_MR];
+    int p0[DX_MR], len[DX_MR];
+    for (int k = 0; k < koff; ++k) {
+        int maxlen = 0;
+#pragma unroll
+        for (int r = 0; r < DX_MR; ++r) {
+            int jj = min(j0 + r, n_src - 1);  // rows past n_src repeat the last; never stored
+            int key = jj * koff + k;
+            p0[r] = off[off_off + key];
+            len[r] = off[off_off + key + 1] - p0[r];
+            maxlen = max(maxlen, len[r]);
+        }
+        __global const float* wk = wq + ((long)pj * koff * cout + (long)k * cout) * 16;
+        for (int t = 0; t < maxlen; ++t) {
+#pragma unroll
+            for (int r = 0; r < DX_MR; ++r)
+                dr[r] = t < len[r] ? dy + dy_off + (long)ridx[r_off + p0[r] + t] * cout : zrow;
+            for (int o = 0; o < cout; ++o) {
+                float8 w0 = vload8(0, wk + o * 16), w1 = vload8(1, wk + o * 16);
+#pragma unroll
+                for (int r = 0; r < DX_MR; ++r) {
+                    float8 a = (float8)(dr[r][o]);
+                    a0[r] = fma(a, w0, a0[r]);
+                    a1[r] = fma(a, w1, a1[r]);
+                }
+            }
+        }
+    }
+    int c0 = pj * 16;
+    const bool full = c0 + 16 <= cin;
+#pragma unroll
+    for (int r = 0; r < DX_MR; ++r) {
+        if (j0 + r >= n_src) continue;
+        __global float* xr = dx + dx_off + (long)(j0 + r) * cin + c0;
+        if (full) {
+            vstore8(a0[r], 0, xr);
+            vstore8(a1[r], 1, xr);
+        } else {
+            float t[16];
+            vstore8(a0[r], 0, t);
+            vstore8(a1[r], 1, t);
+            for (int c = 0; c < 16 && c0 + c < cin; ++c) xr[c] = t[c];
+        }
+    }
+}
+
+// wq[p, k*cout + o, q] = w[o, k, 16 p + q] (0 beyond cin). Grid: (16 * P, koff * cout).
+__kernel void spconv_pack_wt(__global const float* w, int w_off, int cout, int koff, int cin,
+                             __global float* wq) {
+    int c = get_global_id(0), ko = get_global_id(1);
+    if (ko >= koff * cout || c >= (cin + 15) / 16 * 16) return;
+    int k = ko / cout, o = ko % cout, p = c / 16, q = c % 16;
+    wq[((long)p * koff * cout + ko) * 16 + q] =
+        c < cin ? w[w_off + ((long)o * koff + k) * cin + c] : 0.0f;
+}

@@ -200,7 +200,7 @@ TEST_CASE("sparse_conv device backward matches the reference backward") {
         Shapes s;
         bool geometric;
         int chunk;
-        const char* dw;  // RPF_SPCONV_DW: "" automatic, "direct", "gemm"
+        const char* dw;  // RPF_SPCONV_DW: "" automatic, "direct", "gemm" (gemm: dX too)
     };
     const Case cases[] = {
         {1, 1, {3, 32, 32}, true, 0, ""},          {7, 7, {5, 6, 32}, true, 0, ""},
@@ -222,6 +222,7 @@ TEST_CASE("sparse_conv device backward matches the reference backward") {
         CAPTURE(c.dw);
         ScopedEnv cr("RPF_SPCONV_CHUNK_ROWS", chunk_str(c.chunk));
         ScopedEnv dv("RPF_SPCONV_DW", c.dw);
+        ScopedEnv xv("RPF_SPCONV_DX", std::string(c.dw) == "gemm" ? "gemm" : "");
         Problem p = make_problem(c.n, c.n_src, c.s.ks, c.s.cin, c.s.cout, c.geometric,
                                  2000 + c.n + c.s.cin);
         const int koff = p.d.koff, cin = c.s.cin, cout = c.s.cout;

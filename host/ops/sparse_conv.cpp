@@ -94,7 +94,7 @@ void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDim
     dev.launch1d(k, static_cast<size_t>(rows * d.koff));
 }
 
-// Rows of the direct forward's register block (FW_MR in cl_kernels/sparse_conv.cl).
+// Rows of the direct forward's and dX's register blocks (FW_MR, DX_MR in sparse_conv.cl).
 constexpr int64_t kFwMr = 6;
 
 // RPF_SPCONV_FWD=gemm|direct picks the forward: chunked im2col + GEMM, or the direct kernel.
@@ -104,6 +104,15 @@ bool fwd_direct() {
     RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
               "RPF_SPCONV_FWD must be 'direct' or 'gemm', got '", s, "'");
     return !std::strcmp(s, "direct");
+}
+
+// RPF_SPCONV_DX=gemm computes dX as transpose gathers + GEMM instead of the direct kernel.
+bool dx_via_gemm() {
+    const char* s = std::getenv("RPF_SPCONV_DX");
+    if (!s || !*s) return false;
+    RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
+              "RPF_SPCONV_DX must be 'direct' or 'gemm', got '", s, "'");
+    return !std::strcmp(s, "gemm");
 }
 
 // Rows of dW's register block in spconv_dw_partial (DW_MR there).
@@ -336,15 +345,36 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
     }
     if (db) sum_rows_into(dyc, *db, grad_beta);
 
-    if (want_dx && d.n_src > 0) {  // dx[j] = sum_k W_k^T (sum_{i: nbr[i,k]=j} dy[i])
+    // With no pairs at all the CSR has no rows tensor; every list is empty, so any buffer
+    // serves as the (unread) index argument.
+    const Tensor& ridx = want_dx && csr->pairs > 0 ? csr->rows : csr ? csr->offsets : dyc;
+    if (want_dx && d.n_src > 0 && !dx_via_gemm()) {  // direct, present pairs only
+        const int64_t cpad = (d.cin + 15) / 16 * 16;
+        Tensor wq = Tensor::empty(dev, {cpad * d.koff * d.cout});
+        cl_kernel kw = dev.kernel("sparse_conv", "spconv_pack_wt");
+        set_kernel_args(kw, wc.buffer(), static_cast<cl_int>(wc.offset()),
+                        static_cast<cl_int>(d.cout), static_cast<cl_int>(d.koff),
+                        static_cast<cl_int>(d.cin), wq.buffer());
+        size_t gw[2] = {static_cast<size_t>(cpad), static_cast<size_t>(d.koff * d.cout)};
+        dev.launch(kw, 2, gw, nullptr);
+        Tensor zrow = Tensor::zeros(dev, {d.cout});
+        cl_kernel k = dev.kernel("sparse_conv", "spconv_dx_direct");
+        set_kernel_args(k, dyc.buffer(), static_cast<cl_int>(dyc.offset()),
+                        static_cast<cl_int>(d.cout), csr->offsets.buffer(),
+                        static_cast<cl_int>(csr->offsets.offset()), ridx.buffer(),
+                        static_cast<cl_int>(ridx.offset()), static_cast<cl_int>(d.koff),
+                        wq.buffer(), dx.buffer(), static_cast<cl_int>(dx.offset()),
+                        static_cast<cl_int>(d.cin), static_cast<cl_int>(d.n_src), zrow.buffer());
+        size_t g[2] = {static_cast<size_t>(cpad / 16),
+                       static_cast<size_t>((d.n_src + kFwMr - 1) / kFwMr)};
+        size_t l[2] = {1, 16};
+        dev.launch(k, 2, g, l);
+    } else if (want_dx && d.n_src > 0) {  // dx[j] = sum_k W_k^T (sum_{i: nbr[i,k]=j} dy[i])
         Tensor wt = weight_k_cout_cin(wc, d.cout, d.koff, d.cin);
         const int64_t width = d.koff * d.cout;
         const int64_t chunk = sparse_conv_chunk_rows(width, d.n_src);
         auto s = dev.pool().alloc(static_cast<size_t>(chunk * width) * sizeof(float));
         cl_kernel kg = dev.kernel("sparse_conv", "spconv_gather_t");
-        // With no pairs at all the CSR has no rows tensor; every list is empty, so any buffer
-        // serves as the (unread) index argument.
-        const Tensor& ridx = csr->pairs > 0 ? csr->rows : csr->offsets;
         for (int64_t r0 = 0; r0 < d.n_src; r0 += chunk) {
             const int64_t rows = std::min(chunk, d.n_src - r0);
             set_kernel_args(kg, dyc.buffer(), static_cast<cl_int>(dyc.offset()),
