@@ -3,7 +3,8 @@
 // object-count read-back) -- for 1, 8 and 40 objects of 5000 points (points on a unit sphere
 // per object, grid 0.02, depth 7), against a CPU std::stable_sort of (code, index) std::pairs
 // of the same four rows in the same process (single thread). Also the sort alone, the k=5 and
-// k=3 neighbour tables (k=3 also cut out of the k=5 one) and one pooling step (no baseline). Minimum over rounds; JSON lines.
+// k=3 neighbour tables (k=3 also cut out of the k=5 one) and one pooling step (no baseline).
+// Minimum over rounds; JSON lines.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -55,7 +56,8 @@ int bench_serialize(int argc, char** argv) {
         std::string a = argv[i];
         if (a == "--reps" && i + 1 < argc) reps = std::max(1, std::atoi(argv[++i]));
         else if (a == "--device" && i + 1 < argc) device_index = std::atoi(argv[++i]);
-        else if (a == "--batch" && i + 1 < argc) batches.push_back(std::max(1, std::atoi(argv[++i])));
+        else if (a == "--batch" && i + 1 < argc)
+            batches.push_back(std::max(1, std::atoi(argv[++i])));
         else
             RPF_CHECK(false, "serialize bench: unknown option '", a,
                       "' (options: --batch B (objects of 5000 points), --reps N, --device N)");

@@ -70,8 +70,10 @@ I32 sorted_objects(size_t n, int nobj, std::mt19937_64& rng) {
     return o;
 }
 
-I32 row(const I32& v, int64_t k, int64_t n) { return I32(v.begin() + k * n, v.begin() + (k + 1) * n); }
-I64 row(const I64& v, int64_t k, int64_t n) { return I64(v.begin() + k * n, v.begin() + (k + 1) * n); }
+template <class V>
+V row(const V& v, int64_t k, int64_t n) {  // row k of a row-major (R, n) array
+    return V(v.begin() + k * n, v.begin() + (k + 1) * n);
+}
 
 const std::vector<CurveOrder> kOrders = ops::default_curve_orders();
 
@@ -454,7 +456,8 @@ TEST_CASE("serialize: serialized pooling vs the unique/argsort route (two stages
         for (int k = 0; k < rows; ++k) {
             CHECK(row(cc, k, r.m) ==
                   ref::encode(cg, co, pl.coarse.depth, static_cast<int>(pl.coarse.rows[k])));
-            for (int64_t j = 0; j < r.m; ++j) CHECK(cs[k * r.m + j] == cc[k * r.m + corder[k * r.m + j]]);
+            for (int64_t j = 0; j < r.m; ++j)
+                CHECK(cs[k * r.m + j] == cc[k * r.m + corder[k * r.m + j]]);
         }
         std::vector<int64_t> want_counts(s.num_objects, 0);
         for (int32_t o : co) want_counts[o]++;

@@ -349,7 +349,8 @@ PatchLayout patch_layout(Device& dev, const std::vector<int64_t>& object_counts,
         RPF_CHECK(ni >= 0, op, ": object ", i, " has a negative point count ", ni);
         const int64_t np = ni <= K ? ni : (ni + K - 1) / K * K;
         RPF_CHECK(poff.back() + np < (int64_t(1) << 31), op, ": padded size overflows int32");
-        for (int64_t t = 0; t * K < np; ++t) cu.push_back(static_cast<int32_t>(poff.back() + t * K));
+        for (int64_t t = 0; t * K < np; ++t)
+            cu.push_back(static_cast<int32_t>(poff.back() + t * K));
         off.push_back(static_cast<int32_t>(off.back() + ni));
         poff.push_back(static_cast<int32_t>(poff.back() + np));
     }

@@ -180,7 +180,8 @@ RefPool pool(const I64& code, int rows, int64_t n, int shift, const I32& perm) {
     // code = code[:, head] >> 3s; order = argsort(code); inverse; then code = code[perm] ...
     I64 coarse(rows * r.m);
     for (int k = 0; k < rows; ++k)
-        for (int64_t m = 0; m < r.m; ++m) coarse[k * r.m + m] = code[k * n + head[m]] >> (3 * shift);
+        for (int64_t m = 0; m < r.m; ++m)
+            coarse[k * r.m + m] = code[k * n + head[m]] >> (3 * shift);
     r.code.resize(rows * r.m);
     r.order.resize(rows * r.m);
     r.inverse.resize(rows * r.m);
