@@ -292,6 +292,20 @@ TEST_CASE("serialize: serialize() rows, order, inverse under a row permutation")
     }
     CHECK(dup > 0);  // the cloud has duplicate voxels, so stability mattered
     CHECK(s.row_of(CurveOrder::kZ) == 1);
+    {  // per-block index composition: order_pad = order[k][pad], inv_pad = unpad[inverse[k]]
+        ops::PatchLayout pl = ops::patch_layout(dev, s.object_counts, 256);
+        ref::RefPatches rp = ref::padding_and_inverse(s.object_counts, 256);
+        for (int k = 0; k < 4; ++k) {
+            I32 op = ops::compose_index(s.order.select(0, k), pl.pad).to_host_i32();
+            I32 ip = ops::compose_index(pl.unpad, s.inverse.select(0, k)).to_host_i32();
+            I32 ok = row(order, k, n), ik = row(inv, k, n);
+            for (size_t t = 0; t < op.size(); ++t) CHECK(op[t] == ok[rp.pad[t]]);
+            for (int64_t i = 0; i < n; ++i) {
+                CHECK(ip[i] == rp.unpad[ik[i]]);
+                CHECK(op[ip[i]] == i);  // every point sits in its own slot
+            }
+        }
+    }
     // bad input
     I32 bad = c.object;
     std::swap(bad[10], bad[950]);
@@ -299,6 +313,9 @@ TEST_CASE("serialize: serialize() rows, order, inverse under a row permutation")
                          doctest::Contains("contiguous"), Error);
     bad = c.object;
     bad[0] = -1;
+    CHECK_THROWS_AS(ops::serialize(g, Tensor::from_host_i32(dev, {n}, bad), kOrders, perm), Error);
+    bad = c.object;
+    bad[n - 1] = 1 << 30;
     CHECK_THROWS_AS(ops::serialize(g, Tensor::from_host_i32(dev, {n}, bad), kOrders, perm), Error);
     CHECK_THROWS_WITH_AS(ops::serialize(g, obj, kOrders, {0, 1, 1, 2}),
                          doctest::Contains("permutation"), Error);

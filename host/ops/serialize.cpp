@@ -290,7 +290,8 @@ namespace {
 std::vector<int64_t> object_counts_of(const char* op, const std::vector<int32_t>& obj) {
     std::vector<int64_t> counts;
     for (size_t i = 0; i < obj.size(); ++i) {
-        RPF_CHECK(obj[i] >= 0, op, ": object index ", obj[i], " at point ", i, " is negative");
+        RPF_CHECK(obj[i] >= 0 && obj[i] < (1 << 24), op, ": object index ", obj[i], " at point ",
+                  i, " is outside [0, 2^24)");
         RPF_CHECK(i == 0 || obj[i] >= obj[i - 1], op, ": object index decreases at point ", i,
                   " (", obj[i - 1], " then ", obj[i],
                   "); the points of each object must be contiguous, objects in increasing order");
