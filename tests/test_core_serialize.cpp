@@ -416,6 +416,40 @@ TEST_CASE("serialize: neighbour table (rule R1) vs a voxel map, kernels 3 and 5"
         CHECK(found > 0);
         CHECK(dup_hits > 0);
     }
+    {  // literal brute force on a small cloud with many duplicates: the first point (smallest
+       // index) of the same object in voxel g + d, centre = self
+        Cloud c = make_cloud({150, 150}, 0.12f, 78);
+        const int64_t n = c.object.size();
+        ops::GridCoords g = ops::grid_coords(Tensor::from_host(dev, {n, 3}, c.coord), 0.02f);
+        Tensor obj = Tensor::from_host_i32(dev, {n}, c.object);
+        ops::Serialization s = ops::serialize(g, obj, kOrders, {2, 3, 1, 0});
+        I32 grid = g.grid.to_host_i32();
+        I32 got = ops::neighbour_table(s, g.grid, obj, 5).to_host_i32();
+        int64_t shared = 0;
+        for (int64_t p = 0; p < n; ++p)
+            for (int k = 0; k < 125; ++k) {
+                int d[3] = {k / 25 - 2, (k / 5) % 5 - 2, k % 5 - 2}, want = -1;
+                if (k == 62) want = int(p);
+                for (int64_t q = 0; q < n && want < 0; ++q) {
+                    bool hit = c.object[q] == c.object[p];
+                    for (int a = 0; a < 3; ++a)
+                        hit = hit && grid[3 * q + a] == grid[3 * p + a] + d[a];
+                    if (hit) want = int(q);
+                }
+                CHECK(got[p * 125 + k] == want);
+            }
+        // duplicates were present: points whose own voxel's first point is another point
+        for (int64_t p = 0; p < n; ++p)
+            for (int64_t q = 0; q < p; ++q) {
+                bool same = c.object[q] == c.object[p];
+                for (int a = 0; a < 3; ++a) same = same && grid[3 * q + a] == grid[3 * p + a];
+                if (same) {
+                    ++shared;
+                    break;
+                }
+            }
+        CHECK(shared > 20);
+    }
     {  // a serialization without a "z" row is refused
         Cloud c = make_cloud({50}, 0.3f, 79);
         ops::GridCoords g = ops::grid_coords(Tensor::from_host(dev, {50, 3}, c.coord), 0.02f);
