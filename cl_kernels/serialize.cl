@@ -286,11 +286,16 @@ inline int lower_bound_l(__global const long* a, int lo, int hi, long key) {
 // latency-bound). K is a literal at each call, so the lane loops unroll into registers.
 inline void neighbours_of_point(__global const int* grid, int g_off, __global const int* object,
                                 int o_off, __global const long* a, __global const int* zorder,
-                                int z_off, __global const int* obj_off, int depth, int p,
-                                const int K, __global int* out) {
+                                int z_off, __global const int* obj_off, int nobj, int depth,
+                                int p, const int K, __global int* out) {
     const int K3 = K * K * K, r = K / 2, L = K <= 4 ? 2 : 3;
     const int lim = 1 << depth;
     const uint ob = (uint)object[o_off + p];
+    if (ob >= (uint)nobj) {  // an object the serialization does not hold: only the centre
+        for (int k = 0; k < K3; ++k) out[k] = -1;
+        out[K3 / 2] = p;
+        return;
+    }
     const int lo0 = obj_off[ob], hi0 = obj_off[ob + 1];
     const ulong prefix = (ulong)ob << (3 * depth);
     const int gx = grid[g_off + 3 * p], gy = grid[g_off + 3 * p + 1], gz = grid[g_off + 3 * p + 2];
@@ -366,23 +371,23 @@ inline void neighbours_of_point(__global const int* grid, int g_off, __global co
 __kernel void neighbour_table_k3(__global const int* grid, int g_off, __global const int* object,
                                  int o_off, __global const long* sorted, int s_off,
                                  __global const int* zorder, int z_off,
-                                 __global const int* obj_off, int n, int depth,
+                                 __global const int* obj_off, int nobj, int n, int depth,
                                  __global int* nbr) {
     int p = RPF_GID0;
     if (p >= n) return;
-    neighbours_of_point(grid, g_off, object, o_off, sorted + s_off, zorder, z_off, obj_off, depth,
-                        p, 3, nbr + (long)p * 27);
+    neighbours_of_point(grid, g_off, object, o_off, sorted + s_off, zorder, z_off, obj_off, nobj,
+                        depth, p, 3, nbr + (long)p * 27);
 }
 
 __kernel void neighbour_table_k5(__global const int* grid, int g_off, __global const int* object,
                                  int o_off, __global const long* sorted, int s_off,
                                  __global const int* zorder, int z_off,
-                                 __global const int* obj_off, int n, int depth,
+                                 __global const int* obj_off, int nobj, int n, int depth,
                                  __global int* nbr) {
     int p = RPF_GID0;
     if (p >= n) return;
-    neighbours_of_point(grid, g_off, object, o_off, sorted + s_off, zorder, z_off, obj_off, depth,
-                        p, 5, nbr + (long)p * 125);
+    neighbours_of_point(grid, g_off, object, o_off, sorted + s_off, zorder, z_off, obj_off, nobj,
+                        depth, p, 5, nbr + (long)p * 125);
 }
 
 // The inner 3^3 table of a 5^3 table: out[p, 9a + 3b + c] = nbr5[p, 25(a+1) + 5(b+1) + (c+1)].

@@ -426,7 +426,8 @@ Tensor neighbour_table(const Serialization& s, const Tensor& grid, const Tensor&
     cl_kernel k = kern(dev, kernel == 3 ? "neighbour_table_k3" : "neighbour_table_k5");
     set_kernel_args(k, gc.buffer(), as_int(gc.offset()), oc.buffer(), as_int(oc.offset()),
                     sc.buffer(), as_int(sc.offset()), zo.buffer(), as_int(zo.offset()),
-                    toff.buffer(), as_int(n), as_int(s.depth), out.buffer());
+                    toff.buffer(), as_int(off.size() - 1), as_int(n), as_int(s.depth),
+                    out.buffer());
     dev.launch1d(k, static_cast<size_t>(n));
     return out;
 }

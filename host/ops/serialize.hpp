@@ -106,6 +106,8 @@ Tensor compose_index(const Tensor& outer, const Tensor& inner);
 // found by lower_bound in the sorted z-order codes of the "z" row (stable sort => the first
 // point of a voxel in ascending original index); neighbours only within the same object;
 // coordinates outside [0, 2^depth) are skipped. kernel is 3 or 5. Throws if s has no "z" row.
+// grid and object are those s was built from (a point whose object s does not hold gets only
+// its centre entry). Cost: one work-item per point, a few lower_bounds over the object.
 Tensor neighbour_table(const Serialization& s, const Tensor& grid /* (N,3) i32 */,
                        const Tensor& object /* (N) i32 */, int kernel);
 // The kernel-3 table cut out of a kernel-5 one (equal to neighbour_table(..., 3); stage 0 needs
