@@ -1,9 +1,10 @@
-// Submanifold sparse convolution helpers (host/ops/sparse_conv.hpp): the gathers that turn a
-// neighbour table into GEMM operands. spconv_im2col builds rows of [x[nbr[i,0]], ...,
-// x[nbr[i,K-1]]] (zero for absent neighbours) for the forward and the weight gradient;
-// spconv_gather_t builds, for source rows j, [sum_{i: nbr[i,k]=j} dy[i]]_k through the
-// transpose CSR (fixed ascending order, no atomics) for the data gradient; spconv_relayout_w
-// permutes (Cout, K, Cin) -> (K, Cout, Cin). One work-item per (row, offset).
+// Submanifold sparse convolution (host/ops/sparse_conv.hpp). Direct kernels (the defaults):
+// spconv_fwd_direct (implicit GEMM, x rows read through nbr), spconv_dx_direct (through the
+// transpose CSR, ascending destination order), spconv_dw_partial + spconv_dw_reduce (present
+// neighbours only, split-N partials summed in fixed order), with the weight packers. GEMM
+// variants: spconv_im2col (rows of [x[nbr[i,0]], ..., x[nbr[i,K-1]]], zero when absent) and
+// spconv_gather_t ([sum_{i: nbr[i,k]=j} dy[i]]_k), fed to ops::gemm. No atomics anywhere: every
+// result is bitwise reproducible run to run. CPU-style: no barriers, no local memory.
 
 // out[r, k*cin + c] = x[nbr[row0 + r, k], c], zero when the entry is outside [0, n_src).
 // Grid: rows * koff.
@@ -203,23 +204,7 @@ __kernel void spconv_fwd_direct(__global const float* x, int x_off, int n_src, i
     }
 }
 
-// wp[kk, o] = w[o, kk] for o < cout, 0 for cout <= o < cpad: (KC, cpad). Grid: (cpad, kc).
-__kernel void spconv_pad_w(__global const float* w, int w_off, int cout, int kc, int cpad,
-                           __global float* wp) {
-    int o = get_global_id(0), kk = get_global_id(1);
-    if (o >= cpad || kk >= kc) return;
-    wp[(long)kk * cpad + o] = o < cout ? w[w_off + (long)o * kc + kk] : 0.0f;
-}
 
-// wp[p, kk, q] = w[16 p + q, kk] (0 beyond cout): the direct forward's panels, (P, KC, 16).
-// Grid: (16 * P, kc).
-__kernel void spconv_pack_w(__global const float* w, int w_off, int cout, int kc,
-                            __global float* wp) {
-    int o = get_global_id(0), kk = get_global_id(1);
-    if (kk >= kc || o >= (cout + 15) / 16 * 16) return;
-    int p = o / 16, q = o % 16;
-    wp[((long)p * kc + kk) * 16 + q] = o < cout ? w[w_off + (long)o * kc + kk] : 0.0f;
-}
 
 // Direct data gradient through the transpose CSR: one work-item holds DX_MR source rows j x 16
 // input channels; for every offset k it walks the destination lists of (j, k) in layers
@@ -284,12 +269,45 @@ __kernel void spconv_dx_direct(__global const float* dy, int dy_off, int cout,
     }
 }
 
-// wq[p, k*cout + o, q] = w[o, k, 16 p + q] (0 beyond cin). Grid: (16 * P, koff * cout).
+
+// wp[kk, o] = w[o, kk] for o < cout, 0 for cout <= o < cpad: (KC, cpad). One work-item per
+// destination row kk. Grid: kc.
+__kernel void spconv_pad_w(__global const float* w, int w_off, int cout, int kc, int cpad,
+                           __global float* wp) {
+    int kk = RPF_GID0;
+    if (kk >= kc) return;
+    __global float* d = wp + (long)kk * cpad;
+    for (int o = 0; o < cpad; ++o) d[o] = o < cout ? w[w_off + (long)o * kc + kk] : 0.0f;
+}
+
+// wp[p, kk, q] = w[16 p + q, kk] (0 beyond cout): the direct forward's panels, (P, KC, 16).
+// One work-item per panel row (p, kk). Grid: P * kc.
+__kernel void spconv_pack_w(__global const float* w, int w_off, int cout, int kc,
+                            __global float* wp) {
+    int g = RPF_GID0;
+    int np = (cout + 15) / 16;
+    if (g >= np * kc) return;
+    int p = g / kc, kk = g - p * kc;
+    __global float* d = wp + (long)g * 16;
+    for (int q = 0; q < 16; ++q) {
+        int o = p * 16 + q;
+        d[q] = o < cout ? w[w_off + (long)o * kc + kk] : 0.0f;
+    }
+}
+
+// wq[p, k*cout + o, q] = w[o, k, 16 p + q] (0 beyond cin): dX's panels. One work-item per
+// panel row (p, k*cout + o). Grid: P * koff * cout.
 __kernel void spconv_pack_wt(__global const float* w, int w_off, int cout, int koff, int cin,
                              __global float* wq) {
-    int c = get_global_id(0), ko = get_global_id(1);
-    if (ko >= koff * cout || c >= (cin + 15) / 16 * 16) return;
-    int k = ko / cout, o = ko % cout, p = c / 16, q = c % 16;
-    wq[((long)p * koff * cout + ko) * 16 + q] =
-        c < cin ? w[w_off + ((long)o * koff + k) * cin + c] : 0.0f;
+    int g = RPF_GID0;
+    int np = (cin + 15) / 16, rows = koff * cout;
+    if (g >= np * rows) return;
+    int p = g / rows, ko = g - p * rows;
+    int k = ko / cout, o = ko - k * cout;
+    __global const float* src = w + w_off + ((long)o * koff + k) * cin;
+    __global float* d = wq + (long)g * 16;
+    for (int q = 0; q < 16; ++q) {
+        int c = p * 16 + q;
+        d[q] = c < cin ? src[c] : 0.0f;
+    }
 }

@@ -1,6 +1,7 @@
 // Host side of the submanifold sparse conv (see sparse_conv.hpp): argument checks, the host
-// build of the transpose CSR, weight re-layouts, and the chunk loops that gather GEMM operands
-// (cl_kernels/sparse_conv.cl) into a pooled buffer and call ops::gemm on them.
+// build of the transpose CSR, weight packing, launches of the direct kernels
+// (cl_kernels/sparse_conv.cl), and the GEMM variants' chunk loops (gather operands into a
+// pooled buffer, then ops::gemm).
 #include "host/ops/sparse_conv.hpp"
 
 #include <algorithm>
@@ -67,8 +68,7 @@ Tensor weight_kc_cout(const Tensor& wc, int64_t cout, int64_t kc, int64_t cpad) 
     cl_kernel k = dev.kernel("sparse_conv", "spconv_pad_w");
     set_kernel_args(k, wc.buffer(), static_cast<cl_int>(wc.offset()), static_cast<cl_int>(cout),
                     static_cast<cl_int>(kc), static_cast<cl_int>(cpad), wk.buffer());
-    size_t g[2] = {static_cast<size_t>(cpad), static_cast<size_t>(kc)};
-    dev.launch(k, 2, g, nullptr);
+    dev.launch1d(k, static_cast<size_t>(kc));
     return wk;
 }
 
@@ -201,8 +201,7 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
         cl_kernel kw = dev.kernel("sparse_conv", "spconv_pack_w");
         set_kernel_args(kw, wc.buffer(), static_cast<cl_int>(wc.offset()),
                         static_cast<cl_int>(d.cout), static_cast<cl_int>(kc), wp.buffer());
-        size_t gw[2] = {static_cast<size_t>(cpad), static_cast<size_t>(kc)};
-        dev.launch(kw, 2, gw, nullptr);
+        dev.launch1d(kw, static_cast<size_t>(cpad / 16 * kc));
         Tensor zrow = Tensor::zeros(dev, {d.cin});
         cl_kernel k = dev.kernel("sparse_conv", "spconv_fwd_direct");
         set_kernel_args(k, xc.buffer(), static_cast<cl_int>(xc.offset()),
@@ -355,8 +354,7 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         set_kernel_args(kw, wc.buffer(), static_cast<cl_int>(wc.offset()),
                         static_cast<cl_int>(d.cout), static_cast<cl_int>(d.koff),
                         static_cast<cl_int>(d.cin), wq.buffer());
-        size_t gw[2] = {static_cast<size_t>(cpad), static_cast<size_t>(d.koff * d.cout)};
-        dev.launch(kw, 2, gw, nullptr);
+        dev.launch1d(kw, static_cast<size_t>(cpad / 16 * d.koff * d.cout));
         Tensor zrow = Tensor::zeros(dev, {d.cout});
         cl_kernel k = dev.kernel("sparse_conv", "spconv_dx_direct");
         set_kernel_args(k, dyc.buffer(), static_cast<cl_int>(dyc.offset()),

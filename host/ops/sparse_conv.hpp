@@ -1,8 +1,9 @@
-// Submanifold sparse convolution over a neighbour table (PTv3 spec §4.2, §5): forward as a
-// chunked gather-GEMM (im2col of a block of rows into a pooled buffer, then the fast GEMM of
-// host/ops/matmul.hpp), data backward through the CSR transpose of the (dst, src, offset)
-// pairs (deterministic, correct for asymmetric tables), weight backward as a fixed-order
-// sum over row chunks of dY^T @ im2col(X), bias backward as colsum(dY).
+// Submanifold sparse convolution over a neighbour table (PTv3 spec §4.2, §5). Forward: a direct
+// implicit-GEMM kernel (register blocks, x rows read through nbr, weight packed once per call).
+// Data backward through the CSR transpose of the (dst, src, offset) pairs (deterministic,
+// correct for asymmetric tables); weight backward over present neighbours only (split-N
+// partials + fixed-order reduction); db = colsum(dY). Each has a chunked im2col/gather + GEMM
+// alternative (RPF_SPCONV_FWD/DX/DW=gemm; slower in rpf-bench sparse_conv, kept for tests).
 #pragma once
 #include <cstdint>
 
@@ -33,15 +34,16 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
 // Backward given dy (N_dst, Cout):
 //   returns dx (N_src, Cin) with dx[j] = sum_{(i,k): nbr[i,k]=j} W[:, k, :]^T dy[i] when want_dx
 //     (needs csr = sparse_conv_transpose(nbr, N_src); undefined Tensor otherwise),
-//   dw = grad_beta * dw + sum_i dy[i] (x) x[nbr[i, k]]  (w's shape) when dw != nullptr,
+//   dw = grad_beta * dw + sum_i dy[i] (x) x[nbr[i, k]]  (w's shape, contiguous) when dw != nullptr
+//     (direct kernel when Cin % 16 == 0, else the im2col GEMM; RPF_SPCONV_DW forces one),
 //   db = grad_beta * db + colsum(dy)                     (Cout) when db != nullptr.
 // Every sum runs in a fixed order: results are bitwise reproducible run to run.
 Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* csr,
                        const Tensor& w, const Tensor& dy, Tensor* dw, Tensor* db,
                        bool want_dx = true, float grad_beta = 1.0f);
 
-// Rows per gather chunk for a row width of `width` floats (the im2col buffer stays near 32 MiB;
-// RPF_SPCONV_CHUNK_ROWS overrides, for tuning and tests).
+// Rows per gather chunk of the GEMM variants for a row width of `width` floats (the im2col
+// buffer stays near 32 MiB; RPF_SPCONV_CHUNK_ROWS overrides, for tuning and tests).
 int64_t sparse_conv_chunk_rows(int64_t width, int64_t rows);
 
 }  // namespace rpf::ops
