@@ -2,6 +2,26 @@
 // (encoder/point_cloud_encoder.py): norm = LayerNorm(C), overlap_head = Sequential(Linear(C, 16),
 // ReLU, Linear(16, 1), Flatten), per-point logits; BCE-with-logits averaged over all points; and
 // the binary metrics (accuracy, precision, recall, F1 at probability > 0.5) from confusion counts.
+//
+// What the official code does (GradientSpaces/Rectified-Point-Flow,
+// rectified_point_flow/encoder/point_cloud_encoder.py; two stored versions read: commit 1ed5e78
+// and another with a `build_overlap_head` flag, apparently the later one):
+// - The LayerNorm is a separate attribute `self.norm`, not part of `overlap_head`, so the keys
+//   are norm.{weight,bias}, overlap_head.0.{weight,bias}, overlap_head.2.{weight,bias}
+//   (index 1 is the ReLU, 3 the Flatten), next to encoder.* (a full RPF checkpoint prefixes all
+//   with feature_extractor.). The flow model is fed the raw decoder features (point.feat), not
+//   the normalised ones; the norm only serves the head.
+// - Init: `_init_weights` sets Xavier-uniform weights and zero biases on overlap_head.0 and .2.
+//   The flagged version calls it from __init__ (1ed5e78 defined it without calling it, leaving
+//   PyTorch's default Linear init). We follow the flagged version; LayerNorm keeps ones/zeros.
+// - Loss: F.binary_cross_entropy_with_logits(logits, mask.float(), reduction="mean") over the
+//   flattened B*N points; no pos_weight, no per-object or per-part weighting (both versions).
+// - Metrics: torchmetrics binary accuracy/recall/precision/F1 of `sigmoid(logit) > 0.5` per
+//   batch; Lightning averages the per-batch values over the validation epoch (weighted by batch
+//   size). We count one confusion matrix over all validation points instead (micro average), so
+//   the figures do not depend on the batch size; `val/f1` selects the best checkpoint in both.
+// - Precision: 1ed5e78 runs the encoder under fp16 autocast, the flagged version disables autocast
+//   for it (fp32); we run fp32.
 #pragma once
 #include <cstdint>
 #include <string>

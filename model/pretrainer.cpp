@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
@@ -19,6 +20,7 @@
 #include "host/progress.hpp"
 #include "model/checkpoint.hpp"
 #include "model/config.hpp"
+#include "model/ptv3/encoder.hpp"
 
 namespace rpf {
 
@@ -44,8 +46,9 @@ nlohmann::json parse_meta_json(const SafeTensors& st, const char* key) {
 // BCE with logits of one point, as F.binary_cross_entropy_with_logits (stable form).
 double bce_point(double x, double y) { return std::max(x, 0.0) - x * y + std::log1p(std::exp(-std::fabs(x))); }
 
+// ptv3: `cfg` (from a checkpoint) or the preset when null.
 std::unique_ptr<OverlapModel> build_model(Device& dev, const EncoderSpec& spec, int mlp_out,
-                                          uint64_t seed) {
+                                          const Ptv3Config* cfg, uint64_t seed) {
     auto m = std::make_unique<OverlapModel>();
     m->spec = spec;
     if (spec.kind == "mlp") {
@@ -55,7 +58,14 @@ std::unique_ptr<OverlapModel> build_model(Device& dev, const EncoderSpec& spec, 
         m->config_json = enc->config_json();
         m->encoder = std::move(enc);
     } else if (spec.kind == "ptv3") {
-        throw Error("pretrain: the PTv3 encoder (model/ptv3) is not part of this build yet; use --encoder mlp");
+        const Ptv3Config c = cfg ? *cfg
+                                 : !spec.ptv3_config_json.empty()
+                                       ? ptv3_config_from_json(spec.ptv3_config_json, "pretrain")
+                                       : ptv3_preset(spec.preset);
+        auto enc = std::make_unique<Ptv3Encoder>(dev, m->params, c, "encoder.", seed + 1);
+        m->encoder_json = enc->config_json();
+        m->config_json = ptv3_config_to_json(c);
+        m->encoder = std::move(enc);
     } else {
         throw Error("pretrain: unknown encoder '" + spec.kind + "' (valid: mlp, ptv3)");
     }
@@ -87,18 +97,16 @@ Tensor label_tensor(Device& dev, const data::Batch& b) {
 }
 }  // namespace
 
-void OverlapModel::set_training(bool) {
-    // The MLP encoder and the head behave the same in both modes.
-}
+void OverlapModel::set_training(bool training) { encoder->set_training(training); }
 
-void OverlapModel::set_seed(uint64_t) {
-    // The MLP encoder draws nothing.
+void OverlapModel::set_seed(uint64_t seed) {
+    if (auto* p = dynamic_cast<Ptv3Encoder*>(encoder.get())) p->set_seed(seed);
 }
 
 std::unique_ptr<OverlapModel> create_overlap_model(Device& dev, const EncoderSpec& spec, uint64_t seed) {
     int mlp_out = 0;
     if (spec.kind == "mlp") mlp_out = flow_preset(spec.preset).in_dim;
-    return build_model(dev, spec, mlp_out, seed);
+    return build_model(dev, spec, mlp_out, nullptr, seed);
 }
 
 std::unique_ptr<OverlapModel> load_overlap_model(Device& dev, const std::string& path, SafeTensors* keep) {
@@ -116,22 +124,17 @@ std::unique_ptr<OverlapModel> load_overlap_model(Device& dev, const std::string&
         spec.mlp_hidden = ej.value("hidden", 0);
         RPF_CHECK(mlp_out > 0 && spec.mlp_hidden > 0, path, ": MLP encoder metadata lacks out_dim/hidden: ", ej.dump());
     }
-    auto m = build_model(dev, spec, mlp_out, 0);
+    std::unique_ptr<OverlapModel> m;
+    if (spec.kind == "ptv3") {
+        const Ptv3Config cfg = ptv3_config_from_file(st);
+        m = build_model(dev, spec, 0, &cfg, 0);
+    } else {
+        m = build_model(dev, spec, mlp_out, nullptr, 0);
+    }
     load_parameters(st, m->params, /*strict=*/false);
     std::set<std::string> known;
     for (const auto& p : m->params.all()) known.insert(p->name);
-    for (auto& [name, buf] : m->buffers) {
-        known.insert(name);
-        const StTensor& t = st.get(name);
-        RPF_CHECK(t.shape == buf->shape(), path, ": buffer '", name, "' has shape ", shape_str(t.shape),
-                  ", the model expects ", shape_str(buf->shape()));
-        if (buf->dtype() == DType::F32)
-            buf->write_host(st_to_f32(t, path + ": " + name));
-        else if (buf->dtype() == DType::I64)
-            *buf = Tensor::from_host_i64(dev, buf->shape(), st_to_i64(t, path + ": " + name));
-        else
-            *buf = Tensor::from_host_i32(dev, buf->shape(), st_to_i32(t, path + ": " + name));
-    }
+    for (const auto& name : m->encoder->load_buffers(st)) known.insert(name);
     for (const auto& [name, t] : st.tensors) {
         if (known.count(name) || name.rfind("optimizer.", 0) == 0) continue;
         throw Error(path + ": unexpected tensor '" + name + "' (shape " + shape_str(t.shape) +
@@ -153,11 +156,7 @@ void save_overlap_model(const std::string& path, const OverlapModel& m, ag::Adam
             tensors["optimizer.exp_avg_sq." + p->name] = st_from_f32(p->value.shape(), opt->moment2(i).to_host());
         }
     }
-    for (const auto& [name, buf] : m.buffers) {
-        if (buf->dtype() == DType::F32) tensors[name] = st_from_f32(buf->shape(), buf->to_host());
-        else if (buf->dtype() == DType::I64) tensors[name] = st_from_i64(buf->shape(), buf->to_host_i64());
-        else tensors[name] = st_from_i32(buf->shape(), buf->to_host_i32());
-    }
+    for (auto& [name, t] : m.encoder->buffers()) tensors[name] = std::move(t);
     nlohmann::json head = {{"in_dim", m.head->in_dim()}, {"hidden", kOverlapHeadHidden}};
     std::map<std::string, std::string> meta = {{"format", "pt"},
                                                {"encoder", m.encoder_json},
@@ -180,6 +179,7 @@ OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t l
     const size_t total = std::min(limit ? limit : loader.size(), loader.size());
     ProgressBar bar("validate", static_cast<int64_t>(total), "obj");
     m.set_training(false);
+    m.set_seed(0x76616c6964ull);  // eval draws (PTv3 order shuffle) independent of the step
     loader.start_epoch(0);
     data::Batch b;
     size_t seen = 0;
@@ -247,8 +247,9 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
         m = create_overlap_model(dev, o.encoder, o.seed);
     }
     if (num_points <= 0) num_points = flow_preset(m->spec.preset.empty() ? "small" : m->spec.preset).num_points;
-    if (o.restart_period > 0) period = o.restart_period;
-    if (period <= 0) period = std::max<int64_t>(1, o.steps / 6);
+    // The schedule follows the command line (the same command resumes exactly); the stored
+    // period is informational.
+    period = o.restart_period > 0 ? o.restart_period : std::max<int64_t>(1, o.steps / 6);
 
     ag::AdamW opt(m->params, ops::AdamWConfig{o.lr, 0.9f, 0.999f, 1e-8f, o.weight_decay});
     if (resumed) load_parameters(resume_st, m->params, false, &opt);
@@ -335,9 +336,14 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
         data::Batch tmp;
         train.next(tmp);
     }
-    ProgressBar bar("pretrain", o.steps, "step");
-    double loss_ema = 0;
     const int64_t start_step = step;
+    ProgressBar bar("pretrain", o.steps, "step");
+    const auto t_start = std::chrono::steady_clock::now();
+    auto steps_per_s = [&]() {
+        const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+        return s > 0 ? double(step - start_step) / s : 0.0;
+    };
+    double loss_ema = 0;
     OverlapCounts window;
     try {
         while (step < o.steps && !g_stop) {
@@ -369,7 +375,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
                 OverlapMetrics tm = overlap_metrics(window);
                 nlohmann::json j = {{"step", step}, {"epoch", epoch}, {"loss", loss}, {"loss_ema", loss_ema},
                                     {"accuracy", tm.accuracy}, {"f1", tm.f1}, {"lr", lr},
-                                    {"grad_norm", gnorm}, {"steps_per_s", bar.rate()}};
+                                    {"grad_norm", gnorm}, {"steps_per_s", steps_per_s()}};
                 log << j.dump() << "\n";
                 log.flush();
                 window = OverlapCounts();
@@ -398,7 +404,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     std::signal(SIGTERM, old_term);
     sum.steps_done = step;
     sum.best_val_f1 = best_f1;
-    sum.seconds = bar.elapsed_s();
+    sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
     if (o.progress)
         bar.finish(std::string(g_stop ? "interrupted, " : "") + "loss " + std::to_string(loss_ema) +
                    ", checkpoint " + last);
@@ -504,6 +510,7 @@ std::vector<PartOverlap> predict_overlap_files(Device& dev, const std::string& c
     data::Batch b = data::collate({s}, true);
     DeviceBatch db = upload_batch(dev, b);
     m->set_training(false);
+    m->set_seed(opt.seed);
     std::vector<float> logits = overlap_logits(*m, db);
 
     mkdir(out_dir.c_str(), 0755);

@@ -21,16 +21,18 @@ namespace rpf {
 
 // Which encoder to pretrain. kind "mlp": MlpEncoder with out_dim = the flow preset's in_dim
 // (official 64, small 32, tiny 16, so the result plugs into `rpf train --preset <same>`) and
-// `mlp_hidden` hidden units; kind "ptv3": the PTv3 preset ("official" or "small").
+// `mlp_hidden` hidden units; kind "ptv3": Ptv3Encoder with the PTv3 preset ("official" or
+// "small"), parameters and BatchNorm buffers under "encoder." (a pretraining checkpoint).
 struct EncoderSpec {
     std::string kind = "mlp";
     std::string preset = "small";
     int mlp_hidden = 64;
+    std::string ptv3_config_json;  // ptv3: this Ptv3Config JSON instead of the preset (tests)
 };
 
-// Encoder + overlap head over one ParamStore. Tensor names: encoder parameters as the encoder
-// registers them ("encoder.*"), head parameters as OverlapHead ("norm.*", "overlap_head.*"),
-// i.e. the state_dict of the official PointCloudEncoder.
+// Encoder + overlap head over one ParamStore. Tensor names: encoder parameters and buffers as
+// the encoder registers them ("encoder.*"), head parameters as OverlapHead ("norm.*",
+// "overlap_head.*"), i.e. the state_dict of the official PointCloudEncoder.
 struct OverlapModel {
     EncoderSpec spec;
     std::string encoder_json;  // __metadata__ "encoder": {"kind":..} (+ the MLP's widths)
@@ -38,11 +40,11 @@ struct OverlapModel {
     ag::ParamStore params;
     std::unique_ptr<PointEncoder> encoder;
     std::unique_ptr<OverlapHead> head;
-    // Non-trainable state saved with the weights (e.g. BatchNorm running statistics).
-    std::vector<std::pair<std::string, Tensor*>> buffers;
 
-    void set_training(bool training);  // train mode (batch statistics, DropPath) or eval mode
-    void set_seed(uint64_t seed);      // per-step draws of a stochastic encoder
+    // Train mode (BatchNorm batch statistics, DropPath) or eval mode (running statistics).
+    void set_training(bool training);
+    // Seeds the draws of a stochastic encoder (PTv3: order shuffles, DropPath masks).
+    void set_seed(uint64_t seed);
 };
 
 std::unique_ptr<OverlapModel> create_overlap_model(Device& dev, const EncoderSpec& spec,

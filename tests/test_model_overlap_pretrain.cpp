@@ -142,35 +142,91 @@ TEST_CASE("pretraining: the loss decreases and validation metrics agree with a r
     CHECK(e.loss == doctest::Approx(s.last_val.loss).epsilon(1e-6));
 }
 
-TEST_CASE("pretraining resumes from its checkpoint exactly where it stopped") {
-    TempDir tmp;
-    write_cylinders(tmp.path + "/data", 8, 2, 2);
+namespace {
+// A PTv3 small enough for a test: three stages, head dim 16, one block each.
+const char* kTinyPtv3 =
+    R"({"in_channels":6,"enc_depths":[1,1,1],"enc_channels":[16,16,32],"enc_num_head":[1,1,2],)"
+    R"("enc_patch_size":[64,64,64],"dec_depths":[1,1],"dec_channels":[16,16],"dec_num_head":[1,1],)"
+    R"("dec_patch_size":[64,64],"mlp_ratio":2,"grid_size":0.05,)"
+    R"("order":["z","z-trans","hilbert","hilbert-trans"],"drop_path":0.3})";
+
+// 7 steps straight vs 3 steps + resume to 7: identical weights, moments, buffers and losses.
+void check_resume(const std::string& root, const EncoderSpec& spec) {
     Device& dev = test::device();
-    PretrainOptions o = tiny_options(tmp.path + "/data", tmp.path + "/straight");
+    PretrainOptions o = tiny_options(root + "/data", root + "/straight");
+    o.encoder = spec;
     o.restart_period = 4;  // a restart inside the run
     o.steps = 7;           // 4 batches per epoch: crosses an epoch boundary after the resume
     PretrainSummary a = pretrain_encoder(dev, o);
     CHECK(a.steps_done == 7);
-    o.out_dir = tmp.path + "/resumed";
+    o.out_dir = root + "/resumed";
     o.steps = 3;
     pretrain_encoder(dev, o);
     o.steps = 7;
     o.require_resume = true;
     PretrainSummary b = pretrain_encoder(dev, o);
     CHECK(b.steps_done == 7);
-    SafeTensors sa = read_safetensors(tmp.path + "/straight/last.safetensors");
-    SafeTensors sb = read_safetensors(tmp.path + "/resumed/last.safetensors");
+    SafeTensors sa = read_safetensors(root + "/straight/last.safetensors");
+    SafeTensors sb = read_safetensors(root + "/resumed/last.safetensors");
     CHECK(sa.contains("optimizer.exp_avg_sq.overlap_head.0.weight"));
     CHECK(max_abs_diff(sa, sb) < 1e-7);
     CHECK(sa.metadata.at("optimizer_step") == "7");
     CHECK(sb.metadata.at("optimizer_step") == "7");
-    auto la = logged(tmp.path + "/straight/log.jsonl", "loss"), lb = logged(tmp.path + "/resumed/log.jsonl", "loss");
+    auto la = logged(root + "/straight/log.jsonl", "loss"), lb = logged(root + "/resumed/log.jsonl", "loss");
     REQUIRE(la.size() == 7);
     REQUIRE(lb.size() == 7);
     for (int i = 0; i < 7; ++i) CHECK(la[i] == doctest::Approx(lb[i]).epsilon(1e-6));
     // --resume with nothing to resume is refused
-    o.out_dir = tmp.path + "/empty";
+    o.out_dir = root + "/empty";
     CHECK_THROWS_AS(pretrain_encoder(dev, o), Error);
+}
+}  // namespace
+
+TEST_CASE("pretraining resumes from its checkpoint exactly where it stopped (MLP)") {
+    TempDir tmp;
+    write_cylinders(tmp.path + "/data", 8, 2, 2);
+    EncoderSpec spec;
+    spec.kind = "mlp";
+    spec.preset = "tiny";
+    spec.mlp_hidden = 16;
+    check_resume(tmp.path, spec);
+}
+
+TEST_CASE("pretraining a PTv3 encoder: BatchNorm buffers saved, resume exact, overlap on files") {
+    TempDir tmp;
+    write_cylinders(tmp.path + "/data", 8, 2, 2);
+    EncoderSpec spec;
+    spec.kind = "ptv3";
+    spec.ptv3_config_json = kTinyPtv3;
+    check_resume(tmp.path, spec);
+    Device& dev = test::device();
+    SafeTensors enc = read_safetensors(tmp.path + "/straight/encoder.safetensors");
+    CHECK(enc.contains("encoder.embedding.stem.conv.weight"));
+    REQUIRE(enc.contains("encoder.embedding.stem.norm.running_mean"));
+    REQUIRE(enc.contains("encoder.embedding.stem.norm.num_batches_tracked"));
+    CHECK(enc.get_i64("encoder.embedding.stem.norm.num_batches_tracked")[0] == 7);
+    double moved = 0;  // running statistics were updated by training-mode forwards
+    for (float v : enc.get_f32("encoder.embedding.stem.norm.running_mean")) moved += std::fabs(v);
+    CHECK(moved > 0);
+    CHECK(enc.metadata.count("config") == 1);
+    CHECK(enc.contains("overlap_head.0.weight"));
+    // the file loads back (parameters and buffers), and predicts overlap on part files
+    auto m = load_overlap_model(dev, tmp.path + "/straight/encoder.safetensors");
+    CHECK(m->spec.kind == "ptv3");
+    CHECK(m->encoder->out_dim() == 16);
+    data::Rng rng(3);
+    data::ObjectData obj = data::make_cut_cylinder(0.5, 0.5, data::CylinderCut::Horizontal, rng);
+    std::vector<std::string> files;
+    for (size_t p = 0; p < obj.parts.size(); ++p) {
+        files.push_back(tmp.path + "/p" + std::to_string(p) + ".ply");
+        data::write_ply(files.back(), obj.parts[p]);
+    }
+    OverlapFilesOptions fo;
+    fo.num_points = 120;
+    auto res = predict_overlap_files(dev, tmp.path + "/straight/encoder.safetensors", files, tmp.path + "/out", fo);
+    REQUIRE(res.size() == 2);
+    CHECK(res[0].points + res[1].points == 120);
+    for (const auto& r : res) CHECK(data::read_ply(r.ply).num_vertices() == size_t(r.points));
 }
 
 TEST_CASE("rpf overlap writes coloured PLYs that read back, and refuses bad input") {
