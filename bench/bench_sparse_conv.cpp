@@ -225,7 +225,8 @@ int bench_sparse_conv(int argc, char** argv) {
             if (!ok) rc = 1;
             double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
             double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
-            std::printf("{\"bench\":\"sparse_conv\",\"case\":\"fwd:%s\",\"device\":\"%s\","
+            std::printf("{\"bench\":\"sparse_conv\",\"case\":\"fwd:%s\",\"variant\":\"%s\","
+                        "\"device\":\"%s\","
                         "\"ms\":%.3f,\"ms_median\":%.3f,\"gflops\":%.1f,\"gflops_present\":%.1f,"
                         "\"present_fraction\":%.3f,\"duplicate_fraction\":%.3f,\"flop_count\":\"gflops: 2*N*K*Cin*Cout "
                         "(dense, executed); gflops_present: present neighbours only\","
@@ -234,8 +235,8 @@ int bench_sparse_conv(int argc, char** argv) {
                         "\"baseline_ms\":%.3f,\"baseline_ms_median\":%.3f,"
                         "\"baseline_gflops\":%.1f,\"ratio\":%.3f,\"stat\":\"min of %d rounds\","
                         "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
-                        name.c_str(), dev.info().name.c_str(), ms, median(ours) * 1e3,
-                        flop_all / ms * 1e-6, flop_present / ms * 1e-6,
+                        name.c_str(), cin >= 16 ? "direct" : "im2col+gemm",
+                        dev.info().name.c_str(), ms, median(ours) * 1e3, flop_all / ms * 1e-6, flop_present / ms * 1e-6,
                         (double)pairs / (double)(n * koff), dup,
                         *std::min_element(alt.begin(), alt.end()) * 1e3, bms, median(blas) * 1e3,
                         flop_all / bms * 1e-6, bms / ms, reps, env_unset ? "true" : "false", e,
@@ -297,6 +298,7 @@ int bench_sparse_conv(int argc, char** argv) {
             double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
             double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
             std::printf("{\"bench\":\"sparse_conv\",\"case\":\"bwd:%s\",\"op\":\"dx, dw, db\","
+                        "\"variant\":\"dx direct, dw %s\","
                         "\"device\":\"%s\",\"ms\":%.3f,\"ms_median\":%.3f,\"gflops\":%.1f,"
                         "\"gflops_present\":%.1f,\"csr_build_ms\":%.3f,\"flop_count\":\"2 "
                         "GEMMs: 4*N*K*Cin*Cout (dense) or 4*pairs*Cin*Cout (present)\","
@@ -305,8 +307,8 @@ int bench_sparse_conv(int argc, char** argv) {
                         "gather + sgemm (dX)\",\"baseline_ms\":%.3f,\"baseline_ms_median\":%.3f,"
                         "\"baseline_gflops\":%.1f,\"ratio\":%.3f,\"stat\":\"min of %d rounds\","
                         "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
-                        name.c_str(), dev.info().name.c_str(), ms, median(ours) * 1e3,
-                        2 * flop_all / ms * 1e-6, 2 * flop_present / ms * 1e-6, csr_ms,
+                        name.c_str(), cin % 16 == 0 ? "direct" : "im2col+gemm",
+                        dev.info().name.c_str(), ms, median(ours) * 1e3, 2 * flop_all / ms * 1e-6, 2 * flop_present / ms * 1e-6, csr_ms,
                         *std::min_element(alt.begin(), alt.end()) * 1e3, bms,
                         median(blas) * 1e3, 2 * flop_all / bms * 1e-6, bms / ms, reps,
                         env_unset ? "true" : "false", std::max(ex, ew), ok ? "true" : "false");

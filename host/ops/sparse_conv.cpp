@@ -97,10 +97,11 @@ void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDim
 // Rows of the direct forward's and dX's register blocks (FW_MR, DX_MR in sparse_conv.cl).
 constexpr int64_t kFwMr = 6;
 
-// RPF_SPCONV_FWD=gemm|direct picks the forward: chunked im2col + GEMM, or the direct kernel.
-bool fwd_direct() {
+// Forward variant: the direct kernel, except for Cin < 16 (the stem's Cin = 6 makes its inner
+// loop too short; im2col + GEMM measured faster there). RPF_SPCONV_FWD=direct|gemm forces one.
+bool fwd_direct(int64_t cin) {
     const char* s = std::getenv("RPF_SPCONV_FWD");
-    if (!s || !*s) return true;
+    if (!s || !*s) return cin >= 16;
     RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
               "RPF_SPCONV_FWD must be 'direct' or 'gemm', got '", s, "'");
     return !std::strcmp(s, "direct");
@@ -195,7 +196,7 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
     Tensor xc = x.contiguous(), nc = nbr.contiguous(), wc = w.contiguous();
     Tensor bc = bias.defined() ? bias.contiguous() : Tensor();
     const int64_t kc = d.koff * d.cin;
-    if (fwd_direct()) {
+    if (fwd_direct(d.cin)) {
         const int64_t cpad = (d.cout + 15) / 16 * 16;
         Tensor wp = Tensor::empty(dev, {cpad * kc});  // panels, once per call
         cl_kernel kw = dev.kernel("sparse_conv", "spconv_pack_w");

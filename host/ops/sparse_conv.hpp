@@ -1,9 +1,10 @@
 // Submanifold sparse convolution over a neighbour table (PTv3 spec §4.2, §5). Forward: a direct
-// implicit-GEMM kernel (register blocks, x rows read through nbr, weight packed once per call).
+// implicit-GEMM kernel (register blocks, x rows read through nbr, weight packed once per call;
+// chunked im2col + GEMM for Cin < 16, i.e. the stem).
 // Data backward through the CSR transpose of the (dst, src, offset) pairs (deterministic,
 // correct for asymmetric tables); weight backward over present neighbours only (split-N
-// partials + fixed-order reduction); db = colsum(dY). Each has a chunked im2col/gather + GEMM
-// alternative (RPF_SPCONV_FWD/DX/DW=gemm; slower in rpf-bench sparse_conv, kept for tests).
+// partials + fixed-order reduction; im2col GEMM when Cin % 16 != 0); db = colsum(dY). Each has
+// the other variant behind RPF_SPCONV_FWD/DX/DW=direct|gemm (rpf-bench sparse_conv times both).
 #pragma once
 #include <cstdint>
 
