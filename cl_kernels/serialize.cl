@@ -115,13 +115,14 @@ inline ulong curve_code(int kind, uint x, uint y, uint z, int depth) {
     return kind >= 2 ? hilbert3(x, y, z, depth) : morton3(x, y, z);
 }
 
-// One work-item per (point, row): code[r, p] = object[p] << 3*depth | curve(kinds[r], grid[p]).
+// Work-item (p, r): code[r, p] = object[p] << 3*depth | curve(kinds[r], grid[p]). The row is
+// the second dimension, so the order kind is uniform within a work-group.
 __kernel void encode_rows(__global const int* grid, int g_off, __global const int* object,
                           int o_off, int n, int depth, __global const int* kinds, int nrows,
                           __global long* code) {
-    int i = RPF_GID0;
-    if (i >= n * nrows) return;
-    int r = i / n, p = i % n;
+    int p = get_global_id(0), r = get_global_id(1);
+    if (p >= n || r >= nrows) return;
+    long i = (long)r * n + p;
     uint x = (uint)grid[g_off + 3 * p], y = (uint)grid[g_off + 3 * p + 1],
          z = (uint)grid[g_off + 3 * p + 2];
     ulong c = curve_code(kinds[r], x, y, z, depth);

@@ -167,7 +167,7 @@ Tensor encode_curves(const Tensor& grid, const Tensor& object, int depth,
     cl_kernel k = kern(dev, "encode_rows");
     set_kernel_args(k, gc.buffer(), as_int(gc.offset()), oc.buffer(), as_int(oc.offset()),
                     as_int(n), as_int(depth), kinds.buffer(), as_int(r), out.buffer());
-    dev.launch1d(k, static_cast<size_t>(n * r));
+    launch2d(dev, k, static_cast<size_t>(n), static_cast<size_t>(r), 0);
     return out;
 }
 
