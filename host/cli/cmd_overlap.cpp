@@ -1,8 +1,11 @@
 // `rpf overlap --ckpt C parts... --out DIR`: predicted overlap probability per point of a user's
 // part files (loaded and normalised as `rpf assemble` does), written as coloured PLY per part
-// plus DIR/overlap.json (model/pretrainer.hpp).
+// plus DIR/overlap.json; `rpf overlap --ckpt C --data ROOT`: accuracy, precision, recall and F1
+// of the checkpoint on a dataset split (model/pretrainer.hpp).
 #include <CLI/CLI.hpp>
 #include <cstdio>
+#include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "host/cli/command.hpp"
 #include "model/pretrainer.hpp"
@@ -11,23 +14,77 @@ using namespace rpf;
 
 namespace {
 
+int evaluate(Device& dev, const std::string& ckpt, const std::string& root, const std::string& datasets,
+             const std::string& split, size_t limit, int batch, int num_points, const std::string& tau,
+             uint64_t seed) {
+    SafeTensors st;
+    auto m = load_overlap_model(dev, ckpt, &st);
+    if (num_points <= 0) {
+        num_points = data::kNumPoints;
+        if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
+            num_points = nlohmann::json::parse(it->second).value("num_points", num_points);
+    }
+    std::vector<std::string> names;
+    std::stringstream ss(datasets);
+    for (std::string t; std::getline(ss, t, ',');)
+        if (!t.empty()) names.push_back(t);
+    data::DatasetOptions dopt;
+    dopt.split = split;
+    auto ds = data::open_data_root(root, names, dopt);
+    RPF_CHECK(!ds.empty(), root, ": no dataset found for split '", split, "'");
+    RPF_CHECK(tau == "official" || tau == "normalized", "--overlap-tau must be official or normalized");
+    data::LoaderOptions lo;
+    lo.batch_size = batch;
+    lo.seed = seed;
+    lo.keep_samples = false;
+    lo.pipeline.num_points = num_points;
+    lo.pipeline.compute_overlap = true;
+    lo.pipeline.overlap_tau = tau == "official" ? data::OverlapTau::Official : data::OverlapTau::Normalized;
+    data::DataLoader loader(ds, lo);
+    OverlapEval r = evaluate_overlap(*m, loader, limit, true);
+    nlohmann::json j = {{"checkpoint", ckpt}, {"split", split}, {"objects", r.objects},
+                        {"points", r.metrics.points}, {"num_points", num_points}, {"loss", r.loss},
+                        {"accuracy", r.metrics.accuracy}, {"precision", r.metrics.precision},
+                        {"recall", r.metrics.recall}, {"f1", r.metrics.f1},
+                        {"positive_rate", r.metrics.positive_rate},
+                        {"predicted_rate", r.metrics.predicted_rate},
+                        {"counts", {{"tp", r.counts.tp}, {"fp", r.counts.fp}, {"tn", r.counts.tn}, {"fn", r.counts.fn}}}};
+    std::printf("%s\n", j.dump().c_str());
+    return 0;
+}
+
 int cmd_overlap(int argc, char** argv) {
-    CLI::App app{"Predict per-point overlap on part files with a pretrained encoder + overlap head"};
+    CLI::App app{"Predict per-point overlap on part files with a pretrained encoder + overlap head, "
+                 "or evaluate it on a dataset split (--data)"};
     std::vector<std::string> parts;
-    std::string ckpt, out;
+    std::string ckpt, out, data_root, datasets, split = "val", tau = "official";
     OverlapFilesOptions o;
-    int device = -1;
-    app.add_option("parts", parts, "part files (.ply .obj .stl .off) or one folder of them")->required();
+    size_t limit = 0;
+    int batch = 4, device = -1;
+    app.add_option("parts", parts, "part files (.ply .obj .stl .off) or one folder of them");
     app.add_option("--ckpt", ckpt, "rpf pretrain output (DIR/encoder.safetensors, best or last)")->required();
-    app.add_option("--out", out, "output folder")->required();
-    app.add_option("--num-points", o.num_points, "points sampled over all parts (default: the checkpoint's)");
+    app.add_option("--out", out, "output folder (with part files)");
+    app.add_option("--num-points", o.num_points, "points per object (default: the checkpoint's)");
     app.add_option("--seed", o.seed, "seed of the surface sampling")->capture_default_str();
+    app.add_option("--data", data_root, "evaluate on this data root instead of part files");
+    app.add_option("--datasets", datasets, "with --data: comma-separated dataset names (default: all)");
+    app.add_option("--split", split, "with --data: train | val")->capture_default_str();
+    app.add_option("--limit", limit, "with --data: the first N objects (0: all)");
+    app.add_option("--batch", batch, "with --data: objects per batch")->capture_default_str();
+    app.add_option("--overlap-tau", tau, "with --data: official | normalized")->capture_default_str();
     app.add_option("--device", device, "OpenCL device index");
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
         return app.exit(e);
     }
+    if (!data_root.empty()) {
+        RPF_CHECK(parts.empty(), "overlap: give part files or --data, not both");
+        Device dev(device);
+        return evaluate(dev, ckpt, data_root, datasets, split, limit, batch, o.num_points, tau, o.seed);
+    }
+    RPF_CHECK(!parts.empty(), "overlap: no part files given (or use --data ROOT to evaluate)");
+    RPF_CHECK(!out.empty(), "overlap: --out is required with part files");
     Device dev(device);
     auto res = predict_overlap_files(dev, ckpt, parts, out, o);
     for (const auto& p : res)
@@ -39,4 +96,5 @@ int cmd_overlap(int argc, char** argv) {
 
 }  // namespace
 
-RPF_COMMAND("overlap", "predicted overlap on part files: coloured PLY per part + overlap.json", cmd_overlap);
+RPF_COMMAND("overlap", "predicted overlap on part files (coloured PLY + overlap.json), or metrics on a split",
+            cmd_overlap);
