@@ -147,7 +147,7 @@ TEST_CASE("sparse_conv forward matches the double reference (R1 and random table
             }
 }
 
-TEST_CASE("sparse_conv forward: N_src != N_dst, 5-D spconv weight, empty input") {
+TEST_CASE("sparse_conv: N_src != N_dst, 5-D spconv weight, no neighbours, empty input") {
     Device& dev = test::device();
     Problem p = make_problem(93, 50, 3, 16, 24, false, 77);
     Tensor x = Tensor::from_host(dev, {50, 16}, p.x);
@@ -156,6 +156,31 @@ TEST_CASE("sparse_conv forward: N_src != N_dst, 5-D spconv weight, empty input")
     Tensor y = ops::sparse_conv_fwd(x, nb, w5, Tensor());
     Vec want = ref::sparse_conv_fwd(test::to_double(p.x), p.nbr, test::to_double(p.w), {}, p.d);
     RPF_CHECK_CLOSE(y.to_host(), want, (Tol{2e-4, 2e-4}), "forward 5-D weight");
+
+    // a table with no neighbour at all: y = bias, dx = 0, dw = 0, db = colsum(dy)
+    Idx none(93 * 27, -1);
+    Tensor nn = Tensor::from_host_i32(dev, {93, 27}, none);
+    Tensor bias = Tensor::from_host(dev, {24}, p.b);
+    Vec wb = ref::sparse_conv_fwd(test::to_double(p.x), none, test::to_double(p.w),
+                                  test::to_double(p.b), p.d);
+    for (const char* v : {"direct", "gemm"}) {
+        CAPTURE(v);
+        ScopedEnv fv("RPF_SPCONV_FWD", v), dv("RPF_SPCONV_DW", v), xv("RPF_SPCONV_DX", v);
+        RPF_CHECK_CLOSE(ops::sparse_conv_fwd(x, nn, w5, bias).to_host(), wb, (Tol{1e-6, 1e-6}),
+                        "forward, no neighbours");
+        ops::SparseConvCsr csr = ops::sparse_conv_transpose(nn, 50);
+        CHECK(csr.pairs == 0);
+        auto g = test::randn(93 * 24, 78);
+        Tensor dw = Tensor::full(dev, {24, 3, 3, 3, 16}, 5.0f), db = Tensor::zeros(dev, {24});
+        Tensor dx = ops::sparse_conv_bwd(x, nn, &csr, w5, Tensor::from_host(dev, {93, 24}, g), &dw,
+                                         &db, true, 0.0f);
+        Vec zx(50 * 16, 0.0), zw(p.w.size(), 0.0), cs(24, 0.0);
+        for (int i = 0; i < 93; ++i)
+            for (int o = 0; o < 24; ++o) cs[o] += g[i * 24 + o];
+        RPF_CHECK_CLOSE(dx.to_host(), zx, (Tol{0, 0}), "dx, no neighbours");
+        RPF_CHECK_CLOSE(dw.to_host(), zw, (Tol{0, 0}), "dw, no neighbours");
+        RPF_CHECK_CLOSE(db.to_host(), cs, (Tol{1e-5, 1e-5}), "db, no neighbours");
+    }
 
     Tensor e = ops::sparse_conv_fwd(Tensor::empty(dev, {0, 16}),
                                     Tensor::empty(dev, {0, 27}, DType::I32), w5, Tensor());
