@@ -37,9 +37,9 @@ GridCoords grid_coords(const Tensor& coord /* (N,3) f32 */, float grid_size);
 
 // code = (i64) object << (3*depth) | curve(grid, depth); "-trans" encodes (g_y, g_x, g_z).
 // Z-order: x is the most significant bit of each triplet. Hilbert: Skilling's transpose,
-// interleave (X0 most significant), Gray decode (prefix XOR). depth in [0, 16]; grid values
-// must lie in [0, 2^depth) (higher bits are ignored). Throws if 3*depth + bits(object) > 63
-// is possible (object values must be >= 0; see serialize() for the checked path).
+// interleave (X0 most significant), Gray decode (prefix XOR). depth in [0, 16] (else throws);
+// grid values must lie in [0, 2^depth) (higher bits are ignored); object values must be >= 0
+// with 3*depth + bit_length(max object) <= 63 -- not read back here; serialize() checks it.
 Tensor encode_curve(const Tensor& grid /* (N,3) i32 */, const Tensor& object /* (N) i32 */,
                     int depth, CurveOrder o);  // (N) i64
 // All rows at once: out[k] = encode_curve(grid, object, depth, rows[k]).
@@ -118,7 +118,11 @@ Tensor neighbour_table_inner3(const Tensor& nbr5);
 // - clusters from row 0 of `fine` (whatever order kind row 0 holds): fine points with equal
 //   code >> 3s, numbered in row 0's sorted order (= torch.unique(code[0] >> 3s, sorted) ids);
 // - indices = fine.order[0] (points grouped by cluster, within a cluster in row-0 order),
-//   idx_ptr = run starts in row 0, head = first point of each run in row 0;
+//   idx_ptr = run starts in row 0, head = first point of each run in row 0. (The official
+//   argsort(cluster) leaves the order within a cluster unspecified, the team's Python reference
+//   takes a stable argsort; cluster, idx_ptr, grid, object and all coarse codes/orders are the
+//   same either way -- only the head's identity within its cluster and the first-in-segment
+//   tie rule of a segment max see the difference.)
 // - coarse rows before shuffling: row j is fine row j shifted (code[j][head] >> 3s), sorted
 //   (no sort needed: runs of the fine sorted rows, compacted); then, as the official
 //   `code = code[perm]`, coarse row k = unshuffled coarse row coarse_perm[k], i.e.
