@@ -2,6 +2,9 @@
 #include "model/bundle.hpp"
 
 #include <nlohmann/json.hpp>
+#include <set>
+
+#include "model/ptv3/encoder.hpp"
 
 namespace rpf {
 
@@ -11,6 +14,41 @@ std::unique_ptr<ModelBundle> create_model(Device& dev, const FlowConfig& cfg, in
     m->cfg = cfg;
     m->objective.anchor_free = anchor_free;
     auto enc = std::make_unique<MlpEncoder>(dev, m->params, cfg.in_dim, encoder_hidden, seed + 1);
+    m->encoder_json = enc->config_json();
+    m->rf = std::make_unique<RectifiedFlow>(dev, std::move(enc), cfg, m->params, seed);
+    return m;
+}
+
+std::unique_ptr<PointEncoder> make_encoder(Device& dev, ag::ParamStore& params,
+                                           const std::string& encoder_json, uint64_t seed,
+                                           const std::string& source) {
+    nlohmann::json ej;
+    try {
+        ej = nlohmann::json::parse(encoder_json);
+    } catch (const std::exception& e) {
+        throw Error(source + ": encoder description is not JSON: " + e.what());
+    }
+    const std::string kind = ej.is_object() ? ej.value("kind", "") : "";
+    if (kind == "mlp")
+        return std::make_unique<MlpEncoder>(dev, params, ej.value("out_dim", 64),
+                                            ej.value("hidden", 64), seed);
+    if (kind == "ptv3") {
+        Ptv3Config c = ej.contains("config") ? ptv3_config_from_json(ej["config"].dump(), source)
+                                             : ptv3_preset(ej.value("preset", "official"));
+        return std::make_unique<Ptv3Encoder>(dev, params, c, "feature_extractor.encoder.", seed);
+    }
+    throw Error(source + ": encoder kind '" + kind + "' is not supported (valid: mlp, ptv3)");
+}
+
+std::unique_ptr<ModelBundle> create_model_with_encoder(Device& dev, const FlowConfig& cfg,
+                                                       const std::string& encoder_json,
+                                                       bool anchor_free, uint64_t seed) {
+    auto m = std::make_unique<ModelBundle>();
+    m->cfg = cfg;
+    m->objective.anchor_free = anchor_free;
+    auto enc = make_encoder(dev, m->params, encoder_json, seed + 1);
+    RPF_CHECK(enc->out_dim() == cfg.in_dim, "model: the ", enc->kind(), " encoder gives ",
+              enc->out_dim(), " features per point, the flow model expects in_dim ", cfg.in_dim);
     m->encoder_json = enc->config_json();
     m->rf = std::make_unique<RectifiedFlow>(dev, std::move(enc), cfg, m->params, seed);
     return m;
@@ -35,7 +73,8 @@ std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, Sa
         throw Error(path + ": encoder metadata is not JSON: " + e.what());
     }
     std::string kind = ej.value("kind", "");
-    RPF_CHECK(kind == "mlp", path, ": encoder kind '", kind, "' is not supported by this build");
+    RPF_CHECK(kind == "mlp" || kind == "ptv3", path, ": encoder kind '", kind,
+              "' is not supported by this build");
     bool anchor_free = true;
     if (auto ob = st.metadata.find("objective"); ob != st.metadata.end()) {
         try {
@@ -43,6 +82,15 @@ std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, Sa
         } catch (const std::exception& e) {
             throw Error(path + ": objective metadata is not JSON: " + e.what());
         }
+    }
+    if (kind == "ptv3") {
+        auto m = create_model_with_encoder(dev, cfg, it->second, anchor_free, 0);
+        std::set<std::string> buffers;
+        for (const auto& [name, t] : m->rf->encoder().buffers()) buffers.insert(name);
+        load_parameters(st, m->params, /*strict=*/true, nullptr, buffers);
+        m->rf->mutable_encoder().load_buffers(st);
+        if (keep) *keep = std::move(st);
+        return m;
     }
     int hidden = ej.value("hidden", 64);
     RPF_CHECK(ej.value("out_dim", cfg.in_dim) == cfg.in_dim, path, ": encoder out_dim ",
@@ -60,6 +108,7 @@ void save_model(const std::string& path, ModelBundle& m, ag::AdamW* opt,
     ex.train_state_json = train_state_json;
     ex.optimizer = opt;
     ex.objective_json = objective_json(m.objective);
+    ex.buffers = m.rf->encoder().buffers();
     save_checkpoint(path, m.params, m.cfg, ex);
 }
 

@@ -91,6 +91,7 @@ void save_checkpoint(const std::string& path, const ag::ParamStore& params, cons
             tensors["optimizer.exp_avg_sq." + p->name] = st_from_f32(p->value.shape(), ex.optimizer->moment2(i).to_host());
         }
     }
+    for (const auto& [name, t] : ex.buffers) tensors[name] = t;
     std::map<std::string, std::string> meta = {{"config", flow_config_json(cfg)}, {"format", "pt"}};
     if (!ex.encoder_json.empty()) meta["encoder"] = ex.encoder_json;
     if (!ex.train_state_json.empty()) meta["train_state"] = ex.train_state_json;
@@ -99,7 +100,8 @@ void save_checkpoint(const std::string& path, const ag::ParamStore& params, cons
     write_safetensors(path, tensors, meta);
 }
 
-void load_parameters(const SafeTensors& st, ag::ParamStore& params, bool strict, ag::AdamW* opt) {
+void load_parameters(const SafeTensors& st, ag::ParamStore& params, bool strict, ag::AdamW* opt,
+                     const std::set<std::string>& also_known) {
     std::set<std::string> used;
     const auto& ps = params.all();
     for (size_t i = 0; i < ps.size(); ++i) {
@@ -129,7 +131,8 @@ void load_parameters(const SafeTensors& st, ag::ParamStore& params, bool strict,
     }
     if (strict)
         for (const auto& [name, t] : st.tensors) {
-            if (used.count(name) || name.rfind("optimizer.", 0) == 0) continue;
+            if (used.count(name) || also_known.count(name) || name.rfind("optimizer.", 0) == 0)
+                continue;
             throw Error(st.source + ": unexpected tensor '" + name + "' (shape " + shape_str(t.shape) +
                         ") that the model does not have");
         }

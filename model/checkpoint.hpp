@@ -5,6 +5,7 @@
 // (encoder config JSON) and "train_state" (step, epoch, RNG state, ...). Writes are atomic.
 #pragma once
 #include <map>
+#include <set>
 #include <string>
 
 #include "host/autograd.hpp"
@@ -25,15 +26,19 @@ struct CheckpointExtras {
     std::string train_state_json;
     std::string objective_json;  // {"anchor_free":..}
     ag::AdamW* optimizer = nullptr;  // moments saved when non-null
+    // Non-parameter state saved as is (the PTv3 encoder's BatchNorm running statistics).
+    std::map<std::string, StTensor> buffers;
 };
 
 void save_checkpoint(const std::string& path, const ag::ParamStore& params, const FlowConfig& cfg,
                      const CheckpointExtras& extras);
 
 // Loads every parameter of `params` from `st` (names and shapes must match: the error names
-// the tensor); extra tensors in the file that are not parameters or optimizer state are an
-// error too when `strict`. Restores optimizer moments when `optimizer` is non-null and present.
+// the tensor); extra tensors in the file that are not parameters, optimizer state or listed
+// in `also_known` (e.g. encoder buffers, loaded separately) are an error too when `strict`.
+// Restores optimizer moments when `optimizer` is non-null and present.
 void load_parameters(const SafeTensors& st, ag::ParamStore& params, bool strict,
-                     ag::AdamW* optimizer = nullptr);
+                     ag::AdamW* optimizer = nullptr,
+                     const std::set<std::string>& also_known = {});
 
 }  // namespace rpf

@@ -136,6 +136,7 @@ double RectifiedFlow::objective(const DeviceBatch& db, const FlowObjective& obj,
     }
     ag::Tape tape;
     tape.enabled = backward;
+    encoder_->set_training(backward);  // train: BN batch statistics, DropPath (PTv3)
     ag::Var feats = encoder_->encode(tape, db.enc);
     ag::Var v = velocity(tape, db, feats, x_t, t);
     ag::Var l = ag::mse_loss(tape, v, Tensor::from_host(dev_, {T, 3}, target));
@@ -161,6 +162,7 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
     const int64_t B = db.flow.batch, N = db.flow.points, T = B * N;
     ag::Tape tape;
     tape.enabled = false;
+    encoder_->set_training(false);
     ag::Var feats = encoder_->encode(tape, db.enc);  // one encoding for all K generations
     std::mt19937_64 rng(sc.seed);
     std::normal_distribution<float> nd(0.0f, 1.0f);

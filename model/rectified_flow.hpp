@@ -70,6 +70,7 @@ public:
 
     const FlowModel& flow() const { return flow_; }
     const PointEncoder& encoder() const { return *encoder_; }
+    PointEncoder& mutable_encoder() { return *encoder_; }
     Device& device() const { return dev_; }
 
 private:

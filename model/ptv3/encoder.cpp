@@ -3,6 +3,9 @@
 #include "model/ptv3/encoder.hpp"
 
 #include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
 #include <cmath>
 #include <cstring>
 #include <nlohmann/json.hpp>
@@ -200,33 +203,64 @@ ag::Var Ptv3Encoder::bn(ag::Tape& t, const ag::Var& x, const std::string& name) 
     return y;
 }
 
+namespace {
+// RPF_PTV3_PROFILE=1: wall time per op kind inside the blocks (device drained at each mark).
+struct OpProfile {
+    bool on = std::getenv("RPF_PTV3_PROFILE") != nullptr;
+    std::map<std::string, double> ms;
+    std::chrono::steady_clock::time_point t = std::chrono::steady_clock::now();
+    void mark(Device& dev, const char* what) {
+        if (!on) return;
+        dev.finish();
+        auto now = std::chrono::steady_clock::now();
+        ms[what] += std::chrono::duration<double, std::milli>(now - t).count();
+        t = now;
+    }
+};
+OpProfile& op_profile() {
+    static OpProfile p;
+    return p;
+}
+}  // namespace
+
 // Pre-norm block (§6.1). x_sp feeds the CPE conv (the decoder quirk passes the skip branch).
 ag::Var Ptv3Encoder::block(ag::Tape& t, const ag::Var& x, const ag::Var& x_sp, const Geometry& g,
                            const std::string& pre, int c, int heads, int row, bool decoder,
                            float drop_rate, uint64_t dp_seed, uint64_t stream) const {
     const Geometry::Layout& L = decoder ? g.dec : g.enc;
     const bool dp_on = training_ && !deterministic_;
+    OpProfile& prof = op_profile();
+    prof.mark(dev_, "other");
     ag::Var w = ag::view(t, p(pre + "cpe.0.weight"), {c, 27, c});
     ag::Var h = ag::sparse_conv(t, x_sp, g.nbr, w, p(pre + "cpe.0.bias"));
+    prof.mark(dev_, "conv");
     h = linear(t, h, pre + "cpe.1");
     h = ag::layer_norm(t, h, p(pre + "cpe.2.weight"), p(pre + "cpe.2.bias"), 1e-5f);
     ag::Var y = ag::add(t, x, h);
 
     h = ag::layer_norm(t, y, p(pre + "norm1.0.weight"), p(pre + "norm1.0.bias"), 1e-5f);
     h = linear(t, h, pre + "attn.qkv");                 // (N, 3C), original order
+    prof.mark(dev_, "linear+norm");
     h = ag::gather_rows(t, h, L.order_pad[row]);        // (N', 3C), padded serialized order
+    prof.mark(dev_, "gather");
     h = ag::attention(t, h, L.pl.cu, heads);            // (N', C)
+    prof.mark(dev_, "attention");
     h = ag::gather_rows(t, h, L.inv_pad[row]);          // (N, C), original order
+    prof.mark(dev_, "gather");
     h = linear(t, h, pre + "attn.proj");
     h = ag::drop_path(t, h, drop_rate, dp_on, dp_seed, stream * 2);
     y = ag::add(t, y, h);
 
     h = ag::layer_norm(t, y, p(pre + "norm2.0.weight"), p(pre + "norm2.0.bias"), 1e-5f);
+    prof.mark(dev_, "linear+norm");
     h = linear(t, h, pre + "mlp.0.fc1");
     h = ag::activation(t, ops::Act::kGelu, h);
     h = linear(t, h, pre + "mlp.0.fc2");
+    prof.mark(dev_, "mlp");
     h = ag::drop_path(t, h, drop_rate, dp_on, dp_seed, stream * 2 + 1);
-    return ag::add(t, y, h);
+    h = ag::add(t, y, h);
+    prof.mark(dev_, "other");
+    return h;
 }
 
 namespace {
@@ -285,6 +319,21 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
     const int R = static_cast<int>(orders.size());
     const uint64_t dp_seed = rng();
 
+    // RPF_PTV3_PROFILE=1: per-section wall times on stderr (device drained at each mark).
+    static const bool profile = std::getenv("RPF_PTV3_PROFILE") != nullptr;
+    auto t_last = std::chrono::steady_clock::now();
+    std::string prof;
+    auto mark = [&](const std::string& what) {
+        if (!profile) return;
+        dev_.finish();
+        auto now = std::chrono::steady_clock::now();
+        char buf[96];
+        std::snprintf(buf, sizeof(buf), " %s %.1f", what.c_str(),
+                      std::chrono::duration<double, std::milli>(now - t_last).count());
+        prof += buf;
+        t_last = now;
+    };
+
     // ---- geometry of every stage
     std::vector<Geometry> geo(S);
     Tensor object_t = Tensor::from_host_i32(dev_, {T}, object);
@@ -338,6 +387,7 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
         }
     }
 
+    mark("geometry");
     // ---- stem
     const std::vector<float> enc_dp = linspace(0.0, cfg_.drop_path,
                                                [&] { int n = 0; for (int d : cfg_.enc_depths) n += d; return n; }());
@@ -350,6 +400,7 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
         x = ag::activation(tape, ops::Act::kGelu, x);
     }
 
+    mark("stem");
     // ---- encoder
     std::vector<ag::Var> skips(S);
     int blk = 0;
@@ -366,6 +417,7 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
             x = block(tape, x, x, g, pre + "block" + str(i) + ".", cfg_.enc_channels[s],
                       cfg_.enc_num_head[s], i % R, false, enc_dp[blk], dp_seed, blk);
         skips[s] = x;
+        mark("enc" + str(s));
         if (trace_) trace_->stages[s].feat = x->value.to_host();
     }
 
@@ -396,6 +448,16 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
                       1000 + blk);
             ++blk;
         }
+        mark("dec" + str(s));
+    }
+    if (profile) {
+        for (auto& [k, v] : op_profile().ms) {
+            char buf[64];
+            std::snprintf(buf, sizeof(buf), " | %s %.1f", k.c_str(), v);
+            prof += buf;
+        }
+        op_profile().ms.clear();
+        std::fprintf(stderr, "ptv3 encode ms:%s\n", prof.c_str());
     }
     return x;
 }
