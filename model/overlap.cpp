@@ -21,8 +21,9 @@ std::vector<float> xavier_uniform(int fan_out, int fan_in, std::mt19937_64& rng)
 }  // namespace
 
 std::vector<std::string> OverlapHead::param_names(const std::string& p) {
-    return {p + "norm.weight",           p + "norm.bias",           p + "overlap_head.0.weight",
-            p + "overlap_head.0.bias",   p + "overlap_head.2.weight", p + "overlap_head.2.bias"};
+    return {p + "norm.weight",           p + "norm.bias",
+            p + "overlap_head.0.weight", p + "overlap_head.0.bias",
+            p + "overlap_head.2.weight", p + "overlap_head.2.bias"};
 }
 
 OverlapHead::OverlapHead(Device& dev, ag::ParamStore& ps, int in_dim, uint64_t seed,
@@ -33,9 +34,11 @@ OverlapHead::OverlapHead(Device& dev, ag::ParamStore& ps, int in_dim, uint64_t s
     const int h = kOverlapHeadHidden;
     ps.add(prefix + "norm.weight", Tensor::full(dev, {in_dim}, 1.0f));
     ps.add(prefix + "norm.bias", Tensor::zeros(dev, {in_dim}));
-    ps.add(prefix + "overlap_head.0.weight", Tensor::from_host(dev, {h, in_dim}, xavier_uniform(h, in_dim, rng)));
+    ps.add(prefix + "overlap_head.0.weight",
+           Tensor::from_host(dev, {h, in_dim}, xavier_uniform(h, in_dim, rng)));
     ps.add(prefix + "overlap_head.0.bias", Tensor::zeros(dev, {h}));
-    ps.add(prefix + "overlap_head.2.weight", Tensor::from_host(dev, {1, h}, xavier_uniform(1, h, rng)));
+    ps.add(prefix + "overlap_head.2.weight",
+           Tensor::from_host(dev, {1, h}, xavier_uniform(1, h, rng)));
     ps.add(prefix + "overlap_head.2.bias", Tensor::zeros(dev, {1}));
 }
 
@@ -72,10 +75,14 @@ OverlapCounts count_overlap(const float* logits, const uint8_t* labels, size_t n
     for (size_t i = 0; i < n; ++i) {
         const bool pred = overlap_probability(logits[i]) > 0.5f;
         const bool pos = labels[i] != 0;
-        if (pred && pos) ++c.tp;
-        else if (pred) ++c.fp;
-        else if (pos) ++c.fn;
-        else ++c.tn;
+        if (pred && pos)
+            ++c.tp;
+        else if (pred)
+            ++c.fp;
+        else if (pos)
+            ++c.fn;
+        else
+            ++c.tn;
     }
     return c;
 }

@@ -44,7 +44,9 @@ nlohmann::json parse_meta_json(const SafeTensors& st, const char* key) {
 }
 
 // BCE with logits of one point, as F.binary_cross_entropy_with_logits (stable form).
-double bce_point(double x, double y) { return std::max(x, 0.0) - x * y + std::log1p(std::exp(-std::fabs(x))); }
+double bce_point(double x, double y) {
+    return std::max(x, 0.0) - x * y + std::log1p(std::exp(-std::fabs(x)));
+}
 
 // ptv3: `cfg` (from a checkpoint) or the preset when null.
 std::unique_ptr<OverlapModel> build_model(Device& dev, const EncoderSpec& spec, int mlp_out,
@@ -52,16 +54,17 @@ std::unique_ptr<OverlapModel> build_model(Device& dev, const EncoderSpec& spec, 
     auto m = std::make_unique<OverlapModel>();
     m->spec = spec;
     if (spec.kind == "mlp") {
-        RPF_CHECK(mlp_out > 0 && spec.mlp_hidden > 0, "pretrain: MLP encoder widths must be positive");
+        RPF_CHECK(mlp_out > 0 && spec.mlp_hidden > 0,
+                  "pretrain: MLP encoder widths must be positive");
         auto enc = std::make_unique<MlpEncoder>(dev, m->params, mlp_out, spec.mlp_hidden, seed + 1);
         m->encoder_json = enc->config_json();
         m->config_json = enc->config_json();
         m->encoder = std::move(enc);
     } else if (spec.kind == "ptv3") {
         const Ptv3Config c = cfg ? *cfg
-                                 : !spec.ptv3_config_json.empty()
-                                       ? ptv3_config_from_json(spec.ptv3_config_json, "pretrain")
-                                       : ptv3_preset(spec.preset);
+                             : !spec.ptv3_config_json.empty()
+                                 ? ptv3_config_from_json(spec.ptv3_config_json, "pretrain")
+                                 : ptv3_preset(spec.preset);
         auto enc = std::make_unique<Ptv3Encoder>(dev, m->params, c, "encoder.", seed + 1);
         m->encoder_json = enc->config_json();
         m->config_json = ptv3_config_to_json(c);
@@ -79,7 +82,8 @@ data::OverlapTau parse_tau(const std::string& s) {
     throw Error("--overlap-tau must be official or normalized, got '" + s + "'");
 }
 
-std::vector<std::shared_ptr<data::Dataset>> open_split(const PretrainOptions& o, const std::string& split) {
+std::vector<std::shared_ptr<data::Dataset>> open_split(const PretrainOptions& o,
+                                                       const std::string& split) {
     data::DatasetOptions dopt;
     dopt.split = split;
     dopt.on_bad = data::parse_on_bad(o.on_bad);
@@ -103,17 +107,20 @@ void OverlapModel::set_seed(uint64_t seed) {
     if (auto* p = dynamic_cast<Ptv3Encoder*>(encoder.get())) p->set_seed(seed);
 }
 
-std::unique_ptr<OverlapModel> create_overlap_model(Device& dev, const EncoderSpec& spec, uint64_t seed) {
+std::unique_ptr<OverlapModel> create_overlap_model(Device& dev, const EncoderSpec& spec,
+                                                   uint64_t seed) {
     int mlp_out = 0;
     if (spec.kind == "mlp") mlp_out = flow_preset(spec.preset).in_dim;
     return build_model(dev, spec, mlp_out, nullptr, seed);
 }
 
-std::unique_ptr<OverlapModel> load_overlap_model(Device& dev, const std::string& path, SafeTensors* keep) {
+std::unique_ptr<OverlapModel> load_overlap_model(Device& dev, const std::string& path,
+                                                 SafeTensors* keep) {
     SafeTensors st = read_safetensors(path);
-    RPF_CHECK(st.contains("overlap_head.0.weight"), path,
-              ": not an overlap checkpoint (no tensor 'overlap_head.0.weight'; `rpf pretrain` writes "
-              "DIR/encoder.safetensors, DIR/last.safetensors and DIR/best.safetensors)");
+    RPF_CHECK(
+        st.contains("overlap_head.0.weight"), path,
+        ": not an overlap checkpoint (no tensor 'overlap_head.0.weight'; `rpf pretrain` writes "
+        "DIR/encoder.safetensors, DIR/last.safetensors and DIR/best.safetensors)");
     nlohmann::json ej = parse_meta_json(st, "encoder");
     EncoderSpec spec;
     spec.kind = ej.value("kind", "");
@@ -122,7 +129,8 @@ std::unique_ptr<OverlapModel> load_overlap_model(Device& dev, const std::string&
     if (spec.kind == "mlp") {
         mlp_out = ej.value("out_dim", 0);
         spec.mlp_hidden = ej.value("hidden", 0);
-        RPF_CHECK(mlp_out > 0 && spec.mlp_hidden > 0, path, ": MLP encoder metadata lacks out_dim/hidden: ", ej.dump());
+        RPF_CHECK(mlp_out > 0 && spec.mlp_hidden > 0, path,
+                  ": MLP encoder metadata lacks out_dim/hidden: ", ej.dump());
     }
     std::unique_ptr<OverlapModel> m;
     if (spec.kind == "ptv3") {
@@ -152,8 +160,10 @@ void save_overlap_model(const std::string& path, const OverlapModel& m, ag::Adam
         const auto& p = ps[i];
         tensors[p->name] = st_from_f32(p->value.shape(), p->value.to_host());
         if (opt) {
-            tensors["optimizer.exp_avg." + p->name] = st_from_f32(p->value.shape(), opt->moment1(i).to_host());
-            tensors["optimizer.exp_avg_sq." + p->name] = st_from_f32(p->value.shape(), opt->moment2(i).to_host());
+            tensors["optimizer.exp_avg." + p->name] =
+                st_from_f32(p->value.shape(), opt->moment1(i).to_host());
+            tensors["optimizer.exp_avg_sq." + p->name] =
+                st_from_f32(p->value.shape(), opt->moment2(i).to_host());
         }
     }
     for (auto& [name, t] : m.encoder->buffers()) tensors[name] = std::move(t);
@@ -174,7 +184,8 @@ std::vector<float> overlap_logits(OverlapModel& m, const DeviceBatch& db) {
     return m.head->forward(tape, feats)->value.to_host();
 }
 
-OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t limit, bool progress) {
+OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t limit,
+                             bool progress) {
     OverlapEval r;
     const size_t total = std::min(limit ? limit : loader.size(), loader.size());
     ProgressBar bar("validate", static_cast<int64_t>(total), "obj");
@@ -218,24 +229,25 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     RPF_CHECK(o.log_every >= 1, "pretrain: --log-every must be >= 1");
     mkdir(o.out_dir.c_str(), 0755);
     RPF_CHECK(file_exists(o.out_dir), "pretrain: cannot create output folder ", o.out_dir);
-    const std::string last = o.out_dir + "/last.safetensors", best_path = o.out_dir + "/best.safetensors",
+    const std::string last = o.out_dir + "/last.safetensors",
+                      best_path = o.out_dir + "/best.safetensors",
                       enc_path = o.out_dir + "/encoder.safetensors";
     const data::OverlapTau tau = parse_tau(o.overlap_tau);
 
     std::unique_ptr<OverlapModel> m;
     std::mt19937_64 rng(o.seed);
-    int64_t step = 0, period = 0;
+    int64_t step = 0;
     double best_f1 = -1;
     int num_points = o.num_points;
     bool resumed = false;
-    RPF_CHECK(!o.require_resume || file_exists(last), "pretrain: --resume given but ", last, " does not exist");
+    RPF_CHECK(!o.require_resume || file_exists(last), "pretrain: --resume given but ", last,
+              " does not exist");
     SafeTensors resume_st;
     if ((o.resume || o.require_resume) && file_exists(last)) {
         m = load_overlap_model(dev, last, &resume_st);
         auto ts = parse_meta_json(resume_st, "train_state");
         step = ts.at("step").get<int64_t>();
         best_f1 = ts.value("best_val_f1", -1.0);
-        period = ts.value("restart_period", int64_t(0));
         num_points = ts.value("num_points", num_points);
         std::istringstream(ts.at("rng").get<std::string>()) >> rng;
         m->spec.preset = ts.value("preset", m->spec.preset);
@@ -246,10 +258,12 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     } else {
         m = create_overlap_model(dev, o.encoder, o.seed);
     }
-    if (num_points <= 0) num_points = flow_preset(m->spec.preset.empty() ? "small" : m->spec.preset).num_points;
+    if (num_points <= 0)
+        num_points = flow_preset(m->spec.preset.empty() ? "small" : m->spec.preset).num_points;
     // The schedule follows the command line (the same command resumes exactly); the stored
     // period is informational.
-    period = o.restart_period > 0 ? o.restart_period : std::max<int64_t>(1, o.steps / 6);
+    const int64_t period =
+        o.restart_period > 0 ? o.restart_period : std::max<int64_t>(1, o.steps / 6);
 
     ag::AdamW opt(m->params, ops::AdamWConfig{o.lr, 0.9f, 0.999f, 1e-8f, o.weight_decay});
     if (resumed) load_parameters(resume_st, m->params, false, &opt);
@@ -279,22 +293,31 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
         val = std::make_unique<data::DataLoader>(open_split(o, "val"), vo);
         if (val->size() == 0) val.reset();
     } catch (const Error& e) {
-        std::fprintf(stderr, "rpf pretrain: no validation split (%s); validation skipped\n", e.what());
+        std::fprintf(stderr, "rpf pretrain: no validation split (%s); validation skipped\n",
+                     e.what());
     }
 
     std::ofstream log(o.out_dir + "/log.jsonl", resumed ? std::ios::app : std::ios::trunc);
     RPF_CHECK(log.good(), "pretrain: cannot write ", o.out_dir, "/log.jsonl");
     std::fprintf(stderr,
-                 "rpf pretrain: %s encoder (%s), %lld parameters, %zu training objects, batch %d, %d points, "
+                 "rpf pretrain: %s encoder (%s), %lld parameters, %zu training objects, batch %d, "
+                 "%d points, "
                  "lr %.3g cosine restarts every %lld steps, device %s%s\n",
-                 m->spec.kind.c_str(), m->encoder_json.c_str(), (long long)m->params.num_parameters(),
-                 train.size(), o.batch_size, num_points, o.lr, (long long)period, dev.description().c_str(),
+                 m->spec.kind.c_str(), m->encoder_json.c_str(),
+                 (long long)m->params.num_parameters(), train.size(), o.batch_size, num_points,
+                 o.lr, (long long)period, dev.description().c_str(),
                  resumed ? (", resuming at step " + std::to_string(step)).c_str() : "");
 
     auto train_state = [&](bool with_rng) {
-        nlohmann::json ts = {{"step", step}, {"best_val_f1", best_f1}, {"num_points", num_points},
-                             {"preset", m->spec.preset}, {"seed", o.seed}, {"restart_period", period},
-                             {"lr", o.lr}, {"weight_decay", o.weight_decay}, {"batch", o.batch_size},
+        nlohmann::json ts = {{"step", step},
+                             {"best_val_f1", best_f1},
+                             {"num_points", num_points},
+                             {"preset", m->spec.preset},
+                             {"seed", o.seed},
+                             {"restart_period", period},
+                             {"lr", o.lr},
+                             {"weight_decay", o.weight_decay},
+                             {"batch", o.batch_size},
                              {"overlap_tau", o.overlap_tau}};
         if (with_rng) {
             std::ostringstream rs;
@@ -309,16 +332,22 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
         OverlapEval r = evaluate_overlap(*m, *val, o.val_limit, false);
         m->set_training(true);
         sum.last_val = r;
-        nlohmann::json j = {{"step", step}, {"val_loss", r.loss}, {"val_accuracy", r.metrics.accuracy},
-                            {"val_precision", r.metrics.precision}, {"val_recall", r.metrics.recall},
-                            {"val_f1", r.metrics.f1}, {"val_positive_rate", r.metrics.positive_rate},
-                            {"val_predicted_rate", r.metrics.predicted_rate}, {"val_objects", r.objects}};
+        nlohmann::json j = {{"step", step},
+                            {"val_loss", r.loss},
+                            {"val_accuracy", r.metrics.accuracy},
+                            {"val_precision", r.metrics.precision},
+                            {"val_recall", r.metrics.recall},
+                            {"val_f1", r.metrics.f1},
+                            {"val_positive_rate", r.metrics.positive_rate},
+                            {"val_predicted_rate", r.metrics.predicted_rate},
+                            {"val_objects", r.objects}};
         log << j.dump() << "\n";
         log.flush();
-        std::fprintf(stderr, "\nrpf pretrain: step %lld validation: loss %.4f accuracy %.4f precision %.4f "
+        std::fprintf(stderr,
+                     "\nrpf pretrain: step %lld validation: loss %.4f accuracy %.4f precision %.4f "
                      "recall %.4f F1 %.4f (%d objects, %.1f%% positive)\n",
-                     (long long)step, r.loss, r.metrics.accuracy, r.metrics.precision, r.metrics.recall,
-                     r.metrics.f1, r.objects, 100.0 * r.metrics.positive_rate);
+                     (long long)step, r.loss, r.metrics.accuracy, r.metrics.precision,
+                     r.metrics.recall, r.metrics.f1, r.objects, 100.0 * r.metrics.positive_rate);
         if (r.metrics.f1 > best_f1) {
             best_f1 = r.metrics.f1;
             save_overlap_model(best_path, *m, nullptr, train_state(false));
@@ -340,7 +369,8 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     ProgressBar bar("pretrain", o.steps, "step");
     const auto t_start = std::chrono::steady_clock::now();
     auto steps_per_s = [&]() {
-        const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+        const double s =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
         return s > 0 ? double(step - start_step) / s : 0.0;
     };
     double loss_ema = 0;
@@ -373,9 +403,15 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
             sum.final_loss = loss_ema;
             if (step % o.log_every == 0 || step == o.steps) {
                 OverlapMetrics tm = overlap_metrics(window);
-                nlohmann::json j = {{"step", step}, {"epoch", epoch}, {"loss", loss}, {"loss_ema", loss_ema},
-                                    {"accuracy", tm.accuracy}, {"f1", tm.f1}, {"lr", lr},
-                                    {"grad_norm", gnorm}, {"steps_per_s", steps_per_s()}};
+                nlohmann::json j = {{"step", step},
+                                    {"epoch", epoch},
+                                    {"loss", loss},
+                                    {"loss_ema", loss_ema},
+                                    {"accuracy", tm.accuracy},
+                                    {"f1", tm.f1},
+                                    {"lr", lr},
+                                    {"grad_norm", gnorm},
+                                    {"steps_per_s", steps_per_s()}};
                 log << j.dump() << "\n";
                 log.flush();
                 window = OverlapCounts();
@@ -385,7 +421,8 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
                 std::snprintf(extra, sizeof(extra), "loss %.4f lr %.2g", loss_ema, lr);
                 bar.update(step, extra);
             }
-            if (o.ckpt_every > 0 && step % o.ckpt_every == 0) save_overlap_model(last, *m, &opt, train_state(true));
+            if (o.ckpt_every > 0 && step % o.ckpt_every == 0)
+                save_overlap_model(last, *m, &opt, train_state(true));
             if (o.val_every > 0 && step % o.val_every == 0 && step < o.steps) validate();
         }
     } catch (...) {
@@ -430,21 +467,26 @@ size_t load_encoder_weights(const SafeTensors& st, ag::ParamStore& params) {
     for (const auto& p : params.all()) {
         const std::string& n = p->name;
         std::vector<std::string> names;
-        if (n.rfind("encoder.", 0) == 0) names = {n, fe + n};
-        else if (n.rfind(fe + "encoder.", 0) == 0) names = {n, n.substr(fe.size())};
-        else continue;
+        if (n.rfind("encoder.", 0) == 0)
+            names = {n, fe + n};
+        else if (n.rfind(fe + "encoder.", 0) == 0)
+            names = {n, n.substr(fe.size())};
+        else
+            continue;
         const StTensor* t = nullptr;
         for (const auto& c : names)
             if (st.contains(c)) {
                 t = &st.get(c);
                 break;
             }
-        RPF_CHECK(t != nullptr, st.source, ": encoder tensor '", names[0], "' is missing (expected shape ",
-                  shape_str(p->value.shape()), ")");
-        RPF_CHECK(t->shape == p->value.shape(), st.source, ": encoder tensor '", names[0], "' has shape ",
-                  shape_str(t->shape), ", the model expects ", shape_str(p->value.shape()));
+        RPF_CHECK(t != nullptr, st.source, ": encoder tensor '", names[0],
+                  "' is missing (expected shape ", shape_str(p->value.shape()), ")");
+        RPF_CHECK(t->shape == p->value.shape(), st.source, ": encoder tensor '", names[0],
+                  "' has shape ", shape_str(t->shape), ", the model expects ",
+                  shape_str(p->value.shape()));
         std::vector<float> v = st_to_f32(*t, st.source + ": " + names[0]);
-        for (float x : v) RPF_CHECK(std::isfinite(x), st.source, ": tensor '", names[0], "' holds NaN or Inf");
+        for (float x : v)
+            RPF_CHECK(std::isfinite(x), st.source, ": tensor '", names[0], "' holds NaN or Inf");
         p->value.write_host(v);
         ++copied;
     }
@@ -460,7 +502,8 @@ void overlap_colour(float p, uint8_t rgb[3]) {
     rgb[2] = static_cast<uint8_t>(255 - rgb[0]);
 }
 
-std::string encode_overlap_ply(const float* xyz, const float* normals, const float* prob, size_t n) {
+std::string encode_overlap_ply(const float* xyz, const float* normals, const float* prob,
+                               size_t n) {
     std::ostringstream h;
     h << "ply\nformat binary_little_endian 1.0\n"
       << "comment rpf overlap: predicted overlap probability, colour blue (0) to red (1)\n"
@@ -486,13 +529,14 @@ std::string encode_overlap_ply(const float* xyz, const float* normals, const flo
 
 std::vector<PartOverlap> predict_overlap_files(Device& dev, const std::string& ckpt,
                                                const std::vector<std::string>& parts_in,
-                                               const std::string& out_dir, const OverlapFilesOptions& opt) {
+                                               const std::string& out_dir,
+                                               const OverlapFilesOptions& opt) {
     namespace fs = std::filesystem;
     std::vector<std::string> files = parts_in;
     if (files.size() == 1 && fs::is_directory(files[0])) files = data::list_part_files(files[0]);
     RPF_CHECK(files.size() >= 2, "overlap: at least 2 part files are needed, got ", files.size());
-    RPF_CHECK(files.size() <= static_cast<size_t>(data::kMaxParts), "overlap: at most ", data::kMaxParts,
-              " parts are supported, got ", files.size());
+    RPF_CHECK(files.size() <= static_cast<size_t>(data::kMaxParts), "overlap: at most ",
+              data::kMaxParts, " parts are supported, got ", files.size());
     SafeTensors st;
     auto m = load_overlap_model(dev, ckpt, &st);
     int n = opt.num_points;
@@ -501,12 +545,14 @@ std::vector<PartOverlap> predict_overlap_files(Device& dev, const std::string& c
         if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
             n = nlohmann::json::parse(it->second).value("num_points", n);
     }
-    RPF_CHECK(n >= int(files.size()) * 3, "overlap: --num-points ", n, " is too small for ", files.size(), " parts");
+    RPF_CHECK(n >= int(files.size()) * 3, "overlap: --num-points ", n, " is too small for ",
+              files.size(), " parts");
     data::ObjectData obj = data::load_part_files(files);
     for (size_t p = 0; p < obj.parts.size(); ++p)
-        RPF_CHECK(obj.parts[p].num_vertices() >= 3, files[p], ": a part needs at least 3 points, this one has ",
-                  obj.parts[p].num_vertices());
-    data::Sample s = data::make_sample(obj, data::PipelineOptions::for_assembly(n), data::UpAxis::Y, opt.seed);
+        RPF_CHECK(obj.parts[p].num_vertices() >= 3, files[p],
+                  ": a part needs at least 3 points, this one has ", obj.parts[p].num_vertices());
+    data::Sample s =
+        data::make_sample(obj, data::PipelineOptions::for_assembly(n), data::UpAxis::Y, opt.seed);
     data::Batch b = data::collate({s}, true);
     DeviceBatch db = upload_batch(dev, b);
     m->set_training(false);
@@ -530,12 +576,14 @@ std::vector<PartOverlap> predict_overlap_files(Device& dev, const std::string& c
         if (s.has_normals) {
             // Directions through the same affine map: f(x + n) - f(x), renormalised.
             std::vector<float> tip(3 * np), tip_file(3 * np);
-            for (size_t i = 0; i < 3 * np; ++i) tip[i] = s.pointclouds[3 * off + i] + s.normals[3 * off + i];
+            for (size_t i = 0; i < 3 * np; ++i)
+                tip[i] = s.pointclouds[3 * off + i] + s.normals[3 * off + i];
             data::input_to_file(s, int(p), tip.data(), np, tip_file.data());
             nrm.resize(3 * np);
             for (size_t i = 0; i < np; ++i) {
                 double d[3], len = 0;
-                for (int k = 0; k < 3; ++k) d[k] = tip_file[3 * i + k] - xyz[3 * i + k], len += d[k] * d[k];
+                for (int k = 0; k < 3; ++k)
+                    d[k] = tip_file[3 * i + k] - xyz[3 * i + k], len += d[k] * d[k];
                 len = std::sqrt(len);
                 for (int k = 0; k < 3; ++k) nrm[3 * i + k] = len > 0 ? float(d[k] / len) : 0.0f;
             }
@@ -552,10 +600,14 @@ std::vector<PartOverlap> predict_overlap_files(Device& dev, const std::string& c
         }
         po.mean_probability = np ? sum / double(np) : 0.0;
         po.fraction_above_half = np ? double(above) / double(np) : 0.0;
-        po.ply = out_dir + "/" + std::to_string(p) + "_" + fs::path(files[p]).stem().string() + ".ply";
-        data::atomic_write_file(po.ply, encode_overlap_ply(xyz.data(), nrm.empty() ? nullptr : nrm.data(),
-                                                           prob.data(), np));
-        j["parts"].push_back({{"file", po.file}, {"ply", po.ply}, {"points", po.points},
+        po.ply =
+            out_dir + "/" + std::to_string(p) + "_" + fs::path(files[p]).stem().string() + ".ply";
+        data::atomic_write_file(
+            po.ply,
+            encode_overlap_ply(xyz.data(), nrm.empty() ? nullptr : nrm.data(), prob.data(), np));
+        j["parts"].push_back({{"file", po.file},
+                              {"ply", po.ply},
+                              {"points", po.points},
                               {"mean_probability", po.mean_probability},
                               {"fraction_above_0.5", po.fraction_above_half}});
         res.push_back(po);

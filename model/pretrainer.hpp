@@ -83,19 +83,19 @@ struct PretrainOptions {
     EncoderSpec encoder;
     int64_t steps = 1000;
     int batch_size = 8;
-    int num_points = 0;           // 0: the preset's (official 5000, small 1000, tiny 400)
-    float lr = 1e-4f;             // official
-    float weight_decay = 1e-5f;   // official
-    int64_t restart_period = 0;   // T_0 in steps; 0: steps / 6 (official T_0 100 of 600 epochs)
-    double clip = 1.0;            // official gradient_clip_val
+    int num_points = 0;          // 0: the preset's (official 5000, small 1000, tiny 400)
+    float lr = 1e-4f;            // official
+    float weight_decay = 1e-5f;  // official
+    int64_t restart_period = 0;  // T_0 in steps; 0: steps / 6 (official T_0 100 of 600 epochs)
+    double clip = 1.0;           // official gradient_clip_val
     uint64_t seed = 0;
     int workers = 1;
-    int64_t val_every = 0;        // 0: only at the end
-    int val_limit = 100;          // validation objects (0: the whole split)
+    int64_t val_every = 0;  // 0: only at the end
+    int val_limit = 100;    // validation objects (0: the whole split)
     int64_t ckpt_every = 100;
     int64_t log_every = 10;
-    bool resume = true;           // continue from DIR/last.safetensors when it exists
-    bool require_resume = false;  // --resume: fail when there is nothing to resume
+    bool resume = true;                    // continue from DIR/last.safetensors when it exists
+    bool require_resume = false;           // --resume: fail when there is nothing to resume
     std::string overlap_tau = "official";  // official | normalized (datasets/README.md)
     std::string on_bad = "fail";
     bool progress = true;
@@ -103,11 +103,11 @@ struct PretrainOptions {
 
 struct PretrainSummary {
     int64_t steps_done = 0;
-    double final_loss = 0;       // EMA of the training loss
-    OverlapEval last_val;        // the last validation (objects == 0 when none ran)
+    double final_loss = 0;  // EMA of the training loss
+    OverlapEval last_val;   // the last validation (objects == 0 when none ran)
     double best_val_f1 = -1;
     double seconds = 0;
-    std::string encoder_path;    // DIR/encoder.safetensors
+    std::string encoder_path;  // DIR/encoder.safetensors
 };
 
 PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& opt);
@@ -116,7 +116,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& opt);
 struct EncoderCheckpointInfo {
     std::string kind;  // "mlp", "ptv3"
     int out_dim = 0;
-    int hidden = 0;    // MLP only
+    int hidden = 0;  // MLP only
 };
 EncoderCheckpointInfo encoder_checkpoint_info(const SafeTensors& st);
 // Copies every parameter of `params` whose name starts with "encoder." or

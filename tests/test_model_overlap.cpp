@@ -47,7 +47,8 @@ double ref_head(const HeadLayout& L, const std::vector<double>& x, const std::ve
         var /= C;  // biased, as nn.LayerNorm
         const double rstd = 1.0 / std::sqrt(var + 1e-5);
         std::vector<double> n(C);
-        for (int c = 0; c < C; ++c) n[c] = (f[c] - mean) * rstd * x[L.gamma() + c] + x[L.beta() + c];
+        for (int c = 0; c < C; ++c)
+            n[c] = (f[c] - mean) * rstd * x[L.gamma() + c] + x[L.beta() + c];
         double z = x[L.b2()];
         for (int h = 0; h < 16; ++h) {
             double a = x[L.b1() + h];
@@ -72,7 +73,8 @@ TEST_CASE("overlap head: official names, LayerNorm defaults, Xavier-uniform weig
     CHECK(names == std::vector<std::string>{"norm.weight", "norm.bias", "overlap_head.0.weight",
                                             "overlap_head.0.bias", "overlap_head.2.weight",
                                             "overlap_head.2.bias"});
-    CHECK(OverlapHead::param_names("feature_extractor.")[2] == "feature_extractor.overlap_head.0.weight");
+    CHECK(OverlapHead::param_names("feature_extractor.")[2] ==
+          "feature_extractor.overlap_head.0.weight");
     CHECK(ps.get("overlap_head.0.weight")->value.shape() == Shape{16, 64});
     CHECK(ps.get("overlap_head.2.weight")->value.shape() == Shape{1, 16});
     for (float v : ps.get("norm.weight")->value.to_host()) CHECK(v == 1.0f);
@@ -107,14 +109,17 @@ TEST_CASE("overlap head + BCE: forward and gradients match the double reference"
     std::vector<float> yv(L.T);
     std::mt19937_64 r(5);
     for (auto& v : yv) v = float(r() % 3 == 0);
-    auto slice = [&](size_t off, size_t n) { return std::vector<float>(x.begin() + off, x.begin() + off + n); };
+    auto slice = [&](size_t off, size_t n) {
+        return std::vector<float>(x.begin() + off, x.begin() + off + n);
+    };
     ps.get("norm.weight")->value.write_host(slice(L.gamma(), L.C));
     ps.get("norm.bias")->value.write_host(slice(L.beta(), L.C));
     ps.get("overlap_head.0.weight")->value.write_host(slice(L.w1(), 16 * L.C));
     ps.get("overlap_head.0.bias")->value.write_host(slice(L.b1(), 16));
     ps.get("overlap_head.2.weight")->value.write_host(slice(L.w2(), 16));
     ps.get("overlap_head.2.bias")->value.write_host(slice(L.b2(), 1));
-    ag::Var feats = ag::leaf(Tensor::from_host(dev, {L.T, L.C}, slice(L.feats(), size_t(L.T) * L.C)), "feats");
+    ag::Var feats =
+        ag::leaf(Tensor::from_host(dev, {L.T, L.C}, slice(L.feats(), size_t(L.T) * L.C)), "feats");
     ag::Tape tape;
     ag::Var logits = head.forward(tape, feats);
     ag::Var loss = overlap_bce_loss(tape, logits, Tensor::from_host(dev, {L.T, 1}, yv));
@@ -130,14 +135,19 @@ TEST_CASE("overlap head + BCE: forward and gradients match the double reference"
 
     auto f = [&](const std::vector<double>& v) { return ref_head(L, v, yd, nullptr); };
     const std::vector<double> g = test::finite_diff(f, xd);
-    auto gslice = [&](size_t off, size_t n) { return std::vector<double>(g.begin() + off, g.begin() + off + n); };
+    auto gslice = [&](size_t off, size_t n) {
+        return std::vector<double>(g.begin() + off, g.begin() + off + n);
+    };
     const test::Tol tol{1e-5, 2e-3};
     RPF_CHECK_CLOSE(feats->grad.to_host(), gslice(L.feats(), size_t(L.T) * L.C), tol, "d feats");
-    RPF_CHECK_CLOSE(ps.get("norm.weight")->grad.to_host(), gslice(L.gamma(), L.C), tol, "d norm.weight");
+    RPF_CHECK_CLOSE(ps.get("norm.weight")->grad.to_host(), gslice(L.gamma(), L.C), tol,
+                    "d norm.weight");
     RPF_CHECK_CLOSE(ps.get("norm.bias")->grad.to_host(), gslice(L.beta(), L.C), tol, "d norm.bias");
-    RPF_CHECK_CLOSE(ps.get("overlap_head.0.weight")->grad.to_host(), gslice(L.w1(), 16 * L.C), tol, "d w1");
+    RPF_CHECK_CLOSE(ps.get("overlap_head.0.weight")->grad.to_host(), gslice(L.w1(), 16 * L.C), tol,
+                    "d w1");
     RPF_CHECK_CLOSE(ps.get("overlap_head.0.bias")->grad.to_host(), gslice(L.b1(), 16), tol, "d b1");
-    RPF_CHECK_CLOSE(ps.get("overlap_head.2.weight")->grad.to_host(), gslice(L.w2(), 16), tol, "d w2");
+    RPF_CHECK_CLOSE(ps.get("overlap_head.2.weight")->grad.to_host(), gslice(L.w2(), 16), tol,
+                    "d w2");
     RPF_CHECK_CLOSE(ps.get("overlap_head.2.bias")->grad.to_host(), gslice(L.b2(), 1), tol, "d b2");
 }
 
@@ -148,7 +158,8 @@ TEST_CASE("overlap BCE is the mean over points and stable for large logits") {
     ag::Var lz = ag::leaf(Tensor::from_host(dev, {4, 1}, z));
     ag::Var l = overlap_bce_loss(tape, lz, Tensor::from_host(dev, {4, 1}, y));
     // exact: log(1 + e^-80) ~ 0 twice, log 2, log(1 + e^3)
-    const double expect = (2 * std::log1p(std::exp(-80.0)) + std::log(2.0) + std::log1p(std::exp(3.0))) / 4;
+    const double expect =
+        (2 * std::log1p(std::exp(-80.0)) + std::log(2.0) + std::log1p(std::exp(3.0))) / 4;
     CHECK(l->value.item() == doctest::Approx(expect).epsilon(1e-5));
     tape.backward(l);
     auto g = lz->grad.to_host();  // (sigmoid(z) - y) / n
@@ -229,9 +240,11 @@ TEST_CASE("overlap metrics match confusion matrices counted independently on ran
 TEST_CASE("cosine warm restarts: lr = base (1 + cos(pi (step mod T0) / T0)) / 2") {
     CHECK(cosine_restart_lr(1e-4f, 0, 100) == doctest::Approx(1e-4));
     CHECK(cosine_restart_lr(1e-4f, 50, 100) == doctest::Approx(0.5e-4));
-    CHECK(cosine_restart_lr(1e-4f, 99, 100) == doctest::Approx(1e-4 * (1 + std::cos(M_PI * 0.99)) / 2));
+    CHECK(cosine_restart_lr(1e-4f, 99, 100) ==
+          doctest::Approx(1e-4 * (1 + std::cos(M_PI * 0.99)) / 2));
     CHECK(cosine_restart_lr(1e-4f, 100, 100) == doctest::Approx(1e-4));  // restart
-    CHECK(cosine_restart_lr(1e-4f, 125, 100) == doctest::Approx(1e-4 * (1 + std::cos(M_PI / 4)) / 2));
+    CHECK(cosine_restart_lr(1e-4f, 125, 100) ==
+          doctest::Approx(1e-4 * (1 + std::cos(M_PI / 4)) / 2));
     CHECK_THROWS_AS(cosine_restart_lr(1e-4f, 3, 0), Error);
 }
 

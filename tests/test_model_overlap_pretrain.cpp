@@ -5,7 +5,6 @@
 // consistent with overlap.json), bad input is refused, and `rpf train --encoder-ckpt` starts
 // the flow model from the pretrained encoder.
 #include <doctest/doctest.h>
-
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -87,7 +86,8 @@ double max_abs_diff(const SafeTensors& a, const SafeTensors& b) {
         if (a.get(name).dtype != "F32") continue;
         auto x = a.get_f32(name), y = b.get_f32(name);
         REQUIRE(x.size() == y.size());
-        for (size_t i = 0; i < x.size(); ++i) worst = std::max(worst, double(std::fabs(x[i] - y[i])));
+        for (size_t i = 0; i < x.size(); ++i)
+            worst = std::max(worst, double(std::fabs(x[i] - y[i])));
     }
     return worst;
 }
@@ -172,7 +172,8 @@ void check_resume(const std::string& root, const EncoderSpec& spec) {
     CHECK(max_abs_diff(sa, sb) < 1e-7);
     CHECK(sa.metadata.at("optimizer_step") == "7");
     CHECK(sb.metadata.at("optimizer_step") == "7");
-    auto la = logged(root + "/straight/log.jsonl", "loss"), lb = logged(root + "/resumed/log.jsonl", "loss");
+    auto la = logged(root + "/straight/log.jsonl", "loss"),
+         lb = logged(root + "/resumed/log.jsonl", "loss");
     REQUIRE(la.size() == 7);
     REQUIRE(lb.size() == 7);
     for (int i = 0; i < 7; ++i) CHECK(la[i] == doctest::Approx(lb[i]).epsilon(1e-6));
@@ -223,7 +224,8 @@ TEST_CASE("pretraining a PTv3 encoder: BatchNorm buffers saved, resume exact, ov
     }
     OverlapFilesOptions fo;
     fo.num_points = 120;
-    auto res = predict_overlap_files(dev, tmp.path + "/straight/encoder.safetensors", files, tmp.path + "/out", fo);
+    auto res = predict_overlap_files(dev, tmp.path + "/straight/encoder.safetensors", files,
+                                     tmp.path + "/out", fo);
     REQUIRE(res.size() == 2);
     CHECK(res[0].points + res[1].points == 120);
     for (const auto& r : res) CHECK(data::read_ply(r.ply).num_vertices() == size_t(r.points));
@@ -259,7 +261,8 @@ TEST_CASE("rpf overlap writes coloured PLYs that read back, and refuses bad inpu
     int64_t total = 0;
     for (size_t p = 0; p < files.size(); ++p) {
         INFO("part " << p);
-        const std::string ply = tmp.path + "/out/" + std::to_string(p) + "_part" + std::to_string(p) + ".ply";
+        const std::string ply =
+            tmp.path + "/out/" + std::to_string(p) + "_part" + std::to_string(p) + ".ply";
         CHECK(res[p].ply == ply);
         data::PartMesh back = data::read_ply(ply);  // the datasets reader
         REQUIRE(back.num_vertices() == size_t(res[p].points));
@@ -277,7 +280,8 @@ TEST_CASE("rpf overlap writes coloured PLYs that read back, and refuses bad inpu
                 CHECK(back.vertices[3 * v + k] <= hi[k] + 1e-4f);
             }
             double len = 0;
-            for (int k = 0; k < 3; ++k) len += double(back.normals[3 * v + k]) * back.normals[3 * v + k];
+            for (int k = 0; k < 3; ++k)
+                len += double(back.normals[3 * v + k]) * back.normals[3 * v + k];
             CHECK(std::sqrt(len) == doctest::Approx(1.0).epsilon(1e-4));
         }
         // the body after the header: 6 floats, 3 colour bytes, the probability
@@ -303,16 +307,22 @@ TEST_CASE("rpf overlap writes coloured PLYs that read back, and refuses bad inpu
             above += prob > 0.5f;
         }
         CHECK(j["parts"][p]["points"].get<int64_t>() == res[p].points);
-        CHECK(j["parts"][p]["mean_probability"].get<double>() == doctest::Approx(sum / back.num_vertices()));
-        CHECK(j["parts"][p]["fraction_above_0.5"].get<double>() == doctest::Approx(double(above) / back.num_vertices()));
+        CHECK(j["parts"][p]["mean_probability"].get<double>() ==
+              doctest::Approx(sum / back.num_vertices()));
+        CHECK(j["parts"][p]["fraction_above_0.5"].get<double>() ==
+              doctest::Approx(double(above) / back.num_vertices()));
     }
     CHECK(total == 200);
 
     // bad input: one part, a missing file, a checkpoint without an overlap head
-    CHECK_THROWS_AS(predict_overlap_files(dev, s.encoder_path, {files[0]}, tmp.path + "/o2", fo), Error);
-    CHECK_THROWS(predict_overlap_files(dev, s.encoder_path, {files[0], tmp.path + "/nope.ply"}, tmp.path + "/o3", fo));
+    CHECK_THROWS_AS(predict_overlap_files(dev, s.encoder_path, {files[0]}, tmp.path + "/o2", fo),
+                    Error);
+    CHECK_THROWS(predict_overlap_files(dev, s.encoder_path, {files[0], tmp.path + "/nope.ply"},
+                                       tmp.path + "/o3", fo));
     write_safetensors(tmp.path + "/flow.safetensors", {{"x", st_from_f32({1}, {1.0f})}}, {});
-    CHECK_THROWS_AS(predict_overlap_files(dev, tmp.path + "/flow.safetensors", files, tmp.path + "/o4", fo), Error);
+    CHECK_THROWS_AS(
+        predict_overlap_files(dev, tmp.path + "/flow.safetensors", files, tmp.path + "/o4", fo),
+        Error);
     struct stat sb;
     CHECK(stat((tmp.path + "/o4/overlap.json").c_str(), &sb) != 0);
 }

@@ -14,9 +14,9 @@ using namespace rpf;
 
 namespace {
 
-int evaluate(Device& dev, const std::string& ckpt, const std::string& root, const std::string& datasets,
-             const std::string& split, size_t limit, int batch, int num_points, const std::string& tau,
-             uint64_t seed) {
+int evaluate(Device& dev, const std::string& ckpt, const std::string& root,
+             const std::string& datasets, const std::string& split, size_t limit, int batch,
+             int num_points, const std::string& tau, uint64_t seed) {
     SafeTensors st;
     auto m = load_overlap_model(dev, ckpt, &st);
     if (num_points <= 0) {
@@ -32,46 +32,60 @@ int evaluate(Device& dev, const std::string& ckpt, const std::string& root, cons
     dopt.split = split;
     auto ds = data::open_data_root(root, names, dopt);
     RPF_CHECK(!ds.empty(), root, ": no dataset found for split '", split, "'");
-    RPF_CHECK(tau == "official" || tau == "normalized", "--overlap-tau must be official or normalized");
+    RPF_CHECK(tau == "official" || tau == "normalized",
+              "--overlap-tau must be official or normalized");
     data::LoaderOptions lo;
     lo.batch_size = batch;
     lo.seed = seed;
     lo.keep_samples = false;
     lo.pipeline.num_points = num_points;
     lo.pipeline.compute_overlap = true;
-    lo.pipeline.overlap_tau = tau == "official" ? data::OverlapTau::Official : data::OverlapTau::Normalized;
+    lo.pipeline.overlap_tau =
+        tau == "official" ? data::OverlapTau::Official : data::OverlapTau::Normalized;
     data::DataLoader loader(ds, lo);
     OverlapEval r = evaluate_overlap(*m, loader, limit, true);
-    nlohmann::json j = {{"checkpoint", ckpt}, {"split", split}, {"objects", r.objects},
-                        {"points", r.metrics.points}, {"num_points", num_points}, {"loss", r.loss},
-                        {"accuracy", r.metrics.accuracy}, {"precision", r.metrics.precision},
-                        {"recall", r.metrics.recall}, {"f1", r.metrics.f1},
-                        {"positive_rate", r.metrics.positive_rate},
-                        {"predicted_rate", r.metrics.predicted_rate},
-                        {"counts", {{"tp", r.counts.tp}, {"fp", r.counts.fp}, {"tn", r.counts.tn}, {"fn", r.counts.fn}}}};
+    nlohmann::json j = {
+        {"checkpoint", ckpt},
+        {"split", split},
+        {"objects", r.objects},
+        {"points", r.metrics.points},
+        {"num_points", num_points},
+        {"loss", r.loss},
+        {"accuracy", r.metrics.accuracy},
+        {"precision", r.metrics.precision},
+        {"recall", r.metrics.recall},
+        {"f1", r.metrics.f1},
+        {"positive_rate", r.metrics.positive_rate},
+        {"predicted_rate", r.metrics.predicted_rate},
+        {"counts",
+         {{"tp", r.counts.tp}, {"fp", r.counts.fp}, {"tn", r.counts.tn}, {"fn", r.counts.fn}}}};
     std::printf("%s\n", j.dump().c_str());
     return 0;
 }
 
 int cmd_overlap(int argc, char** argv) {
-    CLI::App app{"Predict per-point overlap on part files with a pretrained encoder + overlap head, "
-                 "or evaluate it on a dataset split (--data)"};
+    CLI::App app{
+        "Predict per-point overlap on part files with a pretrained encoder + overlap head, "
+        "or evaluate it on a dataset split (--data)"};
     std::vector<std::string> parts;
     std::string ckpt, out, data_root, datasets, split = "val", tau = "official";
     OverlapFilesOptions o;
     size_t limit = 0;
     int batch = 4, device = -1;
     app.add_option("parts", parts, "part files (.ply .obj .stl .off) or one folder of them");
-    app.add_option("--ckpt", ckpt, "rpf pretrain output (DIR/encoder.safetensors, best or last)")->required();
+    app.add_option("--ckpt", ckpt, "rpf pretrain output (DIR/encoder.safetensors, best or last)")
+        ->required();
     app.add_option("--out", out, "output folder (with part files)");
     app.add_option("--num-points", o.num_points, "points per object (default: the checkpoint's)");
     app.add_option("--seed", o.seed, "seed of the surface sampling")->capture_default_str();
     app.add_option("--data", data_root, "evaluate on this data root instead of part files");
-    app.add_option("--datasets", datasets, "with --data: comma-separated dataset names (default: all)");
+    app.add_option("--datasets", datasets,
+                   "with --data: comma-separated dataset names (default: all)");
     app.add_option("--split", split, "with --data: train | val")->capture_default_str();
     app.add_option("--limit", limit, "with --data: the first N objects (0: all)");
     app.add_option("--batch", batch, "with --data: objects per batch")->capture_default_str();
-    app.add_option("--overlap-tau", tau, "with --data: official | normalized")->capture_default_str();
+    app.add_option("--overlap-tau", tau, "with --data: official | normalized")
+        ->capture_default_str();
     app.add_option("--device", device, "OpenCL device index");
     try {
         app.parse(argc, argv);
@@ -81,7 +95,8 @@ int cmd_overlap(int argc, char** argv) {
     if (!data_root.empty()) {
         RPF_CHECK(parts.empty(), "overlap: give part files or --data, not both");
         Device dev(device);
-        return evaluate(dev, ckpt, data_root, datasets, split, limit, batch, o.num_points, tau, o.seed);
+        return evaluate(dev, ckpt, data_root, datasets, split, limit, batch, o.num_points, tau,
+                        o.seed);
     }
     RPF_CHECK(!parts.empty(), "overlap: no part files given (or use --data ROOT to evaluate)");
     RPF_CHECK(!out.empty(), "overlap: --out is required with part files");
@@ -89,12 +104,14 @@ int cmd_overlap(int argc, char** argv) {
     auto res = predict_overlap_files(dev, ckpt, parts, out, o);
     for (const auto& p : res)
         std::printf("%-40s %6lld points  mean p %.3f  p > 0.5: %5.1f%%  -> %s\n", p.file.c_str(),
-                    (long long)p.points, p.mean_probability, 100.0 * p.fraction_above_half, p.ply.c_str());
+                    (long long)p.points, p.mean_probability, 100.0 * p.fraction_above_half,
+                    p.ply.c_str());
     std::printf("wrote %s/overlap.json\n", out.c_str());
     return 0;
 }
 
 }  // namespace
 
-RPF_COMMAND("overlap", "predicted overlap on part files (coloured PLY + overlap.json), or metrics on a split",
+RPF_COMMAND("overlap",
+            "predicted overlap on part files (coloured PLY + overlap.json), or metrics on a split",
             cmd_overlap);
