@@ -5,6 +5,7 @@
 // scripts/ptv3_reference.py --bench (Debian's python3-torch, dense-conv path, 2 threads) runs the
 // same cases on the same batch (passed as a file) in the same invocation, with OPENBLAS_CORETYPE
 // and OPENBLAS_L2_SIZE unset; each line then carries baseline_ms and ratio (> 1: we are faster).
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -107,6 +108,14 @@ std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int re
     return out;
 }
 
+// User + system CPU seconds of this process (all threads): with the machine shared, cpu_ms
+// beside the wall time shows how much of the machine the run actually got.
+double cpu_s() {
+    rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    return ru.ru_utime.tv_sec + ru.ru_stime.tv_sec + 1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+}
+
 int bench_encoder(int argc, char** argv) {
     std::string presets = "official,small", batches = "1,8", modes = "fwd,fwd_bwd";
     int64_t N = 5000;
@@ -168,17 +177,19 @@ int bench_encoder(int argc, char** argv) {
                 double t0 = bench::now_s();
                 fn();  // first call: kernel builds / cache loads, fresh buffers
                 double first = (bench::now_s() - t0) * 1e3;
-                std::vector<double> runs;
+                std::vector<double> runs, cpu;
                 for (int r = 0; r < reps; ++r) {
-                    double t1 = bench::now_s();
+                    double t1 = bench::now_s(), c1 = cpu_s();
                     fn();
                     runs.push_back((bench::now_s() - t1) * 1e3);
+                    cpu.push_back((cpu_s() - c1) * 1e3);
                 }
                 double ms = bench::median(runs);
                 std::string key = preset + "_" + mode + "_b" + bs + "_n" + std::to_string(N);
                 nlohmann::json j = {{"bench", "encoder"}, {"case", key}, {"preset", preset},
                                     {"mode", mode}, {"batch", B}, {"points", N}, {"ms", ms},
                                     {"first_call_ms", first}, {"reps", reps},
+                                    {"cpu_ms", bench::median(cpu)},
                                     {"points_per_s", T / (ms * 1e-3)},
                                     {"device", dev.info().name}};
                 if (base.count(key)) {

@@ -49,7 +49,12 @@ int cmd_debug_encoder_forward(int argc, char** argv) {
     ag::Tape tape;
     tape.enabled = false;
     auto t0 = std::chrono::steady_clock::now();
-    ag::Var f = enc.encode(tape, in);
+    ag::Var f;
+    try {
+        f = enc.encode(tape, in);
+    } catch (const Error& e) {
+        throw Error(batch + ": " + e.what());
+    }
     std::vector<float> host = f->value.to_host();
     double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     const int64_t C = enc.out_dim();

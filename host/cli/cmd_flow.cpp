@@ -328,6 +328,9 @@ int cmd_debug(int argc, char** argv) {
         return rpf::cli::cmd_debug_encoder_forward(argc - 1, argv + 1);
     CLI::App app{"Debug entry points that compare rpf-cl with any reference"};
     app.require_subcommand(1);
+    // Listed for --help only: dispatched above to host/cli/cmd_debug_encoder.cpp.
+    app.add_subcommand("encoder-forward", "one PTv3 encoder forward pass on a batch given as tensors "
+                                          "(rpf debug encoder-forward --help)");
     auto* ff = app.add_subcommand("flow-forward", "one DiT forward pass on a batch given as tensors");
     std::string weights, batch, out;
     int device = -1;
