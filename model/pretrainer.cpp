@@ -18,6 +18,7 @@
 
 #include "datasets/mesh_io.hpp"
 #include "host/progress.hpp"
+#include "model/bundle.hpp"
 #include "model/checkpoint.hpp"
 #include "model/config.hpp"
 #include "model/ptv3/encoder.hpp"
@@ -458,7 +459,32 @@ EncoderCheckpointInfo encoder_checkpoint_info(const SafeTensors& st) {
     info.out_dim = ej.value("out_dim", 0);
     info.hidden = ej.value("hidden", 0);
     RPF_CHECK(!info.kind.empty(), st.source, ": encoder metadata has no kind: ", ej.dump());
+    if (info.kind == "ptv3") info.out_dim = ptv3_config_from_file(st).out_channels();
     return info;
+}
+
+std::string flow_encoder_json(const SafeTensors& st) {
+    EncoderCheckpointInfo info = encoder_checkpoint_info(st);
+    if (info.kind == "mlp") {
+        RPF_CHECK(info.out_dim > 0 && info.hidden > 0, st.source,
+                  ": MLP encoder metadata lacks out_dim/hidden");
+        return nlohmann::json({{"kind", "mlp"}, {"out_dim", info.out_dim}, {"hidden", info.hidden}})
+            .dump();
+    }
+    RPF_CHECK(info.kind == "ptv3", st.source, ": encoder kind '", info.kind,
+              "' is not supported (valid: mlp, ptv3)");
+    nlohmann::json cfg = nlohmann::json::parse(ptv3_config_to_json(ptv3_config_from_file(st)));
+    return nlohmann::json({{"kind", "ptv3"}, {"config", cfg}}).dump();
+}
+
+size_t load_pretrained_encoder(const SafeTensors& st, ModelBundle& m) {
+    PointEncoder& enc = m.rf->mutable_encoder();
+    if (auto* p = dynamic_cast<Ptv3Encoder*>(&enc)) {
+        p->load_weights(st);
+        return p->parameter_names().size() + p->buffer_names().size();
+    }
+    RPF_CHECK(enc.kind() == "mlp", st.source, ": cannot load into a ", enc.kind(), " encoder");
+    return load_encoder_weights(st, m.params);
 }
 
 size_t load_encoder_weights(const SafeTensors& st, ag::ParamStore& params) {

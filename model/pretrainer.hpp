@@ -113,10 +113,11 @@ struct PretrainSummary {
 PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& opt);
 
 // ---- `rpf train --encoder-ckpt`: a pretrained encoder inside the flow model
+struct ModelBundle;  // model/bundle.hpp
 struct EncoderCheckpointInfo {
     std::string kind;  // "mlp", "ptv3"
-    int out_dim = 0;
-    int hidden = 0;  // MLP only
+    int out_dim = 0;   // features per point
+    int hidden = 0;    // MLP only
 };
 EncoderCheckpointInfo encoder_checkpoint_info(const SafeTensors& st);
 // Copies every parameter of `params` whose name starts with "encoder." or
@@ -124,6 +125,14 @@ EncoderCheckpointInfo encoder_checkpoint_info(const SafeTensors& st);
 // or "feature_extractor.encoder.X" (full RPF checkpoint). Every such parameter must be present
 // with the same shape (error naming file and tensor). Returns the number of tensors copied.
 size_t load_encoder_weights(const SafeTensors& st, ag::ParamStore& params);
+// The flow model's encoder description (bundle.hpp make_encoder) for the encoder of `st`:
+// {"kind":"mlp","out_dim":..,"hidden":..} or {"kind":"ptv3","config":{..}}.
+std::string flow_encoder_json(const SafeTensors& st);
+// Loads the pretrained encoder of `st` into the flow model's encoder: MLP parameters by
+// load_encoder_weights; PTv3 parameters and BatchNorm buffers by Ptv3Encoder::load_weights
+// ("encoder." in the file -> "feature_extractor.encoder." in the model). The overlap head is not
+// used. Returns the number of tensors loaded.
+size_t load_pretrained_encoder(const SafeTensors& st, ModelBundle& m);
 
 // ---- `rpf overlap`: predicted overlap on a user's part files
 struct PartOverlap {

@@ -119,21 +119,19 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         cfg.in_dim = m->cfg.in_dim, cfg.embed_dim = m->cfg.embed_dim;
         cfg.num_layers = m->cfg.num_layers, cfg.num_heads = m->cfg.num_heads;
         m->objective.anchor_free = o.anchor_free;
+    } else if (!o.encoder_ckpt.empty()) {
+        // the encoder is the pretrained one: its kind and widths come from the file
+        SafeTensors est = read_safetensors(o.encoder_ckpt);
+        EncoderCheckpointInfo info = encoder_checkpoint_info(est);
+        RPF_CHECK(info.out_dim == cfg.in_dim, o.encoder_ckpt, ": the ", info.kind, " encoder gives ",
+                  info.out_dim, " features per point, the ", o.preset, " preset expects ", cfg.in_dim,
+                  " (pretrain with the same --preset)");
+        m = create_model_with_encoder(dev, cfg, flow_encoder_json(est), o.anchor_free, o.seed);
     } else {
-        int hidden = o.encoder_hidden;
-        if (!o.encoder_ckpt.empty()) {
-            EncoderCheckpointInfo info = encoder_checkpoint_info(read_safetensors(o.encoder_ckpt));
-            RPF_CHECK(info.kind == "mlp", o.encoder_ckpt, ": encoder kind '", info.kind,
-                      "' is not supported by the flow model of this build (mlp only)");
-            RPF_CHECK(info.out_dim == cfg.in_dim, o.encoder_ckpt, ": the encoder gives ", info.out_dim,
-                      " features per point, the ", o.preset, " preset expects ", cfg.in_dim,
-                      " (pretrain with the same --preset)");
-            hidden = info.hidden;
-        }
-        m = create_model(dev, cfg, hidden, o.anchor_free, o.seed);
+        m = create_model(dev, cfg, o.encoder_hidden, o.anchor_free, o.seed);
     }
     if (!resumed && !o.encoder_ckpt.empty()) {
-        size_t n = load_encoder_weights(read_safetensors(o.encoder_ckpt), m->params);
+        size_t n = load_pretrained_encoder(read_safetensors(o.encoder_ckpt), *m);
         std::fprintf(stderr, "rpf train: %zu encoder tensors from %s\n", n, o.encoder_ckpt.c_str());
     }
     ag::AdamW opt(m->params, ops::AdamWConfig{o.lr, 0.95f, 0.999f, 1e-8f, 1e-6f});

@@ -229,6 +229,29 @@ TEST_CASE("pretraining a PTv3 encoder: BatchNorm buffers saved, resume exact, ov
     REQUIRE(res.size() == 2);
     CHECK(res[0].points + res[1].points == 120);
     for (const auto& r : res) CHECK(data::read_ply(r.ply).num_vertices() == size_t(r.points));
+
+    // rpf train --encoder-ckpt with this file: the flow model gets a PTv3 encoder of the same
+    // config under feature_extractor.encoder., with the pretrained weights (lr 0: unchanged)
+    TrainOptions t;
+    t.data_root = tmp.path + "/data";
+    t.preset = "tiny";  // in_dim 16 = the tiny PTv3's dec_channels[0]
+    t.num_points = 64;
+    t.batch_size = 2;
+    t.workers = 0;
+    t.val_limit = 1;
+    t.val_steps = 1;
+    t.steps = 1;
+    t.lr = 0.0f;
+    t.encoder_ckpt = tmp.path + "/straight/encoder.safetensors";
+    t.out_dir = tmp.path + "/flow";
+    train_flow(dev, t);
+    SafeTensors flow = read_safetensors(tmp.path + "/flow/last.safetensors");
+    for (const char* n : {"embedding.stem.conv.weight", "dec.dec0.block0.mlp.0.fc2.bias"}) {
+        INFO(n);
+        REQUIRE(enc.contains(std::string("encoder.") + n));
+        CHECK(flow.get_f32(std::string("feature_extractor.encoder.") + n) ==
+              enc.get_f32(std::string("encoder.") + n));
+    }
 }
 
 TEST_CASE("rpf overlap writes coloured PLYs that read back, and refuses bad input") {
