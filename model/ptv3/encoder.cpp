@@ -57,6 +57,10 @@ struct Ptv3Encoder::Geometry {
         int patch = 0;
         ops::PatchLayout pl;
         std::vector<Tensor> order_pad, inv_pad;  // per code row: (N') and (N) i32
+        // Every object fits one patch: each patch is a whole object, attention within it does
+        // not depend on the row order, and the gathers into/out of serialized order are skipped
+        // (the stage's points are grouped by object, so pl.cu are the object offsets).
+        bool whole_objects = false;
     };
     Layout enc, dec;
     ops::Pooling pool;  // s >= 1: how this stage came from s - 1
@@ -241,12 +245,17 @@ ag::Var Ptv3Encoder::block(ag::Tape& t, const ag::Var& x, const ag::Var& x_sp, c
     h = ag::layer_norm(t, y, p(pre + "norm1.0.weight"), p(pre + "norm1.0.bias"), 1e-5f);
     h = linear(t, h, pre + "attn.qkv");                 // (N, 3C), original order
     prof.mark(dev_, "linear+norm");
-    h = ag::gather_rows(t, h, L.order_pad[row]);        // (N', 3C), padded serialized order
-    prof.mark(dev_, "gather");
-    h = ag::attention(t, h, L.pl.cu, heads);            // (N', C)
-    prof.mark(dev_, "attention");
-    h = ag::gather_rows(t, h, L.inv_pad[row]);          // (N, C), original order
-    prof.mark(dev_, "gather");
+    if (L.whole_objects) {
+        h = ag::attention(t, h, L.pl.cu, heads);        // one patch per object, any row order
+        prof.mark(dev_, "attention");
+    } else {
+        h = ag::gather_rows(t, h, L.order_pad[row]);    // (N', 3C), padded serialized order
+        prof.mark(dev_, "gather");
+        h = ag::attention(t, h, L.pl.cu, heads);        // (N', C)
+        prof.mark(dev_, "attention");
+        h = ag::gather_rows(t, h, L.inv_pad[row]);      // (N, C), original order
+        prof.mark(dev_, "gather");
+    }
     h = linear(t, h, pre + "attn.proj");
     h = ag::drop_path(t, h, drop_rate, dp_on, dp_seed, stream * 2);
     y = ag::add(t, y, h);
@@ -264,11 +273,15 @@ ag::Var Ptv3Encoder::block(ag::Tape& t, const ag::Var& x, const ag::Var& x_sp, c
 }
 
 namespace {
-void make_layout(Device& dev, const ops::Serialization& ser, int patch, int rows_needed, std::vector<Tensor>& order_pad,
-                 std::vector<Tensor>& inv_pad, ops::PatchLayout& pl) {
+void make_layout(Device& dev, const ops::Serialization& ser, int patch, int rows_needed,
+                 std::vector<Tensor>& order_pad, std::vector<Tensor>& inv_pad,
+                 ops::PatchLayout& pl, bool& whole_objects) {
     pl = ops::patch_layout(dev, ser.object_counts, patch);
     order_pad.assign(ser.rows.size(), Tensor());
     inv_pad.assign(ser.rows.size(), Tensor());
+    whole_objects = true;
+    for (int64_t n : ser.object_counts) whole_objects = whole_objects && n <= patch;
+    if (whole_objects) return;
     const int R = static_cast<int>(ser.rows.size());
     for (int k = 0; k < std::min(rows_needed, R); ++k) {
         order_pad[k] = ops::compose_index(ser.order.select(0, k), pl.pad);
@@ -358,11 +371,11 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
         g.nbr.nbr = ops::neighbour_table(g.ser, g.grid, g.object, 3);
         g.enc.patch = cfg_.enc_patch_size[s];
         make_layout(dev_, g.ser, g.enc.patch, cfg_.enc_depths[s], g.enc.order_pad,
-                    g.enc.inv_pad, g.enc.pl);
+                    g.enc.inv_pad, g.enc.pl, g.enc.whole_objects);
         if (s < S - 1) {
             g.dec.patch = cfg_.dec_patch_size[s];
             make_layout(dev_, g.ser, g.dec.patch, cfg_.dec_depths[s], g.dec.order_pad,
-                        g.dec.inv_pad, g.dec.pl);
+                        g.dec.inv_pad, g.dec.pl, g.dec.whole_objects);
         }
     }
     if (trace_) {
