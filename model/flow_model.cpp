@@ -5,39 +5,10 @@
 #include <random>
 
 #include "host/autograd_ops.hpp"
+#include "host/ops/embed.hpp"
+#include "host/ops/gather_scatter.hpp"
 
 namespace rpf {
-
-std::vector<float> nerf_encode_host(const std::vector<float>& p, int64_t rows, int dims) {
-    const int width = dims * (1 + 2 * FlowModel::kMultires);
-    std::vector<float> out(static_cast<size_t>(rows) * width);
-    for (int64_t r = 0; r < rows; ++r) {
-        float* o = out.data() + r * width;
-        const float* x = p.data() + r * dims;
-        for (int d = 0; d < dims; ++d) o[d] = x[d];
-        for (int k = 0; k < FlowModel::kMultires; ++k) {
-            float f = static_cast<float>(1 << k);
-            for (int d = 0; d < dims; ++d) {
-                o[dims + (2 * k) * dims + d] = std::sin(x[d] * f);
-                o[dims + (2 * k + 1) * dims + d] = std::cos(x[d] * f);
-            }
-        }
-    }
-    return out;
-}
-
-std::vector<float> timestep_sinusoid_host(const std::vector<float>& t, int channels) {
-    const int half = channels / 2;
-    std::vector<float> out(t.size() * channels);
-    for (size_t b = 0; b < t.size(); ++b)
-        for (int k = 0; k < half; ++k) {
-            float w = std::exp(-std::log(10000.0f) * static_cast<float>(k) / static_cast<float>(half));
-            float a = t[b] * w;
-            out[b * channels + k] = std::cos(a);
-            out[b * channels + half + k] = std::sin(a);
-        }
-    return out;
-}
 
 void make_flow_layout_tensors(Device& dev, const FlowLayout& L, FlowInputs& in) {
     RPF_CHECK(static_cast<int64_t>(L.points_per_part.size()) == L.batch,
@@ -68,6 +39,9 @@ void make_flow_layout_tensors(Device& dev, const FlowLayout& L, FlowInputs& in) 
     in.part_segments = ops::attention_segments(dev, part_cu);
     in.object_segments = ops::attention_segments(dev, obj_cu);
     in.anchor_onehot = Tensor::from_host(dev, {total, 2}, onehot);
+    std::vector<int32_t> obj(static_cast<size_t>(total));
+    for (int64_t i = 0; i < total; ++i) obj[i] = static_cast<int32_t>(i / L.points);
+    in.point_object = Tensor::from_host_i32(dev, {total}, obj);
     in.batch = L.batch;
     in.points = L.points;
 }
@@ -159,24 +133,33 @@ ag::Var FlowModel::forward(ag::Tape& tape, const FlowInputs& in) const {
     check_shape("flow forward", "scales", in.scales, {B});
     check_shape("flow forward", "anchor one-hot", in.anchor_onehot, {T, 2});
 
-    // Input embedding: concat[feat, γ(coord), γ(x_t), γ(normal), γ(scale)] -> emb_proj.
-    auto enc = [&](const Tensor& t, int dims) {
-        std::vector<float> h = t.to_host();
-        return ag::constant(Tensor::from_host(dev_, {t.size(0), dims * 21}, nerf_encode_host(h, t.size(0), dims)));
-    };
-    std::vector<float> sc = in.scales.to_host(), sc_pts(static_cast<size_t>(T));
-    for (int64_t b = 0; b < B; ++b)
-        for (int64_t i = 0; i < N; ++i) sc_pts[b * N + i] = sc[b];
-    ag::Var scale_emb = ag::constant(Tensor::from_host(dev_, {T, 21}, nerf_encode_host(sc_pts, T, 1)));
-    ag::Var x = ag::concat_cols(tape, {in.features, enc(in.cond_coords, 3), enc(in.x_t, 3),
-                                       enc(in.cond_normals, 3), scale_emb});
+    // Input embedding: concat[feat, γ(coord), γ(x_t), γ(normal), γ(scale)] -> emb_proj. The
+    // encodings are computed on the device straight into column blocks of one (T, 210) tensor
+    // (no host round trip); γ(scale) is encoded per object and gathered to its points.
+    const int64_t w3 = ops::nerf_width(3, kMultires), w1 = ops::nerf_width(1, kMultires);
+    Tensor encs = Tensor::empty(dev_, {T, 3 * w3 + w1});
+    const Tensor* srcs[3] = {&in.cond_coords, &in.x_t, &in.cond_normals};
+    for (int s = 0; s < 3; ++s) {
+        Tensor block = encs.narrow(1, s * w3, w3);
+        ops::nerf_encoding_fwd_into(*srcs[s], kMultires, true, block);
+    }
+    Tensor point_object = in.point_object;
+    if (!point_object.defined()) {
+        std::vector<int32_t> obj(static_cast<size_t>(T));
+        for (int64_t i = 0; i < T; ++i) obj[i] = static_cast<int32_t>(i / N);
+        point_object = Tensor::from_host_i32(dev_, {T}, obj);
+    }
+    Tensor scale_obj = ops::nerf_encoding_fwd(in.scales.contiguous().view({B, 1}), kMultires, true);
+    encs.narrow(1, 3 * w3, w1).copy_from(ops::gather_rows(scale_obj, point_object));
+    ag::Var x = ag::concat_cols(tape, {in.features, ag::constant(encs)});
     ag::Var h = ag::linear(tape, x, p("encoding_manager.emb_proj.weight"), p("encoding_manager.emb_proj.bias"));
     // anchor_part_emb[is_anchor] as one-hot (T, 2) @ E (2, C)
     ag::Var anchor = ag::matmul(tape, ag::constant(in.anchor_onehot), p("anchor_part_emb.weight"));
     h = ag::add(tape, h, anchor);
 
-    ag::Var temb = ag::constant(Tensor::from_host(
-        dev_, {B, kTimeChannels}, timestep_sinusoid_host(in.timesteps.to_host(), kTimeChannels)));
+    ops::TimestepEmbedConfig tcfg;  // diffusers Timesteps(256, flip_sin_to_cos, shift 0)
+    tcfg.dim = kTimeChannels;
+    ag::Var temb = ag::constant(ops::timestep_embedding_fwd(in.timesteps.contiguous(), tcfg));
     for (int l = 0; l < cfg_.num_layers; ++l) {
         std::string pre = "transformer_layers." + std::to_string(l) + ".";
         h = attention_block(tape, pre + "self", h, temb, in.part_segments, B, N);

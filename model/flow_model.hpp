@@ -24,6 +24,7 @@ struct FlowInputs {
     Tensor anchor_onehot;  // (T, 2): [1,0] non-anchor point, [0,1] anchor point
     ops::AttnSegments part_segments;    // (P+1,) int32 offsets of the valid parts over T
     ops::AttnSegments object_segments;  // (B+1,) int32 offsets of the objects over T (= b*N)
+    Tensor point_object;   // (T,) int32 object index of every point (made from B, N if absent)
     int64_t batch = 0, points = 0;  // B and N
 };
 
@@ -33,7 +34,7 @@ struct FlowLayout {
     std::vector<std::vector<int64_t>> points_per_part;  // per object, the valid parts' counts
     std::vector<std::vector<int>> anchor_parts;         // per object, 1 for anchor parts
 };
-// Fills part_segments, object_segments and anchor_onehot; throws if counts don't sum to N.
+// Fills part_segments, object_segments, anchor_onehot and point_object; throws if counts don't sum to N.
 void make_flow_layout_tensors(Device& dev, const FlowLayout& layout, FlowInputs& in);
 
 class FlowModel {
@@ -60,12 +61,5 @@ private:
     FlowConfig cfg_;
     ag::ParamStore& params_;
 };
-
-// NeRF encoding γ on the host (float): [p, sin(2^0 p), cos(2^0 p), ..., sin(2^9 p), cos(2^9 p)],
-// each term covering all `dims` before the next; rows x (dims + 20*dims).
-std::vector<float> nerf_encode_host(const std::vector<float>& p, int64_t rows, int dims);
-// diffusers Timesteps(256, flip_sin_to_cos=True, downscale_freq_shift=0) on raw t:
-// [cos(t w_k)]_{k<128} ++ [sin(t w_k)]_{k<128}, w_k = exp(-ln(10000) k / 128).
-std::vector<float> timestep_sinusoid_host(const std::vector<float>& t, int channels = 256);
 
 }  // namespace rpf
