@@ -3,8 +3,11 @@
 # toy set and random-plane fractures of the real watertight meshes that scripts/fetch_meshes.sh
 # takes from Debian's libcgal-demo), runs `rpf pretrain` with the official optimizer and schedule
 # (AdamW 1e-4, weight decay 1e-5, cosine warm restarts, clip 1.0) scaled to a CPU budget, and
-# predicts overlap on one fractured validation object with `rpf overlap`. The defaults aim at
-# about 30 minutes on 2 cores; each knob is an environment variable (see below).
+# predicts overlap on one fractured validation object with `rpf overlap`. Each knob is an
+# environment variable (see below). Measured with the defaults (2026-12-13, shared 2-core CPU at
+# load 8-14): 120 steps of 2 x 512 points in 46 min (23 s/step), val F1 0.00 on 16 objects (17 %
+# positive; loss 0.483 against 0.460 for the best constant), i.e. far too short to learn
+# overlap: budget hundreds of steps (and consider --lr above the official 1e-4) for real F1.
 # Usage: scripts/pretrain_small.sh [WORKDIR]      (RPF=path/to/rpf to use another build)
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -12,12 +15,12 @@ WORK=${1:-${TMPDIR:-/tmp}/rpf-pretrain-small}
 RPF=${RPF:-$ROOT/build/rpf}
 ENCODER=${RPF_PRE_ENCODER:-ptv3}     # ptv3 | mlp
 PRESET=${RPF_PRE_PRESET:-small}
-STEPS=${RPF_PRE_STEPS:-150}
+STEPS=${RPF_PRE_STEPS:-120}
 BATCH=${RPF_PRE_BATCH:-2}
 POINTS=${RPF_PRE_POINTS:-512}
 LR=${RPF_PRE_LR:-1e-4}
-VAL_EVERY=${RPF_PRE_VAL_EVERY:-50}
-VAL_LIMIT=${RPF_PRE_VAL_LIMIT:-32}
+VAL_EVERY=${RPF_PRE_VAL_EVERY:-40}
+VAL_LIMIT=${RPF_PRE_VAL_LIMIT:-16}
 SEED=${RPF_PRE_SEED:-0}
 NICE=${RPF_PRE_NICE:-10}             # the development machine is shared
 
