@@ -8,12 +8,14 @@
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 
 #include "host/progress.hpp"
 #include "model/bundle.hpp"
 #include "model/pose.hpp"
 #include "model/pretrainer.hpp"
+#include "model/ptv3/encoder.hpp"
 
 namespace rpf {
 
@@ -137,7 +139,9 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     ag::AdamW opt(m->params, ops::AdamWConfig{o.lr, 0.95f, 0.999f, 1e-8f, 1e-6f});
     if (resumed) {
         SafeTensors st = read_safetensors(last);
-        load_parameters(st, m->params, true, &opt);
+        std::set<std::string> buffers;  // BatchNorm statistics: loaded by load_model above
+        for (const auto& [name, t] : m->rf->encoder().buffers()) buffers.insert(name);
+        load_parameters(st, m->params, true, &opt, buffers);
     }
     std::vector<int64_t> ms = o.milestones;
     if (ms.empty())
@@ -229,6 +233,9 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         }
         DeviceBatch db = upload_batch(dev, b);
         m->params.zero_grad();
+        // PTv3: this step's order shuffles and DropPath masks flow from the saved RNG, so a
+        // resumed run draws exactly what an uninterrupted one would (the MLP draws nothing).
+        if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) p->set_seed(rng());
         double loss = m->rf->loss_and_backward(db, m->objective, rng);
         RPF_CHECK(std::isfinite(loss), "train: loss became ", loss, " at step ", step,
                   " (lower --lr); the last checkpoint is intact");

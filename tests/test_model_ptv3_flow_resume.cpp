@@ -1,0 +1,96 @@
+// Flow training with a (pretrained) PTv3 encoder is resumable: 2 steps + resume to 4 equals 4
+// steps straight (parameters, AdamW moments, BatchNorm running statistics), so a killed run
+// loses only the steps since its last checkpoint. The checkpoint carries BatchNorm buffers that
+// are not parameters; a resume must accept them.
+#include <doctest/doctest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+
+#include "datasets/generators.hpp"
+#include "datasets/tools.hpp"
+#include "host/safetensors.hpp"
+#include "model/pretrainer.hpp"
+#include "model/trainer.hpp"
+#include "tests/ref_support.hpp"
+
+using namespace rpf;
+
+TEST_CASE("flow training with a PTv3 encoder resumes exactly where it stopped") {
+    char tmpl[] = "/tmp/rpf-ptv3-resume-XXXXXX";
+    REQUIRE(mkdtemp(tmpl) != nullptr);
+    const std::string root = tmpl;
+    {
+        auto w = data::make_dataset_writer(root + "/data", "cyl", "hdf5");
+        data::Rng rng(5);
+        std::vector<std::string> train, val;
+        for (int i = 0; i < 6; ++i) {
+            std::string key = "cyl/obj" + std::to_string(i) + "/0";
+            w->add_object(key, data::make_cut_cylinder(rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0),
+                                                       data::CylinderCut::Horizontal, rng));
+            (i < 5 ? train : val).push_back(key);
+        }
+        w->finish(train, val);
+    }
+    Device& dev = test::device();
+    // A one-step pretraining gives the encoder file `rpf train --encoder-ckpt` takes.
+    PretrainOptions po;
+    po.data_root = root + "/data";
+    po.out_dir = root + "/pre";
+    po.encoder.kind = "ptv3";
+    po.encoder.ptv3_config_json =
+        R"({"in_channels":6,"enc_depths":[1,1],"enc_channels":[16,32],"enc_num_head":[1,2],)"
+        R"("enc_patch_size":[32,32],"dec_depths":[1],"dec_channels":[16],"dec_num_head":[1],)"
+        R"("dec_patch_size":[32],"mlp_ratio":2,"grid_size":0.05,)"
+        R"("order":["z","z-trans","hilbert","hilbert-trans"],"drop_path":0.3})";
+    po.num_points = 64;
+    po.batch_size = 2;
+    po.workers = 0;
+    po.steps = 1;
+    po.val_limit = 1;
+    po.progress = false;
+    PretrainSummary ps = pretrain_encoder(dev, po);
+
+    TrainOptions o;
+    o.data_root = root + "/data";
+    o.preset = "tiny";  // in_dim 16 = dec_channels[0]
+    o.num_points = 64;
+    o.batch_size = 2;
+    o.workers = 0;
+    o.val_limit = 1;
+    o.val_steps = 2;
+    o.ckpt_every = 2;
+    o.seed = 7;
+    o.lr = 1e-3f;
+    o.milestones = {3};
+    o.encoder_ckpt = ps.encoder_path;
+    o.steps = 4;
+    o.out_dir = root + "/straight";
+    CHECK(train_flow(dev, o).steps_done == 4);
+    o.out_dir = root + "/resumed";
+    o.steps = 2;
+    train_flow(dev, o);
+    o.steps = 4;
+    CHECK(train_flow(dev, o).steps_done == 4);
+
+    SafeTensors sa = read_safetensors(root + "/straight/last.safetensors");
+    SafeTensors sb = read_safetensors(root + "/resumed/last.safetensors");
+    REQUIRE(sa.names() == sb.names());
+    const std::string bn = "feature_extractor.encoder.embedding.stem.norm.running_mean";
+    REQUIRE(sa.contains(bn));
+    double worst = 0, moved = 0;
+    for (const auto& name : sa.names()) {
+        if (name.find("num_batches_tracked") != std::string::npos) {
+            CHECK(sa.get_i64(name) == sb.get_i64(name));
+            continue;
+        }
+        auto x = sa.get_f32(name), y = sb.get_f32(name);
+        for (size_t i = 0; i < x.size(); ++i) worst = std::max(worst, double(std::fabs(x[i] - y[i])));
+    }
+    for (float v : sa.get_f32(bn)) moved += std::fabs(v);
+    INFO("worst difference " << worst);
+    CHECK(worst < 1e-6);
+    CHECK(moved > 0);  // the BatchNorm statistics are live, so the comparison above means something
+    CHECK(std::system(("rm -rf " + root).c_str()) == 0);
+}
