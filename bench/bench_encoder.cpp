@@ -26,18 +26,6 @@
 namespace {
 using namespace rpf;
 
-std::vector<std::string> split(const std::string& s) {
-    std::vector<std::string> out;
-    size_t p = 0;
-    while (p <= s.size()) {
-        size_t q = s.find(',', p);
-        if (q == std::string::npos) q = s.size();
-        if (q > p) out.push_back(s.substr(p, q - p));
-        p = q + 1;
-    }
-    return out;
-}
-
 // Points on the surface of a box [-0.5, 0.5] x [-0.4, 0.4] x [-0.3, 0.3] with face normals,
 // split into 4 parts (34/28/22/16 %).
 EncoderInputs synthetic_batch(Device& dev, int64_t B, int64_t N, uint64_t seed) {
@@ -138,12 +126,12 @@ int bench_encoder(int argc, char** argv) {
                          "--points N --reps R --baseline)");
     }
     Device dev;
-    for (const auto& preset : split(presets)) {
+    for (const auto& preset : bench::split_list(presets)) {
         Ptv3Config cfg = ptv3_preset(preset);
         ag::ParamStore ps;
         Ptv3Encoder enc(dev, ps, cfg, "encoder.", 7);
         enc.set_seed(1);
-        for (const auto& bs : split(batches)) {
+        for (const auto& bs : bench::split_list(batches)) {
             const int64_t B = std::stoll(bs);
             EncoderInputs in = synthetic_batch(dev, B, N, 3);
             std::map<std::string, double> base;
@@ -172,7 +160,7 @@ int bench_encoder(int argc, char** argv) {
                 tape.backward(l);
                 dev.finish();
             };
-            for (const auto& mode : split(modes)) {
+            for (const auto& mode : bench::split_list(modes)) {
                 auto fn = mode == "fwd" ? std::function<void()>(forward) : std::function<void()>(fwd_bwd);
                 double t0 = bench::now_s();
                 fn();  // first call: kernel builds / cache loads, fresh buffers

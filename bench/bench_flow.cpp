@@ -13,6 +13,7 @@
 #include <random>
 #include <string>
 
+#include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
 #include "host/autograd_ops.hpp"
 #include "model/flow_model.hpp"
@@ -23,18 +24,6 @@ using Clock = std::chrono::steady_clock;
 
 double ms_since(Clock::time_point t0) {
     return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
-
-std::vector<std::string> split(const std::string& s) {
-    std::vector<std::string> out;
-    size_t p = 0;
-    while (p <= s.size()) {
-        size_t q = s.find(',', p);
-        if (q == std::string::npos) q = s.size();
-        if (q > p) out.push_back(s.substr(p, q - p));
-        p = q + 1;
-    }
-    return out;
 }
 
 std::map<std::string, double> run_torch_baseline(const std::string& presets, const std::string& points,
@@ -78,9 +67,9 @@ int bench_flow(int argc, char** argv) {
     std::map<std::string, double> base;
     if (baseline) base = run_torch_baseline(presets, points, cases);
     Device dev;
-    for (const auto& preset : split(presets)) {
+    for (const auto& preset : bench::split_list(presets)) {
         FlowConfig cfg = flow_preset(preset);
-        for (const auto& np : split(points)) {
+        for (const auto& np : bench::split_list(points)) {
             const int64_t N = std::stoll(np);
             ag::ParamStore ps;
             FlowModel model(dev, cfg, ps, 7);
@@ -134,7 +123,7 @@ int bench_flow(int argc, char** argv) {
                     for (size_t i = 0; i < x.size(); ++i) x[i] -= dt * v[i];
                 }
             };
-            for (const auto& c : split(cases)) {
+            for (const auto& c : bench::split_list(cases)) {
                 std::string key = c == "sample" ? "sample" + std::to_string(sample_steps) : c;
                 auto fn = c == "forward" ? std::function<void()>(forward)
                           : c == "train" ? std::function<void()>(train)

@@ -50,6 +50,16 @@ struct LoaderOptions {
     bool keep_samples = true;
     size_t limit = 0;      // use only the first `limit` objects of the concatenation (0 = all)
     PipelineOptions pipeline;
+    // The same data settings for evaluation: every object once in file order, built in the
+    // calling thread, without the training augmentations.
+    LoaderOptions for_validation() const {
+        LoaderOptions v = *this;
+        v.shuffle = false;
+        v.drop_last = false;
+        v.num_workers = 0;
+        v.pipeline.train = false;
+        return v;
+    }
 };
 
 class DataLoader {

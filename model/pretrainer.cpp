@@ -284,11 +284,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     data::DataLoader train(open_split(o, "train"), lo);
     RPF_CHECK(train.num_batches() > 0, "pretrain: the training split has ", train.size(),
               " objects, fewer than one batch of ", o.batch_size);
-    data::LoaderOptions vo = lo;
-    vo.shuffle = false;
-    vo.drop_last = false;
-    vo.num_workers = 0;
-    vo.pipeline.train = false;
+    data::LoaderOptions vo = lo.for_validation();
     std::unique_ptr<data::DataLoader> val;
     try {
         val = std::make_unique<data::DataLoader>(open_split(o, "val"), vo);

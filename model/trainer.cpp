@@ -161,11 +161,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     data::DataLoader train(train_ds, lo);
     RPF_CHECK(train.num_batches() > 0, "train: the training split has ", train.size(),
               " objects, fewer than one batch of ", o.batch_size);
-    data::LoaderOptions vo = lo;
-    vo.shuffle = false;
-    vo.drop_last = false;
-    vo.num_workers = 0;
-    vo.pipeline.train = false;
+    data::LoaderOptions vo = lo.for_validation();
     std::unique_ptr<data::DataLoader> val;
     try {
         val = std::make_unique<data::DataLoader>(open_split(o, "val"), vo);
