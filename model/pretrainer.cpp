@@ -22,6 +22,7 @@
 #include "model/checkpoint.hpp"
 #include "model/config.hpp"
 #include "model/ptv3/encoder.hpp"
+#include "model/trainer.hpp"
 
 namespace rpf {
 
@@ -85,12 +86,7 @@ data::OverlapTau parse_tau(const std::string& s) {
 
 std::vector<std::shared_ptr<data::Dataset>> open_split(const PretrainOptions& o,
                                                        const std::string& split) {
-    data::DatasetOptions dopt;
-    dopt.split = split;
-    dopt.on_bad = data::parse_on_bad(o.on_bad);
-    auto ds = data::open_data_root(o.data_root, o.datasets, dopt);
-    RPF_CHECK(!ds.empty(), o.data_root, ": no dataset found for split '", split, "'");
-    return ds;
+    return open_training_split(o.data_root, o.datasets, o.on_bad, split);
 }
 
 Tensor label_tensor(Device& dev, const data::Batch& b) {

@@ -28,19 +28,8 @@ bool file_exists(const std::string& p) {
     return stat(p.c_str(), &s) == 0;
 }
 
-data::OnBad parse_on_bad(const std::string& s) {
-    if (s == "skip") return data::OnBad::Skip;
-    if (s == "fail") return data::OnBad::Fail;
-    throw Error("--on-bad-object must be skip or fail, got '" + s + "'");
-}
-
 std::vector<std::shared_ptr<data::Dataset>> open_split(const TrainOptions& o, const std::string& split) {
-    data::DatasetOptions dopt;
-    dopt.split = split;
-    dopt.on_bad = parse_on_bad(o.on_bad);
-    auto ds = data::open_data_root(o.data_root, o.datasets, dopt);
-    RPF_CHECK(!ds.empty(), o.data_root, ": no dataset found for split '", split, "'");
-    return ds;
+    return open_training_split(o.data_root, o.datasets, o.on_bad, split);
 }
 
 float lr_at(const TrainOptions& o, const std::vector<int64_t>& ms, int64_t step) {
@@ -87,6 +76,17 @@ EvalResult evaluate_flow(RectifiedFlow& rf, const FlowObjective& obj, data::Data
     r.seconds = bar.elapsed_s();
     if (progress) bar.finish("part accuracy " + std::to_string(r.mean.part_accuracy));
     return r;
+}
+
+std::vector<std::shared_ptr<data::Dataset>> open_training_split(
+    const std::string& root, const std::vector<std::string>& names, const std::string& on_bad,
+    const std::string& split) {
+    data::DatasetOptions dopt;
+    dopt.split = split;
+    dopt.on_bad = data::parse_on_bad(on_bad);
+    auto ds = data::open_data_root(root, names, dopt);
+    RPF_CHECK(!ds.empty(), root, ": no dataset found for split '", split, "'");
+    return ds;
 }
 
 TrainSummary train_flow(Device& dev, const TrainOptions& o) {

@@ -5,9 +5,11 @@
 // (lowest validation object Chamfer, the official selection rule).
 #pragma once
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
+#include "datasets/dataset.hpp"
 #include "model/config.hpp"
 #include "model/metrics.hpp"
 #include "model/rectified_flow.hpp"
@@ -49,6 +51,12 @@ struct TrainSummary {
 };
 
 TrainSummary train_flow(Device& dev, const TrainOptions& opt);
+
+// The datasets of one split under `root` (names empty: all), with the --on-bad-object policy
+// ("skip" | "fail"); refuses a root that holds none. Shared by rpf train and rpf pretrain.
+std::vector<std::shared_ptr<data::Dataset>> open_training_split(
+    const std::string& root, const std::vector<std::string>& names, const std::string& on_bad,
+    const std::string& split);
 
 // Validation/evaluation over a loader: K generations per object, metrics averaged (and
 // best-of-K when K > 1). Returns per-object metrics (avg over generations) and fills best.
