@@ -86,15 +86,6 @@ std::vector<int64_t> parse_int_list(const std::string& s) {
     return out;
 }
 
-std::vector<std::string> parse_str_list(const std::string& s) {
-    std::vector<std::string> out;
-    std::stringstream ss(s);
-    std::string tok;
-    while (std::getline(ss, tok, ','))
-        if (!tok.empty()) out.push_back(tok);
-    return out;
-}
-
 // ------------------------------------------------------------------ rpf train
 int cmd_train(int argc, char** argv) {
     CLI::App app{"Train the flow model (rectified flow) on datasets in the official layouts"};
@@ -126,7 +117,7 @@ int cmd_train(int argc, char** argv) {
     app.add_flag("--no-resume", no_resume, "ignore an existing DIR/last.safetensors");
     app.add_option("--device", device, "OpenCL device index (see rpf devices)");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
-    o.datasets = parse_str_list(datasets);
+    o.datasets = cli::parse_str_list(datasets);
     o.milestones = parse_int_list(milestones);
     o.anchor_free = !anchor_fixed;
     o.resume = !no_resume;
@@ -168,7 +159,7 @@ int cmd_sample(int argc, char** argv) {
     data::DatasetOptions dopt;
     dopt.split = split;
     dopt.on_bad = data::parse_on_bad(on_bad);
-    auto ds = data::open_data_root(data, parse_str_list(datasets), dopt);
+    auto ds = data::open_data_root(data, cli::parse_str_list(datasets), dopt);
     RPF_CHECK(!ds.empty(), data, ": no dataset found for split '", split, "'");
     data::LoaderOptions lo;
     lo.batch_size = batch;

@@ -13,15 +13,6 @@ using namespace rpf;
 
 namespace {
 
-std::vector<std::string> split_commas(const std::string& s) {
-    std::vector<std::string> out;
-    std::stringstream ss(s);
-    std::string tok;
-    while (std::getline(ss, tok, ','))
-        if (!tok.empty()) out.push_back(tok);
-    return out;
-}
-
 int cmd_pretrain(int argc, char** argv) {
     CLI::App app{"Pretrain an encoder on per-point overlap labels (BCE), as RPF_base_pretrain"};
     PretrainOptions o;
@@ -78,7 +69,7 @@ int cmd_pretrain(int argc, char** argv) {
     }
     RPF_CHECK(!(no_resume && o.require_resume),
               "pretrain: --resume and --no-resume exclude each other");
-    o.datasets = split_commas(datasets);
+    o.datasets = cli::parse_str_list(datasets);
     o.resume = !no_resume;
     o.progress = !quiet;
     Device dev(device);
