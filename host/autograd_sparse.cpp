@@ -2,7 +2,9 @@
 // that accumulate into the inputs' grads (parameter grads in place with grad_beta 1).
 #include "host/autograd_sparse.hpp"
 
+#include "host/autograd_ops.hpp"
 #include "host/ops/elementwise.hpp"
+#include "host/ops/ptv3_fused.hpp"
 #include "host/ops/random.hpp"
 
 namespace rpf::ag {
@@ -116,6 +118,31 @@ Var drop_path(Tape& tape, const Var& x, float p, bool training, uint64_t seed, u
     Var out = constant(ops::mul(xv, mask));
     if (tape.needs({&x}))
         tape.record(out, [x, mask](const Tensor& g) { accumulate(*x, ops::mul(g, mask)); });
+    return out;
+}
+
+Var drop_path_add(Tape& tape, const Var& y, const Var& h, float p, bool training, uint64_t seed,
+                  uint64_t stream) {
+    RPF_CHECK(p >= 0.0f && p <= 1.0f, "drop_path: p must be in [0, 1], got ", p);
+    RPF_CHECK(y && h, "drop_path_add: y and h are required");
+    if (p == 0.0f || !training) return add(tape, y, h);
+    const Tensor& hv = h->value;
+    RPF_CHECK(hv.ndim() >= 1, "drop_path: h must have a row dimension, got ", hv.describe());
+    check_shape("drop_path_add", "y", y->value, hv.shape());
+    Tensor mask = drop_path_mask(hv.device(), hv.size(0), p, seed, stream);
+    Var out = constant(ops::ptv3_row_scale_add(y->value, hv, mask));
+    if (tape.needs({&y, &h}))
+        tape.record(out, [y, h, mask](const Tensor& g) {
+            if (h->requires_grad) accumulate(*h, ops::ptv3_row_scale_add(Tensor(), g, mask));
+            if (y->requires_grad) accumulate(*y, g);
+        });
+    return out;
+}
+
+Var gelu(Tape& tape, const Var& x) {
+    Var out = constant(ops::ptv3_gelu_fwd(x->value));
+    if (tape.needs({&x}))
+        tape.record(out, [x](const Tensor& g) { accumulate(*x, ops::ptv3_gelu_bwd(x->value, g)); });
     return out;
 }
 

@@ -63,6 +63,14 @@ Var segment_max(Tape& tape, const Var& x, const Tensor& offsets, const Tensor& p
 // on neither the device nor the work-group size. p == 0 or !training -> identity (returns x
 // itself). The mask is saved for the backward (dx = dy * mask).
 Var drop_path(Tape& tape, const Var& x, float p, bool training, uint64_t seed, uint64_t stream);
+// y + drop_path(h) in one kernel (out = y + h * mask[row], the mask of drop_path_mask); with
+// p == 0 or !training, y + h. y and h (N, C...) of the same shape. Backward: dy to y,
+// dy * mask[row] to h.
+Var drop_path_add(Tape& tape, const Var& y, const Var& h, float p, bool training, uint64_t seed,
+                  uint64_t stream);
+// GELU (exact erf form) through ops::ptv3_gelu_fwd/bwd (same values as
+// activation(kGelu, x), ~10x faster on PoCL).
+Var gelu(Tape& tape, const Var& x);
 // The mask drop_path applies: (n, 1) f32 holding 1/(1-p) for kept rows and 0 for dropped ones.
 Tensor drop_path_mask(Device& dev, int64_t n, float p, uint64_t seed, uint64_t stream);
 

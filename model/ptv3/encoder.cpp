@@ -211,13 +211,16 @@ namespace {
 // RPF_PTV3_PROFILE=1: wall time per op kind inside the blocks (device drained at each mark).
 struct OpProfile {
     bool on = std::getenv("RPF_PTV3_PROFILE") != nullptr;
-    std::map<std::string, double> ms;
+    std::map<std::string, double> ms, ms_stage;
+    std::string stage;  // current stage tag ("enc3"), for the per-stage split
     std::chrono::steady_clock::time_point t = std::chrono::steady_clock::now();
     void mark(Device& dev, const char* what) {
         if (!on) return;
         dev.finish();
         auto now = std::chrono::steady_clock::now();
-        ms[what] += std::chrono::duration<double, std::milli>(now - t).count();
+        double d = std::chrono::duration<double, std::milli>(now - t).count();
+        ms[what] += d;
+        ms_stage[stage + "." + what] += d;
         t = now;
     }
 };
@@ -257,17 +260,15 @@ ag::Var Ptv3Encoder::block(ag::Tape& t, const ag::Var& x, const ag::Var& x_sp, c
         prof.mark(dev_, "gather");
     }
     h = linear(t, h, pre + "attn.proj");
-    h = ag::drop_path(t, h, drop_rate, dp_on, dp_seed, stream * 2);
-    y = ag::add(t, y, h);
+    y = ag::drop_path_add(t, y, h, drop_rate, dp_on, dp_seed, stream * 2);
 
     h = ag::layer_norm(t, y, p(pre + "norm2.0.weight"), p(pre + "norm2.0.bias"), 1e-5f);
     prof.mark(dev_, "linear+norm");
     h = linear(t, h, pre + "mlp.0.fc1");
-    h = ag::activation(t, ops::Act::kGelu, h);
+    h = ag::gelu(t, h);
     h = linear(t, h, pre + "mlp.0.fc2");
     prof.mark(dev_, "mlp");
-    h = ag::drop_path(t, h, drop_rate, dp_on, dp_seed, stream * 2 + 1);
-    h = ag::add(t, y, h);
+    h = ag::drop_path_add(t, y, h, drop_rate, dp_on, dp_seed, stream * 2 + 1);
     prof.mark(dev_, "other");
     return h;
 }
@@ -410,7 +411,7 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
         ag::Var w = ag::view(tape, p("embedding.stem.conv.weight"), {c0, 125, cfg_.in_channels});
         x = ag::sparse_conv(tape, x, nbr_stem, w, nullptr);
         x = bn(tape, x, "embedding.stem.norm");
-        x = ag::activation(tape, ops::Act::kGelu, x);
+        x = ag::gelu(tape, x);
     }
 
     mark("stem");
@@ -420,11 +421,13 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
     for (int s = 0; s < S; ++s) {
         const std::string pre = "enc.enc" + str(s) + ".";
         const Geometry& g = geo[s];
+        op_profile().stage = "enc" + str(s);
+        op_profile().mark(dev_, "other");
         if (s > 0) {
             x = linear(tape, x, pre + "down.proj");
             x = ag::segment_max(tape, x, g.pool.idx_ptr, g.pool.indices);  // (M, C_s)
             x = bn(tape, x, pre + "down.norm.0");
-            x = ag::activation(tape, ops::Act::kGelu, x);
+            x = ag::gelu(tape, x);
         }
         for (int i = 0; i < cfg_.enc_depths[s]; ++i, ++blk)
             x = block(tape, x, x, g, pre + "block" + str(i) + ".", cfg_.enc_channels[s],
@@ -441,12 +444,14 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
     for (int s = S - 2; s >= 0; --s) {
         const std::string pre = "dec.dec" + str(s) + ".";
         const Geometry& g = geo[s];
+        op_profile().stage = "dec" + str(s);
+        op_profile().mark(dev_, "other");
         ag::Var up = linear(tape, x, pre + "up.proj.0");
         up = bn(tape, up, pre + "up.proj.1");
-        up = ag::activation(tape, ops::Act::kGelu, up);
+        up = ag::gelu(tape, up);
         ag::Var sk = linear(tape, skips[s], pre + "up.proj_skip.0");
         sk = bn(tape, sk, pre + "up.proj_skip.1");
-        sk = ag::activation(tape, ops::Act::kGelu, sk);
+        sk = ag::gelu(tape, sk);
         // up[cluster]; its backward sums over the pooling CSR (indices, idx_ptr).
         const ops::Pooling& pl = geo[s + 1].pool;
         ops::IndexCsr csr{pl.indices, pl.idx_ptr, pl.clusters};
@@ -469,7 +474,14 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
             std::snprintf(buf, sizeof(buf), " | %s %.1f", k.c_str(), v);
             prof += buf;
         }
+        for (auto& [k, v] : op_profile().ms_stage) {
+            char buf[64];
+            std::snprintf(buf, sizeof(buf), "%s %.1f\n", k.c_str(), v);
+            prof += k == op_profile().ms_stage.begin()->first ? std::string("\n") + buf : buf;
+        }
+        for (int s = 0; s < S; ++s) prof += " n" + str(s) + "=" + std::to_string(geo[s].n);
         op_profile().ms.clear();
+        op_profile().ms_stage.clear();
         std::fprintf(stderr, "ptv3 encode ms:%s\n", prof.c_str());
     }
     return x;
