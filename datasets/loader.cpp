@@ -54,8 +54,12 @@ DataLoader::DataLoader(std::vector<std::shared_ptr<Dataset>> datasets, LoaderOpt
     : ds_(std::move(datasets)), opt_(std::move(opt)) {
     if (opt_.batch_size < 1) throw std::invalid_argument("batch_size must be >= 1");
     if (opt_.num_workers < 0) throw std::invalid_argument("num_workers must be >= 0");
-    for (size_t d = 0; d < ds_.size(); ++d)
-        for (size_t i = 0; i < ds_[d]->size(); ++i) items_.emplace_back(int(d), i);
+    for (size_t d = 0; d < ds_.size(); ++d) {
+        const size_t n = opt_.limit_per_dataset
+                             ? std::min(ds_[d]->size(), opt_.limit_per_dataset)
+                             : ds_[d]->size();
+        for (size_t i = 0; i < n; ++i) items_.emplace_back(int(d), i);
+    }
     if (opt_.limit && items_.size() > opt_.limit) items_.resize(opt_.limit);
     if (items_.empty()) throw std::invalid_argument("DataLoader: the selected datasets hold no objects");
     order_.resize(items_.size());

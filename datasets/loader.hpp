@@ -49,6 +49,10 @@ struct LoaderOptions {
     bool drop_last = false;
     bool keep_samples = true;
     size_t limit = 0;      // use only the first `limit` objects of the concatenation (0 = all)
+    // Use only the first `limit_per_dataset` objects of EACH dataset (0 = all), applied before
+    // `limit`: the official `limit_val_samples`, so that a limited validation set still covers
+    // every selected dataset.
+    size_t limit_per_dataset = 0;
     PipelineOptions pipeline;
     // The same data settings for evaluation: every object once in file order, built in the
     // calling thread, without the training augmentations.

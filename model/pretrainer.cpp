@@ -200,6 +200,11 @@ OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t l
         RPF_CHECK(b.overlap.size() == logits.size(), "validate: the batch has no overlap labels");
         const size_t pts = take * size_t(b.N);
         r.counts += count_overlap(logits.data(), b.overlap.data(), pts);
+        for (size_t i = 0; i < take; ++i) {
+            const size_t o = i * size_t(b.N);
+            r.per_dataset[b.dataset_name.at(i)] +=
+                count_overlap(logits.data() + o, b.overlap.data() + o, size_t(b.N));
+        }
         for (size_t i = 0; i < pts; ++i) loss_sum += bce_point(logits[i], b.overlap[i]);
         seen += take;
         if (progress) bar.update(static_cast<int64_t>(seen));
@@ -211,6 +216,32 @@ OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t l
     r.seconds = bar.elapsed_s();
     if (progress) bar.finish("F1 " + std::to_string(r.metrics.f1));
     return r;
+}
+
+nlohmann::json overlap_eval_json(const OverlapEval& r) {
+    const OverlapMetrics& v = r.metrics;
+    nlohmann::json j = {
+        {"loss", r.loss},
+        {"accuracy", v.accuracy},
+        {"precision", v.precision},
+        {"recall", v.recall},
+        {"f1", v.f1},
+        {"positive_rate", v.positive_rate},
+        {"predicted_rate", v.predicted_rate},
+        {"objects", r.objects},
+        {"points", v.points},
+        {"counts", {{"tp", r.counts.tp}, {"fp", r.counts.fp}, {"tn", r.counts.tn},
+                    {"fn", r.counts.fn}}}};
+    for (const auto& [name, c] : r.per_dataset) {
+        const OverlapMetrics dm = overlap_metrics(c);
+        j["per_dataset"][name] = {{"f1", dm.f1},
+                                  {"precision", dm.precision},
+                                  {"recall", dm.recall},
+                                  {"accuracy", dm.accuracy},
+                                  {"positive_rate", dm.positive_rate},
+                                  {"points", dm.points}};
+    }
+    return j;
 }
 
 float cosine_restart_lr(float base, int64_t step, int64_t period) {
@@ -281,6 +312,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     RPF_CHECK(train.num_batches() > 0, "pretrain: the training split has ", train.size(),
               " objects, fewer than one batch of ", o.batch_size);
     data::LoaderOptions vo = lo.for_validation();
+    vo.limit_per_dataset = size_t(std::max(0, o.val_limit));  // as limit_val_samples
     std::unique_ptr<data::DataLoader> val;
     try {
         val = std::make_unique<data::DataLoader>(open_split(o, "val"), vo);
@@ -322,18 +354,13 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     PretrainSummary sum;
     auto validate = [&]() {
         if (!val) return;
-        OverlapEval r = evaluate_overlap(*m, *val, o.val_limit, false);
+        OverlapEval r = evaluate_overlap(*m, *val, 0, false);
         m->set_training(true);
         sum.last_val = r;
-        nlohmann::json j = {{"step", step},
-                            {"val_loss", r.loss},
-                            {"val_accuracy", r.metrics.accuracy},
-                            {"val_precision", r.metrics.precision},
-                            {"val_recall", r.metrics.recall},
-                            {"val_f1", r.metrics.f1},
-                            {"val_positive_rate", r.metrics.positive_rate},
-                            {"val_predicted_rate", r.metrics.predicted_rate},
-                            {"val_objects", r.objects}};
+        nlohmann::json j = {{"step", step}};
+        const nlohmann::json e = overlap_eval_json(r);
+        for (auto it = e.begin(); it != e.end(); ++it)
+            if (it.key() != "counts") j["val_" + it.key()] = it.value();
         log << j.dump() << "\n";
         log.flush();
         std::fprintf(stderr,
@@ -341,6 +368,11 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
                      "recall %.4f F1 %.4f (%d objects, %.1f%% positive)\n",
                      (long long)step, r.loss, r.metrics.accuracy, r.metrics.precision,
                      r.metrics.recall, r.metrics.f1, r.objects, 100.0 * r.metrics.positive_rate);
+        for (const auto& [name, c] : r.per_dataset) {
+            const OverlapMetrics dm = overlap_metrics(c);
+            std::fprintf(stderr, "    %s: F1 %.4f precision %.4f recall %.4f (%.1f%% positive)\n",
+                         name.c_str(), dm.f1, dm.precision, dm.recall, 100.0 * dm.positive_rate);
+        }
         if (r.metrics.f1 > best_f1) {
             best_f1 = r.metrics.f1;
             save_overlap_model(best_path, *m, nullptr, train_state(false));
@@ -402,6 +434,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
                                     {"loss_ema", loss_ema},
                                     {"accuracy", tm.accuracy},
                                     {"f1", tm.f1},
+                                    {"positive_rate", tm.positive_rate},
                                     {"lr", lr},
                                     {"grad_norm", gnorm},
                                     {"steps_per_s", steps_per_s()}};

@@ -5,11 +5,14 @@
 // and DIR/encoder.safetensors for `rpf train --encoder-ckpt`; and overlap prediction on part files.
 #pragma once
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <random>
 #include <string>
 #include <utility>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "datasets/loader.hpp"
 #include "host/safetensors.hpp"
@@ -64,13 +67,19 @@ std::vector<float> overlap_logits(OverlapModel& m, const DeviceBatch& db);
 struct OverlapEval {
     OverlapCounts counts;
     OverlapMetrics metrics;  // over every point of the evaluated objects (micro average)
+    std::map<std::string, OverlapCounts> per_dataset;  // the same counts, dataset by dataset
     double loss = 0;         // BCE, mean over every point
     int objects = 0;
     double seconds = 0;
 };
 // Eval mode over the loader's first `limit` objects (0: all); needs compute_overlap labels.
+// A limited validation set should be cut per dataset (LoaderOptions::limit_per_dataset).
 OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t limit,
                              bool progress);
+// {"loss","accuracy","precision","recall","f1","positive_rate","predicted_rate","objects",
+//  "points","counts":{tp,fp,tn,fn},"per_dataset":{name:{f1,precision,recall,accuracy,
+//  positive_rate,points}}}: what `rpf pretrain` and `rpf overlap --data` print.
+nlohmann::json overlap_eval_json(const OverlapEval& r);
 
 // CosineAnnealingWarmRestarts(T_0 = period, T_mult = 1, eta_min = 0) at step `step`:
 // base * (1 + cos(pi * (step mod period) / period)) / 2.
@@ -91,12 +100,15 @@ struct PretrainOptions {
     uint64_t seed = 0;
     int workers = 1;
     int64_t val_every = 0;  // 0: only at the end
-    int val_limit = 100;    // validation objects (0: the whole split)
+    int val_limit = 100;    // validation objects PER DATASET (0: the whole split)
     int64_t ckpt_every = 100;
     int64_t log_every = 10;
     bool resume = true;                    // continue from DIR/last.safetensors when it exists
     bool require_resume = false;           // --resume: fail when there is nothing to resume
-    std::string overlap_tau = "official";  // official | normalized (datasets/README.md)
+    // normalized (default): tau in the frame the labels are computed in; official: the
+    // official unit mix-up, right only for data in about unit-size file units
+    // (datasets/README.md, "Overlap labels and the tau unit mismatch").
+    std::string overlap_tau = "normalized";
     std::string on_bad = "fail";
     bool progress = true;
 };

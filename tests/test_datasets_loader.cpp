@@ -24,13 +24,13 @@ struct ToyFolder {
     TempDir dir;
     std::string root;
     std::vector<std::string> keys;
-    explicit ToyFolder(int n) {
-        root = dir / "toy";
+    explicit ToyFolder(int n, const std::string& name = "toy") {
+        root = dir / name;
         for (int i = 0; i < n; ++i) {
             ObjectData o;
             o.parts.push_back(box_mesh({0, 0, 0}, {1, 1, 1 + 0.1 * i}));
             o.parts.push_back(box_mesh({1, 0, 0}, {2.5, 1, 1}));
-            add("toy/good" + std::to_string(i) + "/0", o.parts);
+            add(name + "/good" + std::to_string(i) + "/0", o.parts);
         }
     }
     void add(const std::string& key, const std::vector<PartMesh>& parts) {
@@ -331,4 +331,33 @@ TEST_CASE("loader over an HDF5 dataset: worker threads share the serial HDF5 lib
     CHECK(a.first.size() == 10u * 400 * 3);
     CHECK(a.first == b.first);
     CHECK(a.second == b.second);
+}
+
+TEST_CASE("limit_per_dataset keeps the first objects of EACH dataset, then limit cuts the total") {
+    ToyFolder a(5, "toya"), b(3, "toyb");
+    a.write_split("val");
+    b.write_split("val");
+    auto da = Dataset::open(a.root, {"val"}), db = Dataset::open(b.root, {"val"});
+    auto keys = [&](size_t per, size_t limit) {
+        LoaderOptions lo;
+        lo.batch_size = 3;
+        lo.limit_per_dataset = per;
+        lo.limit = limit;
+        lo.pipeline.num_points = 64;
+        DataLoader loader({da, db}, lo);
+        std::vector<std::string> got;  // dataset/index of every object, in loader order
+        Batch bt;
+        while (loader.next(bt))
+            for (int i = 0; i < bt.B; ++i)
+                got.push_back(bt.dataset_name[size_t(i)] + "/" + std::to_string(bt.index[size_t(i)]));
+        CHECK(got.size() == loader.size());
+        return got;
+    };
+    using V = std::vector<std::string>;
+    CHECK(keys(0, 0).size() == 8u);
+    CHECK(keys(2, 0) == V{"toya/0", "toya/1", "toyb/0", "toyb/1"});
+    CHECK(keys(4, 0) == V{"toya/0", "toya/1", "toya/2", "toya/3", "toyb/0", "toyb/1", "toyb/2"});
+    CHECK(keys(4, 5) == V{"toya/0", "toya/1", "toya/2", "toya/3", "toyb/0"});  // then the total
+    CHECK(keys(10, 0).size() == 8u);
+    CHECK(keys(0, 2) == V{"toya/0", "toya/1"});  // limit alone: the concatenation's first
 }

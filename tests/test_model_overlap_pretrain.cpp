@@ -103,6 +103,10 @@ TEST_CASE("pretraining: the loss decreases and validation metrics agree with a r
     o.restart_period = 60;
     o.val_every = 30;
     o.ckpt_every = 0;
+    // The official tau marks a band of ~20% positives at the cuts of these unit-size cylinders:
+    // a point-wise MLP learns that base rate within 60 steps (the normalized default marks
+    // about half, where there is nothing as quick to learn).
+    o.overlap_tau = "official";
     PretrainSummary s = pretrain_encoder(dev, o);
     CHECK(s.steps_done == 60);
     auto loss = logged(tmp.path + "/run/log.jsonl", "loss");
@@ -133,6 +137,7 @@ TEST_CASE("pretraining: the loss decreases and validation metrics agree with a r
     lo.seed = o.seed;   // the same surface samples
     lo.pipeline.num_points = 96;
     lo.pipeline.compute_overlap = true;
+    lo.pipeline.overlap_tau = data::OverlapTau::Official;  // as the run (o.overlap_tau)
     data::DataLoader val(data::open_data_root(tmp.path + "/data", {}, dopt), lo);
     OverlapEval e = evaluate_overlap(*m, val, 0, false);
     CHECK(e.counts.tp == s.last_val.counts.tp);
@@ -140,6 +145,9 @@ TEST_CASE("pretraining: the loss decreases and validation metrics agree with a r
     CHECK(e.counts.tn == s.last_val.counts.tn);
     CHECK(e.counts.fn == s.last_val.counts.fn);
     CHECK(e.loss == doctest::Approx(s.last_val.loss).epsilon(1e-6));
+    REQUIRE(e.per_dataset.size() == 1);  // one dataset: its counts are the totals
+    CHECK(e.per_dataset.at("cyl").tp == e.counts.tp);
+    CHECK(e.per_dataset.at("cyl").fn == e.counts.fn);
 }
 
 namespace {

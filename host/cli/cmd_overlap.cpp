@@ -19,46 +19,34 @@ int evaluate(Device& dev, const std::string& ckpt, const std::string& root,
              int num_points, const std::string& tau, uint64_t seed) {
     SafeTensors st;
     auto m = load_overlap_model(dev, ckpt, &st);
-    if (num_points <= 0) {
-        num_points = data::kNumPoints;
-        if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
-            num_points = nlohmann::json::parse(it->second).value("num_points", num_points);
-    }
-    std::vector<std::string> names;
-    std::stringstream ss(datasets);
-    for (std::string t; std::getline(ss, t, ',');)
-        if (!t.empty()) names.push_back(t);
+    nlohmann::json ts;
+    if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
+        ts = nlohmann::json::parse(it->second);
+    if (num_points <= 0) num_points = ts.value("num_points", data::kNumPoints);
+    // Labels as the checkpoint was trained on them unless --overlap-tau says otherwise.
+    const std::string tau_used = !tau.empty() ? tau : ts.value("overlap_tau", "normalized");
+    RPF_CHECK(tau_used == "official" || tau_used == "normalized",
+              "--overlap-tau must be official or normalized, got '", tau_used, "'");
     data::DatasetOptions dopt;
     dopt.split = split;
-    auto ds = data::open_data_root(root, names, dopt);
+    auto ds = data::open_data_root(root, cli::parse_str_list(datasets), dopt);
     RPF_CHECK(!ds.empty(), root, ": no dataset found for split '", split, "'");
-    RPF_CHECK(tau == "official" || tau == "normalized",
-              "--overlap-tau must be official or normalized");
     data::LoaderOptions lo;
     lo.batch_size = batch;
     lo.seed = seed;
     lo.keep_samples = false;
+    lo.limit_per_dataset = limit;
     lo.pipeline.num_points = num_points;
     lo.pipeline.compute_overlap = true;
     lo.pipeline.overlap_tau =
-        tau == "official" ? data::OverlapTau::Official : data::OverlapTau::Normalized;
+        tau_used == "official" ? data::OverlapTau::Official : data::OverlapTau::Normalized;
     data::DataLoader loader(ds, lo);
-    OverlapEval r = evaluate_overlap(*m, loader, limit, true);
-    nlohmann::json j = {
-        {"checkpoint", ckpt},
-        {"split", split},
-        {"objects", r.objects},
-        {"points", r.metrics.points},
-        {"num_points", num_points},
-        {"loss", r.loss},
-        {"accuracy", r.metrics.accuracy},
-        {"precision", r.metrics.precision},
-        {"recall", r.metrics.recall},
-        {"f1", r.metrics.f1},
-        {"positive_rate", r.metrics.positive_rate},
-        {"predicted_rate", r.metrics.predicted_rate},
-        {"counts",
-         {{"tp", r.counts.tp}, {"fp", r.counts.fp}, {"tn", r.counts.tn}, {"fn", r.counts.fn}}}};
+    OverlapEval r = evaluate_overlap(*m, loader, 0, true);
+    nlohmann::json j = overlap_eval_json(r);
+    j["checkpoint"] = ckpt;
+    j["split"] = split;
+    j["num_points"] = num_points;
+    j["overlap_tau"] = tau_used;
     std::printf("%s\n", j.dump().c_str());
     return 0;
 }
@@ -68,7 +56,7 @@ int cmd_overlap(int argc, char** argv) {
         "Predict per-point overlap on part files with a pretrained encoder + overlap head, "
         "or evaluate it on a dataset split (--data)"};
     std::vector<std::string> parts;
-    std::string ckpt, out, data_root, datasets, split = "val", tau = "official";
+    std::string ckpt, out, data_root, datasets, split = "val", tau;
     OverlapFilesOptions o;
     size_t limit = 0;
     int batch = 4, device = -1;
@@ -82,10 +70,11 @@ int cmd_overlap(int argc, char** argv) {
     app.add_option("--datasets", datasets,
                    "with --data: comma-separated dataset names (default: all)");
     app.add_option("--split", split, "with --data: train | val")->capture_default_str();
-    app.add_option("--limit", limit, "with --data: the first N objects (0: all)");
+    app.add_option("--limit", limit, "with --data: the first N objects of each dataset (0: all)");
     app.add_option("--batch", batch, "with --data: objects per batch")->capture_default_str();
-    app.add_option("--overlap-tau", tau, "with --data: official | normalized")
-        ->capture_default_str();
+    app.add_option("--overlap-tau", tau,
+                   "with --data: official | normalized (default: the checkpoint's, else "
+                   "normalized)");
     app.add_option("--device", device, "OpenCL device index");
     try {
         app.parse(argc, argv);

@@ -47,7 +47,7 @@ int cmd_pretrain(int argc, char** argv) {
     app.add_option("--workers", o.workers, "data loader threads")->capture_default_str();
     app.add_option("--val-every", o.val_every, "validate every N steps (0: at the end only)")
         ->capture_default_str();
-    app.add_option("--val-limit", o.val_limit, "validation objects (0: the whole split)")
+    app.add_option("--val-limit", o.val_limit, "validation objects per dataset (0: the whole split)")
         ->capture_default_str();
     app.add_option("--ckpt-every", o.ckpt_every, "write DIR/last.safetensors every N steps")
         ->capture_default_str();
@@ -79,16 +79,7 @@ int cmd_pretrain(int argc, char** argv) {
                         {"seconds", s.seconds},
                         {"encoder", s.encoder_path},
                         {"best_val_f1", s.best_val_f1}};
-    if (s.last_val.objects > 0) {
-        const auto& v = s.last_val.metrics;
-        j["val"] = {{"loss", s.last_val.loss},
-                    {"accuracy", v.accuracy},
-                    {"precision", v.precision},
-                    {"recall", v.recall},
-                    {"f1", v.f1},
-                    {"positive_rate", v.positive_rate},
-                    {"objects", s.last_val.objects}};
-    }
+    if (s.last_val.objects > 0) j["val"] = overlap_eval_json(s.last_val);
     std::printf("%s\n", j.dump().c_str());
     return 0;
 }
