@@ -142,27 +142,35 @@ __kernel void spconv_dw_reduce(__global const float* partial, int splits, int nu
 // loops over the offsets k and input channels c, reading x rows through nbr (absent rows point
 // at zrow, a row of cin zeros; an offset absent for all FW_MR rows is skipped). wp is the
 // weight packed in panels of 16 outputs, (cpad / 16, K*Cin, 16), zero padded beyond Cout
-// (spconv_pack_w), so that the inner loop reads it contiguously.
-// Grid: (cpad / 16, ceil(n / FW_MR)), local (1, 16).
+// (spconv_pack_w), so that the inner loop reads it contiguously. With has_rows, block b
+// computes rows rows[b*FW_MR ..] (a permutation of [0, n), e.g. rows grouped by neighbour
+// mask, spconv_row_mask) instead of b*FW_MR ..; each row's sum runs in the same order either
+// way, so the result is bitwise the same. Grid: (cpad / 16, ceil(n / FW_MR)), local (1, 16).
 #define FW_MR 6
 __kernel void spconv_fwd_direct(__global const float* x, int x_off, int n_src, int cin,
                                 __global const int* nbr, int nbr_off, int koff,
                                 __global const float* wp,
                                 __global const float* bias, int bias_off, int has_bias,
                                 __global float* y, int y_off, int cout, int n,
-                                __global const float* zrow) {
+                                __global const float* zrow, __global const int* rows,
+                                int rows_off, int has_rows) {
     int pj = get_global_id(0), i0 = get_global_id(1) * FW_MR;
     if (pj * 16 >= cout || i0 >= n) return;
     float8 a0[FW_MR], a1[FW_MR];
 #pragma unroll
     for (int r = 0; r < FW_MR; ++r) a0[r] = a1[r] = (float8)(0.0f);
+    int row[FW_MR];
+#pragma unroll
+    for (int r = 0; r < FW_MR; ++r) {
+        int p = min(i0 + r, n - 1);  // positions past n repeat the last row; never stored
+        row[r] = has_rows ? rows[rows_off + p] : p;
+    }
     __global const float* xr[FW_MR];
     for (int k = 0; k < koff; ++k) {
         int any = 0;
 #pragma unroll
         for (int r = 0; r < FW_MR; ++r) {
-            int ii = min(i0 + r, n - 1);  // rows past n repeat the last row; never stored
-            int j = nbr[nbr_off + (long)ii * koff + k];
+            int j = nbr[nbr_off + (long)row[r] * koff + k];
             int ok = j >= 0 && j < n_src;
             xr[r] = ok ? x + x_off + (long)j * cin : zrow;
             any |= ok;
@@ -191,7 +199,7 @@ __kernel void spconv_fwd_direct(__global const float* x, int x_off, int n_src, i
 #pragma unroll
     for (int r = 0; r < FW_MR; ++r) {
         if (i0 + r >= n) continue;
-        __global float* yr = y + y_off + (long)(i0 + r) * cout + o0;
+        __global float* yr = y + y_off + (long)row[r] * cout + o0;
         if (full) {
             vstore8(a0[r] + b0, 0, yr);
             vstore8(a1[r] + b1, 1, yr);
@@ -310,4 +318,18 @@ __kernel void spconv_pack_wt(__global const float* w, int w_off, int cout, int k
         int c = p * 16 + q;
         d[q] = c < cin ? src[c] : 0.0f;
     }
+}
+
+// key[i] = bit k set iff nbr[i, k] is in [0, n_src) (koff <= 63): the presence mask that
+// sparse_conv_row_order sorts rows by. Grid: n.
+__kernel void spconv_row_mask(__global const int* nbr, int nbr_off, int n, int koff, int n_src,
+                              __global long* key) {
+    int i = RPF_GID0;
+    if (i >= n) return;
+    long m = 0;
+    for (int k = 0; k < koff; ++k) {
+        int j = nbr[nbr_off + (long)i * koff + k];
+        if (j >= 0 && j < n_src) m |= (long)1 << k;
+    }
+    key[i] = m;
 }

@@ -2,6 +2,9 @@
 // that accumulate into the inputs' grads (parameter grads in place with grad_beta 1).
 #include "host/autograd_sparse.hpp"
 
+#include <cstdlib>
+#include <cstring>
+
 #include "host/autograd_ops.hpp"
 #include "host/ops/elementwise.hpp"
 #include "host/ops/ptv3_fused.hpp"
@@ -28,9 +31,28 @@ const ops::SparseConvCsr& NbrTable::transpose(int64_t n_src) const {
     return *cache_->csr;
 }
 
+const Tensor& NbrTable::row_order(int64_t n_src) const {
+    RPF_CHECK(nbr.defined(), "NbrTable: no neighbour table set");
+    RPF_CHECK(cache_, "NbrTable: cache missing (moved-from table?)");
+    static const bool off = [] {
+        const char* s = std::getenv("RPF_SPCONV_ROWS");
+        if (!s || !*s) return false;
+        RPF_CHECK(!std::strcmp(s, "mask") || !std::strcmp(s, "none"),
+                  "RPF_SPCONV_ROWS must be 'mask' or 'none', got '", s, "'");
+        return !std::strcmp(s, "none");
+    }();
+    if (off || nbr.ndim() != 2 || nbr.size(1) > 62) return cache_->row_order;  // undefined
+    if (!cache_->row_order.defined() || cache_->row_order_src != n_src) {
+        cache_->row_order = ops::sparse_conv_row_order(nbr, n_src);
+        cache_->row_order_src = n_src;
+    }
+    return cache_->row_order;
+}
+
 Var sparse_conv(Tape& tape, const Var& x, const NbrTable& nbr, const Var& w, const Var& b) {
     RPF_CHECK(x && w, "sparse_conv: x and w are required");
-    Var out = constant(ops::sparse_conv_fwd(x->value, nbr.nbr, w->value, b ? b->value : Tensor()));
+    Var out = constant(ops::sparse_conv_fwd(x->value, nbr.nbr, w->value, b ? b->value : Tensor(),
+                                            nbr.row_order(x->value.size(0))));
     if (tape.needs({&x, &w, &b}))
         tape.record(out, [x, nbr, w, b](const Tensor& g) {
             Tensor* dw = grad_target(w);
@@ -62,7 +84,7 @@ Var batch_norm(Tape& tape, const Var& x, const Var& gamma, const Var& beta, Tens
 }
 
 Var gather_rows(Tape& tape, const Var& src, const Tensor& idx) {
-    Var out = constant(ops::gather_rows(src->value, idx));
+    Var out = constant(ops::ptv3_gather_rows(src->value, idx));
     if (tape.needs({&src}))
         tape.record(out, [src, idx](const Tensor& g) {
             accumulate(*src, ops::scatter_add_rows(g, ops::index_csr(idx, src->value.size(0))));
@@ -75,7 +97,7 @@ Var gather_rows(Tape& tape, const Var& src, const Tensor& idx, const ops::IndexC
                   csr.perm.numel() == idx.numel(),
               "gather_rows: CSR (", csr.n_out, " destinations, perm ", csr.perm.describe(),
               ") does not fit src ", src->value.describe(), " and idx ", idx.describe());
-    Var out = constant(ops::gather_rows(src->value, idx));
+    Var out = constant(ops::ptv3_gather_rows(src->value, idx));
     if (tape.needs({&src}))
         tape.record(out, [src, csr](const Tensor& g) {
             accumulate(*src, ops::scatter_add_rows(g, csr));

@@ -22,9 +22,14 @@ struct NbrTable {
     // Throws rpf::Error naming the entry when nbr holds a value outside [-1, n_src).
     const ops::SparseConvCsr& transpose(int64_t n_src) const;
     bool has_transpose() const { return cache_ && cache_->csr != nullptr; }
+    // The forward's row order (ops::sparse_conv_row_order), built on first call for inputs of
+    // n_src rows; undefined for K > 62 or when RPF_SPCONV_ROWS=none (rows in table order).
+    const Tensor& row_order(int64_t n_src) const;
 
     struct Cache {
         std::shared_ptr<const ops::SparseConvCsr> csr;
+        Tensor row_order;
+        int64_t row_order_src = -1;
     };
     std::shared_ptr<Cache> cache_ = std::make_shared<Cache>();
 };

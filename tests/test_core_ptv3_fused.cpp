@@ -183,3 +183,36 @@ TEST_CASE("ag::drop_path_add: y + DropPath(h) with the Philox mask; grads; ident
                                       seed, stream),
                     Error);
 }
+
+TEST_CASE("ptv3_gather_rows: rows by index, zero rows out of range, vec4 and scalar widths") {
+    Device& dev = test::device();
+    const int n = 31, m = 45;
+    std::vector<int32_t> idx(m);
+    for (int r = 0; r < m; ++r) idx[r] = (r * 7 + 3) % n;
+    idx[4] = -1;
+    idx[9] = n;  // out of range: zero row
+    idx[10] = idx[11] = 5;
+    Tensor it = Tensor::from_host_i32(dev, {m}, idx);
+    for (int c : {16, 6, 1}) {  // vec4 path, scalar path, single column
+        auto src = test::randn(size_t(n) * c, 30 + c);
+        Tensor st = test::at_offset(dev, {n, c}, src);  // offset 5: scalar path even for c = 16
+        Tensor sa = Tensor::from_host(dev, {n, c}, src);
+        Vec want(size_t(m) * c, 0.0);
+        for (int r = 0; r < m; ++r)
+            if (idx[r] >= 0 && idx[r] < n)
+                for (int j = 0; j < c; ++j) want[size_t(r) * c + j] = src[size_t(idx[r]) * c + j];
+        INFO("c = " << c);
+        RPF_CHECK_CLOSE(ops::ptv3_gather_rows(st, it).to_host(), want, (Tol{0, 0}), "offset src");
+        RPF_CHECK_CLOSE(ops::ptv3_gather_rows(sa, it).to_host(), want, (Tol{0, 0}), "aligned src");
+    }
+    // (N, A, B) rows, and an empty index list
+    auto src3 = test::randn(size_t(n) * 8, 40);
+    Tensor s3 = Tensor::from_host(dev, {n, 2, 4}, src3);
+    Tensor g3 = ops::ptv3_gather_rows(s3, it);
+    CHECK(g3.shape() == Shape{m, 2, 4});
+    auto g3h = g3.to_host();
+    CHECK(g3h[size_t(12) * 8 + 5] == src3[size_t(idx[12]) * 8 + 5]);
+    CHECK(ops::ptv3_gather_rows(s3, Tensor::from_host_i32(dev, {0}, {})).numel() == 0);
+    CHECK_THROWS_AS(ops::ptv3_gather_rows(s3, Tensor::from_host(dev, {m}, std::vector<float>(m))),
+                    Error);
+}

@@ -143,8 +143,42 @@ TEST_CASE("sparse_conv forward matches the double reference (R1 and random table
                     ops::sparse_conv_fwd_into(x, nb, w, with_bias ? b : Tensor(), y.tensor());
                     RPF_CHECK_CLOSE(y.tensor().to_host(), want, (Tol{2e-4, 2e-4}), "forward");
                     CHECK(y.guards_intact());
+                    if (koff > 62) continue;
+                    // rows taken in neighbour-mask order: the same values, bit for bit
+                    Tensor ro = ops::sparse_conv_row_order(nb, n);
+                    test::Guarded yo(dev, {n, s.cout});
+                    ops::sparse_conv_fwd_into(x, nb, w, with_bias ? b : Tensor(), yo.tensor(), ro);
+                    RPF_CHECK_CLOSE(yo.tensor().to_host(), want, (Tol{2e-4, 2e-4}),
+                                    "forward, mask row order");
+                    CHECK(yo.guards_intact());
+                    if (variant == 0) CHECK(yo.tensor().to_host() == y.tensor().to_host());
                 }
             }
+}
+
+TEST_CASE("sparse_conv_row_order: stable sort of the rows by neighbour-presence mask") {
+    Device& dev = test::device();
+    for (bool geometric : {true, false}) {
+        CAPTURE(geometric);
+        const int n = 700, n_src = geometric ? 700 : 650;
+        Problem p = make_problem(n, n_src, 3, 4, 4, geometric, 555);
+        Tensor nb = Tensor::from_host_i32(dev, {n, 27}, p.nbr);
+        auto order = ops::sparse_conv_row_order(nb, n_src).to_host_i32();
+        REQUIRE(order.size() == size_t(n));
+        auto mask = [&](int i) {
+            uint64_t m = 0;
+            for (int k = 0; k < 27; ++k) {
+                int j = p.nbr[size_t(i) * 27 + k];
+                if (j >= 0 && j < n_src) m |= uint64_t(1) << k;
+            }
+            return m;
+        };
+        std::vector<int> want(n);
+        for (int i = 0; i < n; ++i) want[i] = i;
+        std::stable_sort(want.begin(), want.end(), [&](int a, int b) { return mask(a) < mask(b); });
+        CHECK(std::equal(want.begin(), want.end(), order.begin()));
+    }
+    CHECK_THROWS_AS(ops::sparse_conv_row_order(Tensor::zeros(dev, {4, 125}, DType::I32), 4), Error);
 }
 
 TEST_CASE("sparse_conv: N_src != N_dst, 5-D spconv weight, no neighbours, empty input") {

@@ -23,7 +23,7 @@ Tensor ptv3_gelu_fwd(const Tensor& x) {
     cl_kernel k = dev.kernel("ptv3_fused", "ptv3_gelu_fwd");
     set_kernel_args(k, xc.buffer(), checked_int(op, xc.offset()), y.buffer(),
                     checked_int(op, y.offset()), n);
-    dev.launch1d(k, static_cast<size_t>(n));
+    dev.launch1d(k, static_cast<size_t>((n + 7) / 8));
     return y;
 }
 
@@ -41,7 +41,7 @@ Tensor ptv3_gelu_bwd(const Tensor& x, const Tensor& dy) {
     cl_kernel k = dev.kernel("ptv3_fused", "ptv3_gelu_bwd");
     set_kernel_args(k, xc.buffer(), checked_int(op, xc.offset()), dyc.buffer(),
                     checked_int(op, dyc.offset()), dx.buffer(), checked_int(op, dx.offset()), n);
-    dev.launch1d(k, static_cast<size_t>(n));
+    dev.launch1d(k, static_cast<size_t>((n + 7) / 8));
     return dx;
 }
 
@@ -73,6 +73,37 @@ Tensor ptv3_row_scale_add(const Tensor& y, const Tensor& h, const Tensor& m) {
                     out.buffer(), checked_int(op, out.offset()), static_cast<cl_int>(rows),
                     static_cast<cl_int>(cols));
     size_t g[2] = {static_cast<size_t>(cols), static_cast<size_t>(rows)};
+    dev.launch(k, 2, g, nullptr);
+    return out;
+}
+
+Tensor ptv3_gather_rows(const Tensor& src, const Tensor& idx) {
+    const char* op = "ptv3_gather_rows";
+    check_dtype(op, "src", src, DType::F32);
+    check_dtype(op, "idx", idx, DType::I32);
+    RPF_CHECK(src.ndim() >= 1 && idx.ndim() == 1, op, ": src must be (N, ...) and idx (M), got ",
+              src.describe(), " and ", idx.describe());
+    check_same_device(op, src, idx);
+    Shape os = src.shape();
+    os[0] = idx.size(0);
+    Device& dev = src.device();
+    Tensor out = Tensor::empty(dev, os);
+    if (out.numel() == 0) return out;
+    const int64_t m = idx.size(0), c = src.size(0) > 0 ? src.numel() / src.size(0) : 0;
+    checked_int(op, out.numel());
+    checked_int(op, src.numel());
+    if (src.numel() == 0) {  // no source rows: every index is out of range
+        out.zero_();
+        return out;
+    }
+    Tensor sc = src.contiguous(), ic = idx.contiguous();
+    const bool vec4 = c % 4 == 0 && sc.offset() % 4 == 0 && out.offset() % 4 == 0;
+    cl_kernel k = dev.kernel("ptv3_fused", "ptv3_gather_rows");
+    set_kernel_args(k, sc.buffer(), checked_int(op, sc.offset()), ic.buffer(),
+                    checked_int(op, ic.offset()), out.buffer(), checked_int(op, out.offset()),
+                    static_cast<cl_int>(m), static_cast<cl_int>(c),
+                    static_cast<cl_int>(src.size(0)), static_cast<cl_int>(vec4 ? 1 : 0));
+    size_t g[2] = {static_cast<size_t>(vec4 ? c / 4 : c), static_cast<size_t>(m)};
     dev.launch(k, 2, g, nullptr);
     return out;
 }

@@ -12,6 +12,7 @@
 
 #include "host/ops/elementwise.hpp"
 #include "host/ops/matmul.hpp"
+#include "host/ops/serialize.hpp"
 
 namespace rpf::ops {
 
@@ -184,13 +185,36 @@ SparseConvCsr sparse_conv_transpose(const Tensor& nbr, int64_t n_src) {
     return csr;
 }
 
+Tensor sparse_conv_row_order(const Tensor& nbr, int64_t n_src) {
+    const char* op = "sparse_conv_row_order";
+    check_dtype(op, "nbr", nbr, DType::I32);
+    RPF_CHECK(nbr.ndim() == 2 && nbr.size(1) >= 1 && nbr.size(1) <= 62, op,
+              ": nbr must be (N, K) with 1 <= K <= 62, got ", nbr.describe());
+    const int64_t n = nbr.size(0), koff = nbr.size(1);
+    Device& dev = nbr.device();
+    Tensor keys = Tensor::empty(dev, {n}, DType::I64);
+    if (n > 0) {
+        Tensor nc = nbr.contiguous();
+        cl_kernel k = dev.kernel("sparse_conv", "spconv_row_mask");
+        set_kernel_args(k, nc.buffer(), as_int(op, "offset", nc.offset()), as_int(op, "N", n),
+                        static_cast<cl_int>(koff), as_int(op, "N_src", n_src), keys.buffer());
+        dev.launch1d(k, static_cast<size_t>(n));
+    }
+    return radix_sort_stable(keys, static_cast<int>(koff)).order;
+}
+
 void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
-                          const Tensor& bias, Tensor& y) {
+                          const Tensor& bias, Tensor& y, const Tensor& row_order) {
     const char* op = "sparse_conv_fwd";
     ConvDims d = check_conv(op, x, nbr, w, bias);
     check_dtype(op, "y", y, DType::F32);
     check_shape(op, "y", y, {d.n_dst, d.cout});
     RPF_CHECK(y.is_contiguous(), op, ": y must be contiguous, got ", y.describe());
+    if (row_order.defined()) {
+        check_dtype(op, "row_order", row_order, DType::I32);
+        check_shape(op, "row_order", row_order, {d.n_dst});
+        check_same_device(op, x, row_order);
+    }
     if (d.n_dst == 0) return;
     Device& dev = x.device();
     Tensor xc = x.contiguous(), nc = nbr.contiguous(), wc = w.contiguous();
@@ -204,6 +228,7 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
                         static_cast<cl_int>(d.cout), static_cast<cl_int>(kc), wp.buffer());
         dev.launch1d(kw, static_cast<size_t>(cpad / 16 * kc));
         Tensor zrow = Tensor::zeros(dev, {d.cin});
+        Tensor ro = row_order.defined() ? row_order.contiguous() : Tensor();
         cl_kernel k = dev.kernel("sparse_conv", "spconv_fwd_direct");
         set_kernel_args(k, xc.buffer(), static_cast<cl_int>(xc.offset()),
                         static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
@@ -213,7 +238,10 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
                         static_cast<cl_int>(bc.defined() ? bc.offset() : 0),
                         static_cast<cl_int>(bc.defined()), y.buffer(),
                         static_cast<cl_int>(y.offset()), static_cast<cl_int>(d.cout),
-                        static_cast<cl_int>(d.n_dst), zrow.buffer());
+                        static_cast<cl_int>(d.n_dst), zrow.buffer(),
+                        ro.defined() ? ro.buffer() : zrow.buffer(),
+                        static_cast<cl_int>(ro.defined() ? ro.offset() : 0),
+                        static_cast<cl_int>(ro.defined() ? 1 : 0));
         size_t g[2] = {static_cast<size_t>(cpad / 16),
                        static_cast<size_t>((d.n_dst + kFwMr - 1) / kFwMr)};
         size_t l[2] = {1, 16};
@@ -248,10 +276,11 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
     }
 }
 
-Tensor sparse_conv_fwd(const Tensor& x, const Tensor& nbr, const Tensor& w, const Tensor& bias) {
+Tensor sparse_conv_fwd(const Tensor& x, const Tensor& nbr, const Tensor& w, const Tensor& bias,
+                       const Tensor& row_order) {
     ConvDims d = check_conv("sparse_conv_fwd", x, nbr, w, bias);
     Tensor y = Tensor::empty(x.device(), {d.n_dst, d.cout});
-    sparse_conv_fwd_into(x, nbr, w, bias, y);
+    sparse_conv_fwd_into(x, nbr, w, bias, y, row_order);
     return y;
 }
 

@@ -28,9 +28,19 @@ SparseConvCsr sparse_conv_transpose(const Tensor& nbr /* (N_dst, K) i32 */, int6
 // x (N_src, Cin) f32, nbr (N_dst, K) i32, w (Cout, K, Cin) f32 (or any (Cout, ..., Cin) whose
 // middle dims multiply to K, e.g. spconv's (Cout, 3, 3, 3, Cin)), bias (Cout) or undefined.
 // Returns (N_dst, Cout).
-Tensor sparse_conv_fwd(const Tensor& x, const Tensor& nbr, const Tensor& w, const Tensor& bias);
+// row_order (optional, (N_dst) i32 permutation, e.g. sparse_conv_row_order(nbr)): the order
+// in which the direct kernel's row blocks take the rows; only speed depends on it (each row's
+// sum runs in the same order), the GEMM variant ignores it.
+Tensor sparse_conv_fwd(const Tensor& x, const Tensor& nbr, const Tensor& w, const Tensor& bias,
+                       const Tensor& row_order = Tensor());
 void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
-                          const Tensor& bias, Tensor& y /* (N_dst, Cout) contiguous */);
+                          const Tensor& bias, Tensor& y /* (N_dst, Cout) contiguous */,
+                          const Tensor& row_order = Tensor());
+
+// Rows of nbr (N, K) stably sorted by their presence mask (bit k: nbr[i, k] in [0, n_src)),
+// so that the direct forward's blocks of consecutive rows share absent offsets and skip them.
+// (N) i32 permutation; K must be <= 62 (throws otherwise).
+Tensor sparse_conv_row_order(const Tensor& nbr, int64_t n_src);
 
 // Backward given dy (N_dst, Cout):
 //   returns dx (N_src, Cin) with dx[j] = sum_{(i,k): nbr[i,k]=j} W[:, k, :]^T dy[i] when want_dx
