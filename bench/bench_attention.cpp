@@ -37,6 +37,7 @@ struct AttnCase {
 
 const AttnCase kAllCases[] = {
     {"global", {5000}, 8, 64},
+    {"global-h2", {2000}, 2, 64},  // small preset's global attention, shorter: a quick probe
     {"part", std::vector<int32_t>(10, 500), 8, 64},
     {"ptv3-h2", std::vector<int32_t>(5, 1024), 2, 16},
     {"ptv3-h32", std::vector<int32_t>(5, 1024), 32, 16},
@@ -176,7 +177,7 @@ int bench_attention(int argc, char** argv) {
             for (const auto& k : kAllCases)
                 if (k.name == c) cases.push_back(k), found = true;
             RPF_CHECK(found, "attention bench: unknown case '", c,
-                      "' (cases: global, part, ptv3-h2, ptv3-h32)");
+                      "' (cases: global, global-h2, part, ptv3-h2, ptv3-h32)");
         } else {
             RPF_CHECK(false, "attention bench: unknown option '", a,
                       "' (options: --case NAME, --pass fwd|bwd, --reps N, --device N)");
@@ -186,8 +187,10 @@ int bench_attention(int argc, char** argv) {
     if (passes.empty()) passes = {"fwd", "bwd"};
     Device dev(device_index);
     const bool env_unset = std::getenv("RPF_BENCH_UNSET_OPENBLAS_ENV") != nullptr;
-    const char* variant =
-        ops::attention_default_variant(dev) == ops::AttnVariant::kCpu ? "cpu" : "gpu";
+    const ops::AttnVariant var = ops::attention_default_variant(dev);
+    const char* variant = var == ops::AttnVariant::kGpu ? "gpu"
+                          : var == ops::AttnVariant::kCpu ? "cpu"
+                                                          : "cpu-fused";
     int rc = 0;
     std::mt19937 rng(7);
     std::normal_distribution<float> nd(0.0f, 1.0f);

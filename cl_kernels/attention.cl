@@ -334,6 +334,143 @@ kernel void attention_bwd_dkv_cpu(global const float* q, int q_off, int q_rs,
     }
 }
 
+// ================================================================ CPU fused backward
+// One pass for dQ, dK and dV: keys as lanes (as attention_bwd_dkv_cpu), each score block's
+// dS = P * (dP - D) transposed into query lanes and multiplied into a dQ partial. Work-item
+// (g, seg, h) takes the key group g of G: key blocks of NKF*VW keys [g*per, min(nkb, g*per +
+// per)), nkb = ceil(len / (NKF*VW)), per = ceil(nkb / G). Its dQ partial (unscaled) goes to
+// dqp[((g*H + h)*D + d)*T + t] (row d of a (D, T) slice, queries contiguous) for every query
+// t of the segment (zeros when the group has no keys); attention_bwd_dq_sum adds the G
+// partials into dq. dK, dV are complete per work-item and stored directly.
+#ifndef NKF
+#define NKF 2  // key blocks per fused pass over the queries
+#endif
+
+#if KB == VW
+// y[j] lane r = x[r] lane j (r < KB query rows, j < VW key lanes): dS^T for the dQ product.
+inline void att_transpose(const vf* x, vf* y) {
+    float t[KB][VW];
+#pragma unroll
+    for (int r = 0; r < KB; ++r) VSTORE(x[r], 0, t[r]);
+#pragma unroll
+    for (int j = 0; j < VW; ++j) {
+        float c[KB];
+#pragma unroll
+        for (int r = 0; r < KB; ++r) c[r] = t[r][j];
+        y[j] = VLOAD(0, c);
+    }
+}
+
+// Grid (G, S, H), local (1, 1, 1).
+kernel void attention_bwd_fused_cpu(global const float* q, int q_off, int q_rs,
+                                    global const float* k, int k_off, int k_rs,
+                                    global const float* v, int v_off, int v_rs,
+                                    global const float* dout, int do_off, int do_rs,
+                                    global const float* lse, int lse_off,
+                                    global const float* dd, global const int* cu,
+                                    global float* dk, int dk_off, int dk_rs, global float* dv,
+                                    int dv_off, int dv_rs, global float* dqp, int T, int H,
+                                    int G, float scale, float beta) {
+    const int g = get_global_id(0), seg = get_global_id(1), h = get_global_id(2);
+    const int beg = cu[seg], end = cu[seg + 1], len = end - beg;
+    if (len <= 0) return;
+    const int nkb = (len + NKF * VW - 1) / (NKF * VW), per = (nkb + G - 1) / G;
+    const int kb0 = g * per, kb1 = min(nkb, kb0 + per);
+    global float* dqg = dqp + (size_t)(g * H + h) * D * T;
+    if (kb0 >= kb1) {  // no keys in this group: its partial is zero
+        for (int d = 0; d < D; ++d)
+            for (int t = beg; t < end; ++t) dqg[(size_t)d * T + t] = 0.0f;
+        return;
+    }
+    global const float* qb = q + q_off + h * D;
+    global const float* kb = k + k_off + h * D;
+    global const float* ob = dout + do_off + h * D;
+    vf kv[NKF][D], vv[NKF][D], dka[NKF][D], dva[NKF][D], dqv[D], s[KB], dp[KB], dpt[VW];
+    float l2[KB], di[KB];
+    for (int kbi = kb0; kbi < kb1; ++kbi) {
+        const int k0 = beg + kbi * NKF * VW;
+        const int nb = min(NKF, (end - k0 + VW - 1) / VW);
+        for (int b = 0; b < nb; ++b) {
+            const int r0 = k0 + b * VW, nk = min(VW, end - r0);
+            att_load_lanes(kb, k_rs, r0, nk, scale * ATT_LOG2E, kv[b]);
+            att_load_lanes(v + v_off + h * D, v_rs, r0, nk, 1.0f, vv[b]);
+            for (int d = 0; d < D; ++d) dka[b][d] = dva[b][d] = (vf)(0.0f);
+        }
+        const bool first = kbi == kb0;
+        for (int i0 = beg; i0 < end; i0 += KB) {
+            const int n = min(KB, end - i0);
+            for (int r = 0; r < n; ++r) {
+                const size_t x = (size_t)(i0 + r) * H + h;
+                l2[r] = lse[lse_off + x] * ATT_LOG2E;
+                di[r] = dd[x];
+            }
+            for (int d = 0; d < D; ++d) dqv[d] = (vf)(0.0f);
+            global const float* qi = qb + (size_t)i0 * q_rs;
+            global const float* oi = ob + (size_t)i0 * do_rs;
+            for (int b = 0; b < nb; ++b) {
+                const int r0 = k0 + b * VW, nk = min(VW, end - r0);
+                if (n == KB) {
+                    att_dot_full(kv[b], qi, q_rs, s);
+                    att_dot_full(vv[b], oi, do_rs, dp);
+                    for (int r = 0; r < KB; ++r) {
+                        s[r] = exp2(s[r] - l2[r]);
+                        dp[r] = s[r] * (dp[r] - di[r]);
+                    }
+                    att_acc_full(dva[b], s, oi, do_rs);
+                    att_acc_full(dka[b], dp, qi, q_rs);
+                } else {
+                    att_dot_tail(kv[b], qi, q_rs, s, n);
+                    att_dot_tail(vv[b], oi, do_rs, dp, n);
+                    for (int r = 0; r < n; ++r) {
+                        s[r] = exp2(s[r] - l2[r]);
+                        dp[r] = s[r] * (dp[r] - di[r]);
+                    }
+                    att_acc_tail(dva[b], s, oi, do_rs, n);
+                    att_acc_tail(dka[b], dp, qi, q_rs, n);
+                    for (int r = n; r < KB; ++r) dp[r] = (vf)(0.0f);
+                }
+                att_transpose(dp, dpt);
+                if (nk == VW)
+                    att_acc_full(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs);
+                else
+                    att_acc_tail(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs, nk);
+            }
+            if (n == KB) {
+                for (int d = 0; d < D; ++d) {
+                    global float* p = dqg + (size_t)d * T + i0;
+                    VSTORE(first ? dqv[d] : dqv[d] + VLOAD(0, p), 0, p);
+                }
+            } else {
+                float tmp[VW];
+                for (int d = 0; d < D; ++d) {
+                    VSTORE(dqv[d], 0, tmp);
+                    global float* p = dqg + (size_t)d * T + i0;
+                    for (int r = 0; r < n; ++r) p[r] = first ? tmp[r] : p[r] + tmp[r];
+                }
+            }
+        }
+        for (int b = 0; b < nb; ++b) {
+            const int r0 = k0 + b * VW, nk = min(VW, end - r0);
+            att_store_lanes(dk + dk_off + h * D, dk_rs, r0, nk, (vf)(scale), dka[b], beta);
+            att_store_lanes(dv + dv_off + h * D, dv_rs, r0, nk, (vf)(1.0f), dva[b], beta);
+        }
+    }
+}
+#endif
+
+// dq[t, c] = beta * dq[t, c] + scale * sum_g dqp[(g*H*D + c)*T + t], c = h*D + d; grid (T, H*D).
+// Any device.
+kernel void attention_bwd_dq_sum(global const float* dqp, int T, int W, int G,
+                                 global float* dq, int dq_off, int dq_rs, float scale,
+                                 float beta) {
+    const int t = get_global_id(0), c = get_global_id(1);
+    if (t >= T || c >= W) return;
+    float sum = 0.0f;
+    for (int g = 0; g < G; ++g) sum += dqp[((size_t)g * W + c) * T + t];
+    global float* p = dq + dq_off + (size_t)t * dq_rs + c;
+    *p = beta != 0.0f ? fma(beta, *p, sum * scale) : sum * scale;
+}
+
 // ================================================================ GPU kernels
 // One work-item per query (fwd, dq) or key (dkv); work-group of WG rows of one segment and
 // head; tiles of TK rows of the other side staged in local memory.

@@ -10,6 +10,15 @@ namespace rpf::ag {
 
 namespace {
 Var result(const Tensor& t) { return constant(t); }
+// accumulate() for a gradient the caller has just allocated and holds the only reference to:
+// when v has no gradient yet, g becomes it (no copy); otherwise it is added.
+void accumulate_owned(VarData& v, const Tensor& g) {
+    if (!v.grad.defined() && g.is_contiguous() && g.numel() == v.value.numel()) {
+        v.grad = g.view(v.value.shape());
+        return;
+    }
+    accumulate(v, g);
+}
 void acc_bcast(const Var& v, const Tensor& g) {
     if (!v->requires_grad) return;
     if (g.shape() == v->value.shape()) {
@@ -61,7 +70,7 @@ Var activation(Tape& tape, ops::Act act, const Var& x) {
     Var out = result(ops::activation_fwd(act, x->value));
     if (tape.needs({&x}))
         tape.record(out, [x, act](const Tensor& g) {
-            accumulate(*x, ops::activation_bwd(act, x->value, g));
+            accumulate_owned(*x, ops::activation_bwd(act, x->value, g));
         });
     return out;
 }
@@ -69,7 +78,7 @@ Var activation(Tape& tape, ops::Act act, const Var& x) {
 Var geglu(Tape& tape, const Var& x) {
     Var out = result(ops::geglu_fwd(x->value));
     if (tape.needs({&x}))
-        tape.record(out, [x](const Tensor& g) { accumulate(*x, ops::geglu_bwd(x->value, g)); });
+        tape.record(out, [x](const Tensor& g) { accumulate_owned(*x, ops::geglu_bwd(x->value, g)); });
     return out;
 }
 
@@ -100,7 +109,7 @@ Var linear(Tape& tape, const Var& x, const Var& w, const Var& b) {
                 db = &b->grad;
             }
             Tensor dx = ops::linear_bwd(x->value, w->value, g, dw, db, x->requires_grad, 1.0f);
-            if (x->requires_grad) accumulate(*x, dx);
+            if (x->requires_grad) accumulate_owned(*x, dx);
         });
     return out;
 }
@@ -123,7 +132,7 @@ Var layer_norm(Tape& tape, const Var& x, const Var& gamma, const Var& beta, floa
             }
             Tensor dx = ops::layer_norm_bwd(x->value, g, r.mean, r.rstd,
                                             gamma ? gamma->value : Tensor(), dg, db, 1.0f);
-            if (x->requires_grad) accumulate(*x, dx);
+            if (x->requires_grad) accumulate_owned(*x, dx);
         });
     return out;
 }
@@ -142,9 +151,9 @@ Var adaln(Tape& tape, const Var& h, const Var& mod, float eps) {
             Tensor dmod = Tensor::empty(dev, mod->value.shape());
             Tensor ds = dmod.narrow(1, 0, C), dsh = dmod.narrow(1, C, C);
             ops::adaln_modulate_bwd_into(ln.y, mod->value.narrow(1, 0, C), g, dxhat, ds, dsh, 0.0f);
-            if (mod->requires_grad) accumulate(*mod, dmod);
+            if (mod->requires_grad) accumulate_owned(*mod, dmod);
             if (h->requires_grad)
-                accumulate(*h, ops::layer_norm_bwd(h->value, dxhat, ln.mean, ln.rstd, Tensor(),
+                accumulate_owned(*h, ops::layer_norm_bwd(h->value, dxhat, ln.mean, ln.rstd, Tensor(),
                                                    nullptr, nullptr, 0.0f));
         });
     return out;
@@ -220,7 +229,7 @@ Var qk_norm_packed(Tape& tape, const Var& qkv, const Var& gq, const Var& gk, int
             ops::qk_norm_bwd_into(X.narrow(1, 0, C), gq->value, g.narrow(1, 0, C), dq, dgq, 1.0f);
             ops::qk_norm_bwd_into(X.narrow(1, C, C), gk->value, g.narrow(1, C, C), dk, dgk, 1.0f);
             dX.narrow(1, 2 * C, C).copy_from(g.narrow(1, 2 * C, C));
-            if (qkv->requires_grad) accumulate(*qkv, dX);
+            if (qkv->requires_grad) accumulate_owned(*qkv, dX);
         });
     return out;
 }
@@ -265,11 +274,13 @@ Var attention(Tape& tape, const Var& qkv, const ops::AttnSegments& seg, int head
     if (tape.needs({&qkv}))
         tape.record(out, [qkv, seg, heads, scale, r, C](const Tensor& g) {
             const Tensor& X = qkv->value;
-            Tensor dX = Tensor::empty(X.device(), X.shape());
+            // straight into qkv's gradient: added to it when there is one, else it becomes it
+            const bool add = qkv->grad.defined() && qkv->grad.is_contiguous();
+            Tensor dX = add ? qkv->grad.view(X.shape()) : Tensor::empty(X.device(), X.shape());
             Tensor dq = dX.narrow(1, 0, C), dk = dX.narrow(1, C, C), dv = dX.narrow(1, 2 * C, C);
             ops::attention_bwd_into(X.narrow(1, 0, C), X.narrow(1, C, C), X.narrow(1, 2 * C, C), r.o,
-                                    r.lse, g, seg, heads, scale, dq, dk, dv, 0.0f);
-            accumulate(*qkv, dX);
+                                    r.lse, g, seg, heads, scale, dq, dk, dv, add ? 1.0f : 0.0f);
+            if (!add) accumulate_owned(*qkv, dX);
         });
     return out;
 }

@@ -1,8 +1,9 @@
 // Varlen multi-head attention against the double reference in tests/ref/attention.*: forward
 // (O, logsumexp) on unequal segments (lengths 0, 1, 7, ..., 2000; T = 1 .. 5000), head dims 16
-// and 64, packed qkv and separately strided q/k/v, both kernel variants (CPU lanes, GPU local
-// memory) on whatever device runs the tests, guard bands, NaN propagation; the reference
-// backward by finite differences; the device backward against the reference backward.
+// and 64, packed qkv and separately strided q/k/v, all kernel variants (CPU lanes, CPU lanes
+// with the fused backward, GPU local memory) on whatever device runs the tests, guard bands,
+// NaN propagation; the reference backward by finite differences; the device backward against
+// the reference backward.
 #include <doctest/doctest.h>
 
 #include <cmath>
@@ -34,9 +35,12 @@ const Case kCases[] = {
     {{93, 0, 1, 7, 412}, 2, 64},
     {{17, 33, 463}, 1, 16},
     {{1, 2000, 999, 2000}, 1, 16},
+    {{600, 33}, 1, 64},  // fused backward: 8 key groups of 3 blocks each on the long segment
 };
-const AttnVariant kVariants[] = {AttnVariant::kCpu, AttnVariant::kGpu};
-const char* variant_name(AttnVariant v) { return v == AttnVariant::kCpu ? "cpu" : "gpu"; }
+const AttnVariant kVariants[] = {AttnVariant::kCpu, AttnVariant::kCpuFused, AttnVariant::kGpu};
+const char* variant_name(AttnVariant v) {
+    return v == AttnVariant::kCpu ? "cpu" : v == AttnVariant::kGpu ? "gpu" : "cpu-fused";
+}
 
 std::vector<int32_t> offsets(const std::vector<int32_t>& lens) {
     std::vector<int32_t> cu{0};
@@ -63,7 +67,7 @@ std::vector<float> make_qkv(int T, int H, int D, uint64_t seed) {
 
 }  // namespace
 
-TEST_CASE("attention forward matches the reference on packed qkv, both variants") {
+TEST_CASE("attention forward matches the reference on packed qkv, all variants") {
     Device& dev = test::device();
     for (const auto& c : kCases) {
         const auto cu = offsets(c.lens);
@@ -211,7 +215,7 @@ TEST_CASE("attention reference backward matches finite differences") {
     RPF_CHECK_CLOSE(test::to_float(fd), want, (Tol{1e-6, 1e-5}), "d lse / d q");
 }
 
-TEST_CASE("attention device backward matches the reference backward, both variants") {
+TEST_CASE("attention device backward matches the reference backward, all variants") {
     Device& dev = test::device();
     for (const auto& c : kCases) {
         const auto cu = offsets(c.lens);

@@ -1,6 +1,7 @@
 // Host wrappers of cl_kernels/attention.cl: segment validation, shape/stride checks, variant
 // choice (CPU SIMD-lane kernels vs GPU local-memory kernels) and the launches of the forward
-// and of the three backward passes (rowsum(dO*O), dQ over key blocks, dK/dV over query blocks).
+// and of the backward passes (rowsum(dO*O), then dQ over key blocks and dK/dV over query
+// blocks, or the fused dQ/dK/dV pass over key groups and the sum of its dQ partials).
 #include "host/ops/attention.hpp"
 
 #include <algorithm>
@@ -15,7 +16,10 @@ namespace rpf::ops {
 namespace {
 
 // Must match the defaults in attention.cl.
-constexpr int64_t kVw = 16, kNqb = 8, kNkb = 4, kWg = 64;
+constexpr int64_t kVw = 16, kNqb = 8, kNkb = 4, kNkf = 2, kWg = 64;
+// The fused backward splits a segment's keys into at most this many groups (each group writes
+// a (T, H*D) dQ partial).
+constexpr int64_t kMaxKeyGroups = 8;
 
 cl_int as_int(const char* op, const char* what, int64_t v) {
     RPF_CHECK(v >= 0 && v <= std::numeric_limits<cl_int>::max(), op, ": ", what, " = ", v,
@@ -70,6 +74,17 @@ AttnVariant pick(const Device& dev, AttnVariant v) {
     return v == AttnVariant::kAuto ? attention_default_variant(dev) : v;
 }
 
+// Key groups per segment for the fused backward: the fewest (<= kMaxKeyGroups, <= the key
+// blocks of the longest segment) that cut the largest work-item, max_len^2 / G, to at most
+// 1/16 of the total work sum(len^2) * H, so that the cores stay busy to the end.
+int64_t key_groups(const AttnSegments& seg, const Geometry& g) {
+    const double total = seg.sum_len2 * double(g.H), big = double(seg.max_len) * seg.max_len;
+    const int64_t blocks = (seg.max_len + kNkf * kVw - 1) / (kNkf * kVw);
+    int64_t G = 1;
+    while (G < kMaxKeyGroups && G < blocks && big / double(G) > total / 16.0) ++G;
+    return G;
+}
+
 // The GPU kernels need work-groups of kWg work-items; a device (or kernel build) that cannot
 // run that many gets the CPU kernels instead, which run anywhere with work-groups of one.
 bool gpu_fits(const Device& dev, cl_kernel k) {
@@ -100,16 +115,20 @@ AttnSegments validate_segments(Device& dev, const std::vector<int32_t>& cu, cons
               cu.size());
     RPF_CHECK(cu[0] == 0, op, ": cu_seqlens", src, "[0] must be 0, got ", cu[0]);
     int64_t max_len = 0;
+    double sum_len2 = 0;
     for (size_t i = 1; i < cu.size(); ++i) {
         RPF_CHECK(cu[i] >= cu[i - 1], op, ": cu_seqlens", src, " must be non-decreasing, but [",
                   i - 1, "] = ", cu[i - 1], " > [", i, "] = ", cu[i]);
-        max_len = std::max<int64_t>(max_len, cu[i] - cu[i - 1]);
+        const int64_t len = cu[i] - cu[i - 1];
+        max_len = std::max(max_len, len);
+        sum_len2 += double(len) * double(len);
     }
     RPF_CHECK(cu.back() > 0, op, ": cu_seqlens", src, " covers no tokens");
     AttnSegments s;
     s.tokens = cu.back();
     s.count = static_cast<int64_t>(cu.size()) - 1;
     s.max_len = max_len;
+    s.sum_len2 = sum_len2;
     s.cu = Tensor::from_host_i32(dev, {static_cast<int64_t>(cu.size())}, cu);
     return s;
 }
@@ -119,10 +138,11 @@ AttnSegments validate_segments(Device& dev, const std::vector<int32_t>& cu, cons
 AttnVariant attention_default_variant(const Device& dev) {
     if (const char* s = std::getenv("RPF_ATTN_VARIANT")) {
         if (!std::strcmp(s, "cpu")) return AttnVariant::kCpu;
+        if (!std::strcmp(s, "cpu-fused")) return AttnVariant::kCpuFused;
         if (!std::strcmp(s, "gpu")) return AttnVariant::kGpu;
-        RPF_CHECK(!*s, "RPF_ATTN_VARIANT must be 'cpu' or 'gpu', got '", s, "'");
+        RPF_CHECK(!*s, "RPF_ATTN_VARIANT must be 'cpu', 'cpu-fused' or 'gpu', got '", s, "'");
     }
-    return dev.is_cpu() ? AttnVariant::kCpu : AttnVariant::kGpu;
+    return dev.is_cpu() ? AttnVariant::kCpuFused : AttnVariant::kGpu;
 }
 
 AttnSegments attention_segments(Device& dev, const std::vector<int32_t>& cu_seqlens) {
@@ -151,6 +171,7 @@ void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v,
         check_same_device(op, q, *t);
     Device& dev = q.device();
     AttnVariant var = pick(dev, variant);
+    if (var == AttnVariant::kCpuFused) var = AttnVariant::kCpu;  // same forward
     cl_kernel kr = nullptr;
     if (var == AttnVariant::kGpu) {
         kr = dev.kernel("attention", "attention_fwd_gpu", options(g));
@@ -193,6 +214,8 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
         check_same_device(op, q, *t);
     Device& dev = q.device();
     AttnVariant var = pick(dev, variant);
+    if (variant == AttnVariant::kAuto && var == AttnVariant::kCpuFused && g.D != 64)
+        var = AttnVariant::kCpu;
     const std::string opt = options(g);
     if (var == AttnVariant::kGpu &&
         !(gpu_fits(dev, dev.kernel("attention", "attention_bwd_dq_gpu", opt)) &&
@@ -208,6 +231,29 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
                     static_cast<cl_int>(g.T), H, dd.buffer());
     const size_t gd[2] = {static_cast<size_t>(g.T), static_cast<size_t>(g.H)};
     dev.launch(kd, 2, gd, nullptr);
+
+    if (var == AttnVariant::kCpuFused) {
+        // dK, dV straight into their outputs; dQ partials (G, H*D, T), then summed into dq
+        const int64_t G = key_groups(seg, g);
+        Tensor dqp = Tensor::empty(dev, {G * W, g.T});
+        as_int(op, "dQ partial size", G * W * g.T);
+        cl_kernel kf = dev.kernel("attention", "attention_bwd_fused_cpu", opt);
+        set_kernel_args(kf, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
+                        rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(),
+                        seg.cu.buffer(), rdk.buf, rdk.off, rdk.rs, rdv.buf, rdv.off, rdv.rs,
+                        dqp.buffer(), static_cast<cl_int>(g.T), H, static_cast<cl_int>(G), scale,
+                        beta_acc);
+        const size_t gf[3] = {static_cast<size_t>(G), static_cast<size_t>(seg.count),
+                              static_cast<size_t>(g.H)};
+        const size_t lf[3] = {1, 1, 1};
+        dev.launch(kf, 3, gf, lf);
+        cl_kernel ks = dev.kernel("attention", "attention_bwd_dq_sum", opt);
+        set_kernel_args(ks, dqp.buffer(), static_cast<cl_int>(g.T), static_cast<cl_int>(W),
+                        static_cast<cl_int>(G), rdq.buf, rdq.off, rdq.rs, scale, beta_acc);
+        const size_t gs[2] = {static_cast<size_t>(g.T), static_cast<size_t>(W)};
+        dev.launch(ks, 2, gs, nullptr);
+        return;
+    }
 
     const bool cpu = var == AttnVariant::kCpu;
     size_t global[3], local[3];

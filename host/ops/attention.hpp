@@ -2,8 +2,9 @@
 // flash-attn varlen semantics: segments given by int32 offsets cu_seqlens (S+1), no mask,
 // O = softmax(scale * Q K^T) V per segment and head. Used for the DiT's part-wise and global
 // attention and PTv3's serialized patches. Head dims 16 and 64. Memory is linear in T.
-// CPU devices get the SIMD-lane kernels, GPUs the local-memory ones (RPF_ATTN_VARIANT=cpu|gpu
-// or the `variant` argument forces one).
+// CPU devices get the SIMD-lane kernels, GPUs the local-memory ones (RPF_ATTN_VARIANT=
+// cpu|cpu-fused|gpu or the `variant` argument forces one). On CPUs the backward for head dim
+// 64 is one fused pass (dQ, dK, dV together, dQ partials per key group summed afterwards).
 #pragma once
 #include <cstdint>
 #include <vector>
@@ -12,8 +13,12 @@
 
 namespace rpf::ops {
 
-enum class AttnVariant { kAuto = -1, kCpu = 0, kGpu = 1 };
-// The variant picked for `dev` under kAuto (RPF_ATTN_VARIANT overrides).
+// kCpu: SIMD-lane kernels, backward as a dQ pass and a dK/dV pass; kCpuFused: the same
+// forward, backward in one pass over (key group, segment, head) plus a sum of dQ partials;
+// kGpu: local-memory tiles.
+enum class AttnVariant { kAuto = -1, kCpu = 0, kGpu = 1, kCpuFused = 2 };
+// The variant picked for `dev` under kAuto (RPF_ATTN_VARIANT overrides). Under kAuto with
+// kCpuFused picked, the backward of head dim 16 runs kCpu (the fused pass pays off at 64).
 AttnVariant attention_default_variant(const Device& dev);
 
 // Validated segment offsets: cu[0] = 0, non-decreasing (empty segments allowed), cu[S] = T.
@@ -22,6 +27,7 @@ struct AttnSegments {
     int64_t tokens = 0;   // T
     int64_t count = 0;    // S
     int64_t max_len = 0;  // longest segment
+    double sum_len2 = 0;  // sum of squared segment lengths (work per head)
 };
 // Checks host offsets (throws rpf::Error naming the problem) and uploads them.
 AttnSegments attention_segments(Device& dev, const std::vector<int32_t>& cu_seqlens);
