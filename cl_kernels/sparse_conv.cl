@@ -333,3 +333,76 @@ __kernel void spconv_row_mask(__global const int* nbr, int nbr_off, int n, int k
     }
     key[i] = m;
 }
+
+// Direct forward for few rows (small N, large weights: PTv3's deep stages), reading w in its
+// own (Cout, K*Cin) layout, no packing: one work-item computes NT_MR rows x NT_NR outputs as
+// dot products over (k, c), c in float8 chunks (NT_MR * NT_NR float8 partial sums, summed
+// across lanes at the end); offsets absent for all its rows are skipped. Consecutive
+// work-items (dimension 0) take consecutive row blocks of the same outputs, so each weight
+// row is streamed from memory about once. Rows as spconv_fwd_direct (rows[] when has_rows).
+// Needs cin % 8 == 0. Grid: (ceil(n / NT_MR), ceil(cout / NT_NR)).
+#define NT_MR 2
+#define NT_NR 4
+__kernel void spconv_fwd_nt(__global const float* x, int x_off, int n_src, int cin,
+                            __global const int* nbr, int nbr_off, int koff,
+                            __global const float* w, int w_off,
+                            __global const float* bias, int bias_off, int has_bias,
+                            __global float* y, int y_off, int cout, int n,
+                            __global const float* zrow, __global const int* rows, int rows_off,
+                            int has_rows) {
+    int i0 = get_global_id(0) * NT_MR, o0 = get_global_id(1) * NT_NR;
+    if (i0 >= n || o0 >= cout) return;
+    const long kc = (long)koff * cin;
+    int row[NT_MR];
+#pragma unroll
+    for (int r = 0; r < NT_MR; ++r) {
+        int p = min(i0 + r, n - 1);  // positions past n repeat the last row; never stored
+        row[r] = has_rows ? rows[rows_off + p] : p;
+    }
+    __global const float* wr[NT_NR];
+#pragma unroll
+    for (int q = 0; q < NT_NR; ++q) wr[q] = w + w_off + (long)min(o0 + q, cout - 1) * kc;
+    float8 acc[NT_MR][NT_NR];
+#pragma unroll
+    for (int r = 0; r < NT_MR; ++r)
+#pragma unroll
+        for (int q = 0; q < NT_NR; ++q) acc[r][q] = (float8)(0.0f);
+    __global const float* xr[NT_MR];
+    for (int k = 0; k < koff; ++k) {
+        int any = 0;
+#pragma unroll
+        for (int r = 0; r < NT_MR; ++r) {
+            int j = nbr[nbr_off + (long)row[r] * koff + k];
+            int ok = j >= 0 && j < n_src;
+            xr[r] = ok ? x + x_off + (long)j * cin : zrow;
+            any |= ok;
+        }
+        if (!any) continue;
+        const long wk = (long)k * cin;
+        for (int c = 0; c < cin; c += 8) {
+            float8 wv[NT_NR], xv[NT_MR];
+#pragma unroll
+            for (int q = 0; q < NT_NR; ++q) wv[q] = vload8(0, wr[q] + wk + c);
+#pragma unroll
+            for (int r = 0; r < NT_MR; ++r) xv[r] = vload8(0, xr[r] + c);
+#pragma unroll
+            for (int r = 0; r < NT_MR; ++r)
+#pragma unroll
+                for (int q = 0; q < NT_NR; ++q) acc[r][q] = fma(xv[r], wv[q], acc[r][q]);
+        }
+    }
+#pragma unroll
+    for (int r = 0; r < NT_MR; ++r) {
+        if (i0 + r >= n) continue;
+        __global float* yr = y + y_off + (long)row[r] * cout;
+#pragma unroll
+        for (int q = 0; q < NT_NR; ++q) {
+            if (o0 + q >= cout) continue;
+            float8 a = acc[r][q];
+            float4 h4 = a.lo + a.hi;
+            float2 h2 = h4.lo + h4.hi;
+            float v = h2.x + h2.y;
+            yr[o0 + q] = has_bias ? v + bias[bias_off + o0 + q] : v;
+        }
+    }
+}

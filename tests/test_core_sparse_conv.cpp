@@ -135,10 +135,16 @@ TEST_CASE("sparse_conv forward matches the double reference (R1 and random table
                                                 with_bias ? test::to_double(p.b) : Vec(), p.d);
                 // the direct kernel (default), and im2col + GEMM with automatic chunking and
                 // with a small chunk that splits every N > 37 unevenly
-                for (int variant : {0, 1, 2}) {
+                // (variant 0), the direct kernels forced: panel (3) and unpacked "nt" (4, needs
+                // Cin % 8 == 0)
+                for (int variant : {0, 1, 2, 3, 4}) {
                     CAPTURE(variant);
-                    ScopedEnv fv("RPF_SPCONV_FWD", variant == 0 ? "direct" : "gemm");
+                    if (variant == 4 && s.cin % 8 != 0) continue;
+                    const bool direct = variant == 0 || variant >= 3;
+                    ScopedEnv fv("RPF_SPCONV_FWD", direct ? "direct" : "gemm");
                     ScopedEnv cr("RPF_SPCONV_CHUNK_ROWS", chunk_str(variant == 2 ? 37 : 0));
+                    ScopedEnv nt("RPF_SPCONV_NT_ROWS",
+                                 variant == 3 ? "0" : variant == 4 ? "1000000000" : "");
                     test::Guarded y(dev, {n, s.cout});
                     ops::sparse_conv_fwd_into(x, nb, w, with_bias ? b : Tensor(), y.tensor());
                     RPF_CHECK_CLOSE(y.tensor().to_host(), want, (Tol{2e-4, 2e-4}), "forward");
@@ -151,7 +157,7 @@ TEST_CASE("sparse_conv forward matches the double reference (R1 and random table
                     RPF_CHECK_CLOSE(yo.tensor().to_host(), want, (Tol{2e-4, 2e-4}),
                                     "forward, mask row order");
                     CHECK(yo.guards_intact());
-                    if (variant == 0) CHECK(yo.tensor().to_host() == y.tensor().to_host());
+                    if (direct) CHECK(yo.tensor().to_host() == y.tensor().to_host());
                 }
             }
 }
@@ -190,6 +196,23 @@ TEST_CASE("sparse_conv: N_src != N_dst, 5-D spconv weight, no neighbours, empty 
     Tensor y = ops::sparse_conv_fwd(x, nb, w5, Tensor());
     Vec want = ref::sparse_conv_fwd(test::to_double(p.x), p.nbr, test::to_double(p.w), {}, p.d);
     RPF_CHECK_CLOSE(y.to_host(), want, (Tol{2e-4, 2e-4}), "forward 5-D weight");
+    {  // Cout = 10: partial output blocks of both direct kernels, with and without row order
+        Problem q = make_problem(41, 30, 3, 8, 10, false, 79);
+        Tensor xq = Tensor::from_host(dev, {30, 8}, q.x), nq = Tensor::from_host_i32(dev, {41, 27}, q.nbr);
+        Tensor wq = Tensor::from_host(dev, {10, 27, 8}, q.w), bq = Tensor::from_host(dev, {10}, q.b);
+        Vec wantq = ref::sparse_conv_fwd(test::to_double(q.x), q.nbr, test::to_double(q.w),
+                                         test::to_double(q.b), q.d);
+        ScopedEnv fv("RPF_SPCONV_FWD", "direct");
+        for (const char* nt : {"0", "1000000000"}) {
+            CAPTURE(nt);
+            ScopedEnv ntv("RPF_SPCONV_NT_ROWS", nt);
+            RPF_CHECK_CLOSE(ops::sparse_conv_fwd(xq, nq, wq, bq).to_host(), wantq,
+                            (Tol{2e-4, 2e-4}), "forward, Cout 10");
+            RPF_CHECK_CLOSE(ops::sparse_conv_fwd(xq, nq, wq, bq, ops::sparse_conv_row_order(nq, 30))
+                                .to_host(),
+                            wantq, (Tol{2e-4, 2e-4}), "forward, Cout 10, row order");
+        }
+    }
 
     // a table with no neighbour at all: y = bias, dx = 0, dw = 0, db = colsum(dy)
     Idx none(93 * 27, -1);

@@ -97,6 +97,8 @@ void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDim
 
 // Rows of the direct forward's and dX's register blocks (FW_MR, DX_MR in sparse_conv.cl).
 constexpr int64_t kFwMr = 6;
+// Rows x outputs of spconv_fwd_nt's block (NT_MR, NT_NR in sparse_conv.cl).
+constexpr int64_t kNtMr = 2, kNtNr = 4;
 
 // Forward variant: the direct kernel, except for Cin < 16 (the stem's Cin = 6 makes its inner
 // loop too short; im2col + GEMM measured faster there). RPF_SPCONV_FWD=direct|gemm forces one.
@@ -106,6 +108,16 @@ bool fwd_direct(int64_t cin) {
     RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
               "RPF_SPCONV_FWD must be 'direct' or 'gemm', got '", s, "'");
     return !std::strcmp(s, "direct");
+}
+
+// Direct forward kernel for cin % 8 == 0: "nt" (spconv_fwd_nt, reads w unpacked; few rows)
+// when n_dst <= nt_max_rows(), else the panel kernel (spconv_fwd_direct, packed weight).
+// RPF_SPCONV_NT_ROWS overrides the bound (0: always the panel kernel).
+// Measured (rpf-bench sparse_conv shapes of the official encoder, 2-core PoCL): nt is 1.1-2.2x
+// faster up to 550 rows x 128+ channels, the panel kernel 1.1-1.8x faster from 2000 rows.
+int64_t nt_max_rows() {
+    const char* s = std::getenv("RPF_SPCONV_NT_ROWS");
+    return s && *s ? std::atoll(s) : int64_t(1024);
 }
 
 // RPF_SPCONV_DX=gemm computes dX as transpose gathers + GEMM instead of the direct kernel.
@@ -220,6 +232,27 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
     Tensor xc = x.contiguous(), nc = nbr.contiguous(), wc = w.contiguous();
     Tensor bc = bias.defined() ? bias.contiguous() : Tensor();
     const int64_t kc = d.koff * d.cin;
+    if (fwd_direct(d.cin) && d.cin % 8 == 0 && d.n_dst <= nt_max_rows()) {
+        Tensor zrow = Tensor::zeros(dev, {d.cin});
+        Tensor ro = row_order.defined() ? row_order.contiguous() : Tensor();
+        cl_kernel k = dev.kernel("sparse_conv", "spconv_fwd_nt");
+        set_kernel_args(k, xc.buffer(), static_cast<cl_int>(xc.offset()),
+                        static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
+                        static_cast<cl_int>(nc.offset()), static_cast<cl_int>(d.koff),
+                        wc.buffer(), static_cast<cl_int>(wc.offset()),
+                        bc.defined() ? bc.buffer() : wc.buffer(),
+                        static_cast<cl_int>(bc.defined() ? bc.offset() : 0),
+                        static_cast<cl_int>(bc.defined()), y.buffer(),
+                        static_cast<cl_int>(y.offset()), static_cast<cl_int>(d.cout),
+                        static_cast<cl_int>(d.n_dst), zrow.buffer(),
+                        ro.defined() ? ro.buffer() : zrow.buffer(),
+                        static_cast<cl_int>(ro.defined() ? ro.offset() : 0),
+                        static_cast<cl_int>(ro.defined() ? 1 : 0));
+        size_t g[2] = {static_cast<size_t>((d.n_dst + kNtMr - 1) / kNtMr),
+                       static_cast<size_t>((d.cout + kNtNr - 1) / kNtNr)};
+        dev.launch(k, 2, g, nullptr);
+        return;
+    }
     if (fwd_direct(d.cin)) {
         const int64_t cpad = (d.cout + 15) / 16 * 16;
         Tensor wp = Tensor::empty(dev, {cpad * kc});  // panels, once per call
