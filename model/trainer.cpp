@@ -3,6 +3,7 @@
 
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <atomic>
 #include <csignal>
 #include <cstdio>
@@ -125,11 +126,29 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         // the encoder is the pretrained one: its kind and widths come from the file
         SafeTensors est = read_safetensors(o.encoder_ckpt);
         EncoderCheckpointInfo info = encoder_checkpoint_info(est);
+        RPF_CHECK(o.encoder.empty() || o.encoder == info.kind, o.encoder_ckpt, " holds a ",
+                  info.kind, " encoder, but --encoder ", o.encoder, " was given");
         RPF_CHECK(info.out_dim == cfg.in_dim, o.encoder_ckpt, ": the ", info.kind, " encoder gives ",
                   info.out_dim, " features per point, the ", o.preset, " preset expects ", cfg.in_dim,
                   " (pretrain with the same --preset)");
         m = create_model_with_encoder(dev, cfg, flow_encoder_json(est), o.anchor_free, o.seed);
+    } else if (o.encoder == "ptv3") {
+        nlohmann::json ej = {{"kind", "ptv3"}};
+        if (!o.ptv3_config_json.empty()) {
+            ej["config"] = nlohmann::json::parse(
+                ptv3_config_to_json(ptv3_config_from_json(o.ptv3_config_json, "--encoder-config")));
+        } else {
+            const auto names = ptv3_preset_names();
+            RPF_CHECK(std::find(names.begin(), names.end(), o.preset) != names.end(),
+                      "train: --encoder ptv3 has no '", o.preset,
+                      "' preset (PTv3 presets: official, small; or give --encoder-config or "
+                      "--encoder-ckpt)");
+            ej["preset"] = o.preset;
+        }
+        m = create_model_with_encoder(dev, cfg, ej.dump(), o.anchor_free, o.seed);
     } else {
+        RPF_CHECK(o.encoder.empty() || o.encoder == "mlp", "train: --encoder must be mlp or ptv3, got '",
+                  o.encoder, "'");
         m = create_model(dev, cfg, o.encoder_hidden, o.anchor_free, o.seed);
     }
     if (!resumed && !o.encoder_ckpt.empty()) {

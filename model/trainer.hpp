@@ -21,6 +21,10 @@ struct TrainOptions {
     std::vector<std::string> datasets;  // empty: all under data_root
     std::string out_dir;
     std::string preset = "small";
+    // mlp | ptv3 (the preset's PTv3, randomly initialised and trained jointly); empty: mlp, or
+    // the kind of --encoder-ckpt when one is given
+    std::string encoder;
+    std::string ptv3_config_json;  // with encoder ptv3: this PTv3 config instead of the preset's
     int encoder_hidden = 64;
     bool anchor_free = true;
     int64_t steps = 1000;

@@ -1,7 +1,8 @@
 // Flow training with a (pretrained) PTv3 encoder is resumable: 2 steps + resume to 4 equals 4
 // steps straight (parameters, AdamW moments, BatchNorm running statistics), so a killed run
 // loses only the steps since its last checkpoint. The checkpoint carries BatchNorm buffers that
-// are not parameters; a resume must accept them.
+// are not parameters; a resume must accept them. `--encoder ptv3` trains a PTv3 from random
+// weights jointly with the flow model; conflicting encoder options are refused.
 #include <doctest/doctest.h>
 #include <unistd.h>
 
@@ -11,6 +12,7 @@
 #include "datasets/generators.hpp"
 #include "datasets/tools.hpp"
 #include "host/safetensors.hpp"
+#include "model/bundle.hpp"
 #include "model/pretrainer.hpp"
 #include "model/trainer.hpp"
 #include "tests/ref_support.hpp"
@@ -92,5 +94,69 @@ TEST_CASE("flow training with a PTv3 encoder resumes exactly where it stopped") 
     INFO("worst difference " << worst);
     CHECK(worst < 1e-6);
     CHECK(moved > 0);  // the BatchNorm statistics are live, so the comparison above means something
+    CHECK(std::system(("rm -rf " + root).c_str()) == 0);
+}
+
+TEST_CASE("rpf train --encoder ptv3: a randomly initialised PTv3 trained jointly; bad options refused") {
+    char tmpl[] = "/tmp/rpf-ptv3-scratch-XXXXXX";
+    REQUIRE(mkdtemp(tmpl) != nullptr);
+    const std::string root = tmpl;
+    {
+        auto w = data::make_dataset_writer(root + "/data", "cyl", "hdf5");
+        data::Rng rng(9);
+        std::vector<std::string> train, val;
+        for (int i = 0; i < 5; ++i) {
+            std::string key = "cyl/obj" + std::to_string(i) + "/0";
+            w->add_object(key, data::make_cut_cylinder(rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0),
+                                                       data::CylinderCut::Horizontal, rng));
+            (i < 4 ? train : val).push_back(key);
+        }
+        w->finish(train, val);
+    }
+    Device& dev = test::device();
+    TrainOptions o;
+    o.data_root = root + "/data";
+    o.preset = "tiny";  // in_dim 16 = dec_channels[0] below
+    o.encoder = "ptv3";
+    o.ptv3_config_json =
+        R"({"in_channels":6,"enc_depths":[1,1],"enc_channels":[16,32],"enc_num_head":[1,2],)"
+        R"("enc_patch_size":[32,32],"dec_depths":[1],"dec_channels":[16],"dec_num_head":[1],)"
+        R"("dec_patch_size":[32],"mlp_ratio":2,"grid_size":0.05,)"
+        R"("order":["z","z-trans","hilbert","hilbert-trans"],"drop_path":0.3})";
+    o.num_points = 64;
+    o.batch_size = 2;
+    o.workers = 0;
+    o.val_limit = 1;
+    o.val_steps = 2;
+    o.ckpt_every = 1;
+    o.lr = 1e-3f;
+    o.steps = 1;
+    o.out_dir = root + "/run";
+    CHECK(train_flow(dev, o).steps_done == 1);
+    SafeTensors s1 = read_safetensors(root + "/run/last.safetensors");
+    o.steps = 3;
+    CHECK(train_flow(dev, o).steps_done == 3);
+    SafeTensors s3 = read_safetensors(root + "/run/last.safetensors");
+    // The encoder is the PTv3 (official names), and its weights moved: gradients reach it.
+    const std::string w = "feature_extractor.encoder.embedding.stem.conv.weight";
+    REQUIRE(s3.contains(w));
+    CHECK(!s3.contains("encoder.mlp.0.weight"));
+    double moved = 0;
+    auto a = s1.get_f32(w), b = s3.get_f32(w);
+    REQUIRE(a.size() == b.size());
+    for (size_t i = 0; i < a.size(); ++i) moved = std::max(moved, double(std::fabs(a[i] - b[i])));
+    CHECK(moved > 1e-5);
+    auto m = load_model(dev, root + "/run/last.safetensors");
+    CHECK(m->rf->encoder().kind() == "ptv3");
+
+    // Refusals, each naming the problem.
+    TrainOptions bad = o;
+    bad.out_dir = root + "/bad";
+    bad.ptv3_config_json.clear();  // tiny has no PTv3 preset
+    CHECK_THROWS_WITH_AS(train_flow(dev, bad), doctest::Contains("no 'tiny' preset"), Error);
+    bad = o;
+    bad.out_dir = root + "/bad2";
+    bad.encoder = "cnn";
+    CHECK_THROWS_WITH_AS(train_flow(dev, bad), doctest::Contains("mlp or ptv3"), Error);
     CHECK(std::system(("rm -rf " + root).c_str()) == 0);
 }

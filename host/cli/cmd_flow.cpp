@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 
 #include "datasets/loader.hpp"
@@ -91,7 +92,7 @@ int cmd_train(int argc, char** argv) {
     CLI::App app{"Train the flow model (rectified flow) on datasets in the official layouts"};
     TrainOptions o;
     int device = -1;
-    std::string datasets, milestones;
+    std::string datasets, milestones, encoder_config;
     bool anchor_fixed = false, no_resume = false;
     app.add_option("--data", o.data_root, "data root (HDF5 files and/or PLY dataset folders)")->required();
     app.add_option("--datasets", datasets, "comma-separated dataset names (default: all)");
@@ -105,6 +106,12 @@ int cmd_train(int argc, char** argv) {
     app.add_option("--clip", o.clip, "gradient-norm clipping")->capture_default_str();
     app.add_option("--seed", o.seed, "seed of every random draw")->capture_default_str();
     app.add_option("--workers", o.workers, "data loader threads")->capture_default_str();
+    app.add_option("--encoder", o.encoder,
+                   "mlp | ptv3: the point encoder, trained jointly from random weights (default: "
+                   "mlp, or the kind of --encoder-ckpt)");
+    app.add_option("--encoder-config", encoder_config,
+                   "with --encoder ptv3: a PTv3 config (JSON text or a .json file; the official "
+                   "constructor names) instead of the preset's");
     app.add_option("--encoder-hidden", o.encoder_hidden, "MLP encoder width")->capture_default_str();
     app.add_option("--val-every", o.val_every, "validate every N steps (0: at the end)")->capture_default_str();
     app.add_option("--val-limit", o.val_limit, "validation objects")->capture_default_str();
@@ -119,6 +126,14 @@ int cmd_train(int argc, char** argv) {
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     o.datasets = cli::parse_str_list(datasets);
     o.milestones = parse_int_list(milestones);
+    o.ptv3_config_json = encoder_config;
+    if (!encoder_config.empty() && encoder_config.front() != '{') {  // a file
+        std::ifstream f(encoder_config);
+        RPF_CHECK(f.good(), "--encoder-config: cannot read ", encoder_config);
+        o.ptv3_config_json.assign(std::istreambuf_iterator<char>(f), {});
+    }
+    RPF_CHECK(encoder_config.empty() || o.encoder == "ptv3",
+              "--encoder-config needs --encoder ptv3");
     o.anchor_free = !anchor_fixed;
     o.resume = !no_resume;
     Device dev(device);
