@@ -1,7 +1,8 @@
 // `rpf-bench encoder`: PTv3 encoder forward (no tape) and forward+backward (loss =
 // sum(features * w)), both in train mode (BN batch statistics, DropPath, shuffled orders) as
 // flow training runs it, at the official and small presets on synthetic 5,000-point objects
-// (surface samples of a box, 4 parts, extent 1: depth 6), batch 1 and 8. With --baseline,
+// (surface samples of a box, 4 parts, extent 1: depth 6), batch 1 and 8 (--eval: the forward in
+// eval mode instead, as inference runs it: BN running stats, no DropPath). With --baseline,
 // scripts/ptv3_reference.py --bench (Debian's python3-torch, dense-conv path, 2 threads) runs the
 // same cases on the same batch (passed as a file) in the same invocation, with OPENBLAS_CORETYPE
 // and OPENBLAS_L2_SIZE unset; each line then carries baseline_ms and ratio (> 1: we are faster).
@@ -108,7 +109,7 @@ int bench_encoder(int argc, char** argv) {
     std::string presets = "official,small", batches = "1,8", modes = "fwd,fwd_bwd";
     int64_t N = 5000;
     int reps = 3;
-    bool baseline = false;
+    bool baseline = false, eval = false;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         auto val = [&]() -> std::string {
@@ -121,9 +122,10 @@ int bench_encoder(int argc, char** argv) {
         else if (a == "--points") N = std::stoll(val());
         else if (a == "--reps") reps = std::stoi(val());
         else if (a == "--baseline") baseline = true;
+        else if (a == "--eval") eval = true;
         else throw Error("rpf-bench encoder: unknown option " + a +
                          " (--presets official,small --batches 1,8 --modes fwd,fwd_bwd "
-                         "--points N --reps R --baseline)");
+                         "--points N --reps R --baseline --eval)");
     }
     Device dev;
     for (const auto& preset : bench::split_list(presets)) {
@@ -146,7 +148,7 @@ int bench_encoder(int argc, char** argv) {
             // Both modes in train mode (BN batch statistics, DropPath, shuffled orders), as the
             // reference's bench and RPF flow training run the encoder.
             auto forward = [&] {
-                enc.set_training(true);
+                enc.set_training(!eval);
                 ag::Tape tape;
                 tape.enabled = false;
                 enc.encode(tape, in)->value.to_host();
@@ -174,13 +176,18 @@ int bench_encoder(int argc, char** argv) {
                 }
                 double ms = bench::median(runs);
                 std::string key = preset + "_" + mode + "_b" + bs + "_n" + std::to_string(N);
-                nlohmann::json j = {{"bench", "encoder"}, {"case", key}, {"preset", preset},
-                                    {"mode", mode}, {"batch", B}, {"points", N}, {"ms", ms},
+                // --eval: the forward as inference runs it (BN running stats, no DropPath; the
+                // baseline's forward stays in train mode, so no ratio is given for it)
+                const bool eval_fwd = eval && mode == "fwd";
+                nlohmann::json j = {{"bench", "encoder"},
+                                    {"case", eval_fwd ? key + "_eval" : key},
+                                    {"preset", preset},
+                                    {"mode", mode}, {"bn", eval_fwd ? "eval" : "train"}, {"batch", B}, {"points", N}, {"ms", ms},
                                     {"first_call_ms", first}, {"reps", reps},
                                     {"cpu_ms", bench::median(cpu)},
                                     {"points_per_s", T / (ms * 1e-3)},
                                     {"device", dev.info().name}};
-                if (base.count(key)) {
+                if (base.count(key) && !eval_fwd) {
                     j["baseline"] = "pytorch-cpu (scripts/ptv3_reference.py, dense conv)";
                     j["baseline_ms"] = base[key];
                     j["ratio"] = base[key] / ms;

@@ -479,22 +479,7 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
             std::snprintf(buf, sizeof(buf), "%s %.1f\n", k.c_str(), v);
             prof += k == op_profile().ms_stage.begin()->first ? std::string("\n") + buf : buf;
         }
-        for (int s = 0; s < S; ++s) {
-            prof += " n" + str(s) + "=" + std::to_string(geo[s].n);
-            std::vector<int32_t> nb = geo[s].nbr.nbr.to_host_i32();
-            int64_t n = geo[s].n, present = 0, grp = 0;
-            for (int64_t i = 0; i < n * 27; ++i) present += nb[i] >= 0;
-            for (int64_t g0 = 0; g0 < n; g0 += 6)
-                for (int k = 0; k < 27; ++k) {
-                    bool any = false;
-                    for (int64_t i = g0; i < std::min(n, g0 + 6); ++i) any = any || nb[i * 27 + k] >= 0;
-                    grp += any;
-                }
-            char b2[96];
-            std::snprintf(b2, sizeof(b2), " occ %.2f grp %.2f;", present / (27.0 * n),
-                          grp / (27.0 * ((n + 5) / 6)));
-            prof += b2;
-        }
+        for (int s = 0; s < S; ++s) prof += " n" + str(s) + "=" + std::to_string(geo[s].n);
         op_profile().ms.clear();
         op_profile().ms_stage.clear();
         std::fprintf(stderr, "ptv3 encode ms:%s\n", prof.c_str());
