@@ -5,6 +5,9 @@
 // dQ = dS K, dK = dS^T Q by sgemm). Rounds alternate the two with short pauses (OpenBLAS
 // threads spin after a call); the minimum over the rounds is reported (the machine is shared),
 // the median too, and the first call (program build, first touch of pooled memory) separately.
+// cpu_ms: the least process CPU time (all threads) of our rounds, steadier than wall time when
+// the machine is shared. --quick runs the baseline once (for the error check) instead of every
+// round, for quick A/B runs of kernel changes (RPF_CL_SOURCE_DIR).
 // FLOP convention: forward 4*sum(len^2)*D*H, backward 10*sum(len^2)*D*H.
 #include "bench/bench_attention.hpp"
 
@@ -16,6 +19,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <random>
+#include <sys/resource.h>
 #include <string>
 #include <thread>
 #include <vector>
@@ -42,6 +46,14 @@ const AttnCase kAllCases[] = {
     {"ptv3-h2", std::vector<int32_t>(5, 1024), 2, 16},
     {"ptv3-h32", std::vector<int32_t>(5, 1024), 32, 16},
 };
+
+// User + system CPU seconds of this process, all threads.
+double cpu_s() {
+    rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    return ru.ru_utime.tv_sec + ru.ru_stime.tv_sec +
+           1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+}
 
 // Runs f(i) for i < n on all hardware threads.
 template <class F>
@@ -160,10 +172,13 @@ int bench_attention(int argc, char** argv) {
     std::vector<AttnCase> cases;
     std::vector<std::string> passes;
     int reps = 3, device_index = -1;
+    bool quick = false;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         if (a == "--reps" && i + 1 < argc) {
             reps = std::max(1, std::atoi(argv[++i]));
+        } else if (a == "--quick") {
+            quick = true;
         } else if (a == "--device" && i + 1 < argc) {
             device_index = std::atoi(argv[++i]);
         } else if (a == "--pass" && i + 1 < argc) {
@@ -180,7 +195,7 @@ int bench_attention(int argc, char** argv) {
                       "' (cases: global, global-h2, part, ptv3-h2, ptv3-h32)");
         } else {
             RPF_CHECK(false, "attention bench: unknown option '", a,
-                      "' (options: --case NAME, --pass fwd|bwd, --reps N, --device N)");
+                      "' (options: --case NAME, --pass fwd|bwd, --reps N, --quick, --device N)");
         }
     }
     if (cases.empty()) cases.assign(std::begin(kAllCases), std::end(kAllCases));
@@ -238,17 +253,21 @@ int bench_attention(int argc, char** argv) {
             double t0 = now_s();
             run_ours();
             const double first = now_s() - t0;
-            std::vector<double> ours, blas;
+            std::vector<double> ours, blas, cpu;
             for (int r = 0; r < reps; ++r) {
-                pause_ms(200);
-                t0 = now_s();
-                if (bwd) base.bwd(hqkv, bo, blse, hdo, bdqkv);
-                else base.fwd(hqkv, bo, blse);
-                blas.push_back(now_s() - t0);
-                pause_ms(300);
+                if (r == 0 || !quick) {
+                    pause_ms(200);
+                    t0 = now_s();
+                    if (bwd) base.bwd(hqkv, bo, blse, hdo, bdqkv);
+                    else base.fwd(hqkv, bo, blse);
+                    blas.push_back(now_s() - t0);
+                    pause_ms(300);
+                }
+                const double c0 = cpu_s();
                 t0 = now_s();
                 run_ours();
                 ours.push_back(now_s() - t0);
+                cpu.push_back(cpu_s() - c0);
             }
             double err = 0, ref_max = 0;
             bool finite = true;
@@ -269,15 +288,16 @@ int bench_attention(int argc, char** argv) {
             std::printf(
                 "{\"bench\":\"attention\",\"case\":\"%s-%s\",\"pass\":\"%s\",\"shape\":\"%s\","
                 "\"T\":%d,\"heads\":%d,\"head_dim\":%d,\"device\":\"%s\",\"variant\":\"%s\","
-                "\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,\"first_ms\":%.3f,"
+                "\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,\"cpu_ms\":%.3f,\"first_ms\":%.3f,"
                 "\"baseline\":\"openblas-attention\",\"baseline_ms\":%.3f,"
                 "\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,\"ratio\":%.3f,"
-                "\"flops\":\"%s\",\"stat\":\"min of %d rounds\",\"openblas_env_unset\":%s,"
+                "\"flops\":\"%s\",\"stat\":\"min of %d rounds%s\",\"openblas_env_unset\":%s,"
                 "\"max_abs_err\":%.3g,\"ok\":%s}\n",
                 c.name.c_str(), pass.c_str(), pass.c_str(), shape.c_str(), T, H, D,
                 dev.info().name.c_str(), variant, ms, flop / ms * 1e-6, median(ours) * 1e3,
-                first * 1e3, bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
+                *std::min_element(cpu.begin(), cpu.end()) * 1e3, first * 1e3, bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
                 bwd ? "10*sum(len^2)*D*H" : "4*sum(len^2)*D*H", reps,
+                quick ? ", baseline once" : "",
                 env_unset ? "true" : "false", err, ok ? "true" : "false");
             std::fflush(stdout);
         }

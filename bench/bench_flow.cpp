@@ -4,8 +4,13 @@
 // batch 1, 4 parts (34/28/22/16 %). With --baseline, the same cases of the PyTorch reference
 // (scripts/dit_reference.py --bench, Debian's python3-torch, 2 threads) run in the same
 // invocation and each line carries baseline_ms and ratio (= baseline_ms / ms, > 1: we are faster).
+// The baseline of each (preset, points) group runs just before our cases of that group, so that
+// both see about the same load on a shared machine; load1 is the 1-minute load average at the
+// start of each of our lines.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <fstream>
 #include <cstring>
 #include <map>
 #include <memory>
@@ -46,6 +51,17 @@ std::map<std::string, double> run_torch_baseline(const std::string& presets, con
     return out;
 }
 
+double load_average() {
+    std::ifstream f("/proc/loadavg");
+    double l = -1;
+    f >> l;
+    return f ? l : -1;
+}
+
+const char* kUsage =
+    "rpf-bench flow [--presets official,small] [--points 5000,1000] "
+    "[--cases forward,train,sample] [--repeats R | --reps R] [--baseline]";
+
 int bench_flow(int argc, char** argv) {
     std::string presets = "official,small", points = "5000,1000", cases = "forward,train,sample";
     bool baseline = false;
@@ -56,21 +72,24 @@ int bench_flow(int argc, char** argv) {
             if (i + 1 >= argc) throw Error("rpf-bench flow: " + a + " needs a value");
             return argv[++i];
         };
+        if (a == "--help" || a == "-h") {
+            std::printf("%s\n", kUsage);
+            return 0;
+        }
         if (a == "--presets") presets = val();
         else if (a == "--points") points = val();
         else if (a == "--cases") cases = val();
-        else if (a == "--repeats") repeats = std::stoi(val());
+        else if (a == "--repeats" || a == "--reps") repeats = std::max(1, std::stoi(val()));
         else if (a == "--baseline") baseline = true;
-        else throw Error("rpf-bench flow: unknown option " + a +
-                         " (--presets P,.. --points N,.. --cases forward,train,sample --repeats R --baseline)");
+        else throw Error("rpf-bench flow: unknown option " + a + " (usage: " + kUsage + ")");
     }
-    std::map<std::string, double> base;
-    if (baseline) base = run_torch_baseline(presets, points, cases);
     Device dev;
     for (const auto& preset : bench::split_list(presets)) {
         FlowConfig cfg = flow_preset(preset);
         for (const auto& np : bench::split_list(points)) {
             const int64_t N = std::stoll(np);
+            std::map<std::string, double> base;
+            if (baseline) base = run_torch_baseline(preset, np, cases);
             ag::ParamStore ps;
             FlowModel model(dev, cfg, ps, 7);
             ag::AdamW opt(ps, ops::AdamWConfig{});
@@ -128,6 +147,7 @@ int bench_flow(int argc, char** argv) {
                 auto fn = c == "forward" ? std::function<void()>(forward)
                           : c == "train" ? std::function<void()>(train)
                                          : std::function<void()>(sample);
+                const double load1 = load_average();
                 auto t0 = Clock::now();
                 fn();  // first call: kernel builds/cache loads and fresh memory
                 double first = ms_since(t0);
@@ -144,6 +164,7 @@ int bench_flow(int argc, char** argv) {
                 nlohmann::json j = {{"bench", "flow"}, {"case", key + "_" + preset + "_" + np},
                                     {"preset", preset}, {"points", N}, {"ms", ms},
                                     {"first_call_ms", first}, {"device", dev.info().name},
+                                    {"load1", load1}, {"repeats", repeats},
                                     {"buffers_created_in_timed_runs", pool1.creates - pool0.creates}};
                 std::string bk = key + "_" + preset + "_" + np;
                 if (base.count(bk)) {
