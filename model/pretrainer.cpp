@@ -18,6 +18,7 @@
 
 #include "datasets/mesh_io.hpp"
 #include "host/progress.hpp"
+#include "model/bn_recalibration.hpp"
 #include "model/bundle.hpp"
 #include "model/checkpoint.hpp"
 #include "model/config.hpp"
@@ -322,6 +323,24 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
                      e.what());
     }
 
+    // BatchNorm statistics recomputed on training batches of their own stream (the training
+    // order is untouched, so a resumed run draws what an uninterrupted one does).
+    data::LoaderOptions ro = lo;
+    ro.num_workers = 0;
+    ro.seed = o.seed ^ 0x626e2d726563616cull;
+    std::unique_ptr<data::DataLoader> recal;
+    if (o.bn_recalibrate > 0 && !m->encoder->buffers().empty())
+        recal = std::make_unique<data::DataLoader>(open_split(o, "train"), ro);
+    auto recalibrate = [&]() {
+        if (!recal) return;
+        recal->start_epoch(uint64_t(step));
+        BnRecalibration rc = recalibrate_batch_norm(
+            dev, *m->encoder, [&](data::Batch& b) { return recal->next(b); }, o.bn_recalibrate);
+        if (o.progress)
+            std::fprintf(stderr, "\nrpf pretrain: BatchNorm statistics recomputed over %d batches "
+                         "(%lld points, %.1f s)\n", rc.batches, (long long)rc.points, rc.seconds);
+    };
+
     std::ofstream log(o.out_dir + "/log.jsonl", resumed ? std::ios::app : std::ios::trunc);
     RPF_CHECK(log.good(), "pretrain: cannot write ", o.out_dir, "/log.jsonl");
     std::fprintf(stderr,
@@ -447,15 +466,18 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
                 std::snprintf(extra, sizeof(extra), "loss %.4f lr %.2g", loss_ema, lr);
                 bar.update(step, extra);
             }
+            const bool val_now = o.val_every > 0 && step % o.val_every == 0 && step < o.steps;
+            if (val_now) recalibrate();  // before the checkpoint, so a resume sees the same
             if (o.ckpt_every > 0 && step % o.ckpt_every == 0)
                 save_overlap_model(last, *m, &opt, train_state(true));
-            if (o.val_every > 0 && step % o.val_every == 0 && step < o.steps) validate();
+            if (val_now) validate();
         }
     } catch (...) {
         std::signal(SIGINT, old_int);
         std::signal(SIGTERM, old_term);
         throw;
     }
+    if (!g_stop) recalibrate();
     save_overlap_model(last, *m, &opt, train_state(true));
     if (!g_stop) {
         validate();

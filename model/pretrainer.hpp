@@ -110,6 +110,9 @@ struct PretrainOptions {
     // (datasets/README.md, "Overlap labels and the tau unit mismatch").
     std::string overlap_tau = "normalized";
     std::string on_bad = "fail";
+    // Training batches over which the BatchNorm running statistics are recomputed before each
+    // validation and at the end (model/bn_recalibration.hpp); 0: off (the official behaviour).
+    int bn_recalibrate = 32;
     bool progress = true;
 };
 

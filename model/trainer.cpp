@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "host/progress.hpp"
+#include "model/bn_recalibration.hpp"
 #include "model/bundle.hpp"
 #include "model/pose.hpp"
 #include "model/pretrainer.hpp"
@@ -193,6 +194,23 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     vs.steps = o.val_steps;
     vs.seed = o.seed + 12345;
 
+    // BatchNorm statistics (PTv3) recomputed on training batches of their own stream.
+    data::LoaderOptions ro = lo;
+    ro.num_workers = 0;
+    ro.seed = o.seed ^ 0x626e2d726563616cull;
+    std::unique_ptr<data::DataLoader> recal;
+    if (o.bn_recalibrate > 0 && !m->rf->encoder().buffers().empty())
+        recal = std::make_unique<data::DataLoader>(open_split(o, "train"), ro);
+    auto recalibrate = [&]() {
+        if (!recal) return;
+        recal->start_epoch(uint64_t(step));
+        BnRecalibration rc = recalibrate_batch_norm(dev, m->rf->mutable_encoder(),
+                                                    [&](data::Batch& b) { return recal->next(b); },
+                                                    o.bn_recalibrate);
+        std::fprintf(stderr, "\nrpf train: BatchNorm statistics recomputed over %d batches "
+                     "(%lld points, %.1f s)\n", rc.batches, (long long)rc.points, rc.seconds);
+    };
+
     std::ofstream log(o.out_dir + "/log.jsonl", std::ios::app);
     std::fprintf(stderr, "rpf train: %s preset (%lld parameters), %zu training objects, batch %d, "
                  "%d points, %s, device %s%s\n", o.preset.c_str(),
@@ -268,9 +286,12 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         char extra[128];
         std::snprintf(extra, sizeof(extra), "loss %.4f lr %.2g", loss_ema, lr);
         bar.update(step, extra);
+        const bool val_now = o.val_every > 0 && step % o.val_every == 0;
+        if (val_now) recalibrate();  // before the checkpoint, so a resume sees the same
         if (o.ckpt_every > 0 && step % o.ckpt_every == 0) checkpoint(last);
-        if (o.val_every > 0 && step % o.val_every == 0) validate();
+        if (val_now) validate();
     }
+    if (!g_stop) recalibrate();
     checkpoint(last);
     if (!g_stop) validate();
     std::signal(SIGINT, old_int);

@@ -46,6 +46,9 @@ struct TrainOptions {
     std::string init_ckpt;       // start from these weights (fine-tuning)
     std::string encoder_ckpt;    // pretrained encoder weights (`rpf pretrain` DIR/encoder.safetensors)
     std::string on_bad = "fail";
+    // PTv3 encoder: training batches over which its BatchNorm running statistics are recomputed
+    // before each validation and at the end (model/bn_recalibration.hpp); 0: off (official).
+    int bn_recalibrate = 32;
 };
 
 struct TrainSummary {

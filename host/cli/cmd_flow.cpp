@@ -119,6 +119,10 @@ int cmd_train(int argc, char** argv) {
     app.add_option("--ckpt-every", o.ckpt_every, "write DIR/last.safetensors every N steps")->capture_default_str();
     app.add_option("--init", o.init_ckpt, "start from these weights (fine-tuning)");
     app.add_option("--encoder-ckpt", o.encoder_ckpt, "pretrained encoder weights (rpf pretrain DIR/encoder.safetensors)");
+    app.add_option("--bn-recalibrate", o.bn_recalibrate,
+                   "PTv3 encoder: recompute its BatchNorm running statistics over N training "
+                   "batches before each validation and at the end (0: off, the official behaviour)")
+        ->capture_default_str();
     app.add_option("--on-bad-object", o.on_bad, "skip | fail")->capture_default_str();
     app.add_flag("--anchor-fixed", anchor_fixed, "anchor-fixed mode (default: anchor-free, as v1.1)");
     app.add_flag("--no-resume", no_resume, "ignore an existing DIR/last.safetensors");

@@ -55,6 +55,11 @@ int cmd_pretrain(int argc, char** argv) {
         ->capture_default_str();
     app.add_option("--overlap-tau", o.overlap_tau, "official | normalized (see datasets/README.md)")
         ->capture_default_str();
+    app.add_option("--bn-recalibrate", o.bn_recalibrate,
+                   "recompute the BatchNorm running statistics over N training batches before "
+                   "each validation and at the end (0: off, the official behaviour; short runs "
+                   "need it, see model/README.md)")
+        ->capture_default_str();
     app.add_option("--on-bad-object", o.on_bad, "skip | fail")->capture_default_str();
     app.add_flag("--resume", o.require_resume,
                  "continue DIR/last.safetensors (fail if it is missing); "
