@@ -48,10 +48,12 @@ EncoderInputs synthetic_batch(Device& dev, int64_t B, int64_t N, uint64_t seed) 
     return encoder_inputs_from_host(dev, B, N, c, n, std::vector<std::vector<int64_t>>(B, counts));
 }
 
-// The reference's line for one (preset, batch): {"forward_ms":..,"train_ms":..} on the same
+// The reference's line for one (preset, batch): {"forward_ms":..,"train_ms":..} (only the
+// `cases` asked for: "forward", "train" or both) on the same
 // batch (written to a temporary file), keyed "<preset>_<mode>_b<B>_n<N>" (mode fwd | fwd_bwd).
 std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int reps,
-                                                 const std::string& preset, std::string* note) {
+                                                 const std::string& preset,
+                                                 const std::string& cases, std::string* note) {
     std::map<std::string, double> out;
     const std::string script = std::string(RPF_SOURCE_DIR) + "/scripts/ptv3_reference.py";
     struct stat sb;
@@ -74,7 +76,7 @@ std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int re
     std::string cmd = "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 " + script +
                       " --bench --points " + std::to_string(N) + " --batch " + std::to_string(B) +
                       " --reps " + std::to_string(reps) + " --warmup 1 --config " + preset +
-                      " --batch-file " + file + " 2>/dev/null";
+                      " --batch-file " + file + " --cases " + cases + " 2>/dev/null";
     FILE* f = popen(cmd.c_str(), "r");
     if (!f) {
         *note = "could not start the baseline";
@@ -138,7 +140,13 @@ int bench_encoder(int argc, char** argv) {
             EncoderInputs in = synthetic_batch(dev, B, N, 3);
             std::map<std::string, double> base;
             std::string note;
-            if (baseline) base = run_torch_baseline(in, reps, preset, &note);
+            if (baseline) {  // only the reference cases asked for (forward: fwd, train: fwd_bwd)
+                std::string cases;
+                for (const auto& m : bench::split_list(modes))
+                    if (m == "fwd" || m == "fwd_bwd")
+                        cases += (cases.empty() ? "" : ",") + std::string(m == "fwd" ? "forward" : "train");
+                if (!cases.empty()) base = run_torch_baseline(in, reps, preset, cases, &note);
+            }
             const int64_t T = B * N, C = enc.out_dim();
             std::vector<float> wv(T * C);
             std::mt19937_64 rng(5);

@@ -337,12 +337,13 @@ __kernel void spconv_row_mask(__global const int* nbr, int nbr_off, int n, int k
 // Direct forward for few rows (small N, large weights: PTv3's deep stages), reading w in its
 // own (Cout, K*Cin) layout, no packing: one work-item computes NT_MR rows x NT_NR outputs as
 // dot products over (k, c), c in float8 chunks (NT_MR * NT_NR float8 partial sums, summed
-// across lanes at the end); offsets absent for all its rows are skipped. Consecutive
+// across lanes at the end); offsets absent for all its rows are skipped (with NT_MR 1: exactly
+// the absent offsets of its row). Consecutive
 // work-items (dimension 0) take consecutive row blocks of the same outputs, so each weight
 // row is streamed from memory about once. Rows as spconv_fwd_direct (rows[] when has_rows).
 // Needs cin % 8 == 0. Grid: (ceil(n / NT_MR), ceil(cout / NT_NR)).
-#define NT_MR 2
-#define NT_NR 4
+#define NT_MR 1
+#define NT_NR 8
 __kernel void spconv_fwd_nt(__global const float* x, int x_off, int n_src, int cin,
                             __global const int* nbr, int nbr_off, int koff,
                             __global const float* w, int w_off,

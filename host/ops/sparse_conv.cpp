@@ -98,7 +98,7 @@ void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDim
 // Rows of the direct forward's and dX's register blocks (FW_MR, DX_MR in sparse_conv.cl).
 constexpr int64_t kFwMr = 6;
 // Rows x outputs of spconv_fwd_nt's block (NT_MR, NT_NR in sparse_conv.cl).
-constexpr int64_t kNtMr = 2, kNtNr = 4;
+constexpr int64_t kNtMr = 1, kNtNr = 8;
 
 // Forward variant: the direct kernel, except for Cin < 16 (the stem's Cin = 6 makes its inner
 // loop too short; im2col + GEMM measured faster there). RPF_SPCONV_FWD=direct|gemm forces one.
@@ -113,8 +113,10 @@ bool fwd_direct(int64_t cin) {
 // Direct forward kernel for cin % 8 == 0: "nt" (spconv_fwd_nt, reads w unpacked; few rows)
 // when n_dst <= nt_max_rows(), else the panel kernel (spconv_fwd_direct, packed weight).
 // RPF_SPCONV_NT_ROWS overrides the bound (0: always the panel kernel).
-// Measured (rpf-bench sparse_conv shapes of the official encoder, 2-core PoCL): nt is 1.1-2.2x
-// faster up to 550 rows x 128+ channels, the panel kernel 1.1-1.8x faster from 2000 rows.
+// Measured on the official encoder's shapes (2-core PoCL, random tables at the encoder's
+// occupancy, load ~4): nt 2.6x faster at 24 rows x 512 channels, 1.8x at 128 x 256, 1.5x at
+// 550 x 128; from ~2000 rows the panel kernel with mask-ordered rows is on par or better in the
+// encoder (its 6-row blocks reuse each weight panel 6 times).
 int64_t nt_max_rows() {
     const char* s = std::getenv("RPF_SPCONV_NT_ROWS");
     return s && *s ? std::atoll(s) : int64_t(1024);
