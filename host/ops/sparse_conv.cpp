@@ -113,13 +113,13 @@ bool fwd_direct(int64_t cin) {
 // Direct forward kernel for cin % 8 == 0: "nt" (spconv_fwd_nt, reads w unpacked; few rows)
 // when n_dst <= nt_max_rows(), else the panel kernel (spconv_fwd_direct, packed weight).
 // RPF_SPCONV_NT_ROWS overrides the bound (0: always the panel kernel).
-// Measured on the official encoder's shapes (2-core PoCL, random tables at the encoder's
-// occupancy, load ~4): nt 2.6x faster at 24 rows x 512 channels, 1.8x at 128 x 256, 1.5x at
-// 550 x 128; from ~2000 rows the panel kernel with mask-ordered rows is on par or better in the
-// encoder (its 6-row blocks reuse each weight panel 6 times).
+// Measured on the official encoder's own neighbour tables (batch 1, 2-core PoCL, load ~4.5,
+// best of 5 alternating): nt 2-3x faster at 24 rows x 512 channels and 128 x 256; on par at
+// 550 x 128; the panel kernel with mask-ordered rows 1.3-2x faster at 1995 x 64 and 5000 x 32/64
+// (its 6-row blocks reuse each weight panel 6 times).
 int64_t nt_max_rows() {
     const char* s = std::getenv("RPF_SPCONV_NT_ROWS");
-    return s && *s ? std::atoll(s) : int64_t(1024);
+    return s && *s ? std::atoll(s) : int64_t(512);
 }
 
 // RPF_SPCONV_DX=gemm computes dX as transpose gathers + GEMM instead of the direct kernel.

@@ -1,6 +1,7 @@
 // Submanifold sparse convolution over a neighbour table (PTv3 spec §4.2, §5). Forward: a direct
 // implicit-GEMM kernel (register blocks, x rows read through nbr, weight packed once per call;
-// chunked im2col + GEMM for Cin < 16, i.e. the stem).
+// for at most 512 rows (RPF_SPCONV_NT_ROWS) and Cin % 8 == 0 an unpacked one-row kernel that
+// streams the weight once instead; chunked im2col + GEMM for Cin < 16, i.e. the stem).
 // Data backward through the CSR transpose of the (dst, src, offset) pairs (deterministic,
 // correct for asymmetric tables); weight backward over present neighbours only (split-N
 // partials + fixed-order reduction; im2col GEMM when Cin % 16 != 0); db = colsum(dY). Each has
