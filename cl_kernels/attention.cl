@@ -6,7 +6,9 @@
 // *_cpu kernels: VW queries (or keys) are the lanes of float16 vectors, keys walked in chunks
 // of KC rows and blocks of KB, no barriers, no local memory (one work-item per group of
 // NQB*VW queries). *_gpu kernels: one work-item per query (or key), K/V tiles in local memory.
-// The backward has no atomics: dQ by a pass over key blocks, dK/dV by a pass over query blocks.
+// The backward has no atomics: dQ by a pass over key blocks, dK/dV by a pass over query blocks,
+// or (attention_bwd_fused_cpu, head dim 64 on CPUs) dQ/dK/dV in one pass over key groups with
+// per-group dQ partials summed by attention_bwd_dq_sum (5 matmul units instead of 7).
 
 #ifndef HEAD_DIM
 #error "attention.cl needs -DHEAD_DIM (16 or 64)"
