@@ -4,6 +4,7 @@
 #include "model/bn_recalibration.hpp"
 
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 
 #include "host/error.hpp"
@@ -99,6 +100,27 @@ BnRecalibration recalibrate_batch_norm(Device& dev, PointEncoder& enc,
     if (ptv3) ptv3->set_deterministic(was_det);
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return r;
+}
+
+BnRecalibrator::BnRecalibrator(
+    const PointEncoder& enc,
+    const std::function<std::vector<std::shared_ptr<data::Dataset>>()>& train_split,
+    const data::LoaderOptions& lo, int batches)
+    : batches_(batches) {
+    if (batches <= 0 || enc.buffers().empty()) return;
+    data::LoaderOptions ro = lo;
+    ro.num_workers = 0;
+    ro.seed = lo.seed ^ 0x626e2d726563616cull;  // "bn-recal"
+    loader_ = std::make_unique<data::DataLoader>(train_split(), ro);
+}
+
+void BnRecalibrator::run(Device& dev, PointEncoder& enc, int64_t step, const char* who) {
+    if (!loader_) return;
+    loader_->start_epoch(uint64_t(step));
+    BnRecalibration r = recalibrate_batch_norm(
+        dev, enc, [&](data::Batch& b) { return loader_->next(b); }, batches_);
+    std::fprintf(stderr, "\n%s: BatchNorm statistics recomputed over %d batches (%lld points, %.1f s)\n",
+                 who, r.batches, (long long)r.points, r.seconds);
 }
 
 }  // namespace rpf

@@ -7,6 +7,8 @@
 // batches, as torch.optim.swa_utils.update_bn does (a cumulative average, momentum None).
 #pragma once
 #include <functional>
+#include <memory>
+#include <vector>
 
 #include "datasets/loader.hpp"
 #include "model/encoder.hpp"
@@ -26,5 +28,23 @@ struct BnRecalibration {
 BnRecalibration recalibrate_batch_norm(Device& dev, PointEncoder& enc,
                                        const std::function<bool(data::Batch&)>& next,
                                        int batches);
+
+// What the training loops use: `batches` batches of the training split, augmented as in
+// training, from a stream of their own (seeded from `lo.seed`, epoch = the step), so the
+// training order is untouched and a resumed run recalibrates as an uninterrupted one. Inactive
+// (nothing opened, run() a no-op) when batches <= 0 or the encoder has no BatchNorm.
+class BnRecalibrator {
+public:
+    BnRecalibrator(const PointEncoder& enc,
+                   const std::function<std::vector<std::shared_ptr<data::Dataset>>()>& train_split,
+                   const data::LoaderOptions& lo, int batches);
+    bool active() const { return loader_ != nullptr; }
+    // Recalibrates `enc` and prints one line to stderr naming `who` (e.g. "rpf train").
+    void run(Device& dev, PointEncoder& enc, int64_t step, const char* who);
+
+private:
+    std::unique_ptr<data::DataLoader> loader_;
+    int batches_ = 0;
+};
 
 }  // namespace rpf

@@ -4,10 +4,8 @@
 
 #include <sys/stat.h>
 
-#include <atomic>
 #include <chrono>
 #include <cmath>
-#include <csignal>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -23,18 +21,12 @@
 #include "model/checkpoint.hpp"
 #include "model/config.hpp"
 #include "model/ptv3/encoder.hpp"
+#include "model/run_support.hpp"
 #include "model/trainer.hpp"
 
 namespace rpf {
 
 namespace {
-std::atomic<bool> g_stop{false};
-void on_signal(int) { g_stop = true; }
-
-bool file_exists(const std::string& p) {
-    struct stat s;
-    return stat(p.c_str(), &s) == 0;
-}
 
 nlohmann::json parse_meta_json(const SafeTensors& st, const char* key) {
     auto it = st.metadata.find(key);
@@ -323,23 +315,9 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
                      e.what());
     }
 
-    // BatchNorm statistics recomputed on training batches of their own stream (the training
-    // order is untouched, so a resumed run draws what an uninterrupted one does).
-    data::LoaderOptions ro = lo;
-    ro.num_workers = 0;
-    ro.seed = o.seed ^ 0x626e2d726563616cull;
-    std::unique_ptr<data::DataLoader> recal;
-    if (o.bn_recalibrate > 0 && !m->encoder->buffers().empty())
-        recal = std::make_unique<data::DataLoader>(open_split(o, "train"), ro);
-    auto recalibrate = [&]() {
-        if (!recal) return;
-        recal->start_epoch(uint64_t(step));
-        BnRecalibration rc = recalibrate_batch_norm(
-            dev, *m->encoder, [&](data::Batch& b) { return recal->next(b); }, o.bn_recalibrate);
-        if (o.progress)
-            std::fprintf(stderr, "\nrpf pretrain: BatchNorm statistics recomputed over %d batches "
-                         "(%lld points, %.1f s)\n", rc.batches, (long long)rc.points, rc.seconds);
-    };
+    BnRecalibrator recal(*m->encoder, [&] { return open_split(o, "train"); }, lo,
+                         o.bn_recalibrate);
+    auto recalibrate = [&]() { recal.run(dev, *m->encoder, step, "rpf pretrain"); };
 
     std::ofstream log(o.out_dir + "/log.jsonl", resumed ? std::ios::app : std::ios::trunc);
     RPF_CHECK(log.good(), "pretrain: cannot write ", o.out_dir, "/log.jsonl");
@@ -398,9 +376,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
         }
     };
 
-    g_stop = false;
-    auto old_int = std::signal(SIGINT, on_signal);
-    auto old_term = std::signal(SIGTERM, on_signal);
+    StopOnSignal stop;
     m->set_training(true);
     const int64_t per_epoch = static_cast<int64_t>(train.num_batches());
     uint64_t epoch = static_cast<uint64_t>(step / per_epoch);
@@ -419,81 +395,73 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     };
     double loss_ema = 0;
     OverlapCounts window;
-    try {
-        while (step < o.steps && !g_stop) {
-            data::Batch b;
-            if (!train.next(b)) {
-                train.start_epoch(++epoch);
-                continue;
-            }
-            DeviceBatch db = upload_batch(dev, b);
-            Tensor labels = label_tensor(dev, b);
-            m->set_seed(rng());
-            m->params.zero_grad();
-            ag::Tape tape;
-            ag::Var feats = m->encoder->encode(tape, db.enc);
-            ag::Var logits = m->head->forward(tape, feats);
-            ag::Var loss_v = overlap_bce_loss(tape, logits, labels);
-            const double loss = loss_v->value.item();
-            RPF_CHECK(std::isfinite(loss), "pretrain: loss became ", loss, " at step ", step,
-                      " (lower --lr); the last checkpoint is intact");
-            std::vector<float> host_logits = logits->value.to_host();
-            window += count_overlap(host_logits.data(), b.overlap.data(), host_logits.size());
-            tape.backward(loss_v);
-            const float lr = cosine_restart_lr(o.lr, step, period);
-            const double gnorm = opt.step(lr, o.clip);
-            ++step;
-            loss_ema = step == start_step + 1 ? loss : 0.95 * loss_ema + 0.05 * loss;
-            sum.final_loss = loss_ema;
-            if (step % o.log_every == 0 || step == o.steps) {
-                OverlapMetrics tm = overlap_metrics(window);
-                nlohmann::json j = {{"step", step},
-                                    {"epoch", epoch},
-                                    {"loss", loss},
-                                    {"loss_ema", loss_ema},
-                                    {"accuracy", tm.accuracy},
-                                    {"f1", tm.f1},
-                                    {"positive_rate", tm.positive_rate},
-                                    {"lr", lr},
-                                    {"grad_norm", gnorm},
-                                    {"steps_per_s", steps_per_s()}};
-                log << j.dump() << "\n";
-                log.flush();
-                window = OverlapCounts();
-            }
-            if (o.progress) {
-                char extra[96];
-                std::snprintf(extra, sizeof(extra), "loss %.4f lr %.2g", loss_ema, lr);
-                bar.update(step, extra);
-            }
-            const bool val_now = o.val_every > 0 && step % o.val_every == 0 && step < o.steps;
-            if (val_now) recalibrate();  // before the checkpoint, so a resume sees the same
-            if (o.ckpt_every > 0 && step % o.ckpt_every == 0)
-                save_overlap_model(last, *m, &opt, train_state(true));
-            if (val_now) validate();
+    while (step < o.steps && !stop.requested()) {
+        data::Batch b;
+        if (!train.next(b)) {
+            train.start_epoch(++epoch);
+            continue;
         }
-    } catch (...) {
-        std::signal(SIGINT, old_int);
-        std::signal(SIGTERM, old_term);
-        throw;
+        DeviceBatch db = upload_batch(dev, b);
+        Tensor labels = label_tensor(dev, b);
+        m->set_seed(rng());
+        m->params.zero_grad();
+        ag::Tape tape;
+        ag::Var feats = m->encoder->encode(tape, db.enc);
+        ag::Var logits = m->head->forward(tape, feats);
+        ag::Var loss_v = overlap_bce_loss(tape, logits, labels);
+        const double loss = loss_v->value.item();
+        RPF_CHECK(std::isfinite(loss), "pretrain: loss became ", loss, " at step ", step,
+                  " (lower --lr); the last checkpoint is intact");
+        std::vector<float> host_logits = logits->value.to_host();
+        window += count_overlap(host_logits.data(), b.overlap.data(), host_logits.size());
+        tape.backward(loss_v);
+        const float lr = cosine_restart_lr(o.lr, step, period);
+        const double gnorm = opt.step(lr, o.clip);
+        ++step;
+        loss_ema = step == start_step + 1 ? loss : 0.95 * loss_ema + 0.05 * loss;
+        sum.final_loss = loss_ema;
+        if (step % o.log_every == 0 || step == o.steps) {
+            OverlapMetrics tm = overlap_metrics(window);
+            nlohmann::json j = {{"step", step},
+                                {"epoch", epoch},
+                                {"loss", loss},
+                                {"loss_ema", loss_ema},
+                                {"accuracy", tm.accuracy},
+                                {"f1", tm.f1},
+                                {"positive_rate", tm.positive_rate},
+                                {"lr", lr},
+                                {"grad_norm", gnorm},
+                                {"steps_per_s", steps_per_s()}};
+            log << j.dump() << "\n";
+            log.flush();
+            window = OverlapCounts();
+        }
+        if (o.progress) {
+            char extra[96];
+            std::snprintf(extra, sizeof(extra), "loss %.4f lr %.2g", loss_ema, lr);
+            bar.update(step, extra);
+        }
+        const bool val_now = o.val_every > 0 && step % o.val_every == 0 && step < o.steps;
+        if (val_now) recalibrate();  // before the checkpoint, so a resume sees the same
+        if (o.ckpt_every > 0 && step % o.ckpt_every == 0)
+            save_overlap_model(last, *m, &opt, train_state(true));
+        if (val_now) validate();
     }
-    if (!g_stop) recalibrate();
+    if (!stop.requested()) recalibrate();
     save_overlap_model(last, *m, &opt, train_state(true));
-    if (!g_stop) {
+    if (!stop.requested()) {
         validate();
         save_overlap_model(last, *m, &opt, train_state(true));  // best_val_f1 updated
         save_overlap_model(enc_path, *m, nullptr, train_state(false));
         sum.encoder_path = enc_path;
     }
-    std::signal(SIGINT, old_int);
-    std::signal(SIGTERM, old_term);
     sum.steps_done = step;
     sum.best_val_f1 = best_f1;
     sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
     if (o.progress)
-        bar.finish(std::string(g_stop ? "interrupted, " : "") + "loss " + std::to_string(loss_ema) +
+        bar.finish(std::string(stop.requested() ? "interrupted, " : "") + "loss " + std::to_string(loss_ema) +
                    ", checkpoint " + last);
-    RPF_CHECK(!g_stop, "pretrain: interrupted at step ", step, "; ", last,
+    RPF_CHECK(!stop.requested(), "pretrain: interrupted at step ", step, "; ", last,
               " is saved, resume with the same command");
     return sum;
 }

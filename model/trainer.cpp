@@ -4,8 +4,6 @@
 #include <sys/stat.h>
 
 #include <algorithm>
-#include <atomic>
-#include <csignal>
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -18,17 +16,11 @@
 #include "model/pose.hpp"
 #include "model/pretrainer.hpp"
 #include "model/ptv3/encoder.hpp"
+#include "model/run_support.hpp"
 
 namespace rpf {
 
 namespace {
-std::atomic<bool> g_stop{false};
-void on_signal(int) { g_stop = true; }
-
-bool file_exists(const std::string& p) {
-    struct stat s;
-    return stat(p.c_str(), &s) == 0;
-}
 
 std::vector<std::shared_ptr<data::Dataset>> open_split(const TrainOptions& o, const std::string& split) {
     return open_training_split(o.data_root, o.datasets, o.on_bad, split);
@@ -194,22 +186,9 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     vs.steps = o.val_steps;
     vs.seed = o.seed + 12345;
 
-    // BatchNorm statistics (PTv3) recomputed on training batches of their own stream.
-    data::LoaderOptions ro = lo;
-    ro.num_workers = 0;
-    ro.seed = o.seed ^ 0x626e2d726563616cull;
-    std::unique_ptr<data::DataLoader> recal;
-    if (o.bn_recalibrate > 0 && !m->rf->encoder().buffers().empty())
-        recal = std::make_unique<data::DataLoader>(open_split(o, "train"), ro);
-    auto recalibrate = [&]() {
-        if (!recal) return;
-        recal->start_epoch(uint64_t(step));
-        BnRecalibration rc = recalibrate_batch_norm(dev, m->rf->mutable_encoder(),
-                                                    [&](data::Batch& b) { return recal->next(b); },
-                                                    o.bn_recalibrate);
-        std::fprintf(stderr, "\nrpf train: BatchNorm statistics recomputed over %d batches "
-                     "(%lld points, %.1f s)\n", rc.batches, (long long)rc.points, rc.seconds);
-    };
+    BnRecalibrator recal(m->rf->encoder(), [&] { return open_split(o, "train"); }, lo,
+                         o.bn_recalibrate);
+    auto recalibrate = [&]() { recal.run(dev, m->rf->mutable_encoder(), step, "rpf train"); };
 
     std::ofstream log(o.out_dir + "/log.jsonl", std::ios::app);
     std::fprintf(stderr, "rpf train: %s preset (%lld parameters), %zu training objects, batch %d, "
@@ -245,9 +224,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         }
     };
 
-    g_stop = false;
-    auto old_int = std::signal(SIGINT, on_signal);
-    auto old_term = std::signal(SIGTERM, on_signal);
+    StopOnSignal stop;
     const int64_t per_epoch = static_cast<int64_t>(train.num_batches());
     uint64_t epoch = static_cast<uint64_t>(step / per_epoch);
     train.start_epoch(epoch);
@@ -258,7 +235,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     ProgressBar bar("train", o.steps, "step");
     double loss_ema = 0;
     int64_t start_step = step;
-    while (step < o.steps && !g_stop) {
+    while (step < o.steps && !stop.requested()) {
         data::Batch b;
         if (!train.next(b)) {
             train.start_epoch(++epoch);
@@ -291,18 +268,16 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         if (o.ckpt_every > 0 && step % o.ckpt_every == 0) checkpoint(last);
         if (val_now) validate();
     }
-    if (!g_stop) recalibrate();
+    if (!stop.requested()) recalibrate();
     checkpoint(last);
-    if (!g_stop) validate();
-    std::signal(SIGINT, old_int);
-    std::signal(SIGTERM, old_term);
+    if (!stop.requested()) validate();
     sum.steps_done = step;
     sum.best_val_chamfer = best_chamfer;
     sum.last_val_part_accuracy = last_val_pa;
     sum.seconds = bar.elapsed_s();
-    bar.finish(std::string(g_stop ? "interrupted, " : "") + "loss " + std::to_string(loss_ema) +
+    bar.finish(std::string(stop.requested() ? "interrupted, " : "") + "loss " + std::to_string(loss_ema) +
                ", checkpoint " + last);
-    RPF_CHECK(!g_stop, "train: interrupted at step ", step, "; resume with the same command");
+    RPF_CHECK(!stop.requested(), "train: interrupted at step ", step, "; resume with the same command");
     return sum;
 }
 
