@@ -4,9 +4,9 @@
 // batch 1, 4 parts (34/28/22/16 %). With --baseline, the same cases of the PyTorch reference
 // (scripts/dit_reference.py --bench, Debian's python3-torch, 2 threads) run in the same
 // invocation and each line carries baseline_ms and ratio (= baseline_ms / ms, > 1: we are faster).
-// The baseline of each (preset, points) group runs just before our cases of that group, so that
-// both see about the same load on a shared machine; load1 is the 1-minute load average at the
-// start of each of our lines.
+// The baseline of each case runs just before our run of that case (one PyTorch process per
+// case), so that both see about the same load on a shared machine; load1 is the 1-minute load
+// average at the start of each of our lines.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -88,8 +88,6 @@ int bench_flow(int argc, char** argv) {
         FlowConfig cfg = flow_preset(preset);
         for (const auto& np : bench::split_list(points)) {
             const int64_t N = std::stoll(np);
-            std::map<std::string, double> base;
-            if (baseline) base = run_torch_baseline(preset, np, cases);
             ag::ParamStore ps;
             FlowModel model(dev, cfg, ps, 7);
             ag::AdamW opt(ps, ops::AdamWConfig{});
@@ -143,6 +141,8 @@ int bench_flow(int argc, char** argv) {
                 }
             };
             for (const auto& c : bench::split_list(cases)) {
+                std::map<std::string, double> base;
+                if (baseline) base = run_torch_baseline(preset, np, c);
                 std::string key = c == "sample" ? "sample" + std::to_string(sample_steps) : c;
                 auto fn = c == "forward" ? std::function<void()>(forward)
                           : c == "train" ? std::function<void()>(train)
