@@ -42,6 +42,7 @@ struct AttnCase {
 const AttnCase kAllCases[] = {
     {"global", {5000}, 8, 64},
     {"global-h2", {2000}, 2, 64},  // small preset's global attention, shorter: a quick probe
+    {"global-h8", {2000}, 8, 64},  // official preset's global attention, shorter
     {"part", std::vector<int32_t>(10, 500), 8, 64},
     {"ptv3-h2", std::vector<int32_t>(5, 1024), 2, 16},
     {"ptv3-h32", std::vector<int32_t>(5, 1024), 32, 16},
@@ -192,7 +193,7 @@ int bench_attention(int argc, char** argv) {
             for (const auto& k : kAllCases)
                 if (k.name == c) cases.push_back(k), found = true;
             RPF_CHECK(found, "attention bench: unknown case '", c,
-                      "' (cases: global, global-h2, part, ptv3-h2, ptv3-h32)");
+                      "' (cases: global, global-h2, global-h8, part, ptv3-h2, ptv3-h32)");
         } else {
             RPF_CHECK(false, "attention bench: unknown option '", a,
                       "' (options: --case NAME, --pass fwd|bwd, --reps N, --quick, --device N)");
