@@ -51,8 +51,10 @@ const Tensor& NbrTable::row_order(int64_t n_src) const {
 
 Var sparse_conv(Tape& tape, const Var& x, const NbrTable& nbr, const Var& w, const Var& b) {
     RPF_CHECK(x && w, "sparse_conv: x and w are required");
+    const bool ordered = nbr.nbr.defined() && nbr.nbr.ndim() == 2 && x->value.ndim() == 2 &&
+                         ops::sparse_conv_fwd_uses_row_order(nbr.nbr.size(0), x->value.size(1));
     Var out = constant(ops::sparse_conv_fwd(x->value, nbr.nbr, w->value, b ? b->value : Tensor(),
-                                            nbr.row_order(x->value.size(0))));
+                                            ordered ? nbr.row_order(x->value.size(0)) : Tensor()));
     if (tape.needs({&x, &w, &b}))
         tape.record(out, [x, nbr, w, b](const Tensor& g) {
             Tensor* dw = grad_target(w);

@@ -199,6 +199,10 @@ SparseConvCsr sparse_conv_transpose(const Tensor& nbr, int64_t n_src) {
     return csr;
 }
 
+bool sparse_conv_fwd_uses_row_order(int64_t n_dst, int64_t cin) {
+    return fwd_direct(cin) && !(cin % 8 == 0 && n_dst <= nt_max_rows());
+}
+
 Tensor sparse_conv_row_order(const Tensor& nbr, int64_t n_src) {
     const char* op = "sparse_conv_row_order";
     check_dtype(op, "nbr", nbr, DType::I32);

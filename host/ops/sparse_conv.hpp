@@ -42,6 +42,9 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
 // so that the direct forward's blocks of consecutive rows share absent offsets and skip them.
 // (N) i32 permutation; K must be <= 62 (throws otherwise).
 Tensor sparse_conv_row_order(const Tensor& nbr, int64_t n_src);
+// Whether sparse_conv_fwd's kernel for these sizes uses a row order at all (the panel kernel
+// does; the one-row "nt" kernel and the GEMM variant do not), so callers can skip building it.
+bool sparse_conv_fwd_uses_row_order(int64_t n_dst, int64_t cin);
 
 // Backward given dy (N_dst, Cout):
 //   returns dx (N_src, Cin) with dx[j] = sum_{(i,k): nbr[i,k]=j} W[:, k, :]^T dy[i] when want_dx
