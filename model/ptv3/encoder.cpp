@@ -369,7 +369,9 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
     }
     for (int s = 0; s < S; ++s) {
         Geometry& g = geo[s];
-        g.nbr.nbr = ops::neighbour_table(g.ser, g.grid, g.object, 3);
+        // stage 0: the 3x3x3 table is the centre of the stem's 5x5x5 one (same rule R1 lookups)
+        g.nbr.nbr = s == 0 ? ops::neighbour_table_inner3(nbr_stem.nbr)
+                           : ops::neighbour_table(g.ser, g.grid, g.object, 3);
         g.enc.patch = cfg_.enc_patch_size[s];
         make_layout(dev_, g.ser, g.enc.patch, cfg_.enc_depths[s], g.enc.order_pad,
                     g.enc.inv_pad, g.enc.pl, g.enc.whole_objects);
