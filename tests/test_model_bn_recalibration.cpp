@@ -15,6 +15,7 @@
 #include "model/bundle.hpp"
 #include "model/ptv3/encoder.hpp"
 #include "model/rectified_flow.hpp"
+#include "tests/model_support.hpp"
 #include "tests/ref_support.hpp"
 
 using namespace rpf;
@@ -31,21 +32,9 @@ double rel_diff(const std::vector<float>& a, const std::vector<float>& b) {
 }  // namespace
 
 TEST_CASE("BatchNorm recalibration: running statistics become the batch statistics") {
-    char tmpl[] = "/tmp/rpf-bn-recal-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    const std::string root = tmpl;
-    {
-        auto w = data::make_dataset_writer(root + "/data", "cyl", "hdf5");
-        data::Rng rng(3);
-        std::vector<std::string> train;
-        for (int i = 0; i < 4; ++i) {
-            train.push_back("cyl/obj" + std::to_string(i) + "/0");
-            w->add_object(train.back(),
-                          data::make_cut_cylinder(rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0),
-                                                  data::CylinderCut::Horizontal, rng));
-        }
-        w->finish(train, {});
-    }
+    test::TempDir tmp("rpf-bn-recal");
+    const std::string root = tmp.path;
+    test::write_cylinder_set(root + "/data", 4, 0, 3);
     data::DatasetOptions dopt;
     dopt.split = "train";
     data::LoaderOptions lo;
@@ -112,5 +101,4 @@ TEST_CASE("BatchNorm recalibration: running statistics become the batch statisti
     CHECK(recalibrate_batch_norm(dev, *mlp, [&](data::Batch&) { return ++calls > 0; }, 3).batches ==
           0);
     CHECK(calls == 0);
-    CHECK(std::system(("rm -rf " + root).c_str()) == 0);
 }

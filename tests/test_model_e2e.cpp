@@ -15,6 +15,7 @@
 #include "host/safetensors.hpp"
 #include "model/assemble.hpp"
 #include "model/trainer.hpp"
+#include "tests/model_support.hpp"
 #include "tests/ref_support.hpp"
 
 using namespace rpf;
@@ -106,21 +107,9 @@ bool exists(const std::string& p) {
 }  // namespace
 
 TEST_CASE("training resumes from its checkpoint exactly where it stopped") {
-    char tmpl[] = "/tmp/rpf-train-test-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    const std::string root = tmpl;
-    {
-        auto w = data::make_dataset_writer(root + "/data", "cyl", "hdf5");
-        data::Rng rng(1);
-        std::vector<std::string> train, val;
-        for (int i = 0; i < 10; ++i) {
-            std::string key = "cyl/obj" + std::to_string(i) + "/0";
-            w->add_object(key, data::make_cut_cylinder(rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0),
-                                                       data::CylinderCut::Horizontal, rng));
-            (i < 8 ? train : val).push_back(key);
-        }
-        w->finish(train, val);
-    }
+    test::TempDir tmp("rpf-train-test");
+    const std::string root = tmp.path;
+    test::write_cylinder_set(root + "/data", 8, 2, 1, 0.2);
     Device& dev = test::device();
     TrainOptions o;
     o.data_root = root + "/data";
@@ -155,5 +144,4 @@ TEST_CASE("training resumes from its checkpoint exactly where it stopped") {
     }
     CHECK(worst < 1e-6);
     CHECK(exists(root + "/resumed/log.jsonl"));
-    CHECK(std::system(("rm -rf " + root).c_str()) == 0);
 }

@@ -20,33 +20,17 @@
 #include "host/safetensors.hpp"
 #include "model/pretrainer.hpp"
 #include "model/trainer.hpp"
+#include "tests/model_support.hpp"
 #include "tests/ref_support.hpp"
 
 using namespace rpf;
 
 namespace {
 
-struct TempDir {
-    std::string path;
-    TempDir() {
-        char tmpl[] = "/tmp/rpf-pretrain-test-XXXXXX";
-        REQUIRE(mkdtemp(tmpl) != nullptr);
-        path = tmpl;
-    }
-    ~TempDir() { std::system(("rm -rf " + path).c_str()); }
-};
+using test::TempDir;
 
 void write_cylinders(const std::string& dir, int n_train, int n_val, uint64_t seed) {
-    auto w = data::make_dataset_writer(dir, "cyl", "hdf5");
-    data::Rng rng(seed);
-    std::vector<std::string> train, val;
-    for (int i = 0; i < n_train + n_val; ++i) {
-        std::string key = "cyl/obj" + std::to_string(i) + "/0";
-        w->add_object(key, data::make_cut_cylinder(rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0),
-                                                   data::CylinderCut::Horizontal, rng));
-        (i < n_train ? train : val).push_back(key);
-    }
-    w->finish(train, val);
+    test::write_cylinder_set(dir, n_train, n_val, seed);
 }
 
 PretrainOptions tiny_options(const std::string& data, const std::string& out) {

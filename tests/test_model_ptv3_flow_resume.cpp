@@ -15,26 +15,15 @@
 #include "model/bundle.hpp"
 #include "model/pretrainer.hpp"
 #include "model/trainer.hpp"
+#include "tests/model_support.hpp"
 #include "tests/ref_support.hpp"
 
 using namespace rpf;
 
 TEST_CASE("flow training with a PTv3 encoder resumes exactly where it stopped") {
-    char tmpl[] = "/tmp/rpf-ptv3-resume-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    const std::string root = tmpl;
-    {
-        auto w = data::make_dataset_writer(root + "/data", "cyl", "hdf5");
-        data::Rng rng(5);
-        std::vector<std::string> train, val;
-        for (int i = 0; i < 6; ++i) {
-            std::string key = "cyl/obj" + std::to_string(i) + "/0";
-            w->add_object(key, data::make_cut_cylinder(rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0),
-                                                       data::CylinderCut::Horizontal, rng));
-            (i < 5 ? train : val).push_back(key);
-        }
-        w->finish(train, val);
-    }
+    test::TempDir tmp("rpf-ptv3-resume");
+    const std::string root = tmp.path;
+    test::write_cylinder_set(root + "/data", 5, 1, 5);
     Device& dev = test::device();
     // A one-step pretraining gives the encoder file `rpf train --encoder-ckpt` takes.
     PretrainOptions po;
@@ -94,25 +83,12 @@ TEST_CASE("flow training with a PTv3 encoder resumes exactly where it stopped") 
     INFO("worst difference " << worst);
     CHECK(worst < 1e-6);
     CHECK(moved > 0);  // the BatchNorm statistics are live, so the comparison above means something
-    CHECK(std::system(("rm -rf " + root).c_str()) == 0);
 }
 
 TEST_CASE("rpf train --encoder ptv3: a randomly initialised PTv3 trained jointly; bad options refused") {
-    char tmpl[] = "/tmp/rpf-ptv3-scratch-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    const std::string root = tmpl;
-    {
-        auto w = data::make_dataset_writer(root + "/data", "cyl", "hdf5");
-        data::Rng rng(9);
-        std::vector<std::string> train, val;
-        for (int i = 0; i < 5; ++i) {
-            std::string key = "cyl/obj" + std::to_string(i) + "/0";
-            w->add_object(key, data::make_cut_cylinder(rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0),
-                                                       data::CylinderCut::Horizontal, rng));
-            (i < 4 ? train : val).push_back(key);
-        }
-        w->finish(train, val);
-    }
+    test::TempDir tmp("rpf-ptv3-scratch");
+    const std::string root = tmp.path;
+    test::write_cylinder_set(root + "/data", 4, 1, 9);
     Device& dev = test::device();
     TrainOptions o;
     o.data_root = root + "/data";
@@ -158,5 +134,4 @@ TEST_CASE("rpf train --encoder ptv3: a randomly initialised PTv3 trained jointly
     bad.out_dir = root + "/bad2";
     bad.encoder = "cnn";
     CHECK_THROWS_WITH_AS(train_flow(dev, bad), doctest::Contains("mlp or ptv3"), Error);
-    CHECK(std::system(("rm -rf " + root).c_str()) == 0);
 }

@@ -16,6 +16,7 @@
 #include "host/safetensors.hpp"
 #include "model/run_support.hpp"
 #include "model/trainer.hpp"
+#include "tests/model_support.hpp"
 #include "tests/ref_support.hpp"
 
 using namespace rpf;
@@ -51,21 +52,9 @@ TEST_CASE("StopOnSignal: SIGINT and SIGTERM set the flag; the old handlers come 
 }
 
 TEST_CASE("rpf train stopped by SIGINT keeps the finished steps and resumes from them") {
-    char tmpl[] = "/tmp/rpf-sigint-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    const std::string root = tmpl;
-    {
-        auto w = data::make_dataset_writer(root + "/data", "cyl", "hdf5");
-        data::Rng rng(2);
-        std::vector<std::string> train, val;
-        for (int i = 0; i < 5; ++i) {
-            std::string key = "cyl/obj" + std::to_string(i) + "/0";
-            w->add_object(key, data::make_cut_cylinder(rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0),
-                                                       data::CylinderCut::Horizontal, rng));
-            (i < 4 ? train : val).push_back(key);
-        }
-        w->finish(train, val);
-    }
+    test::TempDir tmp("rpf-sigint");
+    const std::string root = tmp.path;
+    test::write_cylinder_set(root + "/data", 4, 1, 2);
     Device& dev = test::device();
     TrainOptions o;
     o.data_root = root + "/data";
@@ -98,5 +87,4 @@ TEST_CASE("rpf train stopped by SIGINT keeps the finished steps and resumes from
     o.steps = done + 2;  // the same run, resumed
     TrainSummary s = train_flow(dev, o);
     CHECK(s.steps_done == done + 2);
-    CHECK(std::system(("rm -rf " + root).c_str()) == 0);
 }
