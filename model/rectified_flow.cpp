@@ -136,7 +136,8 @@ double RectifiedFlow::objective(const DeviceBatch& db, const FlowObjective& obj,
     }
     ag::Tape tape;
     tape.enabled = backward;
-    encoder_->set_training(backward);  // train: BN batch statistics, DropPath (PTv3)
+    // train: BN batch statistics, DropPath (PTv3), unless the encoder is frozen
+    encoder_->set_training(backward && !encoder_frozen_);
     ag::Var feats = encoder_->encode(tape, db.enc);
     ag::Var v = velocity(tape, db, feats, x_t, t);
     ag::Var l = ag::mse_loss(tape, v, Tensor::from_host(dev_, {T, 3}, target));

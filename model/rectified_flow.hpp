@@ -72,6 +72,10 @@ public:
     const PointEncoder& encoder() const { return *encoder_; }
     PointEncoder& mutable_encoder() { return *encoder_; }
     Device& device() const { return dev_; }
+    // A frozen encoder runs in eval mode (BatchNorm running statistics, no DropPath) in training
+    // too; the trainer also takes its parameters off the tape (TrainOptions::freeze_encoder).
+    void set_encoder_frozen(bool on) { encoder_frozen_ = on; }
+    bool encoder_frozen() const { return encoder_frozen_; }
 
 private:
     ag::Var velocity(ag::Tape& tape, const DeviceBatch& db, const ag::Var& feats,
@@ -82,6 +86,7 @@ private:
     Device& dev_;
     std::unique_ptr<PointEncoder> encoder_;
     FlowModel flow_;
+    bool encoder_frozen_ = false;
 };
 
 }  // namespace rpf

@@ -148,6 +148,20 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         size_t n = load_pretrained_encoder(read_safetensors(o.encoder_ckpt), *m);
         std::fprintf(stderr, "rpf train: %zu encoder tensors from %s\n", n, o.encoder_ckpt.c_str());
     }
+    if (o.freeze_encoder) {
+        RPF_CHECK(resumed || !o.encoder_ckpt.empty() || !o.init_ckpt.empty(),
+                  "train: --freeze-encoder needs trained encoder weights (--encoder-ckpt or --init)");
+        int64_t frozen = 0;
+        for (auto& p : m->params.all())
+            if (p->name.rfind("encoder.", 0) == 0 || p->name.rfind("feature_extractor.", 0) == 0) {
+                p->requires_grad = false;  // off the tape: no backward through the encoder
+                frozen += p->value.numel();
+            }
+        RPF_CHECK(frozen > 0, "train: --freeze-encoder: the model has no encoder parameters");
+        m->rf->set_encoder_frozen(true);
+        std::fprintf(stderr, "rpf train: encoder frozen (%lld parameters, eval mode)\n",
+                     (long long)frozen);
+    }
     ag::AdamW opt(m->params, ops::AdamWConfig{o.lr, 0.95f, 0.999f, 1e-8f, 1e-6f});
     if (resumed) {
         SafeTensors st = read_safetensors(last);
@@ -187,7 +201,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     vs.seed = o.seed + 12345;
 
     BnRecalibrator recal(m->rf->encoder(), [&] { return open_split(o, "train"); }, lo,
-                         o.bn_recalibrate);
+                         o.freeze_encoder ? 0 : o.bn_recalibrate);  // frozen: keep its statistics
     auto recalibrate = [&]() { recal.run(dev, m->rf->mutable_encoder(), step, "rpf train"); };
 
     std::ofstream log(o.out_dir + "/log.jsonl", std::ios::app);

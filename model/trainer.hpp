@@ -45,6 +45,9 @@ struct TrainOptions {
     bool resume = true;          // continue from DIR/last.safetensors when it exists
     std::string init_ckpt;       // start from these weights (fine-tuning)
     std::string encoder_ckpt;    // pretrained encoder weights (`rpf pretrain` DIR/encoder.safetensors)
+    // Keep the (pretrained) encoder fixed: its parameters take no gradient and no AdamW update,
+    // and it runs in eval mode (v1.0's frozen encoder; v1.1, the default here, fine-tunes it).
+    bool freeze_encoder = false;
     std::string on_bad = "fail";
     // PTv3 encoder: training batches over which its BatchNorm running statistics are recomputed
     // before each validation and at the end (model/bn_recalibration.hpp); 0: off (official).

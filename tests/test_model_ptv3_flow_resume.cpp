@@ -135,3 +135,65 @@ TEST_CASE("rpf train --encoder ptv3: a randomly initialised PTv3 trained jointly
     bad.encoder = "cnn";
     CHECK_THROWS_WITH_AS(train_flow(dev, bad), doctest::Contains("mlp or ptv3"), Error);
 }
+
+TEST_CASE("rpf train --freeze-encoder: the pretrained PTv3 stays bit-identical, the DiT trains") {
+    test::TempDir tmp("rpf-ptv3-frozen");
+    const std::string root = tmp.path;
+    test::write_cylinder_set(root + "/data", 4, 1, 6);
+    Device& dev = test::device();
+    PretrainOptions po;
+    po.data_root = root + "/data";
+    po.out_dir = root + "/pre";
+    po.encoder.kind = "ptv3";
+    po.encoder.ptv3_config_json =
+        R"({"in_channels":6,"enc_depths":[1,1],"enc_channels":[16,32],"enc_num_head":[1,2],)"
+        R"("enc_patch_size":[32,32],"dec_depths":[1],"dec_channels":[16],"dec_num_head":[1],)"
+        R"("dec_patch_size":[32],"mlp_ratio":2,"grid_size":0.05,)"
+        R"("order":["z","z-trans","hilbert","hilbert-trans"],"drop_path":0.3})";
+    po.num_points = 64;
+    po.batch_size = 2;
+    po.workers = 0;
+    po.steps = 2;
+    po.val_limit = 1;
+    po.progress = false;
+    PretrainSummary ps = pretrain_encoder(dev, po);
+    SafeTensors pre = read_safetensors(ps.encoder_path);
+
+    TrainOptions o;
+    o.data_root = root + "/data";
+    o.out_dir = root + "/run";
+    o.preset = "tiny";
+    o.num_points = 64;
+    o.batch_size = 2;
+    o.workers = 0;
+    o.val_limit = 1;
+    o.val_steps = 2;
+    o.lr = 1e-3f;
+    o.steps = 3;
+    o.encoder_ckpt = ps.encoder_path;
+    o.freeze_encoder = true;
+    CHECK(train_flow(dev, o).steps_done == 3);
+    SafeTensors run = read_safetensors(root + "/run/last.safetensors");
+    int compared = 0;
+    for (const auto& name : pre.names()) {  // "encoder.<official>" in the pretraining file
+        if (name.rfind("encoder.", 0) != 0) continue;
+        const std::string in_flow = "feature_extractor." + name;
+        REQUIRE(run.contains(in_flow));
+        CHECK_MESSAGE(run.get(in_flow).data == pre.get(name).data, in_flow);  // weights and BN
+        ++compared;
+    }
+    CHECK(compared > 20);
+    // ... while the DiT moved away from its initialisation (same seed, one step fewer)
+    o.out_dir = root + "/run1";
+    o.steps = 1;
+    train_flow(dev, o);
+    SafeTensors one = read_safetensors(root + "/run1/last.safetensors");
+    const std::string dit = "final_mlp.0.weight";
+    REQUIRE(run.contains(dit));
+    CHECK(run.get(dit).data != one.get(dit).data);
+
+    TrainOptions bad = o;  // nothing to freeze without trained encoder weights
+    bad.encoder_ckpt.clear();
+    bad.out_dir = root + "/bad";
+    CHECK_THROWS_WITH_AS(train_flow(dev, bad), doctest::Contains("--freeze-encoder needs"), Error);
+}

@@ -119,6 +119,9 @@ int cmd_train(int argc, char** argv) {
     app.add_option("--ckpt-every", o.ckpt_every, "write DIR/last.safetensors every N steps")->capture_default_str();
     app.add_option("--init", o.init_ckpt, "start from these weights (fine-tuning)");
     app.add_option("--encoder-ckpt", o.encoder_ckpt, "pretrained encoder weights (rpf pretrain DIR/encoder.safetensors)");
+    app.add_flag("--freeze-encoder", o.freeze_encoder,
+                 "keep the pretrained encoder fixed (no updates, eval mode); default: fine-tune "
+                 "it, as the official v1.1");
     app.add_option("--bn-recalibrate", o.bn_recalibrate,
                    "PTv3 encoder: recompute its BatchNorm running statistics over N training "
                    "batches before each validation and at the end (0: off, the official behaviour)")
