@@ -97,6 +97,10 @@ void OverlapModel::set_seed(uint64_t seed) {
     if (auto* p = dynamic_cast<Ptv3Encoder*>(encoder.get())) p->set_seed(seed);
 }
 
+void OverlapModel::set_deterministic(bool on) {
+    if (auto* p = dynamic_cast<Ptv3Encoder*>(encoder.get())) p->set_deterministic(on);
+}
+
 std::unique_ptr<OverlapModel> create_overlap_model(Device& dev, const EncoderSpec& spec,
                                                    uint64_t seed) {
     int mlp_out = 0;
@@ -598,6 +602,7 @@ std::vector<PartOverlap> predict_overlap_files(Device& dev, const std::string& c
     DeviceBatch db = upload_batch(dev, b);
     m->set_training(false);
     m->set_seed(opt.seed);
+    m->set_deterministic(opt.deterministic);
     std::vector<float> logits = overlap_logits(*m, db);
 
     mkdir(out_dir.c_str(), 0755);

@@ -48,6 +48,9 @@ struct OverlapModel {
     void set_training(bool training);
     // Seeds the draws of a stochastic encoder (PTv3: order shuffles, DropPath masks).
     void set_seed(uint64_t seed);
+    // PTv3: serialization orders in their listed order, no DropPath (reproducible inference
+    // independent of the seed); a no-op for the MLP encoder.
+    void set_deterministic(bool on);
 };
 
 std::unique_ptr<OverlapModel> create_overlap_model(Device& dev, const EncoderSpec& spec,
@@ -157,7 +160,8 @@ struct PartOverlap {
 };
 struct OverlapFilesOptions {
     int num_points = 0;  // over all parts; 0: the checkpoint's training value
-    uint64_t seed = 0;   // surface sampling
+    uint64_t seed = 0;   // surface sampling and the PTv3 order shuffle
+    bool deterministic = false;  // PTv3: no order shuffle (OverlapModel::set_deterministic)
 };
 // Loads the parts as `rpf assemble` does (data::load_part_files, the assembly pipeline), runs
 // encoder + head, and writes OUT/<i>_<stem>.ply per part (the sampled points in the file's own

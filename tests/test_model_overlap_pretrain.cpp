@@ -222,6 +222,24 @@ TEST_CASE("pretraining a PTv3 encoder: BatchNorm buffers saved, resume exact, ov
     CHECK(res[0].points + res[1].points == 120);
     for (const auto& r : res) CHECK(data::read_ply(r.ply).num_vertices() == size_t(r.points));
 
+    // --deterministic: the same seed gives the same bytes; the shuffled orders of some seed
+    // give other probabilities than the listed order (the flag reaches the encoder)
+    auto probs = [&](uint64_t seed, bool det, const std::string& out) {
+        OverlapFilesOptions d = fo;
+        d.seed = seed;
+        d.deterministic = det;
+        auto r = predict_overlap_files(dev, tmp.path + "/straight/encoder.safetensors", files,
+                                       tmp.path + "/" + out, d);
+        std::vector<double> v;
+        for (const auto& part : r) v.push_back(part.mean_probability);
+        return v;
+    };
+    CHECK(probs(5, true, "d1") == probs(5, true, "d2"));
+    bool differs = false;
+    for (uint64_t seed = 0; seed < 4 && !differs; ++seed)
+        differs = probs(seed, true, "det") != probs(seed, false, "shuf");
+    CHECK(differs);
+
     // rpf train --encoder-ckpt with this file: the flow model gets a PTv3 encoder of the same
     // config under feature_extractor.encoder., with the pretrained weights (lr 0: unchanged)
     TrainOptions t;

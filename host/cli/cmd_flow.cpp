@@ -17,6 +17,7 @@
 #include "model/assemble.hpp"
 #include "model/bundle.hpp"
 #include "model/pose.hpp"
+#include "model/ptv3/encoder.hpp"
 #include "model/trainer.hpp"
 
 using namespace rpf;
@@ -66,10 +67,20 @@ std::string default_checkpoint() {
 
 // Loads a checkpoint; when points_per_object <= 0 it becomes the value the model was trained
 // with (train_state.num_points), else the preset's.
+const char* const kDeterministicHelp =
+    "PTv3 encoder: the four serialization orders in their listed order at every stage (no "
+    "shuffle), so the encoding does not depend on the seed";
+
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
-                                                      int& points_per_object) {
+                                                      int& points_per_object, bool deterministic,
+                                                      uint64_t seed) {
     SafeTensors st;
     auto m = load_model(dev, ckpt, &st);
+    // PTv3: no order shuffle at inference (the official encoder shuffles in eval mode too)
+    if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) {
+        p->set_deterministic(deterministic);
+        p->set_seed(seed ^ 0x70747633ull);  // otherwise the shuffles flow from --seed
+    }
     if (points_per_object <= 0) {
         points_per_object = m->cfg.num_points;
         if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
@@ -157,7 +168,7 @@ int cmd_sample(int argc, char** argv) {
     int steps = 50, generations = 1, batch = 4, device = -1, num_points = 0;
     size_t limit = 0;
     uint64_t seed = 0;
-    bool json = false, official = false;
+    bool json = false, official = false, deterministic = false;
     app.add_option("--ckpt", ckpt, "checkpoint (default: the shipped cylinders-small weights)");
     app.add_option("--data", data, "data root")->required();
     app.add_option("--split", split, "train | val")->capture_default_str();
@@ -169,6 +180,7 @@ int cmd_sample(int argc, char** argv) {
     app.add_option("--num-points", num_points, "points per object (default: the checkpoint's training value)");
     app.add_option("--limit", limit, "evaluate the first N objects only");
     app.add_option("--seed", seed, "seed of the noise")->capture_default_str();
+    app.add_flag("--deterministic", deterministic, kDeterministicHelp);
     app.add_option("--on-bad-object", on_bad, "skip | fail")->capture_default_str();
     app.add_flag("--json", json, "print one JSON object");
     app.add_flag("--official-metrics", official, "reproduce the official evaluator's quirks (see model/metrics.hpp)");
@@ -177,7 +189,7 @@ int cmd_sample(int argc, char** argv) {
     if (ckpt.empty()) ckpt = default_checkpoint();
     Device dev(device);
     int n = num_points;
-    auto m = load_model_for_inference(dev, ckpt, n);
+    auto m = load_model_for_inference(dev, ckpt, n, deterministic, seed);
     data::DatasetOptions dopt;
     dopt.split = split;
     dopt.on_bad = data::parse_on_bad(on_bad);
@@ -243,6 +255,7 @@ int cmd_assemble(int argc, char** argv) {
     std::string ckpt, out, integrator = "euler";
     int steps = 50, generations = 1, device = -1, num_points = 0;
     uint64_t seed = 0;
+    bool deterministic = false;
     app.add_option("parts", parts, "part files (.ply .obj .stl .off), any placement and units")->required();
     app.add_option("--ckpt", ckpt, "checkpoint (default: the shipped cylinders-small weights)");
     app.add_option("--out", out, "output folder")->required();
@@ -251,6 +264,7 @@ int cmd_assemble(int argc, char** argv) {
     app.add_option("--generations", generations, "K hypotheses, ranked best first")->capture_default_str();
     app.add_option("--num-points", num_points, "points sampled over all parts (default: the checkpoint's)");
     app.add_option("--seed", seed, "seed of the sampling and the noise")->capture_default_str();
+    app.add_flag("--deterministic", deterministic, kDeterministicHelp);
     app.add_option("--device", device, "OpenCL device index");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     RPF_CHECK(parts.size() >= 2, "assemble: at least 2 part files are needed, got ", parts.size());
@@ -259,7 +273,7 @@ int cmd_assemble(int argc, char** argv) {
     if (ckpt.empty()) ckpt = default_checkpoint();
     Device dev(device);
     int n = num_points;
-    auto m = load_model_for_inference(dev, ckpt, n);
+    auto m = load_model_for_inference(dev, ckpt, n, deterministic, seed);
     data::ObjectData obj = data::load_part_files(parts);
     for (size_t p = 0; p < obj.parts.size(); ++p)
         RPF_CHECK(obj.parts[p].num_vertices() >= 3, parts[p], ": a part needs at least 3 points, this one has ",

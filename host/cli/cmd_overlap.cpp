@@ -16,9 +16,10 @@ namespace {
 
 int evaluate(Device& dev, const std::string& ckpt, const std::string& root,
              const std::string& datasets, const std::string& split, size_t limit, int batch,
-             int num_points, const std::string& tau, uint64_t seed) {
+             int num_points, const std::string& tau, uint64_t seed, bool deterministic) {
     SafeTensors st;
     auto m = load_overlap_model(dev, ckpt, &st);
+    m->set_deterministic(deterministic);
     nlohmann::json ts;
     if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
         ts = nlohmann::json::parse(it->second);
@@ -65,7 +66,11 @@ int cmd_overlap(int argc, char** argv) {
         ->required();
     app.add_option("--out", out, "output folder (with part files)");
     app.add_option("--num-points", o.num_points, "points per object (default: the checkpoint's)");
-    app.add_option("--seed", o.seed, "seed of the surface sampling")->capture_default_str();
+    app.add_option("--seed", o.seed, "seed of the surface sampling and the PTv3 order shuffle")
+        ->capture_default_str();
+    app.add_flag("--deterministic", o.deterministic,
+                 "PTv3: the four serialization orders in their listed order at every stage (no "
+                 "shuffle), for inference that does not depend on the seed");
     app.add_option("--data", data_root, "evaluate on this data root instead of part files");
     app.add_option("--datasets", datasets,
                    "with --data: comma-separated dataset names (default: all)");
@@ -85,7 +90,7 @@ int cmd_overlap(int argc, char** argv) {
         RPF_CHECK(parts.empty(), "overlap: give part files or --data, not both");
         Device dev(device);
         return evaluate(dev, ckpt, data_root, datasets, split, limit, batch, o.num_points, tau,
-                        o.seed);
+                        o.seed, o.deterministic);
     }
     RPF_CHECK(!parts.empty(), "overlap: no part files given (or use --data ROOT to evaluate)");
     RPF_CHECK(!out.empty(), "overlap: --out is required with part files");
