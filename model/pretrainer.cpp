@@ -382,13 +382,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
 
     StopOnSignal stop;
     m->set_training(true);
-    const int64_t per_epoch = static_cast<int64_t>(train.num_batches());
-    uint64_t epoch = static_cast<uint64_t>(step / per_epoch);
-    train.start_epoch(epoch);
-    for (int64_t skip = step % per_epoch; skip > 0; --skip) {
-        data::Batch tmp;
-        train.next(tmp);
-    }
+    TrainingStream batches(train, step);
     const int64_t start_step = step;
     ProgressBar bar("pretrain", o.steps, "step");
     const auto t_start = std::chrono::steady_clock::now();
@@ -401,10 +395,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     OverlapCounts window;
     while (step < o.steps && !stop.requested()) {
         data::Batch b;
-        if (!train.next(b)) {
-            train.start_epoch(++epoch);
-            continue;
-        }
+        batches.next(b);
         DeviceBatch db = upload_batch(dev, b);
         Tensor labels = label_tensor(dev, b);
         m->set_seed(rng());
@@ -427,7 +418,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
         if (step % o.log_every == 0 || step == o.steps) {
             OverlapMetrics tm = overlap_metrics(window);
             nlohmann::json j = {{"step", step},
-                                {"epoch", epoch},
+                                {"epoch", batches.epoch()},
                                 {"loss", loss},
                                 {"loss_ema", loss_ema},
                                 {"accuracy", tm.accuracy},

@@ -1,8 +1,12 @@
 // What the training loops of `rpf train` and `rpf pretrain` share: stopping cleanly on
-// SIGINT/SIGTERM (the loop finishes its step, writes its checkpoint and reports), and a file test.
+// SIGINT/SIGTERM (the loop finishes its step, writes its checkpoint and reports), the resumable
+// stream of training batches, and a file test.
 #pragma once
 #include <csignal>
+#include <cstdint>
 #include <string>
+
+#include "datasets/loader.hpp"
 
 namespace rpf {
 
@@ -19,6 +23,20 @@ public:
 private:
     void (*old_int_)(int);
     void (*old_term_)(int);
+};
+
+// The training batches of a resumable loop: step s uses batch s mod B of epoch s / B (B batches
+// per epoch), so a run resumed at `step` continues with the batch an uninterrupted run would
+// take. The loader must give at least one batch per epoch.
+class TrainingStream {
+public:
+    TrainingStream(data::DataLoader& loader, int64_t step);
+    void next(data::Batch& b);  // the next batch, rolling over into the next epoch
+    uint64_t epoch() const { return epoch_; }
+
+private:
+    data::DataLoader& loader_;
+    uint64_t epoch_ = 0;
 };
 
 bool file_exists(const std::string& path);

@@ -239,22 +239,13 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     };
 
     StopOnSignal stop;
-    const int64_t per_epoch = static_cast<int64_t>(train.num_batches());
-    uint64_t epoch = static_cast<uint64_t>(step / per_epoch);
-    train.start_epoch(epoch);
-    for (int64_t skip = step % per_epoch; skip > 0; --skip) {
-        data::Batch tmp;
-        train.next(tmp);
-    }
+    TrainingStream batches(train, step);
     ProgressBar bar("train", o.steps, "step");
     double loss_ema = 0;
     int64_t start_step = step;
     while (step < o.steps && !stop.requested()) {
         data::Batch b;
-        if (!train.next(b)) {
-            train.start_epoch(++epoch);
-            continue;
-        }
+        batches.next(b);
         DeviceBatch db = upload_batch(dev, b);
         m->params.zero_grad();
         // PTv3: this step's order shuffles and DropPath masks flow from the saved RNG, so a
@@ -269,7 +260,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         loss_ema = step == start_step + 1 ? loss : 0.95 * loss_ema + 0.05 * loss;
         sum.final_loss = loss_ema;
         if (step % o.log_every == 0 || step == o.steps) {
-            nlohmann::json j = {{"step", step}, {"epoch", epoch}, {"loss", loss}, {"loss_ema", loss_ema},
+            nlohmann::json j = {{"step", step}, {"epoch", batches.epoch()}, {"loss", loss}, {"loss_ema", loss_ema},
                                 {"lr", lr}, {"grad_norm", gnorm}, {"steps_per_s", bar.rate()}};
             log << j.dump() << "\n";
             log.flush();
