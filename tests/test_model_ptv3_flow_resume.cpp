@@ -20,37 +20,33 @@
 
 using namespace rpf;
 
+namespace {
+// `steps` of pretraining of the tiny PTv3 on ROOT/data: the file `rpf train --encoder-ckpt` takes.
+PretrainSummary pretrain_tiny_ptv3(Device& dev, const std::string& root, int64_t steps) {
+    PretrainOptions po;
+    po.data_root = root + "/data";
+    po.out_dir = root + "/pre";
+    po.encoder.kind = "ptv3";
+    po.encoder.ptv3_config_json = test::kTinyPtv3Json;
+    po.num_points = 64;
+    po.batch_size = 2;
+    po.workers = 0;
+    po.steps = steps;
+    po.val_limit = 1;
+    po.progress = false;
+    return pretrain_encoder(dev, po);
+}
+}  // namespace
+
 TEST_CASE("flow training with a PTv3 encoder resumes exactly where it stopped") {
     test::TempDir tmp("rpf-ptv3-resume");
     const std::string root = tmp.path;
     test::write_cylinder_set(root + "/data", 5, 1, 5);
     Device& dev = test::device();
     // A one-step pretraining gives the encoder file `rpf train --encoder-ckpt` takes.
-    PretrainOptions po;
-    po.data_root = root + "/data";
-    po.out_dir = root + "/pre";
-    po.encoder.kind = "ptv3";
-    po.encoder.ptv3_config_json =
-        R"({"in_channels":6,"enc_depths":[1,1],"enc_channels":[16,32],"enc_num_head":[1,2],)"
-        R"("enc_patch_size":[32,32],"dec_depths":[1],"dec_channels":[16],"dec_num_head":[1],)"
-        R"("dec_patch_size":[32],"mlp_ratio":2,"grid_size":0.05,)"
-        R"("order":["z","z-trans","hilbert","hilbert-trans"],"drop_path":0.3})";
-    po.num_points = 64;
-    po.batch_size = 2;
-    po.workers = 0;
-    po.steps = 1;
-    po.val_limit = 1;
-    po.progress = false;
-    PretrainSummary ps = pretrain_encoder(dev, po);
+    PretrainSummary ps = pretrain_tiny_ptv3(dev, root, 1);
 
-    TrainOptions o;
-    o.data_root = root + "/data";
-    o.preset = "tiny";  // in_dim 16 = dec_channels[0]
-    o.num_points = 64;
-    o.batch_size = 2;
-    o.workers = 0;
-    o.val_limit = 1;
-    o.val_steps = 2;
+    TrainOptions o = test::tiny_train_options(root + "/data");  // in_dim 16 = dec_channels[0]
     o.ckpt_every = 2;
     o.seed = 7;
     o.lr = 1e-3f;
@@ -90,20 +86,9 @@ TEST_CASE("rpf train --encoder ptv3: a randomly initialised PTv3 trained jointly
     const std::string root = tmp.path;
     test::write_cylinder_set(root + "/data", 4, 1, 9);
     Device& dev = test::device();
-    TrainOptions o;
-    o.data_root = root + "/data";
-    o.preset = "tiny";  // in_dim 16 = dec_channels[0] below
+    TrainOptions o = test::tiny_train_options(root + "/data");  // in_dim 16 = dec_channels[0]
     o.encoder = "ptv3";
-    o.ptv3_config_json =
-        R"({"in_channels":6,"enc_depths":[1,1],"enc_channels":[16,32],"enc_num_head":[1,2],)"
-        R"("enc_patch_size":[32,32],"dec_depths":[1],"dec_channels":[16],"dec_num_head":[1],)"
-        R"("dec_patch_size":[32],"mlp_ratio":2,"grid_size":0.05,)"
-        R"("order":["z","z-trans","hilbert","hilbert-trans"],"drop_path":0.3})";
-    o.num_points = 64;
-    o.batch_size = 2;
-    o.workers = 0;
-    o.val_limit = 1;
-    o.val_steps = 2;
+    o.ptv3_config_json = test::kTinyPtv3Json;
     o.ckpt_every = 1;
     o.lr = 1e-3f;
     o.steps = 1;
@@ -141,33 +126,11 @@ TEST_CASE("rpf train --freeze-encoder: the pretrained PTv3 stays bit-identical, 
     const std::string root = tmp.path;
     test::write_cylinder_set(root + "/data", 4, 1, 6);
     Device& dev = test::device();
-    PretrainOptions po;
-    po.data_root = root + "/data";
-    po.out_dir = root + "/pre";
-    po.encoder.kind = "ptv3";
-    po.encoder.ptv3_config_json =
-        R"({"in_channels":6,"enc_depths":[1,1],"enc_channels":[16,32],"enc_num_head":[1,2],)"
-        R"("enc_patch_size":[32,32],"dec_depths":[1],"dec_channels":[16],"dec_num_head":[1],)"
-        R"("dec_patch_size":[32],"mlp_ratio":2,"grid_size":0.05,)"
-        R"("order":["z","z-trans","hilbert","hilbert-trans"],"drop_path":0.3})";
-    po.num_points = 64;
-    po.batch_size = 2;
-    po.workers = 0;
-    po.steps = 2;
-    po.val_limit = 1;
-    po.progress = false;
-    PretrainSummary ps = pretrain_encoder(dev, po);
+    PretrainSummary ps = pretrain_tiny_ptv3(dev, root, 2);
     SafeTensors pre = read_safetensors(ps.encoder_path);
 
-    TrainOptions o;
-    o.data_root = root + "/data";
+    TrainOptions o = test::tiny_train_options(root + "/data");
     o.out_dir = root + "/run";
-    o.preset = "tiny";
-    o.num_points = 64;
-    o.batch_size = 2;
-    o.workers = 0;
-    o.val_limit = 1;
-    o.val_steps = 2;
     o.lr = 1e-3f;
     o.steps = 3;
     o.encoder_ckpt = ps.encoder_path;

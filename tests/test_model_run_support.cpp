@@ -56,15 +56,8 @@ TEST_CASE("rpf train stopped by SIGINT keeps the finished steps and resumes from
     const std::string root = tmp.path;
     test::write_cylinder_set(root + "/data", 4, 1, 2);
     Device& dev = test::device();
-    TrainOptions o;
-    o.data_root = root + "/data";
+    TrainOptions o = test::tiny_train_options(root + "/data");
     o.out_dir = root + "/run";
-    o.preset = "tiny";
-    o.num_points = 64;
-    o.batch_size = 2;
-    o.workers = 0;
-    o.val_limit = 1;
-    o.val_steps = 2;
     o.ckpt_every = 1000;  // only the interruption writes a checkpoint
     o.log_every = 1;
     o.steps = 100000;     // would take hours: only the signal ends it
