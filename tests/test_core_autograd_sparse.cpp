@@ -14,6 +14,7 @@
 
 #include "host/autograd_ops.hpp"
 #include "host/autograd_sparse.hpp"
+#include "tests/grad_support.hpp"
 #include "tests/ref/gather_scatter.hpp"
 #include "tests/ref/norm.hpp"
 #include "tests/ref/random.hpp"
@@ -27,24 +28,8 @@ using Idx = std::vector<int32_t>;
 
 namespace {
 
-// loss = sum(y * g) as a (1, 1) Var (view + matmul), so Tape::backward seeds dy = g.
-ag::Var weighted_sum(ag::Tape& tape, const ag::Var& y, const std::vector<float>& g) {
-    int64_t n = y->value.numel();
-    ag::Var yv = ag::view(tape, y, {1, n});
-    return ag::matmul(tape, yv, ag::constant(Tensor::from_host(y->value.device(), {n, 1}, g)));
-}
-
-// Device gradient `got` of sum(g * f(x)) against central differences of the double f at up to
-// 60 sampled coordinates.
-void check_grad(const std::function<Vec(const Vec&)>& f, const Vec& x, const Vec& g,
-                const std::vector<float>& got, const char* what, Tol tol = {2e-4, 2e-4}) {
-    REQUIRE(got.size() == x.size());
-    auto idx = test::sample_indices(x.size(), 60, 17);
-    Vec fd = test::finite_diff([&](const Vec& v) { return test::dot(f(v), g); }, x, idx);
-    std::vector<float> sel;
-    for (size_t i : idx) sel.push_back(got[i]);
-    RPF_CHECK_CLOSE(sel, fd, tol, what);
-}
+using test::check_grad;
+using test::weighted_sum;
 
 // Random table: each entry -1 with probability 0.3, else a random row; the centre k is self.
 Idx random_nbr(int n, int koff, uint64_t seed) {

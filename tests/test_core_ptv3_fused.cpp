@@ -12,6 +12,7 @@
 #include "host/autograd_sparse.hpp"
 #include "host/ops/elementwise.hpp"
 #include "host/ops/ptv3_fused.hpp"
+#include "tests/grad_support.hpp"
 #include "tests/ref/random.hpp"
 #include "tests/ref_support.hpp"
 
@@ -26,21 +27,12 @@ double gelu_grad_ref(double x) {
     return 0.5 * std::erfc(-x / std::sqrt(2.0)) + x * std::exp(-0.5 * x * x) / std::sqrt(2 * M_PI);
 }
 
-// loss = sum(y * g) as a (1, 1) Var, so Tape::backward seeds dy = g.
-ag::Var weighted_sum(ag::Tape& tape, const ag::Var& y, const std::vector<float>& g) {
-    int64_t n = y->value.numel();
-    ag::Var yv = ag::view(tape, y, {1, n});
-    return ag::matmul(tape, yv, ag::constant(Tensor::from_host(y->value.device(), {n, 1}, g)));
-}
+using test::weighted_sum;
+constexpr uint64_t kFdSeed = 23;  // the finite-difference coordinates this suite samples
 
 void check_grad(const std::function<Vec(const Vec&)>& f, const Vec& x, const Vec& g,
-                const std::vector<float>& got, const char* what, Tol tol = {2e-4, 2e-4}) {
-    REQUIRE(got.size() == x.size());
-    auto idx = test::sample_indices(x.size(), 60, 23);
-    Vec fd = test::finite_diff([&](const Vec& v) { return test::dot(f(v), g); }, x, idx);
-    std::vector<float> sel;
-    for (size_t i : idx) sel.push_back(got[i]);
-    RPF_CHECK_CLOSE(sel, fd, tol, what);
+                const std::vector<float>& got, const char* what) {
+    test::check_grad(f, x, g, got, what, {2e-4, 2e-4}, kFdSeed);
 }
 
 }  // namespace

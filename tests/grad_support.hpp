@@ -1,0 +1,37 @@
+// Gradient-test helpers for autograd wrappers, shared by the suites that check ag:: ops through a
+// Tape: a scalar loss sum(g * y) whose backward seeds dy = g, and the comparison of a device
+// gradient with central finite differences of the double-precision forward.
+#pragma once
+#include <doctest/doctest.h>
+
+#include <functional>
+#include <vector>
+
+#include "host/autograd_ops.hpp"
+#include "tests/ref_support.hpp"
+
+namespace rpf::test {
+
+// loss = sum(y * g) as a (1, 1) Var (view + matmul), so Tape::backward seeds dy = g.
+inline ag::Var weighted_sum(ag::Tape& tape, const ag::Var& y, const std::vector<float>& g) {
+    int64_t n = y->value.numel();
+    ag::Var yv = ag::view(tape, y, {1, n});
+    return ag::matmul(tape, yv, ag::constant(Tensor::from_host(y->value.device(), {n, 1}, g)));
+}
+
+// Device gradient `got` of sum(g * f(x)) against central differences of the double f at up to
+// 60 coordinates drawn from `sample_seed`.
+inline void check_grad(const std::function<std::vector<double>(const std::vector<double>&)>& f,
+                       const std::vector<double>& x, const std::vector<double>& g,
+                       const std::vector<float>& got, const char* what,
+                       Tol tol = {2e-4, 2e-4}, uint64_t sample_seed = 17) {
+    REQUIRE(got.size() == x.size());
+    auto idx = sample_indices(x.size(), 60, sample_seed);
+    std::vector<double> fd =
+        finite_diff([&](const std::vector<double>& v) { return dot(f(v), g); }, x, idx);
+    std::vector<float> sel;
+    for (size_t i : idx) sel.push_back(got[i]);
+    RPF_CHECK_CLOSE(sel, fd, tol, what);
+}
+
+}  // namespace rpf::test
