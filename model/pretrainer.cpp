@@ -71,12 +71,6 @@ std::unique_ptr<OverlapModel> build_model(Device& dev, const EncoderSpec& spec, 
     return m;
 }
 
-data::OverlapTau parse_tau(const std::string& s) {
-    if (s == "official") return data::OverlapTau::Official;
-    if (s == "normalized") return data::OverlapTau::Normalized;
-    throw Error("--overlap-tau must be official or normalized, got '" + s + "'");
-}
-
 std::vector<std::shared_ptr<data::Dataset>> open_split(const PretrainOptions& o,
                                                        const std::string& split) {
     return open_training_split(o.data_root, o.datasets, o.on_bad, split);
@@ -178,6 +172,12 @@ std::vector<float> overlap_logits(OverlapModel& m, const DeviceBatch& db) {
     return m.head->forward(tape, feats)->value.to_host();
 }
 
+data::OverlapTau parse_overlap_tau(const std::string& s) {
+    if (s == "official") return data::OverlapTau::Official;
+    if (s == "normalized") return data::OverlapTau::Normalized;
+    throw Error("--overlap-tau must be official or normalized, got '" + s + "'");
+}
+
 OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t limit,
                              bool progress) {
     OverlapEval r;
@@ -196,11 +196,12 @@ OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t l
         std::vector<float> logits = overlap_logits(m, db);
         RPF_CHECK(b.overlap.size() == logits.size(), "validate: the batch has no overlap labels");
         const size_t pts = take * size_t(b.N);
-        r.counts += count_overlap(logits.data(), b.overlap.data(), pts);
-        for (size_t i = 0; i < take; ++i) {
+        for (size_t i = 0; i < take; ++i) {  // object by object: totals and per dataset
             const size_t o = i * size_t(b.N);
-            r.per_dataset[b.dataset_name.at(i)] +=
+            const OverlapCounts c =
                 count_overlap(logits.data() + o, b.overlap.data() + o, size_t(b.N));
+            r.counts += c;
+            r.per_dataset[b.dataset_name.at(i)] += c;
         }
         for (size_t i = 0; i < pts; ++i) loss_sum += bce_point(logits[i], b.overlap[i]);
         seen += take;
@@ -257,7 +258,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     const std::string last = o.out_dir + "/last.safetensors",
                       best_path = o.out_dir + "/best.safetensors",
                       enc_path = o.out_dir + "/encoder.safetensors";
-    const data::OverlapTau tau = parse_tau(o.overlap_tau);
+    const data::OverlapTau tau = parse_overlap_tau(o.overlap_tau);
 
     std::unique_ptr<OverlapModel> m;
     std::mt19937_64 rng(o.seed);

@@ -79,6 +79,8 @@ struct OverlapEval {
 // A limited validation set should be cut per dataset (LoaderOptions::limit_per_dataset).
 OverlapEval evaluate_overlap(OverlapModel& m, data::DataLoader& loader, size_t limit,
                              bool progress);
+// "official" | "normalized" (--overlap-tau); throws naming the bad value.
+data::OverlapTau parse_overlap_tau(const std::string& s);
 // {"loss","accuracy","precision","recall","f1","positive_rate","predicted_rate","objects",
 //  "points","counts":{tp,fp,tn,fn},"per_dataset":{name:{f1,precision,recall,accuracy,
 //  positive_rate,points}}}: what `rpf pretrain` and `rpf overlap --data` print.

@@ -26,8 +26,7 @@ int evaluate(Device& dev, const std::string& ckpt, const std::string& root,
     if (num_points <= 0) num_points = ts.value("num_points", data::kNumPoints);
     // Labels as the checkpoint was trained on them unless --overlap-tau says otherwise.
     const std::string tau_used = !tau.empty() ? tau : ts.value("overlap_tau", "normalized");
-    RPF_CHECK(tau_used == "official" || tau_used == "normalized",
-              "--overlap-tau must be official or normalized, got '", tau_used, "'");
+    const data::OverlapTau tau_kind = parse_overlap_tau(tau_used);
     data::DatasetOptions dopt;
     dopt.split = split;
     auto ds = data::open_data_root(root, cli::parse_str_list(datasets), dopt);
@@ -39,8 +38,7 @@ int evaluate(Device& dev, const std::string& ckpt, const std::string& root,
     lo.limit_per_dataset = limit;
     lo.pipeline.num_points = num_points;
     lo.pipeline.compute_overlap = true;
-    lo.pipeline.overlap_tau =
-        tau_used == "official" ? data::OverlapTau::Official : data::OverlapTau::Normalized;
+    lo.pipeline.overlap_tau = tau_kind;
     data::DataLoader loader(ds, lo);
     OverlapEval r = evaluate_overlap(*m, loader, 0, true);
     nlohmann::json j = overlap_eval_json(r);
