@@ -28,22 +28,39 @@ __kernel void binary_bcast_fwd(__global const float* a, int a_off, int8 a_stride
 }
 
 // Fast paths: same-shape contiguous operands, and a row vector b (C) broadcast over rows of a.
+// 8 elements per work-item (common.clh).
 __kernel void binary_same_fwd(__global const float* a, int a_off, __global const float* b,
                               int b_off, __global float* out, int out_off, int n, int op) {
-    int i = RPF_GID0;
+    int i = RPF_VEC8_BASE;
     if (i >= n) return;
-    float x = a[a_off + i], y = b[b_off + i];
-    out[out_off + i] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
+    a += a_off + i, b += b_off + i, out += out_off + i;
+    if (RPF_VEC8_FULL(i, n)) {
+        float8 x = vload8(0, a), y = vload8(0, b);
+        vstore8(op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y, 0, out);
+        return;
+    }
+    for (int k = 0; k < n - i; ++k) {
+        float x = a[k], y = b[k];
+        out[k] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
+    }
 }
 
-// 2-D range (cols, rows): out[r, c] = a[r, c] op b[c].
+// 2-D range (ceil(cols / 8), rows): out[r, c] = a[r, c] op b[c], 8 columns per work-item.
 __kernel void binary_rowvec_fwd(__global const float* a, int a_off, __global const float* b,
                                 int b_off, __global float* out, int out_off, int rows, int cols,
                                 int op) {
-    int c = (int)get_global_id(0), r = (int)get_global_id(1);
+    int c = RPF_VEC8_BASE, r = (int)get_global_id(1);
     if (c >= cols || r >= rows) return;
-    float x = a[a_off + r * cols + c], y = b[b_off + c];
-    out[out_off + r * cols + c] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
+    a += a_off + r * cols + c, b += b_off + c, out += out_off + r * cols + c;
+    if (RPF_VEC8_FULL(c, cols)) {
+        float8 x = vload8(0, a), y = vload8(0, b);
+        vstore8(op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y, 0, out);
+        return;
+    }
+    for (int k = 0; k < cols - c; ++k) {
+        float x = a[k], y = b[k];
+        out[k] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
+    }
 }
 
 // out[i] = sum over the elements of `in` (shape `size`, contiguous) that map onto output
@@ -63,58 +80,109 @@ __kernel void sum_to_shape(__global const float* in, int in_off, __global float*
 
 __kernel void axpy(__global float* y, int y_off, __global const float* x, int x_off, int n,
                    float alpha) {
-    int i = RPF_GID0;
+    int i = RPF_VEC8_BASE;
     if (i >= n) return;
-    y[y_off + i] += alpha * x[x_off + i];
+    y += y_off + i, x += x_off + i;
+    if (RPF_VEC8_FULL(i, n)) {
+        vstore8(vload8(0, y) + alpha * vload8(0, x), 0, y);
+        return;
+    }
+    for (int k = 0; k < n - i; ++k) y[k] += alpha * x[k];
 }
 
 __kernel void scale_fwd(__global const float* x, int x_off, __global float* y, int y_off, int n,
                         float alpha, float beta) {
-    int i = RPF_GID0;
+    int i = RPF_VEC8_BASE;
     if (i >= n) return;
-    y[y_off + i] = alpha * x[x_off + i] + beta;
+    x += x_off + i, y += y_off + i;
+    if (RPF_VEC8_FULL(i, n)) {
+        vstore8(alpha * vload8(0, x) + beta, 0, y);
+        return;
+    }
+    for (int k = 0; k < n - i; ++k) y[k] = alpha * x[k] + beta;
 }
 
-// act: 0 gelu (erf), 1 silu, 2 relu
-inline float rpf_act(float x, int act) {
-    return act == 0 ? rpf_gelu_erf(x) : act == 1 ? rpf_silu(x) : fmax(x, 0.0f);
-}
-inline float rpf_act_grad(float x, int act) {
-    return act == 0 ? rpf_gelu_erf_grad(x) : act == 1 ? rpf_silu_grad(x) : (x > 0.0f ? 1.0f : 0.0f);
-}
+// Activations, 8 elements per work-item. The activation is a compile-time constant (-DACT=0
+// gelu (erf), 1 silu, 2 relu: one program per activation), because a run-time switch made PoCL
+// evaluate the GELU and SiLU branches element by element (4x slower).
+#ifdef ACT
+#if ACT == 0
+#define RPF_ACT(x) rpf_gelu_erf(x)
+#define RPF_ACT8(x) rpf_gelu_erf8(x)
+#define RPF_ACT_GRAD(x) rpf_gelu_erf_grad(x)
+#define RPF_ACT_GRAD8(x) rpf_gelu_erf_grad8(x)
+#elif ACT == 1
+#define RPF_ACT(x) rpf_silu(x)
+#define RPF_ACT8(x) rpf_silu8(x)
+#define RPF_ACT_GRAD(x) rpf_silu_grad(x)
+#define RPF_ACT_GRAD8(x) rpf_silu_grad8(x)
+#else
+#define RPF_ACT(x) fmax((x), 0.0f)
+#define RPF_ACT8(x) fmax((x), 0.0f)
+#define RPF_ACT_GRAD(x) ((x) > 0.0f ? 1.0f : 0.0f)
+#define RPF_ACT_GRAD8(x) select((float8)(0.0f), (float8)(1.0f), (x) > 0.0f)
+#endif
 
 __kernel void activation_fwd(__global const float* x, int x_off, __global float* y, int y_off,
-                             int n, int act) {
-    int i = RPF_GID0;
+                             int n) {
+    int i = RPF_VEC8_BASE;
     if (i >= n) return;
-    y[y_off + i] = rpf_act(x[x_off + i], act);
+    x += x_off + i, y += y_off + i;
+    if (RPF_VEC8_FULL(i, n)) {
+        vstore8(RPF_ACT8(vload8(0, x)), 0, y);
+        return;
+    }
+    for (int k = 0; k < n - i; ++k) y[k] = RPF_ACT(x[k]);
 }
 
 __kernel void activation_bwd(__global const float* x, int x_off, __global const float* dy,
-                             int dy_off, __global float* dx, int dx_off, int n, int act) {
-    int i = RPF_GID0;
+                             int dy_off, __global float* dx, int dx_off, int n) {
+    int i = RPF_VEC8_BASE;
     if (i >= n) return;
-    dx[dx_off + i] = dy[dy_off + i] * rpf_act_grad(x[x_off + i], act);
+    x += x_off + i, dy += dy_off + i, dx += dx_off + i;
+    if (RPF_VEC8_FULL(i, n)) {
+        float8 v = vload8(0, x);
+        vstore8(vload8(0, dy) * RPF_ACT_GRAD8(v), 0, dx);
+        return;
+    }
+    for (int k = 0; k < n - i; ++k) dx[k] = dy[k] * RPF_ACT_GRAD(x[k]);
 }
+#endif  // ACT
 
 // GEGLU as diffusers computes it: x (rows, 2H) -> [a, g] halves; y = a * gelu(g), (rows, H).
-// 2-D range (h, rows).
+// 2-D range (ceil(h / 8), rows), 8 columns per work-item.
 __kernel void geglu_fwd(__global const float* x, int x_off, __global float* y, int y_off,
                         int rows, int h) {
-    int c = (int)get_global_id(0), r = (int)get_global_id(1);
+    int c = RPF_VEC8_BASE, r = (int)get_global_id(1);
     if (c >= h || r >= rows) return;
-    int i = r * h + c;
-    float a = x[x_off + r * 2 * h + c], g = x[x_off + r * 2 * h + h + c];
-    y[y_off + i] = a * rpf_gelu_erf(g);
+    __global const float* xa = x + x_off + r * 2 * h + c;
+    __global const float* xg = xa + h;
+    y += y_off + r * h + c;
+    if (RPF_VEC8_FULL(c, h)) {
+        vstore8(vload8(0, xa) * rpf_gelu_erf8(vload8(0, xg)), 0, y);
+        return;
+    }
+    for (int k = 0; k < h - c; ++k) y[k] = xa[k] * rpf_gelu_erf(xg[k]);
 }
 
 __kernel void geglu_bwd(__global const float* x, int x_off, __global const float* dy, int dy_off,
                         __global float* dx, int dx_off, int rows, int h) {
-    int c = (int)get_global_id(0), r = (int)get_global_id(1);
+    int c = RPF_VEC8_BASE, r = (int)get_global_id(1);
     if (c >= h || r >= rows) return;
-    int i = r * h + c;
-    float a = x[x_off + r * 2 * h + c], g = x[x_off + r * 2 * h + h + c];
-    float d = dy[dy_off + i];
-    dx[dx_off + r * 2 * h + c] = d * rpf_gelu_erf(g);
-    dx[dx_off + r * 2 * h + h + c] = d * a * rpf_gelu_erf_grad(g);
+    __global const float* xa = x + x_off + r * 2 * h + c;
+    __global const float* xg = xa + h;
+    __global float* da = dx + dx_off + r * 2 * h + c;
+    __global float* dg = da + h;
+    dy += dy_off + r * h + c;
+    if (RPF_VEC8_FULL(c, h)) {
+        float8 a = vload8(0, xa), g = vload8(0, xg), d = vload8(0, dy);
+        vstore8(d * rpf_gelu_erf8(g), 0, da);
+        vstore8(d * a * rpf_gelu_erf_grad8(g), 0, dg);
+        return;
+    }
+    for (int k = 0; k < h - c; ++k) {
+        float a = xa[k], g = xg[k], d = dy[k];
+        da[k] = d * rpf_gelu_erf(g);
+        dg[k] = d * a * rpf_gelu_erf_grad(g);
+    }
 }

@@ -46,24 +46,31 @@ __kernel void timestep_embed_bwd(__global const float* t, int t_off, __global co
     dt[dt_off + b] = acc;
 }
 
-// One work-item per (row, output column); width = d * (inc + 2 * n_freq).
+// One work-item per (row, coordinate e); width = d * (inc + 2 * n_freq). The frequencies go
+// eight at a time through float8 sin/cos (PoCL's per-element sin/cos calls were 20 ns each).
+// 2^k p is exact (power-of-two scaling), as the scalar ldexp(p, k) was.
 __kernel void nerf_embed_fwd(__global const float* x, int x_off, __global float* out, int o_off,
                              int o_ld, int rows, int d, int n_freq, int inc) {
-    int width = d * (inc + 2 * n_freq);
     int i = RPF_GID0;
-    if (i >= rows * width) return;
-    int r = i / width, col = i % width;
-    int term = col / d, e = col % d;
-    float p = x[x_off + r * d + e];
-    float v;
-    if (inc && term == 0) {
-        v = p;
-    } else {
-        int q = term - inc;                 // 2k: sin(2^k p), 2k+1: cos(2^k p)
-        float a = ldexp(p, q >> 1);         // exact: 2^k p
-        v = (q & 1) ? cos(a) : sin(a);
+    if (i >= rows * d) return;
+    int r = i / d, e = i % d;
+    float p = x[x_off + i];
+    __global float* o = out + o_off + r * o_ld + e;
+    if (inc) o[0] = p;
+    o += inc * d;
+    const float8 pow2 = (float8)(1.0f, 2.0f, 4.0f, 8.0f, 16.0f, 32.0f, 64.0f, 128.0f);
+    for (int k0 = 0; k0 < n_freq; k0 += 8) {
+        float8 a = p * ldexp(1.0f, k0) * pow2;
+        float8 sn = sin(a), cs = cos(a);
+        float sv[8], cv[8];
+        vstore8(sn, 0, sv);
+        vstore8(cs, 0, cv);
+        int m = min(8, n_freq - k0);
+        for (int j = 0; j < m; ++j) {
+            o[(2 * (k0 + j)) * d] = sv[j];
+            o[(2 * (k0 + j) + 1) * d] = cv[j];
+        }
     }
-    out[o_off + r * o_ld + col] = v;
 }
 
 // dx[r, e] = [inc] dy_p + sum_k 2^k (cos(2^k p) dy_sin_k - sin(2^k p) dy_cos_k).

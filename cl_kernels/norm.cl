@@ -8,7 +8,15 @@
 
 // ---------------------------------------------------------------- LayerNorm
 
-// One work-item per row. x, y: (rows, c) contiguous; mean, rstd: (rows).
+// Sum of the 8 lanes.
+inline float rpf_hsum8(float8 v) {
+    float4 h = v.lo + v.hi;
+    float2 q = h.lo + h.hi;
+    return q.x + q.y;
+}
+
+// One work-item per row, the row in float8 chunks (c8 = c rounded down to 8) and a scalar tail.
+// x, y: (rows, c) contiguous; mean, rstd: (rows).
 __kernel void layer_norm_fwd(__global const float* x, int x_off, __global float* y, int y_off,
                              __global const float* gamma, int g_off, __global const float* beta,
                              int b_off, __global float* mean, int m_off, __global float* rstd,
@@ -17,20 +25,32 @@ __kernel void layer_norm_fwd(__global const float* x, int x_off, __global float*
     if (r >= rows) return;
     __global const float* xr = x + x_off + (long)r * c;
     __global float* yr = y + y_off + (long)r * c;
-    float s = 0.0f;
-    for (int j = 0; j < c; ++j) s += xr[j];
+    gamma += g_off, beta += b_off;
+    int c8 = c & ~7;
+    float8 s8 = 0.0f;
+    for (int j = 0; j < c8; j += 8) s8 += vload8(0, xr + j);
+    float s = rpf_hsum8(s8);
+    for (int j = c8; j < c; ++j) s += xr[j];
     float mu = s / (float)c;
-    float v = 0.0f;
-    for (int j = 0; j < c; ++j) {
+    float8 v8 = 0.0f;
+    for (int j = 0; j < c8; j += 8) {
+        float8 d = vload8(0, xr + j) - mu;
+        v8 += d * d;
+    }
+    float v = rpf_hsum8(v8);
+    for (int j = c8; j < c; ++j) {
         float d = xr[j] - mu;
         v += d * d;
     }
     float rs = 1.0f / sqrt(v / (float)c + eps);
     if (affine) {
-        for (int j = 0; j < c; ++j)
-            yr[j] = (xr[j] - mu) * rs * gamma[g_off + j] + beta[b_off + j];
+        for (int j = 0; j < c8; j += 8)
+            vstore8((vload8(0, xr + j) - mu) * rs * vload8(0, gamma + j) + vload8(0, beta + j), 0,
+                    yr + j);
+        for (int j = c8; j < c; ++j) yr[j] = (xr[j] - mu) * rs * gamma[j] + beta[j];
     } else {
-        for (int j = 0; j < c; ++j) yr[j] = (xr[j] - mu) * rs;
+        for (int j = 0; j < c8; j += 8) vstore8((vload8(0, xr + j) - mu) * rs, 0, yr + j);
+        for (int j = c8; j < c; ++j) yr[j] = (xr[j] - mu) * rs;
     }
     mean[m_off + r] = mu;
     rstd[r_off + r] = rs;
@@ -47,18 +67,31 @@ __kernel void layer_norm_bwd_dx(__global const float* x, int x_off, __global con
     __global const float* xr = x + x_off + (long)r * c;
     __global const float* dyr = dy + dy_off + (long)r * c;
     __global float* dxr = dx + dx_off + (long)r * c;
+    gamma += g_off;
     float mu = mean[m_off + r], rs = rstd[r_off + r];
-    float sg = 0.0f, sgx = 0.0f;
-    for (int j = 0; j < c; ++j) {
-        float g = affine ? dyr[j] * gamma[g_off + j] : dyr[j];
+    int c8 = c & ~7;
+    float8 sg8 = 0.0f, sgx8 = 0.0f;
+    for (int j = 0; j < c8; j += 8) {
+        float8 g = affine ? vload8(0, dyr + j) * vload8(0, gamma + j) : vload8(0, dyr + j);
+        sg8 += g;
+        sgx8 += g * (vload8(0, xr + j) - mu) * rs;
+    }
+    float sg = rpf_hsum8(sg8), sgx = rpf_hsum8(sgx8);
+    for (int j = c8; j < c; ++j) {
+        float g = affine ? dyr[j] * gamma[j] : dyr[j];
         sg += g;
         sgx += g * (xr[j] - mu) * rs;
     }
     float inv_c = 1.0f / (float)c;
     sg *= inv_c;
     sgx *= inv_c;
-    for (int j = 0; j < c; ++j) {
-        float g = affine ? dyr[j] * gamma[g_off + j] : dyr[j];
+    for (int j = 0; j < c8; j += 8) {
+        float8 g = affine ? vload8(0, dyr + j) * vload8(0, gamma + j) : vload8(0, dyr + j);
+        float8 xh = (vload8(0, xr + j) - mu) * rs;
+        vstore8(rs * (g - sg - xh * sgx), 0, dxr + j);
+    }
+    for (int j = c8; j < c; ++j) {
+        float g = affine ? dyr[j] * gamma[j] : dyr[j];
         float xh = (xr[j] - mu) * rs;
         dxr[j] = rs * (g - sg - xh * sgx);
     }
@@ -127,22 +160,32 @@ __kernel void accumulate(__global const float* in, __global float* out, int out_
 __kernel void adaln_modulate_fwd(__global const float* x, int x_off, __global const float* scale,
                                  int s_off, int s_ld, __global const float* shift, int t_off,
                                  int t_ld, __global float* y, int y_off, int n_per, int c,
-                                 int total) {
-    int i = RPF_GID0;
-    if (i >= total) return;
-    int r = i / c, j = i % c, b = r / n_per;
-    float sc = scale[s_off + b * s_ld + j], sh = shift[t_off + b * t_ld + j];
-    y[y_off + i] = x[x_off + i] * (1.0f + sc) + sh;
+                                 int rows) {
+    int j = RPF_VEC8_BASE, r = (int)get_global_id(1);
+    if (j >= c || r >= rows) return;
+    int b = r / n_per;
+    x += x_off + r * c + j, y += y_off + r * c + j;
+    scale += s_off + b * s_ld + j, shift += t_off + b * t_ld + j;
+    if (RPF_VEC8_FULL(j, c)) {
+        vstore8(vload8(0, x) * (1.0f + vload8(0, scale)) + vload8(0, shift), 0, y);
+        return;
+    }
+    for (int k = 0; k < c - j; ++k) y[k] = x[k] * (1.0f + scale[k]) + shift[k];
 }
 
 // dx = dy * (1 + scale[b]).
 __kernel void adaln_modulate_bwd_dx(__global const float* dy, int dy_off,
                                     __global const float* scale, int s_off, int s_ld,
-                                    __global float* dx, int dx_off, int n_per, int c, int total) {
-    int i = RPF_GID0;
-    if (i >= total) return;
-    int r = i / c, j = i % c, b = r / n_per;
-    dx[dx_off + i] = dy[dy_off + i] * (1.0f + scale[s_off + b * s_ld + j]);
+                                    __global float* dx, int dx_off, int n_per, int c, int rows) {
+    int j = RPF_VEC8_BASE, r = (int)get_global_id(1);
+    if (j >= c || r >= rows) return;
+    int b = r / n_per;
+    dy += dy_off + r * c + j, dx += dx_off + r * c + j, scale += s_off + b * s_ld + j;
+    if (RPF_VEC8_FULL(j, c)) {
+        vstore8(vload8(0, dy) * (1.0f + vload8(0, scale)), 0, dx);
+        return;
+    }
+    for (int k = 0; k < c - j; ++k) dx[k] = dy[k] * (1.0f + scale[k]);
 }
 
 // ---------------------------------------------------------------- QK-norm (MultiHeadRMSNorm)
@@ -158,10 +201,17 @@ __kernel void qk_norm_fwd(__global const float* x, int x_off, int ldx,
     __global const float* xr = x + x_off + (long)r * ldx + h * d;
     __global float* yr = y + y_off + (long)r * ldy + h * d;
     __global const float* gr = gamma + g_off + h * d;
-    float ss = 0.0f;
-    for (int j = 0; j < d; ++j) ss += xr[j] * xr[j];
+    int d8 = d & ~7;  // float8 chunks, then a scalar tail
+    float8 ss8 = 0.0f;
+    for (int j = 0; j < d8; j += 8) {
+        float8 v = vload8(0, xr + j);
+        ss8 += v * v;
+    }
+    float ss = rpf_hsum8(ss8);
+    for (int j = d8; j < d; ++j) ss += xr[j] * xr[j];
     float f = sqrt((float)d) / fmax(sqrt(ss), eps);
-    for (int j = 0; j < d; ++j) yr[j] = xr[j] * f * gr[j];
+    for (int j = 0; j < d8; j += 8) vstore8(vload8(0, xr + j) * f * vload8(0, gr + j), 0, yr + j);
+    for (int j = d8; j < d; ++j) yr[j] = xr[j] * f * gr[j];
 }
 
 // u = x / s, s = max(|x|, eps); du = dy * gamma * sqrt(D);
@@ -179,15 +229,30 @@ __kernel void qk_norm_bwd_dx(__global const float* x, int x_off, int ldx,
     __global float* dxr = dx + dx_off + (long)r * lddx + h * d;
     __global const float* gr = gamma + g_off + h * d;
     float sd = sqrt((float)d);
-    float ss = 0.0f;
-    for (int j = 0; j < d; ++j) ss += xr[j] * xr[j];
+    int d8 = d & ~7;  // float8 chunks, then a scalar tail
+    float8 ss8 = 0.0f;
+    for (int j = 0; j < d8; j += 8) {
+        float8 v = vload8(0, xr + j);
+        ss8 += v * v;
+    }
+    float ss = rpf_hsum8(ss8);
+    for (int j = d8; j < d; ++j) ss += xr[j] * xr[j];
     float n = sqrt(ss);
     float s = fmax(n, eps);
     float inv_s = 1.0f / s;
     float dot = 0.0f;
-    if (n > eps)
-        for (int j = 0; j < d; ++j) dot += xr[j] * inv_s * dyr[j] * gr[j] * sd;
-    for (int j = 0; j < d; ++j) {
+    if (n > eps) {
+        float8 dot8 = 0.0f;
+        for (int j = 0; j < d8; j += 8)
+            dot8 += vload8(0, xr + j) * inv_s * vload8(0, dyr + j) * vload8(0, gr + j) * sd;
+        dot = rpf_hsum8(dot8);
+        for (int j = d8; j < d; ++j) dot += xr[j] * inv_s * dyr[j] * gr[j] * sd;
+    }
+    for (int j = 0; j < d8; j += 8) {
+        float8 du = vload8(0, dyr + j) * vload8(0, gr + j) * sd;
+        vstore8((du - vload8(0, xr + j) * inv_s * dot) * inv_s, 0, dxr + j);
+    }
+    for (int j = d8; j < d; ++j) {
         float du = dyr[j] * gr[j] * sd;
         dxr[j] = (du - xr[j] * inv_s * dot) * inv_s;
     }

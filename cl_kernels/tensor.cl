@@ -41,13 +41,21 @@ STRIDED_COPY(strided_copy_u64, ulong)
 STRIDED_COPY2(strided_copy2_u32, uint)
 STRIDED_COPY2(strided_copy2_u64, ulong)
 
-// 2-D views (cols, rows range): dst[r*dst_ld + c] = src[r*src_ld + c*src_cs].
+// 2-D views (ceil(cols / 8), rows range): dst[r*dst_ld + c] = src[r*src_ld + c*src_cs], eight
+// columns per work-item (one vector load/store when src_cs is 1 and all eight exist).
 #define COPY2D(NAME, T)                                                                   \
     __kernel void NAME(__global const T* src, int src_off, int src_ld, int src_cs,        \
                        __global T* dst, int dst_off, int dst_ld, int rows, int cols) {    \
-        int c = (int)get_global_id(0), r = (int)get_global_id(1);                         \
+        int c = RPF_VEC8_BASE, r = (int)get_global_id(1);                                 \
         if (c >= cols || r >= rows) return;                                               \
-        dst[dst_off + r * dst_ld + c] = src[src_off + r * src_ld + c * src_cs];           \
+        __global const T* s = src + src_off + r * src_ld + c * src_cs;                    \
+        __global T* d = dst + dst_off + r * dst_ld + c;                                   \
+        if (src_cs == 1 && RPF_VEC8_FULL(c, cols)) {                                      \
+            vstore8(vload8(0, s), 0, d);                                                  \
+            return;                                                                       \
+        }                                                                                 \
+        int m = min(8, cols - c);                                                         \
+        for (int k = 0; k < m; ++k) d[k] = s[k * src_cs];                                 \
     }
 COPY2D(copy2d_u32, uint)
 COPY2D(copy2d_u64, ulong)

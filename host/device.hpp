@@ -80,6 +80,10 @@ private:
     PoolStats stats_;
 };
 
+// Work-items of a 1-D range (or of dimension 0) whose kernel covers 8 consecutive elements per
+// work-item (cl_kernels/common.clh, RPF_VEC8_BASE / RPF_VEC8_FULL).
+inline size_t vec8_items(int64_t n) { return static_cast<size_t>((n + 7) / 8); }
+
 // Small argument builder: set_kernel_args(k, a, b, c) for PODs and cl_mem.
 template <typename T>
 void set_kernel_arg(cl_kernel k, cl_uint i, const T& v) {

@@ -207,7 +207,7 @@ void Tensor::copy_from(const Tensor& src) {
                         static_cast<cl_int>(src.strides_[0]), static_cast<cl_int>(src.strides_[1]),
                         buffer(), static_cast<cl_int>(offset_), static_cast<cl_int>(strides_[0]),
                         rows, cols);
-        size_t g[2] = {static_cast<size_t>(cols), static_cast<size_t>(rows)};
+        size_t g[2] = {vec8_items(cols), static_cast<size_t>(rows)};
         dev.launch(k, 2, g);
         return;
     }

@@ -43,7 +43,8 @@ TEST_CASE("binary ops broadcast like NumPy") {
     Device& dev = device();
     struct Case { Shape a, b; };
     std::vector<Case> cases = {{{1}, {1}},       {{7}, {1}},          {{93, 5}, {5}},
-                               {{513, 3}, {513, 1}}, {{2, 1, 7}, {4, 1}}, {{5000, 3}, {1, 3}}};
+                               {{513, 3}, {513, 1}}, {{2, 1, 7}, {4, 1}}, {{5000, 3}, {1, 3}},
+                               {{93, 13}, {93, 13}}, {{37, 40}, {40}}, {{11, 21}, {21}}};
     for (auto& c : cases)
         for (int op = 0; op < 4; ++op) {
             auto ha = randn(shape_numel(c.a), 1 + op);
@@ -144,8 +145,9 @@ TEST_CASE("activations forward and backward (GELU erf, SiLU, ReLU)") {
 
 TEST_CASE("GEGLU forward and backward") {
     Device& dev = device();
-    for (int rows : {1, 7, 93, 513}) {
-        const int h = 24;
+    for (auto [rows, h] : {std::pair{1, 24}, {7, 13}, {93, 24}, {513, 21}, {5, 3}}) {
+        CAPTURE(rows);
+        CAPTURE(h);
         auto hx = randn(rows * 2 * h, rows, 1.5f), hdy = randn(rows * h, rows + 1);
         auto dx = to_double(hx), ddy = to_double(hdy);
         // reference backward vs finite differences of L = sum(dy * y)

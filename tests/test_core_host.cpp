@@ -189,4 +189,20 @@ TEST_CASE("copy into a strided destination view (column blocks)") {
             CHECK(got[r * 10 + c] == want);
         }
     CHECK_THROWS_WITH_AS(dst.narrow(1, 0, 2).copy_from(src), doctest::Contains("copy_from: shape"), Error);
+    // Wider rows (the kernel moves 8 columns at a time, then the rest), from a row-major source
+    // and from a transposed one (column stride != 1).
+    auto hw = test::randn(5 * 21, 12);
+    Tensor wide = Tensor::from_host(dev, {5, 21}, hw);
+    Tensor wt = Tensor::from_host(dev, {21, 5}, hw).transpose(0, 1);  // wt[r][c] = hw[c * 5 + r]
+    Tensor out = Tensor::zeros(dev, {5, 50});
+    out.narrow(1, 1, 21).copy_from(wide);
+    out.narrow(1, 27, 21).copy_from(wt);
+    auto o = out.to_host();
+    for (int r = 0; r < 5; ++r)
+        for (int c = 0; c < 50; ++c) {
+            float want = c >= 1 && c < 22    ? hw[r * 21 + c - 1]
+                         : c >= 27 && c < 48 ? hw[(c - 27) * 5 + r]
+                                             : 0.0f;
+            CHECK(o[r * 50 + c] == want);
+        }
 }

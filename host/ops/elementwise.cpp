@@ -22,6 +22,8 @@ Shape bcast_strides(const Tensor& t, const Shape& out) {
     return st;
 }
 cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
+// Build option of the activation kernels: one program per activation (see elementwise.cl).
+std::string act_option(Act act) { return "-DACT=" + std::to_string(static_cast<int>(act)); }
 void check_f32_nonempty(const char* op, const char* arg, const Tensor& t) {
     check_dtype(op, arg, t, DType::F32);
     check_nonempty(op, arg, t);
@@ -57,7 +59,7 @@ Tensor binary(Binary op, const Tensor& a, const Tensor& b) {
             cl_int n = as_int(out.numel());
             set_kernel_args(k, a.buffer(), as_int(a.offset()), b.buffer(), as_int(b.offset()),
                             out.buffer(), as_int(out.offset()), n, static_cast<cl_int>(op));
-            dev.launch1d(k, n);
+            dev.launch1d(k, vec8_items(n));
             return out;
         }
         int64_t cols = out_shape.empty() ? 1 : out_shape.back();
@@ -66,7 +68,7 @@ Tensor binary(Binary op, const Tensor& a, const Tensor& b) {
             cl_int rows = as_int(out.numel() / cols), c = as_int(cols);
             set_kernel_args(k, a.buffer(), as_int(a.offset()), b.buffer(), as_int(b.offset()),
                             out.buffer(), as_int(out.offset()), rows, c, static_cast<cl_int>(op));
-            size_t g[2] = {static_cast<size_t>(c), static_cast<size_t>(rows)};
+            size_t g[2] = {vec8_items(c), static_cast<size_t>(rows)};
             dev.launch(k, 2, g);
             return out;
         }
@@ -129,7 +131,7 @@ void axpy_(Tensor& y, float alpha, const Tensor& x) {
     cl_kernel k = dev.kernel("elementwise", "axpy");
     cl_int n = as_int(y.numel());
     set_kernel_args(k, y.buffer(), as_int(y.offset()), xc.buffer(), as_int(xc.offset()), n, alpha);
-    dev.launch1d(k, n);
+    dev.launch1d(k, vec8_items(n));
 }
 
 Tensor scale(const Tensor& x, float alpha, float beta) {
@@ -140,7 +142,7 @@ Tensor scale(const Tensor& x, float alpha, float beta) {
     cl_kernel k = dev.kernel("elementwise", "scale_fwd");
     cl_int n = as_int(y.numel());
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), y.buffer(), as_int(y.offset()), n, alpha, beta);
-    dev.launch1d(k, n);
+    dev.launch1d(k, vec8_items(n));
     return y;
 }
 
@@ -149,11 +151,10 @@ Tensor activation_fwd(Act act, const Tensor& x) {
     Tensor xc = x.contiguous();
     Device& dev = x.device();
     Tensor y = Tensor::empty(dev, x.shape());
-    cl_kernel k = dev.kernel("elementwise", "activation_fwd");
+    cl_kernel k = dev.kernel("elementwise", "activation_fwd", act_option(act));
     cl_int n = as_int(y.numel());
-    set_kernel_args(k, xc.buffer(), as_int(xc.offset()), y.buffer(), as_int(y.offset()), n,
-                    static_cast<cl_int>(act));
-    dev.launch1d(k, n);
+    set_kernel_args(k, xc.buffer(), as_int(xc.offset()), y.buffer(), as_int(y.offset()), n);
+    dev.launch1d(k, vec8_items(n));
     return y;
 }
 
@@ -163,11 +164,11 @@ Tensor activation_bwd(Act act, const Tensor& x, const Tensor& dy) {
     Tensor xc = x.contiguous(), dyc = dy.contiguous();
     Device& dev = x.device();
     Tensor dx = Tensor::empty(dev, x.shape());
-    cl_kernel k = dev.kernel("elementwise", "activation_bwd");
+    cl_kernel k = dev.kernel("elementwise", "activation_bwd", act_option(act));
     cl_int n = as_int(dx.numel());
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), dyc.buffer(), as_int(dyc.offset()),
-                    dx.buffer(), as_int(dx.offset()), n, static_cast<cl_int>(act));
-    dev.launch1d(k, n);
+                    dx.buffer(), as_int(dx.offset()), n);
+    dev.launch1d(k, vec8_items(n));
     return dx;
 }
 
@@ -183,7 +184,7 @@ Tensor geglu_fwd(const Tensor& x) {
     cl_kernel k = dev.kernel("elementwise", "geglu_fwd");
     cl_int rows = as_int(x.numel() / c), h = as_int(c / 2);
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), y.buffer(), as_int(y.offset()), rows, h);
-    size_t g[2] = {static_cast<size_t>(h), static_cast<size_t>(rows)};
+    size_t g[2] = {vec8_items(h), static_cast<size_t>(rows)};
     dev.launch(k, 2, g);
     return y;
 }
@@ -201,7 +202,7 @@ Tensor geglu_bwd(const Tensor& x, const Tensor& dy) {
     cl_int rows = as_int(x.numel() / c), h = as_int(c / 2);
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), dyc.buffer(), as_int(dyc.offset()),
                     dx.buffer(), as_int(dx.offset()), rows, h);
-    size_t g[2] = {static_cast<size_t>(h), static_cast<size_t>(rows)};
+    size_t g[2] = {vec8_items(h), static_cast<size_t>(rows)};
     dev.launch(k, 2, g);
     return dx;
 }

@@ -104,7 +104,7 @@ void nerf_encoding_fwd_into(const Tensor& x, int n_freq, bool include_input, Ten
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), out.buffer(), as_int(out.offset()), ld,
                     as_int(r), as_int(d), static_cast<cl_int>(n_freq),
                     static_cast<cl_int>(include_input));
-    dev.launch1d(k, static_cast<size_t>(r * w));
+    dev.launch1d(k, static_cast<size_t>(r * d));
 }
 
 Tensor nerf_encoding_fwd(const Tensor& x, int n_freq, bool include_input) {

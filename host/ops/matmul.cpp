@@ -333,7 +333,7 @@ void sum_rows_into(const Tensor& x, Tensor& out, float beta) {
     set_kernel_args(k, x.buffer(), (cl_long)x.offset(), as_int("ldx", x.strides()[0]),
                     as_int("m", x.size(0)), as_int("n", x.size(1)), out.buffer(),
                     (cl_long)out.offset(), beta);
-    dev.launch1d(k, static_cast<size_t>(x.size(1)));
+    dev.launch1d(k, vec8_items(x.size(1)));
 }
 
 Tensor linear_bwd(const Tensor& x, const Tensor& w, const Tensor& dy, Tensor* dw, Tensor* db,

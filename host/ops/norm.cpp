@@ -193,8 +193,9 @@ void adaln_modulate_fwd_into(const Tensor& xhat, const Tensor& scale, const Tens
     cl_kernel k = dev.kernel("norm", "adaln_modulate_fwd");
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), s.buf, s.off, s.ld, t.buf, t.off, t.ld,
                     y.buffer(), as_int(y.offset()), as_int(xhat.size(1)), as_int(xhat.size(2)),
-                    as_int(y.numel()));
-    dev.launch1d(k, static_cast<size_t>(y.numel()));
+                    as_int(xhat.size(0) * xhat.size(1)));
+    size_t g[2] = {vec8_items(xhat.size(2)), static_cast<size_t>(xhat.size(0) * xhat.size(1))};
+    dev.launch(k, 2, g);
 }
 
 Tensor adaln_modulate_fwd(const Tensor& xhat, const Tensor& scale, const Tensor& shift) {
@@ -221,8 +222,9 @@ void adaln_modulate_bwd_into(const Tensor& xhat, const Tensor& scale, const Tens
     RowBlock s = row_block(op, "scale", scale);
     cl_kernel k = dev.kernel("norm", "adaln_modulate_bwd_dx");
     set_kernel_args(k, dyc.buffer(), as_int(dyc.offset()), s.buf, s.off, s.ld, dxhat.buffer(),
-                    as_int(dxhat.offset()), as_int(n), as_int(c), as_int(xhat.numel()));
-    dev.launch1d(k, static_cast<size_t>(xhat.numel()));
+                    as_int(dxhat.offset()), as_int(n), as_int(c), as_int(b * n));
+    size_t g[2] = {vec8_items(c), static_cast<size_t>(b * n)};
+    dev.launch(k, 2, g);
     Partials p = grad_partials(dev, {xc.buffer(), as_int(xc.offset()), as_int(c)},
                                {dyc.buffer(), as_int(dyc.offset()), as_int(c)}, xc.buffer(), 0,
                                xc.buffer(), 0, 0, 1, 1, b, n, c, true);

@@ -23,7 +23,7 @@ void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWCon
     set_kernel_args(k, p.buffer(), (cl_int)p.offset(), g.buffer(), (cl_int)g.offset(), m.buffer(),
                     (cl_int)m.offset(), v.buffer(), (cl_int)v.offset(), n, lr, cfg.beta1,
                     cfg.beta2, cfg.eps, cfg.weight_decay, bc1, bc2);
-    dev.launch1d(k, n);
+    dev.launch1d(k, vec8_items(n));
 }
 
 double sum_of_squares(const Tensor& x) {
