@@ -3,16 +3,20 @@
 # "Shape Prior Learning": heights and diameters U[0.2, 1.0] m, two capped parts from a horizontal
 # cut; 6,000 train / 600 test objects), the `small` preset with the MLP encoder, ANCHOR-FIXED
 # (the mode of the paper's v1 results; in anchor-free mode a horizontally cut cylinder's moving
-# part is ambiguous above/below the anchor), 256 points per object, batch 8, 1,400 AdamW steps at
+# part is ambiguous above/below the anchor), 256 points per object, batch 8, 5,000 AdamW steps at
 # lr 1e-3 halved at 50/60/70/80/90 % (the official 1e-4 is tuned for 2,000 epochs on 8 GPUs),
 # then evaluation on the horizontal, axial and random-cut test splits.
-# Measured: 1,400 steps in about 90 minutes at 0.26 step/s while the 2 cores were shared with
-# other jobs (load 8-12); about 0.6 step/s on a quiet machine. Usage: scripts/train_cylinders.sh [WORKDIR]
+# Measured (2-core AVX2 EPYC): 5,000 steps in 60.5 min at 1.38 step/s with other work on the
+# cores; the float8 element-wise kernels of a later commit make a step ~15% faster. Validation
+# PA (32 objects) rose 0.55 / 0.58 / 0.64 / 0.67 / 0.64 at steps 500 / 1000 / 3000 / 4000 / 5000;
+# on 100 test objects per split (50 Euler steps) the shipped weights give PA 69.5 % horizontal,
+# 66.5 % axial, 66.5 % random (paper: 100.0 / 97.0 / 97.8 %, after thousands of epochs; this is
+# 6.7 epochs). Usage: scripts/train_cylinders.sh [WORKDIR]
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 WORK=${1:-${TMPDIR:-/tmp}/rpf-cylinders}
 RPF=$ROOT/build/rpf
-STEPS=${RPF_CYL_STEPS:-1400}
+STEPS=${RPF_CYL_STEPS:-5000}
 EVAL_LIMIT=${RPF_CYL_EVAL_LIMIT:-100}   # objects per test split (600 take ~25 min each on 2 cores)
 mkdir -p "$WORK"
 if [ ! -f "$WORK/data/cylinders.hdf5" ]; then
@@ -20,7 +24,7 @@ if [ ! -f "$WORK/data/cylinders.hdf5" ]; then
 fi
 "$RPF" train --data "$WORK/data" --datasets cylinders --out "$WORK/run" --preset small \
   --num-points 256 --batch-size 8 --steps "$STEPS" --lr 1e-3 --seed 0 --workers 1 --anchor-fixed \
-  --val-every 350 --val-limit 16 --val-steps 20 --ckpt-every 50
+  --val-every 500 --val-limit 32 --val-steps 20 --ckpt-every 50
 "$RPF" export --ckpt "$WORK/run/best.safetensors" --out "$ROOT/model/weights/cylinders-small.safetensors" --dtype f16
 for ds in cylinders cylinders_axial cylinders_random; do
   echo "== $ds (val split, first $EVAL_LIMIT objects, 50 Euler steps)"
