@@ -28,39 +28,35 @@ __kernel void binary_bcast_fwd(__global const float* a, int a_off, int8 a_stride
 }
 
 // Fast paths: same-shape contiguous operands, and a row vector b (C) broadcast over rows of a.
-// 8 elements per work-item (common.clh).
-__kernel void binary_same_fwd(__global const float* a, int a_off, __global const float* b,
-                              int b_off, __global float* out, int out_off, int n, int op) {
-    int i = RPF_VEC8_BASE;
-    if (i >= n) return;
-    a += a_off + i, b += b_off + i, out += out_off + i;
-    if (RPF_VEC8_FULL(i, n)) {
+// Both take 8 elements per work-item (common.clh): out[k] = a[k] op b[k] for k < m (m <= 8).
+inline void rpf_binary_chunk(__global const float* a, __global const float* b,
+                             __global float* out, int m, int op) {
+    if (m == 8) {
         float8 x = vload8(0, a), y = vload8(0, b);
         vstore8(op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y, 0, out);
         return;
     }
-    for (int k = 0; k < n - i; ++k) {
+    for (int k = 0; k < m; ++k) {
         float x = a[k], y = b[k];
         out[k] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
     }
 }
 
-// 2-D range (ceil(cols / 8), rows): out[r, c] = a[r, c] op b[c], 8 columns per work-item.
+__kernel void binary_same_fwd(__global const float* a, int a_off, __global const float* b,
+                              int b_off, __global float* out, int out_off, int n, int op) {
+    int i = RPF_VEC8_BASE;
+    if (i >= n) return;
+    rpf_binary_chunk(a + a_off + i, b + b_off + i, out + out_off + i, min(8, n - i), op);
+}
+
+// 2-D range (ceil(cols / 8), rows): out[r, c] = a[r, c] op b[c].
 __kernel void binary_rowvec_fwd(__global const float* a, int a_off, __global const float* b,
                                 int b_off, __global float* out, int out_off, int rows, int cols,
                                 int op) {
     int c = RPF_VEC8_BASE, r = (int)get_global_id(1);
     if (c >= cols || r >= rows) return;
-    a += a_off + r * cols + c, b += b_off + c, out += out_off + r * cols + c;
-    if (RPF_VEC8_FULL(c, cols)) {
-        float8 x = vload8(0, a), y = vload8(0, b);
-        vstore8(op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y, 0, out);
-        return;
-    }
-    for (int k = 0; k < cols - c; ++k) {
-        float x = a[k], y = b[k];
-        out[k] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
-    }
+    rpf_binary_chunk(a + a_off + r * cols + c, b + b_off + c, out + out_off + r * cols + c,
+                     min(8, cols - c), op);
 }
 
 // out[i] = sum over the elements of `in` (shape `size`, contiguous) that map onto output

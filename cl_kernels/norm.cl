@@ -190,6 +190,19 @@ __kernel void adaln_modulate_bwd_dx(__global const float* dy, int dy_off,
 
 // ---------------------------------------------------------------- QK-norm (MultiHeadRMSNorm)
 
+// Sum of squares of x[0..d) in float8 chunks and a scalar tail.
+inline float rpf_sumsq(__global const float* x, int d) {
+    int d8 = d & ~7;
+    float8 s8 = 0.0f;
+    for (int j = 0; j < d8; j += 8) {
+        float8 v = vload8(0, x + j);
+        s8 += v * v;
+    }
+    float s = rpf_hsum8(s8);
+    for (int j = d8; j < d; ++j) s += x[j] * x[j];
+    return s;
+}
+
 // One work-item per (row, head): y = x / max(|x|, eps) * gamma[h] * sqrt(D). x and y are row
 // blocks of H*D columns with row strides ldx/ldy (they may alias: in-place normalisation).
 __kernel void qk_norm_fwd(__global const float* x, int x_off, int ldx,
@@ -202,13 +215,7 @@ __kernel void qk_norm_fwd(__global const float* x, int x_off, int ldx,
     __global float* yr = y + y_off + (long)r * ldy + h * d;
     __global const float* gr = gamma + g_off + h * d;
     int d8 = d & ~7;  // float8 chunks, then a scalar tail
-    float8 ss8 = 0.0f;
-    for (int j = 0; j < d8; j += 8) {
-        float8 v = vload8(0, xr + j);
-        ss8 += v * v;
-    }
-    float ss = rpf_hsum8(ss8);
-    for (int j = d8; j < d; ++j) ss += xr[j] * xr[j];
+    float ss = rpf_sumsq(xr, d);
     float f = sqrt((float)d) / fmax(sqrt(ss), eps);
     for (int j = 0; j < d8; j += 8) vstore8(vload8(0, xr + j) * f * vload8(0, gr + j), 0, yr + j);
     for (int j = d8; j < d; ++j) yr[j] = xr[j] * f * gr[j];
@@ -230,13 +237,7 @@ __kernel void qk_norm_bwd_dx(__global const float* x, int x_off, int ldx,
     __global const float* gr = gamma + g_off + h * d;
     float sd = sqrt((float)d);
     int d8 = d & ~7;  // float8 chunks, then a scalar tail
-    float8 ss8 = 0.0f;
-    for (int j = 0; j < d8; j += 8) {
-        float8 v = vload8(0, xr + j);
-        ss8 += v * v;
-    }
-    float ss = rpf_hsum8(ss8);
-    for (int j = d8; j < d; ++j) ss += xr[j] * xr[j];
+    float ss = rpf_sumsq(xr, d);
     float n = sqrt(ss);
     float s = fmax(n, eps);
     float inv_s = 1.0f / s;
