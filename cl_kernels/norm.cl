@@ -312,12 +312,18 @@ __kernel void bn_apply(__global const float* x, int x_off, __global const float*
                        int m_off, __global const float* rstd, int r_off,
                        __global const float* gamma, int g_off,
                        __global const float* beta, int b_off, __global float* y, int y_off,
-                       int c, int total) {
-    int i = RPF_GID0;
-    if (i >= total) return;
-    int j = i % c;
-    float xh = (x[x_off + i] - mean[m_off + j]) * rstd[r_off + j];
-    y[y_off + i] = xh * gamma[g_off + j] + beta[b_off + j];
+                       int c, int rows) {
+    // 2-D range (ceil(c / 8), rows), 8 columns per work-item (common.clh).
+    int j = RPF_VEC8_BASE, r = (int)get_global_id(1);
+    if (j >= c || r >= rows) return;
+    x += x_off + r * c + j, y += y_off + r * c + j;
+    mean += m_off + j, rstd += r_off + j, gamma += g_off + j, beta += b_off + j;
+    if (RPF_VEC8_FULL(j, c)) {
+        float8 xh = (vload8(0, x) - vload8(0, mean)) * vload8(0, rstd);
+        vstore8(xh * vload8(0, gamma) + vload8(0, beta), 0, y);
+        return;
+    }
+    for (int k = 0; k < c - j; ++k) y[k] = (x[k] - mean[k]) * rstd[k] * gamma[k] + beta[k];
 }
 
 // dx = gamma * rstd * (dy - [train] (sum_dy + xhat * sum_dyxhat) / N).
@@ -326,16 +332,28 @@ __kernel void bn_bwd_dx(__global const float* x, int x_off, __global const float
                         int r_off, __global const float* gamma, int g_off,
                         __global const float* sum_dy,
                         __global const float* sum_dyxh, __global float* dx, int dx_off, int c,
-                        int total, int rows, int training) {
-    int i = RPF_GID0;
-    if (i >= total) return;
-    int j = i % c;
-    float rs = rstd[r_off + j];
-    float d = dy[dy_off + i];
-    if (training) {
-        float xh = (x[x_off + i] - mean[m_off + j]) * rs;
-        float inv_n = 1.0f / (float)rows;
-        d -= sum_dy[j] * inv_n + xh * sum_dyxh[j] * inv_n;
+                        int rows, int training) {
+    // 2-D range (ceil(c / 8), rows), 8 columns per work-item (common.clh).
+    int j = RPF_VEC8_BASE, r = (int)get_global_id(1);
+    if (j >= c || r >= rows) return;
+    x += x_off + r * c + j, dy += dy_off + r * c + j, dx += dx_off + r * c + j;
+    mean += m_off + j, rstd += r_off + j, gamma += g_off + j, sum_dy += j, sum_dyxh += j;
+    float inv_n = 1.0f / (float)rows;
+    if (RPF_VEC8_FULL(j, c)) {
+        float8 rs = vload8(0, rstd), d = vload8(0, dy);
+        if (training) {
+            float8 xh = (vload8(0, x) - vload8(0, mean)) * rs;
+            d -= vload8(0, sum_dy) * inv_n + xh * vload8(0, sum_dyxh) * inv_n;
+        }
+        vstore8(vload8(0, gamma) * rs * d, 0, dx);
+        return;
     }
-    dx[dx_off + i] = gamma[g_off + j] * rs * d;
+    for (int k = 0; k < c - j; ++k) {
+        float rs = rstd[k], d = dy[k];
+        if (training) {
+            float xh = (x[k] - mean[k]) * rs;
+            d -= sum_dy[k] * inv_n + xh * sum_dyxh[k] * inv_n;
+        }
+        dx[k] = gamma[k] * rs * d;
+    }
 }

@@ -373,8 +373,9 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
     set_kernel_args(ka, xc.buffer(), as_int(xc.offset()), out.mean.buffer(), m_off,
                     out.rstd.buffer(), r_off, gc.buffer(), as_int(gc.offset()), bc.buffer(),
                     as_int(bc.offset()), out.y.buffer(), as_int(out.y.offset()), as_int(c),
-                    as_int(n * c));
-    dev.launch1d(ka, static_cast<size_t>(n * c));
+                    as_int(n));
+    size_t g[2] = {vec8_items(c), static_cast<size_t>(n)};
+    dev.launch(ka, 2, g);
 }
 
 BatchNormOut batch_norm_fwd(const Tensor& x, const Tensor& gamma, const Tensor& beta,
@@ -423,8 +424,9 @@ void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), dyc.buffer(), as_int(dyc.offset()),
                     mc.buffer(), m_off, rc.buffer(), r_off, gc.buffer(), as_int(gc.offset()),
                     sum_dy.buffer(), sum_dyxh.buffer(), dx.buffer(), as_int(dx.offset()),
-                    as_int(c), as_int(n * c), as_int(n), static_cast<cl_int>(training));
-    dev.launch1d(k, static_cast<size_t>(n * c));
+                    as_int(c), as_int(n), static_cast<cl_int>(training));
+    size_t g[2] = {vec8_items(c), static_cast<size_t>(n)};
+    dev.launch(k, 2, g);
 }
 
 Tensor batch_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
