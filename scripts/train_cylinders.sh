@@ -3,20 +3,20 @@
 # "Shape Prior Learning": heights and diameters U[0.2, 1.0] m, two capped parts from a horizontal
 # cut; 6,000 train / 600 test objects), the `small` preset with the MLP encoder, ANCHOR-FIXED
 # (the mode of the paper's v1 results; in anchor-free mode a horizontally cut cylinder's moving
-# part is ambiguous above/below the anchor), 256 points per object, batch 8, 5,000 AdamW steps at
+# part is ambiguous above/below the anchor), 256 points per object, batch 8, 6,500 AdamW steps at
 # lr 1e-3 halved at 50/60/70/80/90 % (the official 1e-4 is tuned for 2,000 epochs on 8 GPUs),
 # then evaluation on the horizontal, axial and random-cut test splits.
-# Measured (2-core AVX2 EPYC): 5,000 steps in 60.5 min at 1.38 step/s with other work on the
-# cores; the float8 element-wise kernels of a later commit make a step ~15% faster. Validation
-# PA (32 objects) rose 0.55 / 0.58 / 0.64 / 0.67 / 0.64 at steps 500 / 1000 / 3000 / 4000 / 5000;
-# on 100 test objects per split (50 Euler steps) the shipped weights give PA 69.5 % horizontal,
-# 66.5 % axial, 66.5 % random (paper: 100.0 / 97.0 / 97.8 %, after thousands of epochs; this is
-# 6.7 epochs). Usage: scripts/train_cylinders.sh [WORKDIR]
+# Measured (2-core AVX2 EPYC): 6,500 steps in 67 min at 1.62 step/s (1.5-2.3 step/s; part of
+# the time other work shared the cores). Validation PA (32 objects) 0.56 / 0.59 / 0.63 / 0.67 /
+# 0.63 / 0.72 at steps 1000 / 2000 / 3000 / 4000 / 5000 / 6000; best (lowest object Chamfer) is
+# step 6000. On 100 test objects per split (50 Euler steps) the shipped weights give PA 73.5 %
+# horizontal, 67.0 % axial, 68.0 % random (paper: 100.0 / 97.0 / 97.8 %, after thousands of
+# epochs; this is 8.7 epochs). Usage: scripts/train_cylinders.sh [WORKDIR]
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 WORK=${1:-${TMPDIR:-/tmp}/rpf-cylinders}
 RPF=$ROOT/build/rpf
-STEPS=${RPF_CYL_STEPS:-5000}
+STEPS=${RPF_CYL_STEPS:-6500}
 EVAL_LIMIT=${RPF_CYL_EVAL_LIMIT:-100}   # objects per test split (600 take ~25 min each on 2 cores)
 mkdir -p "$WORK"
 if [ ! -f "$WORK/data/cylinders.hdf5" ]; then
