@@ -31,22 +31,15 @@ __kernel void binary_bcast_fwd(__global const float* a, int a_off, int8 a_stride
 // Both take 8 elements per work-item (common.clh): out[k] = a[k] op b[k] for k < m (m <= 8).
 inline void rpf_binary_chunk(__global const float* a, __global const float* b,
                              __global float* out, int m, int op) {
-    if (m == 8) {
-        float8 x = vload8(0, a), y = vload8(0, b);
-        vstore8(op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y, 0, out);
-        return;
-    }
-    for (int k = 0; k < m; ++k) {
-        float x = a[k], y = b[k];
-        out[k] = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
-    }
+    float8 x = rpf_load8(a, m), y = rpf_load8(b, m);
+    rpf_store8(op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y, out, m);
 }
 
 __kernel void binary_same_fwd(__global const float* a, int a_off, __global const float* b,
                               int b_off, __global float* out, int out_off, int n, int op) {
     int i = RPF_VEC8_BASE;
     if (i >= n) return;
-    rpf_binary_chunk(a + a_off + i, b + b_off + i, out + out_off + i, min(8, n - i), op);
+    rpf_binary_chunk(a + a_off + i, b + b_off + i, out + out_off + i, RPF_VEC8_COUNT(i, n), op);
 }
 
 // 2-D range (ceil(cols / 8), rows): out[r, c] = a[r, c] op b[c].
@@ -56,7 +49,7 @@ __kernel void binary_rowvec_fwd(__global const float* a, int a_off, __global con
     int c = RPF_VEC8_BASE, r = (int)get_global_id(1);
     if (c >= cols || r >= rows) return;
     rpf_binary_chunk(a + a_off + r * cols + c, b + b_off + c, out + out_off + r * cols + c,
-                     min(8, cols - c), op);
+                     RPF_VEC8_COUNT(c, cols), op);
 }
 
 // out[i] = sum over the elements of `in` (shape `size`, contiguous) that map onto output
@@ -79,11 +72,8 @@ __kernel void axpy(__global float* y, int y_off, __global const float* x, int x_
     int i = RPF_VEC8_BASE;
     if (i >= n) return;
     y += y_off + i, x += x_off + i;
-    if (RPF_VEC8_FULL(i, n)) {
-        vstore8(vload8(0, y) + alpha * vload8(0, x), 0, y);
-        return;
-    }
-    for (int k = 0; k < n - i; ++k) y[k] += alpha * x[k];
+    int m = RPF_VEC8_COUNT(i, n);
+    rpf_store8(rpf_load8(y, m) + alpha * rpf_load8(x, m), y, m);
 }
 
 __kernel void scale_fwd(__global const float* x, int x_off, __global float* y, int y_off, int n,
@@ -91,11 +81,8 @@ __kernel void scale_fwd(__global const float* x, int x_off, __global float* y, i
     int i = RPF_VEC8_BASE;
     if (i >= n) return;
     x += x_off + i, y += y_off + i;
-    if (RPF_VEC8_FULL(i, n)) {
-        vstore8(alpha * vload8(0, x) + beta, 0, y);
-        return;
-    }
-    for (int k = 0; k < n - i; ++k) y[k] = alpha * x[k] + beta;
+    int m = RPF_VEC8_COUNT(i, n);
+    rpf_store8(alpha * rpf_load8(x, m) + beta, y, m);
 }
 
 // Activations, 8 elements per work-item. The activation is a compile-time constant (-DACT=0
@@ -103,19 +90,13 @@ __kernel void scale_fwd(__global const float* x, int x_off, __global float* y, i
 // evaluate the GELU and SiLU branches element by element (4x slower).
 #ifdef ACT
 #if ACT == 0
-#define RPF_ACT(x) rpf_gelu_erf(x)
 #define RPF_ACT8(x) rpf_gelu_erf8(x)
-#define RPF_ACT_GRAD(x) rpf_gelu_erf_grad(x)
 #define RPF_ACT_GRAD8(x) rpf_gelu_erf_grad8(x)
 #elif ACT == 1
-#define RPF_ACT(x) rpf_silu(x)
 #define RPF_ACT8(x) rpf_silu8(x)
-#define RPF_ACT_GRAD(x) rpf_silu_grad(x)
 #define RPF_ACT_GRAD8(x) rpf_silu_grad8(x)
 #else
-#define RPF_ACT(x) fmax((x), 0.0f)
 #define RPF_ACT8(x) fmax((x), 0.0f)
-#define RPF_ACT_GRAD(x) ((x) > 0.0f ? 1.0f : 0.0f)
 #define RPF_ACT_GRAD8(x) select((float8)(0.0f), (float8)(1.0f), (x) > 0.0f)
 #endif
 
@@ -124,11 +105,8 @@ __kernel void activation_fwd(__global const float* x, int x_off, __global float*
     int i = RPF_VEC8_BASE;
     if (i >= n) return;
     x += x_off + i, y += y_off + i;
-    if (RPF_VEC8_FULL(i, n)) {
-        vstore8(RPF_ACT8(vload8(0, x)), 0, y);
-        return;
-    }
-    for (int k = 0; k < n - i; ++k) y[k] = RPF_ACT(x[k]);
+    int m = RPF_VEC8_COUNT(i, n);
+    rpf_store8(RPF_ACT8(rpf_load8(x, m)), y, m);
 }
 
 __kernel void activation_bwd(__global const float* x, int x_off, __global const float* dy,
@@ -136,12 +114,9 @@ __kernel void activation_bwd(__global const float* x, int x_off, __global const 
     int i = RPF_VEC8_BASE;
     if (i >= n) return;
     x += x_off + i, dy += dy_off + i, dx += dx_off + i;
-    if (RPF_VEC8_FULL(i, n)) {
-        float8 v = vload8(0, x);
-        vstore8(vload8(0, dy) * RPF_ACT_GRAD8(v), 0, dx);
-        return;
-    }
-    for (int k = 0; k < n - i; ++k) dx[k] = dy[k] * RPF_ACT_GRAD(x[k]);
+    int m = RPF_VEC8_COUNT(i, n);
+    float8 v = rpf_load8(x, m);
+    rpf_store8(rpf_load8(dy, m) * RPF_ACT_GRAD8(v), dx, m);
 }
 #endif  // ACT
 
@@ -154,11 +129,8 @@ __kernel void geglu_fwd(__global const float* x, int x_off, __global float* y, i
     __global const float* xa = x + x_off + r * 2 * h + c;
     __global const float* xg = xa + h;
     y += y_off + r * h + c;
-    if (RPF_VEC8_FULL(c, h)) {
-        vstore8(vload8(0, xa) * rpf_gelu_erf8(vload8(0, xg)), 0, y);
-        return;
-    }
-    for (int k = 0; k < h - c; ++k) y[k] = xa[k] * rpf_gelu_erf(xg[k]);
+    int m = RPF_VEC8_COUNT(c, h);
+    rpf_store8(rpf_load8(xa, m) * rpf_gelu_erf8(rpf_load8(xg, m)), y, m);
 }
 
 __kernel void geglu_bwd(__global const float* x, int x_off, __global const float* dy, int dy_off,
@@ -170,15 +142,8 @@ __kernel void geglu_bwd(__global const float* x, int x_off, __global const float
     __global float* da = dx + dx_off + r * 2 * h + c;
     __global float* dg = da + h;
     dy += dy_off + r * h + c;
-    if (RPF_VEC8_FULL(c, h)) {
-        float8 a = vload8(0, xa), g = vload8(0, xg), d = vload8(0, dy);
-        vstore8(d * rpf_gelu_erf8(g), 0, da);
-        vstore8(d * a * rpf_gelu_erf_grad8(g), 0, dg);
-        return;
-    }
-    for (int k = 0; k < h - c; ++k) {
-        float a = xa[k], g = xg[k], d = dy[k];
-        da[k] = d * rpf_gelu_erf(g);
-        dg[k] = d * a * rpf_gelu_erf_grad(g);
-    }
+    int m = RPF_VEC8_COUNT(c, h);
+    float8 a = rpf_load8(xa, m), g = rpf_load8(xg, m), d = rpf_load8(dy, m);
+    rpf_store8(d * rpf_gelu_erf8(g), da, m);
+    rpf_store8(d * a * rpf_gelu_erf_grad8(g), dg, m);
 }

@@ -276,40 +276,24 @@ void gemm_gpu(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs
 }
 
 // out[n] = beta * out[n] + sum_m X[x_off + m*ldx + n]  (bias gradient). Grid: (N).
-// Eight columns per work-item as float8 (the last item takes the remaining columns one by one),
-// rows in four interleaved partial sums.
+// Eight columns per work-item as float8 (common.clh), rows in four interleaved partial sums.
 __kernel void gemm_colsum(__global const float* X, long x_off, int ldx, int M, int N,
                           __global float* out, long out_off, float beta) {
     int n = RPF_VEC8_BASE;
     if (n >= N) return;
     __global const float* p = X + x_off + n;
     __global float* o = out + out_off + n;
-    if (RPF_VEC8_FULL(n, N)) {
-        float8 s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f;
-        int m = 0;
-        for (; m + 4 <= M; m += 4) {
-            s0 += vload8(0, p + (size_t)m * ldx);
-            s1 += vload8(0, p + (size_t)(m + 1) * ldx);
-            s2 += vload8(0, p + (size_t)(m + 2) * ldx);
-            s3 += vload8(0, p + (size_t)(m + 3) * ldx);
-        }
-        for (; m < M; ++m) s0 += vload8(0, p + (size_t)m * ldx);
-        float8 s = (s0 + s1) + (s2 + s3);
-        vstore8(beta == 0.0f ? s : beta * vload8(0, o) + s, 0, o);
-        return;
+    int cnt = RPF_VEC8_COUNT(n, N);
+    float8 s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f;
+    int m = 0;
+    for (; m + 4 <= M; m += 4) {
+        s0 += rpf_load8(p + (size_t)m * ldx, cnt);
+        s1 += rpf_load8(p + (size_t)(m + 1) * ldx, cnt);
+        s2 += rpf_load8(p + (size_t)(m + 2) * ldx, cnt);
+        s3 += rpf_load8(p + (size_t)(m + 3) * ldx, cnt);
     }
-    for (int c = 0; c < N - n; ++c) {
-        float s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f;
-        int m = 0;
-        for (; m + 4 <= M; m += 4) {
-            s0 += p[(size_t)m * ldx + c];
-            s1 += p[(size_t)(m + 1) * ldx + c];
-            s2 += p[(size_t)(m + 2) * ldx + c];
-            s3 += p[(size_t)(m + 3) * ldx + c];
-        }
-        for (; m < M; ++m) s0 += p[(size_t)m * ldx + c];
-        float s = (s0 + s1) + (s2 + s3);
-        o[c] = beta == 0.0f ? s : beta * o[c] + s;
-    }
+    for (; m < M; ++m) s0 += rpf_load8(p + (size_t)m * ldx, cnt);
+    float8 s = (s0 + s1) + (s2 + s3);
+    rpf_store8(beta == 0.0f ? s : beta * rpf_load8(o, cnt) + s, o, cnt);
 }
 #endif  // GEMM_CPU_PROGRAM

@@ -166,11 +166,8 @@ __kernel void adaln_modulate_fwd(__global const float* x, int x_off, __global co
     int b = r / n_per;
     x += x_off + r * c + j, y += y_off + r * c + j;
     scale += s_off + b * s_ld + j, shift += t_off + b * t_ld + j;
-    if (RPF_VEC8_FULL(j, c)) {
-        vstore8(vload8(0, x) * (1.0f + vload8(0, scale)) + vload8(0, shift), 0, y);
-        return;
-    }
-    for (int k = 0; k < c - j; ++k) y[k] = x[k] * (1.0f + scale[k]) + shift[k];
+    int m = RPF_VEC8_COUNT(j, c);
+    rpf_store8(rpf_load8(x, m) * (1.0f + rpf_load8(scale, m)) + rpf_load8(shift, m), y, m);
 }
 
 // dx = dy * (1 + scale[b]).
@@ -181,11 +178,8 @@ __kernel void adaln_modulate_bwd_dx(__global const float* dy, int dy_off,
     if (j >= c || r >= rows) return;
     int b = r / n_per;
     dy += dy_off + r * c + j, dx += dx_off + r * c + j, scale += s_off + b * s_ld + j;
-    if (RPF_VEC8_FULL(j, c)) {
-        vstore8(vload8(0, dy) * (1.0f + vload8(0, scale)), 0, dx);
-        return;
-    }
-    for (int k = 0; k < c - j; ++k) dx[k] = dy[k] * (1.0f + scale[k]);
+    int m = RPF_VEC8_COUNT(j, c);
+    rpf_store8(rpf_load8(dy, m) * (1.0f + rpf_load8(scale, m)), dx, m);
 }
 
 // ---------------------------------------------------------------- QK-norm (MultiHeadRMSNorm)
@@ -318,12 +312,9 @@ __kernel void bn_apply(__global const float* x, int x_off, __global const float*
     if (j >= c || r >= rows) return;
     x += x_off + r * c + j, y += y_off + r * c + j;
     mean += m_off + j, rstd += r_off + j, gamma += g_off + j, beta += b_off + j;
-    if (RPF_VEC8_FULL(j, c)) {
-        float8 xh = (vload8(0, x) - vload8(0, mean)) * vload8(0, rstd);
-        vstore8(xh * vload8(0, gamma) + vload8(0, beta), 0, y);
-        return;
-    }
-    for (int k = 0; k < c - j; ++k) y[k] = (x[k] - mean[k]) * rstd[k] * gamma[k] + beta[k];
+    int m = RPF_VEC8_COUNT(j, c);
+    float8 xh = (rpf_load8(x, m) - rpf_load8(mean, m)) * rpf_load8(rstd, m);
+    rpf_store8(xh * rpf_load8(gamma, m) + rpf_load8(beta, m), y, m);
 }
 
 // dx = gamma * rstd * (dy - [train] (sum_dy + xhat * sum_dyxhat) / N).
@@ -339,21 +330,11 @@ __kernel void bn_bwd_dx(__global const float* x, int x_off, __global const float
     x += x_off + r * c + j, dy += dy_off + r * c + j, dx += dx_off + r * c + j;
     mean += m_off + j, rstd += r_off + j, gamma += g_off + j, sum_dy += j, sum_dyxh += j;
     float inv_n = 1.0f / (float)rows;
-    if (RPF_VEC8_FULL(j, c)) {
-        float8 rs = vload8(0, rstd), d = vload8(0, dy);
-        if (training) {
-            float8 xh = (vload8(0, x) - vload8(0, mean)) * rs;
-            d -= vload8(0, sum_dy) * inv_n + xh * vload8(0, sum_dyxh) * inv_n;
-        }
-        vstore8(vload8(0, gamma) * rs * d, 0, dx);
-        return;
+    int m = RPF_VEC8_COUNT(j, c);
+    float8 rs = rpf_load8(rstd, m), d = rpf_load8(dy, m);
+    if (training) {
+        float8 xh = (rpf_load8(x, m) - rpf_load8(mean, m)) * rs;
+        d -= rpf_load8(sum_dy, m) * inv_n + xh * rpf_load8(sum_dyxh, m) * inv_n;
     }
-    for (int k = 0; k < c - j; ++k) {
-        float rs = rstd[k], d = dy[k];
-        if (training) {
-            float xh = (x[k] - mean[k]) * rs;
-            d -= sum_dy[k] * inv_n + xh * sum_dyxh[k] * inv_n;
-        }
-        dx[k] = gamma[k] * rs * d;
-    }
+    rpf_store8(rpf_load8(gamma, m) * rs * d, dx, m);
 }

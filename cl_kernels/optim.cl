@@ -9,25 +9,14 @@ __kernel void adamw_step(__global float* p, int p_off, __global const float* g, 
     int i = RPF_VEC8_BASE;  // 8 elements per work-item (common.clh)
     if (i >= n) return;
     p += p_off + i, g += g_off + i, m += m_off + i, v += v_off + i;
-    if (RPF_VEC8_FULL(i, n)) {
-        float8 gi = vload8(0, g);
-        float8 pi = vload8(0, p) * (1.0f - lr * weight_decay);
-        float8 mi = beta1 * vload8(0, m) + (1.0f - beta1) * gi;
-        float8 vi = beta2 * vload8(0, v) + (1.0f - beta2) * gi * gi;
-        vstore8(mi, 0, m);
-        vstore8(vi, 0, v);
-        vstore8(pi - lr * (mi / bias_c1) / (sqrt(vi / bias_c2) + eps), 0, p);
-        return;
-    }
-    for (int k = 0; k < n - i; ++k) {
-        float gi = g[k];
-        float pi = p[k] * (1.0f - lr * weight_decay);
-        float mi = beta1 * m[k] + (1.0f - beta1) * gi;
-        float vi = beta2 * v[k] + (1.0f - beta2) * gi * gi;
-        m[k] = mi;
-        v[k] = vi;
-        p[k] = pi - lr * (mi / bias_c1) / (sqrt(vi / bias_c2) + eps);
-    }
+    int cnt = RPF_VEC8_COUNT(i, n);
+    float8 gi = rpf_load8(g, cnt);
+    float8 pi = rpf_load8(p, cnt) * (1.0f - lr * weight_decay);
+    float8 mi = beta1 * rpf_load8(m, cnt) + (1.0f - beta1) * gi;
+    float8 vi = beta2 * rpf_load8(v, cnt) + (1.0f - beta2) * gi * gi;
+    rpf_store8(mi, m, cnt);
+    rpf_store8(vi, v, cnt);
+    rpf_store8(pi - lr * (mi / bias_c1) / (sqrt(vi / bias_c2) + eps), p, cnt);
 }
 
 // partial[c] = sum of x[c*chunk .. min(n,(c+1)*chunk))^2, accumulated in float with Kahan

@@ -50,11 +50,11 @@ STRIDED_COPY2(strided_copy2_u64, ulong)
         if (c >= cols || r >= rows) return;                                               \
         __global const T* s = src + src_off + r * src_ld + c * src_cs;                    \
         __global T* d = dst + dst_off + r * dst_ld + c;                                   \
-        if (src_cs == 1 && RPF_VEC8_FULL(c, cols)) {                                      \
+        int m = RPF_VEC8_COUNT(c, cols);                                                  \
+        if (src_cs == 1 && m == 8) {                                                      \
             vstore8(vload8(0, s), 0, d);                                                  \
             return;                                                                       \
         }                                                                                 \
-        int m = min(8, cols - c);                                                         \
         for (int k = 0; k < m; ++k) d[k] = s[k * src_cs];                                 \
     }
 COPY2D(copy2d_u32, uint)

@@ -81,7 +81,7 @@ private:
 };
 
 // Work-items of a 1-D range (or of dimension 0) whose kernel covers 8 consecutive elements per
-// work-item (cl_kernels/common.clh, RPF_VEC8_BASE / RPF_VEC8_FULL).
+// work-item (cl_kernels/common.clh, RPF_VEC8_BASE / RPF_VEC8_COUNT).
 inline size_t vec8_items(int64_t n) { return static_cast<size_t>((n + 7) / 8); }
 
 // Small argument builder: set_kernel_args(k, a, b, c) for PODs and cl_mem.
