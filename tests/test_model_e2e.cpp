@@ -111,15 +111,9 @@ TEST_CASE("training resumes from its checkpoint exactly where it stopped") {
     const std::string root = tmp.path;
     test::write_cylinder_set(root + "/data", 8, 2, 1, 0.2);
     Device& dev = test::device();
-    TrainOptions o;
-    o.data_root = root + "/data";
-    o.preset = "tiny";
-    o.num_points = 64;
-    o.batch_size = 2;
+    TrainOptions o = test::tiny_train_options(root + "/data");
     o.encoder_hidden = 16;
-    o.workers = 0;
     o.val_limit = 2;
-    o.val_steps = 2;
     o.ckpt_every = 2;
     o.seed = 9;
     o.lr = 1e-3f;

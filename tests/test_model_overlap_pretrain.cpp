@@ -373,13 +373,7 @@ TEST_CASE("rpf train --encoder-ckpt starts the flow model from the pretrained en
     CHECK(info.out_dim == 16);  // the tiny flow preset's in_dim
     CHECK(info.hidden == 16);
 
-    TrainOptions o;
-    o.data_root = tmp.path + "/data";
-    o.preset = "tiny";
-    o.num_points = 64;
-    o.batch_size = 2;
-    o.workers = 0;
-    o.val_limit = 1;
+    TrainOptions o = test::tiny_train_options(tmp.path + "/data");
     o.val_steps = 1;
     o.steps = 1;
     o.lr = 0.0f;  // AdamW with lr 0 moves nothing: the encoder must be exactly the pretrained one
