@@ -9,6 +9,12 @@
 // the machine is shared. --quick runs the baseline once (for the error check) instead of every
 // round, for quick A/B runs of kernel changes (RPF_CL_SOURCE_DIR).
 // FLOP convention: forward 4*sum(len^2)*D*H, backward 10*sum(len^2)*D*H.
+// Every line also carries the machine's peak and ceiling measured at the start of the run
+// (bench_peak.hpp), our GEMM's rate on a DiT shape in the same run (gemm_gflops, the target the
+// attention kernels are held to) and, with --torch, the PyTorch CPU attention of the same case
+// (bench/attention_torch.py: scaled_dot_product_attention in PyTorch 2, matmul-softmax-matmul in
+// 1.x; --torch-python or RPF_BENCH_TORCH_PYTHON picks the interpreter, default python3 on
+// PATH), run without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE just before our rounds of the case.
 #include "bench/bench_attention.hpp"
 
 #include <cblas.h>
@@ -24,9 +30,12 @@
 #include <thread>
 #include <vector>
 
+#include "bench/bench_peak.hpp"
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
 #include "host/ops/attention.hpp"
+#include "host/ops/kernel_params.hpp"
+#include "host/ops/matmul.hpp"
 
 namespace rpf::bench {
 
@@ -167,13 +176,166 @@ std::pair<double, bool> max_diff(const std::vector<float>& a, const std::vector<
     return {m, finite};
 }
 
+struct TorchResult {
+    double ms = -1;
+    std::string impl, version;
+};
+
+// bench/attention_torch.py for one case (equal segments) and pass; ms < 0 when it failed.
+TorchResult run_torch(const std::string& python, const AttnCase& c, const std::string& pass,
+                      int reps) {
+    TorchResult r;
+    const std::string cmd = "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE " + python + " " +
+                            RPF_SOURCE_DIR + "/bench/attention_torch.py --segments " +
+                            std::to_string(c.lens.size()) + " --len " +
+                            std::to_string(c.lens[0]) + " --heads " + std::to_string(c.H) +
+                            " --dim " + std::to_string(c.D) + " --pass " + pass + " --reps " +
+                            std::to_string(reps) + " --threads " +
+                            std::to_string(std::max(1u, std::thread::hardware_concurrency())) +
+                            " 2>/dev/null";
+    FILE* f = popen(cmd.c_str(), "r");
+    if (!f) return r;
+    char line[4096];
+    std::string out;
+    while (std::fgets(line, sizeof line, f)) out += line;
+    pclose(f);
+    auto field = [&](const char* key) -> std::string {
+        const std::string k = std::string("\"") + key + "\": ";
+        const size_t p = out.find(k);
+        if (p == std::string::npos) return "";
+        size_t b = p + k.size(), e = b;
+        if (out[b] == '"') {
+            e = out.find('"', ++b);
+        } else {
+            while (e < out.size() && out[e] != ',' && out[e] != '}') ++e;
+        }
+        return e == std::string::npos ? "" : out.substr(b, e - b);
+    };
+    const std::string ms = field("ms");
+    if (!ms.empty()) r.ms = std::atof(ms.c_str());
+    r.impl = field("impl");
+    r.version = field("torch");
+    return r;
+}
+
+// Our GEMM's best GFLOP/s on x (M, K) @ W (N, K)^T, min time of `reps` calls.
+double gemm_rate(Device& dev, int64_t m, int64_t k, int64_t n, int reps) {
+    Tensor x = Tensor::full(dev, {m, k}, 0.5f), w = Tensor::full(dev, {n, k}, 0.25f);
+    ops::linear_fwd(x, w, Tensor());
+    dev.finish();
+    double best = 1e30;
+    for (int r = 0; r < reps; ++r) {
+        const double t0 = now_s();
+        ops::linear_fwd(x, w, Tensor());
+        dev.finish();
+        best = std::min(best, now_s() - t0);
+    }
+    return 2.0 * m * k * n / best * 1e-9;
+}
+
+// --tune: for the head dim of each case, the forward's (qv, nqb) and then the backward's nkb
+// that run the case fastest (min of `reps` calls), each candidate checked against the
+// OpenBLAS attention before it can win; the winners go to the tuned file (kernel_params.hpp).
+int tune_attention(Device& dev, const std::vector<AttnCase>& cases, int reps) {
+    ops::KernelParams kp = ops::kernel_params(dev);
+    const ops::KernelParams base_kp = kp;
+    int rc = 0;
+    std::mt19937 rng(9);
+    std::normal_distribution<float> nd(0.0f, 1.0f);
+    for (const auto& c : cases) {
+        std::vector<int32_t> cu{0};
+        for (int32_t l : c.lens) cu.push_back(cu.back() + l);
+        const int T = cu.back(), H = c.H, D = c.D, W = H * D;
+        const float scale = 1.0f / std::sqrt(float(D));
+        std::vector<float> hqkv(size_t(T) * 3 * W), hdo(size_t(T) * W);
+        for (auto& x : hqkv) x = nd(rng);
+        for (auto& x : hdo) x = nd(rng);
+        Tensor qkv = Tensor::from_host(dev, {T, 3 * W}, hqkv), tdo = Tensor::from_host(dev, {T, W}, hdo);
+        Tensor q = qkv.narrow(1, 0, W), k = qkv.narrow(1, W, W), v = qkv.narrow(1, 2 * W, W);
+        auto seg = ops::attention_segments(dev, cu);
+        Baseline base{cu, H, D, scale, {}, {}, {}};
+        std::vector<float> bo(size_t(T) * W), blse(size_t(T) * H), bdqkv(size_t(T) * 3 * W);
+        base.fwd(hqkv, bo, blse);
+        base.bwd(hqkv, bo, blse, hdo, bdqkv);
+        Tensor o = Tensor::empty(dev, {T, W}), lse = Tensor::empty(dev, {T, H});
+        Tensor dqkv = Tensor::empty(dev, {T, 3 * W});
+        Tensor dq = dqkv.narrow(1, 0, W), dk = dqkv.narrow(1, W, W), dv = dqkv.narrow(1, 2 * W, W);
+        double ref_o = 0, ref_g = 0;
+        for (float x : bo) ref_o = std::max(ref_o, double(std::fabs(x)));
+        for (float x : bdqkv) ref_g = std::max(ref_g, double(std::fabs(x)));
+        // min time of reps calls of f, or -1 when the result disagrees with the baseline
+        auto timed = [&](bool bwd) {
+            auto call = [&] {
+                if (bwd) ops::attention_bwd_into(q, k, v, o, lse, tdo, seg, H, scale, dq, dk, dv);
+                else ops::attention_fwd_into(q, k, v, seg, H, scale, o, lse);
+                dev.finish();
+            };
+            call();  // builds the program
+            double best = 1e30;
+            for (int r = 0; r < reps; ++r) {
+                const double t0 = now_s();
+                call();
+                best = std::min(best, now_s() - t0);
+            }
+            auto d = bwd ? max_diff(dqkv.to_host(), bdqkv) : max_diff(o.to_host(), bo);
+            const bool ok = d.second && d.first <= 1e-4 * std::max(1.0, bwd ? ref_g : ref_o);
+            return ok ? best * 1e3 : -1.0;
+        };
+        auto report = [&](const char* pass, const ops::KernelParams& p, double ms) {
+            (void)p;
+            std::printf("{\"bench\":\"attention-tune\",\"case\":\"%s\",\"pass\":\"%s\","
+                        "\"head_dim\":%d,\"params\":\"%s\",\"ms\":%.3f,\"ok\":%s,"
+                        "\"load1\":%.2f}\n",
+                        c.name.c_str(), pass, D, ops::attention_params_desc(dev, D).c_str(), ms,
+                        ms > 0 ? "true" : "false", load_average());
+            std::fflush(stdout);
+        };
+        // The fastest checked candidate of `cands` for one pass becomes kp.
+        auto pick = [&](bool bwd, const std::vector<ops::KernelParams>& cands) {
+            double best = 1e30;
+            ops::KernelParams win = kp;
+            for (const auto& t : cands) {
+                ops::set_kernel_params(dev, t);
+                const double ms = timed(bwd);
+                report(bwd ? "bwd" : "fwd", t, ms);
+                if (ms < 0) rc = 1;
+                if (ms > 0 && ms < best) best = ms, win = t;
+            }
+            kp = win;
+            ops::set_kernel_params(dev, kp);
+        };
+        std::vector<ops::KernelParams> fwd_cands, bwd_cands;
+        for (int qv : {1, 2})
+            for (int nqb : {4, 8, 16}) {
+                fwd_cands.push_back(kp);
+                fwd_cands.back().attn_qv = qv;
+                fwd_cands.back().attn_nqb[D] = nqb;
+            }
+        pick(false, fwd_cands);
+        ops::attention_fwd_into(q, k, v, seg, H, scale, o, lse);  // the backward's O and lse
+        dev.finish();
+        for (int nkb : {2, 4, 8}) {
+            bwd_cands.push_back(kp);
+            bwd_cands.back().attn_nkb[D] = nkb;
+        }
+        pick(true, bwd_cands);
+    }
+    const std::string path = ops::store_tuned_params(dev, kp);
+    std::printf("{\"bench\":\"attention-tune\",\"winner\":true,\"qv\":%d,\"table_qv\":%d,"
+                "\"stored\":\"%s\",\"load1\":%.2f}\n",
+                kp.attn_qv, base_kp.attn_qv, path.c_str(), load_average());
+    return rc;
+}
+
 }  // namespace
 
 int bench_attention(int argc, char** argv) {
     std::vector<AttnCase> cases;
     std::vector<std::string> passes;
     int reps = 3, device_index = -1;
-    bool quick = false;
+    bool quick = false, torch = false, tune = false, cold = false;
+    std::string torch_python = "python3";
+    if (const char* e = std::getenv("RPF_BENCH_TORCH_PYTHON"); e && *e) torch_python = e;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         if (a == "--reps" && i + 1 < argc) {
@@ -182,6 +344,15 @@ int bench_attention(int argc, char** argv) {
             quick = true;
         } else if (a == "--device" && i + 1 < argc) {
             device_index = std::atoi(argv[++i]);
+        } else if (a == "--torch") {
+            torch = true;
+        } else if (a == "--tune") {
+            tune = true;
+        } else if (a == "--cold") {
+            cold = true;
+        } else if (a == "--torch-python" && i + 1 < argc) {
+            torch = true;
+            torch_python = argv[++i];
         } else if (a == "--pass" && i + 1 < argc) {
             std::string p = argv[++i];
             RPF_CHECK(p == "fwd" || p == "bwd", "attention bench: --pass wants fwd or bwd, got '",
@@ -196,17 +367,29 @@ int bench_attention(int argc, char** argv) {
                       "' (cases: global, global-h2, global-h8, part, ptv3-h2, ptv3-h32)");
         } else {
             RPF_CHECK(false, "attention bench: unknown option '", a,
-                      "' (options: --case NAME, --pass fwd|bwd, --reps N, --quick, --device N)");
+                      "' (options: --case NAME, --pass fwd|bwd, --reps N, --quick, --device N, --torch, "
+                      "--torch-python PATH, --tune, --cold)");
         }
     }
     if (cases.empty()) cases.assign(std::begin(kAllCases), std::end(kAllCases));
     if (passes.empty()) passes = {"fwd", "bwd"};
+    if (cold) {  // first calls from source: no rpf-cl binary cache, no PoCL kernel cache
+        setenv("RPF_CL_CACHE_DIR", "off", 1);
+        setenv("POCL_KERNEL_CACHE", "0", 1);
+    }
     Device dev(device_index);
     const bool env_unset = std::getenv("RPF_BENCH_UNSET_OPENBLAS_ENV") != nullptr;
     const ops::AttnVariant var = ops::attention_default_variant(dev);
     const char* variant = var == ops::AttnVariant::kGpu ? "gpu"
                           : var == ops::AttnVariant::kCpu ? "cpu"
                                                           : "cpu-fused";
+    if (tune) {
+        if (cases.size() == std::size(kAllCases))  // default: one case per head dim
+            cases = {kAllCases[2], kAllCases[4]};
+        return tune_attention(dev, cases, reps);
+    }
+    const Peak peak = measure_peak(dev);
+    const double gemm_gflops = gemm_rate(dev, 5000, 512, 1536, 3);
     int rc = 0;
     std::mt19937 rng(7);
     std::normal_distribution<float> nd(0.0f, 1.0f);
@@ -251,9 +434,12 @@ int bench_attention(int argc, char** argv) {
                 base.fwd(hqkv, bo, blse);
                 have_base_fwd = true;
             }
+            const TorchResult tr = torch ? run_torch(torch_python, c, pass, reps) : TorchResult{};
+            const int built0 = dev.programs_compiled();
             double t0 = now_s();
             run_ours();
             const double first = now_s() - t0;
+            const int first_built = dev.programs_compiled() - built0;
             std::vector<double> ours, blas, cpu;
             for (int r = 0; r < reps; ++r) {
                 if (r == 0 || !quick) {
@@ -289,17 +475,24 @@ int bench_attention(int argc, char** argv) {
             std::printf(
                 "{\"bench\":\"attention\",\"case\":\"%s-%s\",\"pass\":\"%s\",\"shape\":\"%s\","
                 "\"T\":%d,\"heads\":%d,\"head_dim\":%d,\"device\":\"%s\",\"variant\":\"%s\","
+                "\"params\":\"%s\","
                 "\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,\"cpu_ms\":%.3f,\"first_ms\":%.3f,"
+                "\"first_call_programs_compiled\":%d,\"first_call_cache\":\"%s\","
                 "\"baseline\":\"openblas-attention\",\"baseline_ms\":%.3f,"
                 "\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,\"ratio\":%.3f,"
                 "\"flops\":\"%s\",\"stat\":\"min of %d rounds%s\",\"openblas_env_unset\":%s,"
-                "\"max_abs_err\":%.3g,\"ok\":%s}\n",
+                "\"max_abs_err\":%.3g,\"ok\":%s,\"gemm_gflops\":%.1f,\"gemm_share\":%.3f,"
+                "\"torch_impl\":\"%s\",\"torch_version\":\"%s\",\"torch_ms\":%.3f,"
+                "\"torch_ratio\":%.3f%s}\n",
                 c.name.c_str(), pass.c_str(), pass.c_str(), shape.c_str(), T, H, D,
-                dev.info().name.c_str(), variant, ms, flop / ms * 1e-6, median(ours) * 1e3,
-                *std::min_element(cpu.begin(), cpu.end()) * 1e3, first * 1e3, bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
+                dev.info().name.c_str(), variant, ops::attention_params_desc(dev, D).c_str(), ms, flop / ms * 1e-6, median(ours) * 1e3,
+                *std::min_element(cpu.begin(), cpu.end()) * 1e3, first * 1e3, first_built,
+                cold ? "off (cold)" : "as found", bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
                 bwd ? "10*sum(len^2)*D*H" : "4*sum(len^2)*D*H", reps,
                 quick ? ", baseline once" : "",
-                env_unset ? "true" : "false", err, ok ? "true" : "false");
+                env_unset ? "true" : "false", err, ok ? "true" : "false", gemm_gflops,
+                flop / ms * 1e-6 / gemm_gflops, tr.impl.c_str(), tr.version.c_str(), tr.ms,
+                tr.ms > 0 ? tr.ms / ms : -1.0, peak_fields(peak, flop / ms * 1e-6).c_str());
             std::fflush(stdout);
         }
     }

@@ -51,13 +51,6 @@ std::map<std::string, double> run_torch_baseline(const std::string& presets, con
     return out;
 }
 
-double load_average() {
-    std::ifstream f("/proc/loadavg");
-    double l = -1;
-    f >> l;
-    return f ? l : -1;
-}
-
 const char* kUsage =
     "rpf-bench flow [--presets official,small] [--points 5000,1000] "
     "[--cases forward,train,sample] [--repeats R | --reps R] [--baseline]";
@@ -147,7 +140,7 @@ int bench_flow(int argc, char** argv) {
                 auto fn = c == "forward" ? std::function<void()>(forward)
                           : c == "train" ? std::function<void()>(train)
                                          : std::function<void()>(sample);
-                const double load1 = load_average();
+                const double load1 = rpf::bench::load_average();
                 auto t0 = Clock::now();
                 fn();  // first call: kernel builds/cache loads and fresh memory
                 double first = ms_since(t0);

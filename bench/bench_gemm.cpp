@@ -1,7 +1,8 @@
 // GEMM benchmark: ops::linear_fwd (B packed per call, included in the time) vs OpenBLAS sgemm
-// (row-major, B transposed: the same operation) in the same process. Rounds alternate the two
-// with short sleeps (OpenBLAS worker threads spin after a call); the minimum over the rounds
-// is reported (the machine is shared), the median too, and the first call separately.
+// and BLIS sgemm (row-major, B transposed: the same operation) in the same process. Rounds
+// alternate the three with short sleeps (OpenBLAS worker threads spin after a call); the minimum
+// over the rounds is reported (the machine is shared), the median too, and the first call
+// separately. best_ratio = the faster library's time / ours.
 #include "bench/bench_gemm.hpp"
 
 #include <cblas.h>
@@ -18,8 +19,11 @@
 #include <thread>
 #include <vector>
 
+#include "bench/bench_blis.hpp"
+#include "bench/bench_peak.hpp"
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
+#include "host/ops/kernel_params.hpp"
 #include "host/ops/matmul.hpp"
 
 namespace rpf::bench {
@@ -32,12 +36,31 @@ double paired_ratio(const std::vector<double>& ours, const std::vector<double>& 
     for (size_t i = 0; i < ours.size(); ++i) r.push_back(blas[i] / ours[i]);
     return median(r);
 }
+
+// ,"blis_ms":..,"blis_gflops":..,"best_baseline":..,"best_ratio":.. (BLIS absent: null).
+std::string blis_fields(const std::vector<double>& blis, double ms, double openblas_ms,
+                        double flop) {
+    char buf[256];
+    if (blis.empty()) {
+        std::snprintf(buf, sizeof buf,
+                      ",\"blis_ms\":null,\"best_baseline\":\"openblas\",\"best_ratio\":%.3f",
+                      openblas_ms / ms);
+        return buf;
+    }
+    const double lms = *std::min_element(blis.begin(), blis.end()) * 1e3;
+    std::snprintf(buf, sizeof buf,
+                  ",\"blis_ms\":%.3f,\"blis_gflops\":%.1f,\"best_baseline\":\"%s\","
+                  "\"best_ratio\":%.3f",
+                  lms, flop / lms * 1e-6, lms < openblas_ms ? "blis" : "openblas",
+                  std::min(lms, openblas_ms) / ms);
+    return buf;
+}
 }  // namespace
 
 // Backward of the linear layer: dx = dy @ w and dw += dy^T @ x (linear_bwd without db) vs the
 // same two OpenBLAS calls. One JSON line, case "bwd:MxKxN".
 static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::vector<float>& hx,
-              const std::vector<float>& hw, int reps, bool env_unset) {
+              const std::vector<float>& hw, int reps, bool env_unset, const Peak& peak) {
     const int64_t m = x.size(0), k = x.size(1), n = w.size(0);
     std::mt19937 rng(11);
     std::uniform_real_distribution<float> u(-1.0f, 1.0f);
@@ -50,7 +73,7 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
     Tensor dx = ops::linear_bwd(x, w, dy, &dw, nullptr);
     dev.finish();
     double first = now_s() - t0;
-    std::vector<double> ours, blas;
+    std::vector<double> ours, blas, blis;
     for (int r = 0; r < reps + 1; ++r) {
         t0 = now_s();
         cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, (int)m, (int)k, (int)n, 1.0f,
@@ -60,6 +83,16 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
                     (int)k);
         double tb = now_s() - t0;
         pause_ms(300);
+        double tl = -1;
+        if (SgemmFn bl = blis_sgemm()) {
+            t0 = now_s();
+            bl(101, 111, 111, (int)m, (int)k, (int)n, 1.0f, hdy.data(), (int)n, hw.data(), (int)k,
+               0.0f, dx_ref.data(), (int)k);
+            bl(101, 112, 111, (int)n, (int)k, (int)m, 1.0f, hdy.data(), (int)n, hx.data(), (int)k,
+               r == 0 ? 0.0f : 1.0f, dw_ref.data(), (int)k);
+            tl = now_s() - t0;
+            pause_ms(100);
+        }
         dw.zero_();
         dev.finish();
         t0 = now_s();
@@ -70,6 +103,7 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
         if (r > 0) {
             blas.push_back(tb);
             ours.push_back(to);
+            if (tl > 0) blis.push_back(tl);
         }
     }
     // dw_ref has accumulated over the rounds: recompute it once for the check.
@@ -93,30 +127,123 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
     double flop = 4.0 * m * k * n;
     double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
     double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
+    const std::string blis_f = blis_fields(blis, ms, bms, flop);
     std::printf("{\"bench\":\"gemm\",\"case\":\"bwd:%lldx%lldx%lld\",\"op\":\"dx=dy@W, "
                 "dW+=dy^T@x\",\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,"
                 "\"ms_median\":%.3f,\"first_ms\":%.3f,\"baseline\":\"openblas\","
                 "\"baseline_ms\":%.3f,\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,"
                 "\"ratio\":%.3f,\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
-                "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
+                "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
                 (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms,
                 flop / ms * 1e-6, median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6,
                 median(blas) * 1e3, bms / ms, paired_ratio(ours, blas), reps,
-                env_unset ? "true" : "false", std::max(ex, ew), ok ? "true" : "false");
+                env_unset ? "true" : "false", std::max(ex, ew), ok ? "true" : "false",
+                blis_f.c_str(), peak_fields(peak, flop / ms * 1e-6).c_str());
     std::fflush(stdout);
     return ok ? 0 : 1;
+}
+
+// --tune: K chunk and B slice size of the CPU kernel over the DiT shapes (forward x @ W^T and
+// the dW = dy^T x transpose), the total of min-of-reps times per candidate; a candidate whose
+// result disagrees with OpenBLAS cannot win. The winner goes to the tuned file.
+static int tune_gemm(Device& dev, int reps) {
+    const ops::KernelParams base = ops::kernel_params(dev);
+    const int64_t shapes[][3] = {{5000, 512, 1536}, {5000, 2048, 512}, {5000, 512, 4096},
+                                 {2048, 2048, 2048}};
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+    struct Case {
+        Tensor x, w, dy;
+        std::vector<float> ref, ref_dw;
+        int64_t m, k, n;
+    };
+    std::vector<Case> cs;
+    for (auto& sh : shapes) {
+        Case c;
+        c.m = sh[0], c.k = sh[1], c.n = sh[2];
+        std::vector<float> hx(c.m * c.k), hw(c.n * c.k), hdy(c.m * c.n);
+        for (auto& v : hx) v = u(rng);
+        for (auto& v : hw) v = u(rng);
+        for (auto& v : hdy) v = u(rng);
+        c.ref.resize(c.m * c.n);
+        c.ref_dw.resize(c.n * c.k);
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, (int)c.m, (int)c.n, (int)c.k, 1.0f,
+                    hx.data(), (int)c.k, hw.data(), (int)c.k, 0.0f, c.ref.data(), (int)c.n);
+        cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)c.n, (int)c.k, (int)c.m, 1.0f,
+                    hdy.data(), (int)c.n, hx.data(), (int)c.k, 0.0f, c.ref_dw.data(), (int)c.k);
+        c.x = Tensor::from_host(dev, {c.m, c.k}, hx);
+        c.w = Tensor::from_host(dev, {c.n, c.k}, hw);
+        c.dy = Tensor::from_host(dev, {c.m, c.n}, hdy);
+        cs.push_back(std::move(c));
+    }
+    auto close = [](const std::vector<float>& got, const std::vector<float>& ref, int64_t k) {
+        double e = 0, r = 0;
+        for (size_t i = 0; i < got.size(); ++i) {
+            if (!std::isfinite(got[i])) return false;
+            e = std::max(e, (double)std::fabs(got[i] - ref[i]));
+            r = std::max(r, (double)std::fabs(ref[i]));
+        }
+        return e <= 1e-5 * r * std::sqrt((double)k) + 1e-4;
+    };
+    double best = 1e30;
+    ops::KernelParams win = base;
+    int rc = 0;
+    for (int64_t kc : {256, 384, 512, 768})
+        for (int64_t slice : {int64_t(1) << 20, int64_t(2) << 20, int64_t(4) << 20}) {
+            ops::KernelParams t = base;
+            t.gemm_kc = kc;
+            t.gemm_kc_single = std::max<int64_t>(kc, 768);
+            t.gemm_slice_bytes = slice;
+            ops::set_kernel_params(dev, t);
+            double total = 0;
+            bool ok = true;
+            for (auto& c : cs) {
+                Tensor dw = Tensor::zeros(dev, {c.n, c.k});
+                double bf = 1e30, bb = 1e30;
+                Tensor y;
+                for (int r = 0; r < reps + 1; ++r) {
+                    double t0 = now_s();
+                    y = ops::linear_fwd(c.x, c.w, Tensor());
+                    dev.finish();
+                    if (r) bf = std::min(bf, now_s() - t0);
+                    t0 = now_s();
+                    ops::linear_bwd(c.x, c.w, c.dy, &dw, nullptr, false, 0.0f);
+                    dev.finish();
+                    if (r) bb = std::min(bb, now_s() - t0);
+                }
+                ok = ok && close(y.to_host(), c.ref, c.k) && close(dw.to_host(), c.ref_dw, c.m);
+                total += bf + bb;
+            }
+            std::printf("{\"bench\":\"gemm-tune\",\"kc\":%lld,\"slice_bytes\":%lld,"
+                        "\"total_ms\":%.3f,\"ok\":%s,\"load1\":%.2f}\n",
+                        (long long)kc, (long long)slice, total * 1e3, ok ? "true" : "false",
+                        load_average());
+            std::fflush(stdout);
+            if (!ok) rc = 1;
+            if (ok && total < best) best = total, win = t;
+        }
+    ops::set_kernel_params(dev, win);
+    const std::string path = ops::store_tuned_params(dev, win);
+    std::printf("{\"bench\":\"gemm-tune\",\"winner\":true,\"kc\":%lld,\"slice_bytes\":%lld,"
+                "\"table_kc\":%lld,\"table_slice_bytes\":%lld,\"total_ms\":%.3f,"
+                "\"stored\":\"%s\",\"load1\":%.2f}\n",
+                (long long)win.gemm_kc, (long long)win.gemm_slice_bytes, (long long)base.gemm_kc,
+                (long long)base.gemm_slice_bytes, best * 1e3, path.c_str(), load_average());
+    return rc;
 }
 
 int bench_gemm(int argc, char** argv) {
     std::vector<std::array<int64_t, 3>> cases;
     int reps = 5, device_index = -1;
-    bool fwd = true, bwd = false;
+    bool fwd = true, bwd = false, tune = false;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         if (a == "--reps" && i + 1 < argc) {
             reps = std::max(1, std::atoi(argv[++i]));
         } else if (a == "--device" && i + 1 < argc) {
             device_index = std::atoi(argv[++i]);
+        } else if (a == "--tune") {
+            tune = true;
         } else if (a == "--pass" && i + 1 < argc) {
             std::string p = argv[++i];
             RPF_CHECK(p == "fwd" || p == "bwd" || p == "all",
@@ -131,14 +258,16 @@ int bench_gemm(int argc, char** argv) {
             cases.push_back({m, k, n});
         } else {
             RPF_CHECK(false, "gemm bench: unknown option '", a,
-                      "' (options: --case MxKxN, --pass fwd|bwd|all, --reps N, --device N)");
+                      "' (options: --case MxKxN, --pass fwd|bwd|all, --reps N, --device N, --tune)");
         }
     }
     if (cases.empty())
         cases = {{5000, 512, 1536}, {5000, 512, 4096}, {5000, 2048, 512},
                  {5000, 512, 512},  {20000, 512, 1536}, {2048, 2048, 2048}};
     Device dev(device_index);
+    if (tune) return tune_gemm(dev, std::min(reps, 3));
     const bool env_unset = std::getenv("RPF_BENCH_UNSET_OPENBLAS_ENV") != nullptr;
+    const Peak peak = measure_peak(dev);
     int rc = 0;
     std::mt19937 rng(7);
     std::uniform_real_distribution<float> u(-1.0f, 1.0f);
@@ -150,7 +279,7 @@ int bench_gemm(int argc, char** argv) {
         Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw);
         dev.finish();
         const double flop = 2.0 * m * k * n;
-        if (bwd) rc |= bench_bwd(dev, x, w, hx, hw, reps, env_unset);
+        if (bwd) rc |= bench_bwd(dev, x, w, hx, hw, reps, env_unset, peak);
         if (!fwd) continue;
 
         double t0 = now_s();
@@ -158,13 +287,21 @@ int bench_gemm(int argc, char** argv) {
         dev.finish();
         double first = now_s() - t0;
         y = Tensor();
-        std::vector<double> ours, blas;
+        std::vector<double> ours, blas, blis;
         for (int r = 0; r < reps + 1; ++r) {  // round 0 warms OpenBLAS and the pool
             t0 = now_s();
             cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, (int)m, (int)n, (int)k, 1.0f,
                         hx.data(), (int)k, hw.data(), (int)k, 0.0f, ref.data(), (int)n);
             double tb = now_s() - t0;
             pause_ms(300);
+            double tl = -1;
+            if (SgemmFn bl = blis_sgemm()) {
+                t0 = now_s();
+                bl(101, 111, 112, (int)m, (int)n, (int)k, 1.0f, hx.data(), (int)k, hw.data(),
+                   (int)k, 0.0f, ref.data(), (int)n);
+                tl = now_s() - t0;
+                pause_ms(100);
+            }
             t0 = now_s();
             y = ops::linear_fwd(x, w, Tensor());
             dev.finish();
@@ -173,6 +310,7 @@ int bench_gemm(int argc, char** argv) {
             if (r > 0) {
                 blas.push_back(tb);
                 ours.push_back(to);
+                if (tl > 0) blis.push_back(tl);
             }
         }
         std::vector<float> got = y.to_host();
@@ -187,18 +325,20 @@ int bench_gemm(int argc, char** argv) {
         if (!ok) rc = 1;
         double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
         double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
+        const std::string blis_f = blis_fields(blis, ms, bms, flop);
         std::printf("{\"bench\":\"gemm\",\"case\":\"%lldx%lldx%lld\",\"op\":\"x@W^T\","
                     "\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,"
                     "\"first_ms\":%.3f,\"baseline\":\"openblas\",\"baseline_ms\":%.3f,"
                     "\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,\"ratio\":%.3f,"
                     "\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
                     "\"openblas_env_unset\":%s,"
-                    "\"max_abs_err\":%.3g,\"ok\":%s}\n",
+                    "\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
                     (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms,
                     flop / ms * 1e-6, median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6,
                     median(blas) * 1e3, bms / ms, paired_ratio(ours, blas), reps,
                     env_unset ? "true" : "false", max_err,
-                    ok ? "true" : "false");
+                    ok ? "true" : "false", blis_f.c_str(),
+                    peak_fields(peak, flop / ms * 1e-6).c_str());
         std::fflush(stdout);
     }
     return rc;

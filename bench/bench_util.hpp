@@ -2,6 +2,7 @@
 #pragma once
 #include <algorithm>
 #include <chrono>
+#include <fstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -28,6 +29,15 @@ inline std::vector<std::string> split_list(const std::string& s) {
         p = q + 1;
     }
     return out;
+}
+
+// 1-minute load average (/proc/loadavg), -1 where unknown: printed with every figure, since
+// the machines are shared.
+inline double load_average() {
+    std::ifstream f("/proc/loadavg");
+    double l = -1;
+    f >> l;
+    return f ? l : -1;
 }
 
 inline void pause_ms(int ms) { std::this_thread::sleep_for(std::chrono::milliseconds(ms)); }

@@ -33,6 +33,15 @@
 #ifndef DS
 #define DS 4  // head dims per register sub-block of the accumulate loop
 #endif
+#ifndef QV
+#define QV 1  // lane blocks sharing each broadcast row element (1, or 2 on 32-register ISAs)
+#endif
+#ifndef KS2
+#define KS2 8  // keys per register sub-block of the paired (QV 2) score loop
+#endif
+#ifndef DS2
+#define DS2 8  // head dims per register sub-block of the paired accumulate loop
+#endif
 #ifndef NQB
 #define NQB 8  // query blocks per work-item (fwd, dq)
 #endif
@@ -52,7 +61,11 @@
 #if (KB % KS) != 0 || (KC % KB) != 0
 #error "attention.cl: KS must divide KB, KB must divide KC"
 #endif
+#if (KB % KS2) != 0 || (QV != 1 && QV != 2)
+#error "attention.cl: KS2 must divide KB, QV must be 1 or 2"
+#endif
 #define DFULL (D - D % DS)  // head dims covered by full DS sub-blocks; the rest one at a time
+#define DFULL2 (D - D % DS2)
 
 #if VW == 16
 typedef float16 vf;
@@ -116,6 +129,75 @@ inline void att_acc_full(vf* acc, const vf* p, global const float* y, int ys) {
 #pragma unroll 4
         for (int j = 0; j < KB; ++j) a = fma(p[j], (vf)(y[j * ys + d]), a);
         acc[d] = a;
+    }
+#endif
+}
+
+// Two lane blocks at once (QV 2): every broadcast element of y feeds two FMAs, so a score or
+// accumulate step loads (2 + KS2) or (2 + DS2) values per 2*KS2 or 2*DS2 FMAs instead of
+// (1 + KS) per KS. Needs 2 * KS2 + 3 vector registers (AVX-512: 19 of 32).
+// s0[j] = x0 . y_j, s1[j] = x1 . y_j for j < KB
+inline void att_dot_full2(const vf* x0, const vf* x1, global const float* y, int ys, vf* s0,
+                          vf* s1) {
+    for (int j0 = 0; j0 < KB; j0 += KS2) {
+        vf a0[KS2], a1[KS2];
+#pragma unroll
+        for (int j = 0; j < KS2; ++j) a0[j] = a1[j] = (vf)(0.0f);
+#pragma unroll 2
+        for (int d = 0; d < D; ++d) {
+            const vf xd0 = x0[d], xd1 = x1[d];
+#pragma unroll
+            for (int j = 0; j < KS2; ++j) {
+                const vf yb = (vf)(y[(j0 + j) * ys + d]);
+                a0[j] = fma(xd0, yb, a0[j]);
+                a1[j] = fma(xd1, yb, a1[j]);
+            }
+        }
+#pragma unroll
+        for (int j = 0; j < KS2; ++j) {
+            s0[j0 + j] = a0[j];
+            s1[j0 + j] = a1[j];
+        }
+    }
+}
+
+// acc0[d] += sum_j p0[j] y_j[d], acc1[d] += sum_j p1[j] y_j[d] for j < KB
+inline void att_acc_full2(vf* acc0, vf* acc1, const vf* p0, const vf* p1, global const float* y,
+                          int ys) {
+    for (int d0 = 0; d0 < DFULL2; d0 += DS2) {
+        vf a0[DS2], a1[DS2];
+#pragma unroll
+        for (int i = 0; i < DS2; ++i) {
+            a0[i] = acc0[d0 + i];
+            a1[i] = acc1[d0 + i];
+        }
+#pragma unroll 2
+        for (int j = 0; j < KB; ++j) {
+            const vf pj0 = p0[j], pj1 = p1[j];
+#pragma unroll
+            for (int i = 0; i < DS2; ++i) {
+                const vf yb = (vf)(y[j * ys + d0 + i]);
+                a0[i] = fma(pj0, yb, a0[i]);
+                a1[i] = fma(pj1, yb, a1[i]);
+            }
+        }
+#pragma unroll
+        for (int i = 0; i < DS2; ++i) {
+            acc0[d0 + i] = a0[i];
+            acc1[d0 + i] = a1[i];
+        }
+    }
+#if DFULL2 < D
+    for (int d = DFULL2; d < D; ++d) {
+        vf a0 = acc0[d], a1 = acc1[d];
+#pragma unroll 4
+        for (int j = 0; j < KB; ++j) {
+            const vf yb = (vf)(y[j * ys + d]);
+            a0 = fma(p0[j], yb, a0);
+            a1 = fma(p1[j], yb, a1);
+        }
+        acc0[d] = a0;
+        acc1[d] = a1;
     }
 #endif
 }
@@ -192,7 +274,28 @@ kernel void attention_fwd_cpu(global const float* q, int q_off, int q_rs,
     global const float* vb = v + v_off + h * D;
     for (int c0 = beg; c0 < end; c0 += KC) {
         const int c1 = min(c0 + KC, end);
-        for (int b = 0; b < nb; ++b) {
+        int b = 0;
+#if QV == 2
+        for (; b + 1 < nb; b += 2) {  // pairs of query blocks over the full key blocks
+            vf s1[KB];
+            for (int j = c0; j + KB <= c1; j += KB) {
+                att_dot_full2(qv[b], qv[b + 1], kb + (size_t)j * k_rs, k_rs, s, s1);
+                att_softmax_step(s, KB, &m[b], &l[b], acc[b]);
+                att_softmax_step(s1, KB, &m[b + 1], &l[b + 1], acc[b + 1]);
+                att_acc_full2(acc[b], acc[b + 1], s, s1, vb + (size_t)j * v_rs, v_rs);
+            }
+            const int j = c1 - (c1 - c0) % KB;
+            if (j < c1) {
+                const int n = c1 - j;
+                for (int i = b; i < b + 2; ++i) {
+                    att_dot_tail(qv[i], kb + (size_t)j * k_rs, k_rs, s, n);
+                    att_softmax_step(s, n, &m[i], &l[i], acc[i]);
+                    att_acc_tail(acc[i], s, vb + (size_t)j * v_rs, v_rs, n);
+                }
+            }
+        }
+#endif
+        for (; b < nb; ++b) {
             int j = c0;
             for (; j + KB <= c1; j += KB) {
                 att_dot_full(qv[b], kb + (size_t)j * k_rs, k_rs, s);
@@ -261,7 +364,32 @@ kernel void attention_bwd_dq_cpu(global const float* q, int q_off, int q_rs,
     global const float* vb = v + v_off + h * D;
     for (int c0 = beg; c0 < end; c0 += KC) {
         const int c1 = min(c0 + KC, end);
-        for (int b = 0; b < nb; ++b) {
+        int b = 0;
+#if QV == 2
+        for (; b + 1 < nb; b += 2) {  // pairs of query blocks over the full key blocks
+            vf s1[KB], dp1[KB];
+            for (int j = c0; j + KB <= c1; j += KB) {
+                att_dot_full2(qv[b], qv[b + 1], kb + (size_t)j * k_rs, k_rs, s, s1);
+                att_dot_full2(dov[b], dov[b + 1], vb + (size_t)j * v_rs, v_rs, dp, dp1);
+                for (int i = 0; i < KB; ++i) {
+                    s[i] = exp2(s[i] - L2[b]) * (dp[i] - Dv[b]);
+                    s1[i] = exp2(s1[i] - L2[b + 1]) * (dp1[i] - Dv[b + 1]);
+                }
+                att_acc_full2(acc[b], acc[b + 1], s, s1, kb + (size_t)j * k_rs, k_rs);
+            }
+            const int j = c1 - (c1 - c0) % KB;
+            if (j < c1) {
+                const int n = c1 - j;
+                for (int q2 = b; q2 < b + 2; ++q2) {
+                    att_dot_tail(qv[q2], kb + (size_t)j * k_rs, k_rs, s, n);
+                    att_dot_tail(dov[q2], vb + (size_t)j * v_rs, v_rs, dp, n);
+                    for (int i = 0; i < n; ++i) s[i] = exp2(s[i] - L2[q2]) * (dp[i] - Dv[q2]);
+                    att_acc_tail(acc[q2], s, kb + (size_t)j * k_rs, k_rs, n);
+                }
+            }
+        }
+#endif
+        for (; b < nb; ++b) {
             int j = c0;
             for (; j + KB <= c1; j += KB) {
                 att_dot_full(qv[b], kb + (size_t)j * k_rs, k_rs, s);
@@ -311,7 +439,44 @@ kernel void attention_bwd_dkv_cpu(global const float* q, int q_off, int q_rs,
     float l2[KB], di[KB];
     for (int c0 = beg; c0 < end; c0 += KC) {
         const int c1 = min(c0 + KC, end);
-        for (int b = 0; b < nb; ++b) {
+        int b = 0;
+#if QV == 2
+        for (; b + 1 < nb; b += 2) {  // pairs of key blocks over the full query blocks
+            vf s1[KB], dp1[KB];
+            for (int i = c0; i < c1; i += KB) {
+                const int n = min(KB, c1 - i);
+                for (int r = 0; r < n; ++r) {
+                    const size_t x = (size_t)(i + r) * H + h;
+                    l2[r] = lse[lse_off + x] * ATT_LOG2E;
+                    di[r] = dd[x];
+                }
+                if (n < KB) {
+                    for (int k2 = b; k2 < b + 2; ++k2) {
+                        att_dot_tail(kv[k2], qb + (size_t)i * q_rs, q_rs, s, n);
+                        att_dot_tail(vv[k2], ob + (size_t)i * do_rs, do_rs, dp, n);
+                        for (int r = 0; r < n; ++r) {
+                            s[r] = exp2(s[r] - l2[r]);
+                            dp[r] = s[r] * (dp[r] - di[r]);
+                        }
+                        att_acc_tail(dva[k2], s, ob + (size_t)i * do_rs, do_rs, n);
+                        att_acc_tail(dka[k2], dp, qb + (size_t)i * q_rs, q_rs, n);
+                    }
+                    continue;
+                }
+                att_dot_full2(kv[b], kv[b + 1], qb + (size_t)i * q_rs, q_rs, s, s1);
+                att_dot_full2(vv[b], vv[b + 1], ob + (size_t)i * do_rs, do_rs, dp, dp1);
+                for (int r = 0; r < KB; ++r) {
+                    s[r] = exp2(s[r] - l2[r]);
+                    dp[r] = s[r] * (dp[r] - di[r]);
+                    s1[r] = exp2(s1[r] - l2[r]);
+                    dp1[r] = s1[r] * (dp1[r] - di[r]);
+                }
+                att_acc_full2(dva[b], dva[b + 1], s, s1, ob + (size_t)i * do_rs, do_rs);
+                att_acc_full2(dka[b], dka[b + 1], dp, dp1, qb + (size_t)i * q_rs, q_rs);
+            }
+        }
+#endif
+        for (; b < nb; ++b) {
             for (int i = c0; i < c1; i += KB) {
                 const int n = min(KB, c1 - i);
                 for (int r = 0; r < n; ++r) {
@@ -421,7 +586,33 @@ kernel void attention_bwd_fused_cpu(global const float* q, int q_off, int q_rs,
             for (int d = 0; d < D; ++d) dqv[d] = (vf)(0.0f);
             global const float* qi = qb + (size_t)i0 * q_rs;
             global const float* oi = ob + (size_t)i0 * do_rs;
-            for (int b = 0; b < nb; ++b) {
+            int b = 0;
+#if QV == 2
+            if (n == KB) {
+                for (; b + 1 < nb; b += 2) {  // pairs of key blocks
+                    vf s1[KB], dp1[KB];
+                    att_dot_full2(kv[b], kv[b + 1], qi, q_rs, s, s1);
+                    att_dot_full2(vv[b], vv[b + 1], oi, do_rs, dp, dp1);
+                    for (int r = 0; r < KB; ++r) {
+                        s[r] = exp2(s[r] - l2[r]);
+                        dp[r] = s[r] * (dp[r] - di[r]);
+                        s1[r] = exp2(s1[r] - l2[r]);
+                        dp1[r] = s1[r] * (dp1[r] - di[r]);
+                    }
+                    att_acc_full2(dva[b], dva[b + 1], s, s1, oi, do_rs);
+                    att_acc_full2(dka[b], dka[b + 1], dp, dp1, qi, q_rs);
+                    for (int i = 0; i < 2; ++i) {
+                        const int r0 = k0 + (b + i) * VW, nk = min(VW, end - r0);
+                        att_transpose(i ? dp1 : dp, dpt);
+                        if (nk == VW)
+                            att_acc_full(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs);
+                        else
+                            att_acc_tail(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs, nk);
+                    }
+                }
+            }
+#endif
+            for (; b < nb; ++b) {
                 const int r0 = k0 + b * VW, nk = min(VW, end - r0);
                 if (n == KB) {
                     att_dot_full(kv[b], qi, q_rs, s);

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <condition_variable>
+#include <thread>
 #include <cstdlib>
 #include <cstring>
 #include <iostream>
@@ -262,13 +264,79 @@ cl_kernel Device::kernel(const std::string& family, const std::string& name,
     auto kit = kernels_.find(kkey);
     if (kit != kernels_.end()) return kit->second.get();
     auto pit = programs_.find(pkey);
-    if (pit == programs_.end())
+    if (pit == programs_.end()) {
         pit = programs_.emplace(pkey, ClProgram(build_program(family, options))).first;
+        ProgramCache().note_program(device_key(), family, options);
+    }
     cl_int st = CL_SUCCESS;
     cl_kernel k = clCreateKernel(pit->second.get(), name.c_str(), &st);
     if (st != CL_SUCCESS)
         throw ClError(st, "clCreateKernel(" + family + "::" + name + ")", __FILE__, __LINE__);
     return kernels_.emplace(kkey, ClKernel(k)).first->second.get();
+}
+
+std::string Device::device_key() const {
+    return ProgramCache::device_key(info_.name, info_.driver_version, info_.platform_version);
+}
+
+std::vector<ProgramSpec> Device::known_programs() const {
+    std::vector<ProgramSpec> out;
+    for (auto& [f, o] : ProgramCache().programs(device_key())) out.push_back({f, o});
+    return out;
+}
+
+void Device::prebuild(const std::vector<ProgramSpec>& specs, int threads,
+                      const std::function<void(int, int)>& progress) {
+    std::vector<ProgramSpec> todo;
+    for (const auto& sp : specs)
+        if (!programs_.count(sp.family + "\n" + sp.options) &&
+            std::find(todo.begin(), todo.end(), sp) == todo.end())
+            todo.push_back(sp);
+    const int total = static_cast<int>(todo.size());
+    if (total == 0) {
+        if (progress) progress(0, 0);
+        return;
+    }
+    if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    threads = std::min(threads, total);
+    // Workers take the next spec; the calling thread reports progress as results arrive.
+    std::vector<cl_program> built(todo.size(), nullptr);
+    std::vector<std::string> errors(todo.size());
+    std::atomic<int> next{0}, done{0};
+    std::mutex mu;
+    std::condition_variable cv;
+    std::vector<std::thread> pool;
+    for (int t = 0; t < threads; ++t)
+        pool.emplace_back([&] {
+            for (int i; (i = next++) < total;) {
+                try {
+                    built[i] = build_program(todo[i].family, todo[i].options);
+                } catch (const std::exception& e) {
+                    errors[i] = e.what();
+                }
+                std::lock_guard<std::mutex> lock(mu);
+                ++done;
+                cv.notify_one();
+            }
+        });
+    for (int reported = 0; reported < total;) {
+        std::unique_lock<std::mutex> lock(mu);
+        cv.wait(lock, [&] { return done > reported; });
+        reported = done;
+        lock.unlock();
+        if (progress) progress(reported, total);
+    }
+    for (auto& th : pool) th.join();
+    std::string first_error;
+    for (int i = 0; i < total; ++i) {
+        if (built[i]) {
+            programs_.emplace(todo[i].family + "\n" + todo[i].options, ClProgram(built[i]));
+            ProgramCache().note_program(device_key(), todo[i].family, todo[i].options);
+        } else if (first_error.empty()) {
+            first_error = errors[i];
+        }
+    }
+    if (!first_error.empty()) throw Error("prebuild: " + first_error);
 }
 
 void Device::launch(cl_kernel k, int dims, const size_t* global, const size_t* local) {

@@ -4,7 +4,9 @@
 // the local size (kernels guard their index against the true size).
 #pragma once
 #include <array>
+#include <atomic>
 #include <cstddef>
+#include <functional>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -95,6 +97,17 @@ void set_kernel_args(cl_kernel k, const Args&... args) {
     (set_kernel_arg(k, i++, args), ...);
 }
 
+// One OpenCL program: a kernel family (cl_kernels/<family>.cl) and its build options.
+struct ProgramSpec {
+    std::string family, options;
+    bool operator<(const ProgramSpec& o) const {
+        return family != o.family ? family < o.family : options < o.options;
+    }
+    bool operator==(const ProgramSpec& o) const {
+        return family == o.family && options == o.options;
+    }
+};
+
 class Device {
 public:
     // index < 0: default_device_index(). Throws rpf::Error naming the index when it is unknown.
@@ -129,12 +142,24 @@ public:
     // With RPF_PROFILE=1: the per-kernel wall-time table so far (also printed at destruction).
     std::string profile_report() const;
 
+    // Builds (or loads from the disk cache) every program of `specs` not built yet, up to
+    // `threads` at once (0: one per hardware thread), calling progress(done, total) from the
+    // calling thread after each. Later kernel() calls for these programs build nothing.
+    void prebuild(const std::vector<ProgramSpec>& specs, int threads = 0,
+                  const std::function<void(int, int)>& progress = {});
+    // Every program this device (name, driver and platform version) has built before, as
+    // noted in the manifest beside the program cache (empty when the cache is off).
+    std::vector<ProgramSpec> known_programs() const;
+
     // Number of programs compiled from source (not loaded from the disk cache) so far.
     int programs_compiled() const { return programs_compiled_; }
     int programs_loaded_from_cache() const { return programs_loaded_; }
 
 private:
+    // Thread-safe (prebuild calls it from several threads): touches only the context, the disk
+    // cache and the atomic counters.
     cl_program build_program(const std::string& family, const std::string& options);
+    std::string device_key() const;
 
     DeviceInfo info_;
     ClContext context_;
@@ -142,7 +167,7 @@ private:
     std::unique_ptr<BufferPool> pool_;
     std::map<std::string, ClProgram> programs_;  // key: family + '\n' + options
     std::map<std::string, ClKernel> kernels_;    // key: program key + '\n' + name
-    int programs_compiled_ = 0, programs_loaded_ = 0;
+    std::atomic<int> programs_compiled_{0}, programs_loaded_{0};
     int debug_ = 0;
     bool profile_ = false;  // RPF_PROFILE=1: finish after each launch, time per kernel name
     struct KernelTime {

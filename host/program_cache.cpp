@@ -3,6 +3,7 @@
 // binary's SHA-256 in hex (64 bytes), so truncated or corrupted entries are detected.
 #include "host/program_cache.hpp"
 
+#include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -12,7 +13,9 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <mutex>
 #include <random>
+#include <set>
 #include <sstream>
 
 namespace rpf {
@@ -162,6 +165,57 @@ bool ProgramCache::store(const std::string& key, const std::vector<unsigned char
         return false;
     }
     return true;
+}
+
+std::string ProgramCache::device_key(const std::string& device_name,
+                                     const std::string& driver_version,
+                                     const std::string& platform_version) {
+    return sha256_hex(device_name + "\n" + driver_version + "\n" + platform_version).substr(0, 16);
+}
+
+static std::string manifest_path(const std::string& dir, const std::string& device_key) {
+    return dir + "/programs-" + device_key + ".txt";
+}
+
+std::vector<std::pair<std::string, std::string>> ProgramCache::programs(
+    const std::string& device_key) const {
+    std::vector<std::pair<std::string, std::string>> out;
+    if (!enabled()) return out;
+    std::ifstream in(manifest_path(dir_, device_key));
+    std::string line;
+    std::set<std::string> seen;
+    while (std::getline(in, line)) {
+        const size_t tab = line.find('\t');
+        if (tab == std::string::npos || tab == 0 || !seen.insert(line).second) continue;
+        out.emplace_back(line.substr(0, tab), line.substr(tab + 1));
+    }
+    return out;
+}
+
+void ProgramCache::note_program(const std::string& device_key, const std::string& family,
+                                const std::string& options) const {
+    if (!enabled() || options.find('\n') != std::string::npos) return;
+    static std::mutex mu;
+    static std::set<std::string> noted;  // "dir key family options" already in a manifest
+    const std::string line = family + "\t" + options;
+    std::lock_guard<std::mutex> lock(mu);
+    const std::string id = dir_ + "\n" + device_key + "\n" + line;
+    if (noted.count(id)) return;
+    if (noted.empty() || noted.count(dir_ + "\n" + device_key + "\n") == 0) {
+        for (const auto& [f, o] : programs(device_key))
+            noted.insert(dir_ + "\n" + device_key + "\n" + f + "\t" + o);
+        noted.insert(dir_ + "\n" + device_key + "\n");
+        if (noted.count(id)) return;
+    }
+    noted.insert(id);
+    if (!make_dirs(dir_)) return;
+    // One write(2) of one short line with O_APPEND: concurrent processes do not interleave.
+    const std::string path = manifest_path(dir_, device_key), text = line + "\n";
+    const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    if (fd < 0) return;
+    const ssize_t n = ::write(fd, text.data(), text.size());
+    (void)n;
+    ::close(fd);
 }
 
 }  // namespace rpf

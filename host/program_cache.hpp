@@ -3,10 +3,13 @@
 // format version. Writes are atomic (temporary file, then rename); a missing, truncated or
 // rejected entry falls back to a build from source. RPF_CL_CACHE_DIR picks the folder
 // (default $XDG_CACHE_HOME/rpf-cl or ~/.cache/rpf-cl); RPF_CL_CACHE_DIR=off disables it.
+// Beside the binaries, a manifest per device lists the programs built on it, so that
+// `rpf devices --warm` (Device::prebuild) can rebuild them all in parallel ahead of time.
 #pragma once
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace rpf {
@@ -27,6 +30,15 @@ public:
     // Best effort: a cache that cannot be written is not an error (returns false).
     bool store(const std::string& key, const std::vector<unsigned char>& binary) const;
     std::string path_for(const std::string& key) const;
+
+    // The manifest of programs built on one device (device_key: see device_key()), one
+    // "family<TAB>options" line each: note_program appends a pair once (best effort, atomic
+    // appends), programs() lists them without duplicates.
+    static std::string device_key(const std::string& device_name, const std::string& driver_version,
+                                  const std::string& platform_version);
+    void note_program(const std::string& device_key, const std::string& family,
+                      const std::string& options) const;
+    std::vector<std::pair<std::string, std::string>> programs(const std::string& device_key) const;
 
 private:
     std::string dir_;

@@ -9,10 +9,12 @@
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <functional>
 #include <limits>
 
 #include "host/ops/attention.hpp"
+#include "host/ops/kernel_params.hpp"
 #include "tests/ref/attention.hpp"
 #include "tests/ref_support.hpp"
 
@@ -312,6 +314,49 @@ TEST_CASE("attention forward and backward at any head dim, all variants") {
             CHECK(g.guards_intact());
         }
     }
+}
+
+// The CPU kernels pair lane blocks (qv 2) where the device has 32 vector registers and not
+// elsewhere; the sweep above runs this device's choice, this case the other one (forced with
+// RPF_ATTN_QV) at a few head dims, with odd block counts (130 = 8 blocks + 2 lanes; 40).
+TEST_CASE("attention CPU kernels with the other lane-block pairing") {
+    Device& dev = test::device();
+    const int other = ops::kernel_params(dev).attn_qv == 2 ? 1 : 2;
+    setenv("RPF_ATTN_QV", other == 2 ? "2" : "1", 1);
+    const auto cu = offsets({40, 130, 17});
+    const int T = cu.back();
+    for (int D : {3, 16, 64}) {
+        const int H = 2, W = H * D;
+        const float scale = 1.0f / std::sqrt(float(D));
+        auto qkv = make_qkv(T, H, D, 1100 + D);
+        auto dout = test::randn(size_t(T) * W, 1200 + D);
+        Tensor tqkv = Tensor::from_host(dev, {T, 3 * W}, qkv), tdo = Tensor::from_host(dev, {T, W}, dout);
+        auto seg = ops::attention_segments(dev, cu);
+        const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
+                  v = columns(qkv, T, 3 * W, 2 * W, W);
+        Vec ro, rl, rdq, rdk, rdv;
+        ref::attention_fwd(q, k, v, cu, H, D, scale, &ro, &rl);
+        ref::attention_bwd(q, k, v, test::to_double(dout), cu, H, D, scale, &rdq, &rdk, &rdv);
+        for (AttnVariant var : {AttnVariant::kCpu, AttnVariant::kCpuFused}) {
+            CAPTURE(D);
+            CAPTURE(other);
+            CAPTURE(variant_name(var));
+            Tensor o = Tensor::empty(dev, {T, W}), lse = Tensor::empty(dev, {T, H});
+            ops::attention_fwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
+                                    tqkv.narrow(1, 2 * W, W), seg, H, scale, o, lse, var);
+            RPF_CHECK_CLOSE(o.to_host(), ro, (Tol{2e-5, 2e-4}), "o");
+            RPF_CHECK_CLOSE(lse.to_host(), rl, (Tol{2e-5, 1e-5}), "lse");
+            Tensor g = Tensor::empty(dev, {T, 3 * W});
+            Tensor dq = g.narrow(1, 0, W), dk = g.narrow(1, W, W), dv = g.narrow(1, 2 * W, W);
+            ops::attention_bwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
+                                    tqkv.narrow(1, 2 * W, W), o, lse, tdo, seg, H, scale, dq, dk,
+                                    dv, 0.0f, var);
+            RPF_CHECK_CLOSE(dq.to_host(), rdq, (Tol{1e-4, 1e-3}), "dq");
+            RPF_CHECK_CLOSE(dk.to_host(), rdk, (Tol{1e-4, 1e-3}), "dk");
+            RPF_CHECK_CLOSE(dv.to_host(), rdv, (Tol{1e-4, 1e-3}), "dv");
+        }
+    }
+    unsetenv("RPF_ATTN_QV");
 }
 
 // The device backward against central differences of the device forward (float32, so a large

@@ -1,21 +1,138 @@
 // `rpf devices`: lists OpenCL platforms and devices with memory and compute units, marking the
-// one rpf would pick by default (RPF_DEVICE, else first GPU, else first CPU).
+// one rpf would pick by default (RPF_DEVICE, else first GPU, else first CPU). With --warm it
+// fills the program caches of one device ahead of time: every program this device has built
+// before (the manifest beside the program cache) is rebuilt in parallel, then one small
+// forward and backward of the official DiT and of the official PTv3 encoder run on their own
+// threads (and devices), so that the programs and the driver's kernel compiles of a first
+// `rpf sample`, `train` or `assemble` come from the caches. Progress bar; summary at the end.
 #include <CLI/CLI.hpp>
+#include <atomic>
 #include <cstdio>
+#include <exception>
+#include <random>
+#include <thread>
 
+#include "host/autograd_ops.hpp"
 #include "host/cli/command.hpp"
 #include "host/device.hpp"
+#include "host/progress.hpp"
+#include "model/encoder/ptv3/config.hpp"
+#include "model/encoder/ptv3/encoder.hpp"
+#include "model/flow/flow_model.hpp"
 
 namespace {
+using namespace rpf;
+
+// Uniform points in a 0.4 cube (grid 0.02: a few points share voxels, as real scans do).
+std::vector<float> cube_points(int64_t n, uint64_t seed) {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<float> u(-0.2f, 0.2f);
+    std::vector<float> v(static_cast<size_t>(n * 3));
+    for (auto& x : v) x = u(rng);
+    return v;
+}
+
+// One forward and backward of the official DiT (one layer: the others build no new program)
+// on one object of 256 points in two parts.
+void warm_flow(int device_index) {
+    Device dev(device_index);
+    FlowConfig cfg = flow_preset("official");
+    cfg.num_layers = 1;
+    ag::ParamStore ps;
+    FlowModel model(dev, cfg, ps, 1);
+    const int64_t N = 256;
+    FlowLayout L;
+    L.batch = 1;
+    L.points = N;
+    L.points_per_part = {{160, 96}};
+    L.anchor_parts = {{1, 0}};
+    FlowInputs in;
+    make_flow_layout_tensors(dev, L, in);
+    in.batch = 1;
+    in.points = N;
+    auto pts = cube_points(N, 1);
+    in.cond_coords = Tensor::from_host(dev, {N, 3}, pts);
+    in.cond_normals = Tensor::from_host(dev, {N, 3}, cube_points(N, 2));
+    in.x_t = Tensor::from_host(dev, {N, 3}, cube_points(N, 3));
+    in.timesteps = Tensor::from_host(dev, {1}, {0.5f});
+    in.scales = Tensor::from_host(dev, {1}, {1.0f});
+    std::vector<float> feat(static_cast<size_t>(N * cfg.in_dim), 0.1f);
+    in.features = ag::leaf(Tensor::from_host(dev, {N, cfg.in_dim}, feat), "features");
+    ag::Tape tape;
+    ag::Var v = model.forward(tape, in);
+    tape.backward(ag::mse_loss(tape, v, in.x_t));
+    dev.finish();
+}
+
+// One eval-mode forward and backward of the official PTv3 encoder on one object of 512 points.
+void warm_ptv3(int device_index) {
+    Device dev(device_index);
+    ag::ParamStore ps;
+    Ptv3Encoder enc(dev, ps, ptv3_preset("official"), "", 1);
+    enc.set_training(false);
+    const int64_t N = 512;
+    EncoderInputs in;
+    in.coords = Tensor::from_host(dev, {N, 3}, cube_points(N, 4));
+    in.normals = Tensor::from_host(dev, {N, 3}, cube_points(N, 5));
+    in.object_segments = ops::attention_segments(dev, {0, static_cast<int32_t>(N)});
+    in.part_segments = in.object_segments;
+    in.batch = 1;
+    in.points = N;
+    ag::Tape tape;
+    ag::Var f = enc.encode(tape, in);
+    tape.backward(ag::mse_loss(tape, f, Tensor::zeros(dev, f->value.shape())));
+    dev.finish();
+}
+
+int warm(int device_index, int threads) {
+    Device dev(device_index);
+    const auto known = dev.known_programs();
+    const int steps = static_cast<int>(known.size()) + 2;
+    ProgressBar bar("warm " + dev.info().name, steps, "programs");
+    dev.prebuild(known, threads, [&](int done, int) { bar.update(done, "programs built before"); });
+    const int before_compiled = dev.programs_compiled();
+    // The model passes: their own devices (contexts) on two threads, errors reported after.
+    std::atomic<int> done{static_cast<int>(known.size())};
+    std::string errors[2];
+    auto run = [&](int i, void (*fn)(int)) {
+        try {
+            fn(device_index < 0 ? dev.info().index : device_index);
+        } catch (const std::exception& e) {
+            errors[i] = e.what();
+        }
+        ++done;
+    };
+    std::thread a(run, 0, warm_flow), b(run, 1, warm_ptv3);
+    while (done < steps) {
+        bar.update(done, "DiT and PTv3 forward + backward");
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    a.join();
+    b.join();
+    for (const auto& e : errors)
+        if (!e.empty()) throw Error("rpf devices --warm: " + e);
+    const auto after = Device(dev.info().index).known_programs();
+    bar.finish(detail::concat_message(known.size(), " known programs (", before_compiled,
+                                      " compiled from source), ", after.size(),
+                                      " programs in the manifest now"));
+    return 0;
+}
+
 int cmd_devices(int argc, char** argv) {
-    CLI::App app{"List OpenCL platforms and devices"};
-    bool json = false;
+    CLI::App app{"List OpenCL platforms and devices; --warm fills a device's program caches"};
+    bool json = false, do_warm = false;
+    int device_index = -1, threads = 0;
     app.add_flag("--json", json, "print one JSON object");
+    app.add_flag("--warm", do_warm,
+                 "build every program this device needs ahead of time (parallel, cached)");
+    app.add_option("--device", device_index, "device index for --warm (default: as rpf picks)");
+    app.add_option("--threads", threads, "parallel program builds for --warm (default: cores)");
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
         return app.exit(e);
     }
+    if (do_warm) return warm(device_index, threads);
     auto devs = rpf::list_devices();
     if (devs.empty()) throw rpf::Error("no OpenCL device found (install pocl-opencl-icd or a GPU ICD)");
     int def = rpf::default_device_index();
@@ -45,9 +162,11 @@ int cmd_devices(int argc, char** argv) {
                     d.global_mem_bytes / 1073741824.0, d.max_alloc_bytes / 1073741824.0,
                     static_cast<unsigned long long>(d.local_mem_bytes / 1024), d.driver_version.c_str());
     }
-    std::printf("(* = default; choose with --device N or RPF_DEVICE=N)\n");
+    std::printf("(* = default; choose with --device N or RPF_DEVICE=N; rpf devices --warm fills the "
+                "program caches ahead of a first run)\n");
     return 0;
 }
 }  // namespace
 
-RPF_COMMAND("devices", "list OpenCL platforms and devices", cmd_devices);
+RPF_COMMAND("devices", "list OpenCL platforms and devices (--warm: build their programs ahead)",
+            cmd_devices);

@@ -4,11 +4,15 @@
 // blocks, or the fused dQ/dK/dV pass over key groups and the sum of its dQ partials).
 #include "host/ops/attention.hpp"
 
+#include "host/ops/kernel_params.hpp"
+
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
 #include <initializer_list>
 #include <limits>
+#include <map>
+#include <mutex>
 #include <string>
 
 namespace rpf::ops {
@@ -26,16 +30,28 @@ constexpr int64_t kMaxHeadDim = 1024;
 // (fwd, dq), nkb key blocks (dk/dv), nkf key blocks per fused backward pass; GPU: wg rows per
 // work-group, tk rows per local-memory tile.
 struct AttnParams {
-    int64_t vw = 16, nqb = 8, nkb = 4, nkf = 2, wg = 64, tk = 32;
+    int64_t vw = 16, qv = 1, nqb = 8, nkb = 4, nkf = 2, wg = 64, tk = 32;
 };
 
 // Per head dim: the private state of a CPU work-item (nqb * D vectors of q and of the output
 // accumulator) is kept near 512 vectors (32 KiB of float16), as at the tuned D = 64 / nqb = 8,
-// and the GPU tiles (2 x tk rows of D floats) within 16 KiB of local memory.
-AttnParams attn_params(int64_t D) {
+// and the GPU tiles (2 x tk rows of D floats) within 16 KiB of local memory. qv (lane blocks per
+// broadcast) comes from the device's kernel-parameter row (2 where a float16 is one register
+// of 32: AVX-512; with 16 registers of 8 floats its 19 float16 values would spill), nqb / nkb
+// from a tuned file where it has them. RPF_ATTN_QV=1|2 forces qv.
+AttnParams attn_params(const Device& dev, int64_t D) {
+    const KernelParams& kp = kernel_params(dev);
     AttnParams p;
+    p.qv = kp.attn_qv;
+    if (const char* s = std::getenv("RPF_ATTN_QV"); s && *s) {
+        RPF_CHECK(!std::strcmp(s, "1") || !std::strcmp(s, "2"), "RPF_ATTN_QV must be 1 or 2, got '",
+                  s, "'");
+        p.qv = std::atoi(s);
+    }
     p.nqb = std::clamp<int64_t>(512 / D, 1, 8);
     p.nkb = std::clamp<int64_t>(256 / D, 1, 4);
+    if (auto it = kp.attn_nqb.find(static_cast<int>(D)); it != kp.attn_nqb.end()) p.nqb = it->second;
+    if (auto it = kp.attn_nkb.find(static_cast<int>(D)); it != kp.attn_nkb.end()) p.nkb = it->second;
     p.nkf = D <= 64 ? 2 : 1;
     const int64_t row_bytes = (D + 3) / 4 * 16;
     p.tk = 32;
@@ -91,7 +107,7 @@ Geometry geometry(const char* op, const Tensor& q, const AttnSegments& seg, int 
 
 // -w: PoCL warns that float16 arguments change the ABI without AVX-512 (harmless, inlined).
 std::string options(const Geometry& g, const AttnParams& p) {
-    return detail::concat_message("-w -DHEAD_DIM=", g.D, " -DVW=", p.vw, " -DNQB=", p.nqb,
+    return detail::concat_message("-w -DHEAD_DIM=", g.D, " -DVW=", p.vw, " -DQV=", p.qv, " -DNQB=", p.nqb,
                                   " -DNKB=", p.nkb, " -DNKF=", p.nkf, " -DWG=", p.wg, " -DTK=",
                                   p.tk);
 }
@@ -161,6 +177,12 @@ AttnSegments validate_segments(Device& dev, const std::vector<int32_t>& cu, cons
 
 }  // namespace
 
+std::string attention_params_desc(const Device& dev, int64_t head_dim) {
+    const AttnParams p = attn_params(dev, head_dim);
+    return detail::concat_message("vw=", p.vw, " qv=", p.qv, " nqb=", p.nqb, " nkb=", p.nkb,
+                                  " nkf=", p.nkf, " (", kernel_params(dev).row, ")");
+}
+
 AttnVariant attention_default_variant(const Device& dev) {
     if (const char* s = std::getenv("RPF_ATTN_VARIANT")) {
         if (!std::strcmp(s, "cpu")) return AttnVariant::kCpu;
@@ -196,7 +218,7 @@ void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v,
     for (const Tensor* t : std::initializer_list<const Tensor*>{&k, &v, &o, &lse})
         check_same_device(op, q, *t);
     Device& dev = q.device();
-    const AttnParams prm = attn_params(g.D);
+    const AttnParams prm = attn_params(dev, g.D);
     const std::string opt = options(g, prm);
     AttnVariant var = pick(dev, variant);
     if (var == AttnVariant::kCpuFused) var = AttnVariant::kCpu;  // same forward
@@ -244,7 +266,7 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
     AttnVariant var = pick(dev, variant);
     if (variant == AttnVariant::kAuto && var == AttnVariant::kCpuFused && g.D < 64)
         var = AttnVariant::kCpu;
-    const AttnParams prm = attn_params(g.D);
+    const AttnParams prm = attn_params(dev, g.D);
     const std::string opt = options(g, prm);
     if (var == AttnVariant::kGpu &&
         !(gpu_fits(dev, dev.kernel("attention", "attention_bwd_dq_gpu", opt), prm) &&

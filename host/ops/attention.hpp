@@ -8,6 +8,7 @@
 // >= 64 is one fused pass (dQ, dK, dV together, dQ partials per key group summed afterwards).
 #pragma once
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "host/tensor.hpp"
@@ -21,6 +22,8 @@ enum class AttnVariant { kAuto = -1, kCpu = 0, kGpu = 1, kCpuFused = 2 };
 // The variant picked for `dev` under kAuto (RPF_ATTN_VARIANT overrides). Under kAuto with
 // kCpuFused picked, the backward of head dims < 64 runs kCpu (the fused pass pays off at 64).
 AttnVariant attention_default_variant(const Device& dev);
+// The CPU kernels' parameters for `head_dim` on `dev` (from kernel_params.hpp), for bench lines.
+std::string attention_params_desc(const Device& dev, int64_t head_dim);
 
 // Validated segment offsets: cu[0] = 0, non-decreasing (empty segments allowed), cu[S] = T.
 struct AttnSegments {

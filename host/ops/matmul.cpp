@@ -3,6 +3,8 @@
 // matmul / linear forward and backward built on gemm().
 #include "host/ops/matmul.hpp"
 
+#include "host/ops/kernel_params.hpp"
+
 #include <algorithm>
 #include <climits>
 #include <cstdlib>
@@ -19,45 +21,39 @@ struct CpuConfig {
     int nr() const { return vw * nv; }
 };
 
-// Register block by native float vector width: AVX2 (8) -> 6 x 16, AVX-512 (16) -> 12 x 32.
-// RPF_GEMM_VW=8|16 overrides the width (tests use it to cover both blocks on any CPU).
+// Register block from the device's kernel-parameter row (kernel_params.hpp): native float
+// width 8 (AVX2) -> 6 x 16, 16 (AVX-512) -> 12 x 32. RPF_GEMM_VW=8|16 overrides the width
+// (tests use it to cover both blocks on any CPU).
 CpuConfig cpu_config(const Device& dev) {
-    static std::map<cl_device_id, cl_uint> widths;
-    auto it = widths.find(dev.info().device_id);
-    if (it == widths.end()) {
-        cl_uint w = 8;
-        if (clGetDeviceInfo(dev.info().device_id, CL_DEVICE_NATIVE_VECTOR_WIDTH_FLOAT, sizeof(w),
-                            &w, nullptr) != CL_SUCCESS)
-            w = 8;
-        it = widths.emplace(dev.info().device_id, w).first;
-    }
-    cl_uint w = it->second;
+    const KernelParams& kp = kernel_params(dev);
+    CpuConfig c{kp.gemm_vw, kp.gemm_mr, kp.gemm_nv};
     if (const char* s = std::getenv("RPF_GEMM_VW")) {
         RPF_CHECK(!std::strcmp(s, "8") || !std::strcmp(s, "16"),
                   "RPF_GEMM_VW must be 8 or 16, got '", s, "'");
-        w = static_cast<cl_uint>(std::atoi(s));
+        c = std::atoi(s) == 16 ? CpuConfig{16, 12, 2} : CpuConfig{8, 6, 2};
     }
-    return w >= 16 ? CpuConfig{16, 12, 2} : CpuConfig{8, 6, 2};
+    return c;
 }
 
-// K per launch of the CPU kernel: one launch up to 768, else near-equal chunks of <= 512
+// K per launch of the CPU kernel: one launch up to kc_single, else near-equal chunks of <= kc
 // (keeps the A (M x kc) and B (kc x N) slices in L2/L3). RPF_GEMM_KC overrides (tuning).
-int64_t cpu_k_chunk(int64_t k) {
+int64_t cpu_k_chunk(const KernelParams& kp, int64_t k) {
     if (const char* s = std::getenv("RPF_GEMM_KC")) {
         long v = std::atol(s);
         if (v > 0) return std::min<int64_t>(v, k);
     }
-    if (k <= 768) return k;
-    int64_t n = (k + 511) / 512;
+    if (k <= kp.gemm_kc_single) return k;
+    int64_t n = (k + kp.gemm_kc - 1) / kp.gemm_kc;
     return (k + n - 1) / n;
 }
 
 // Panels (of nr columns) per launch: the B slice of a launch, kc x panels*nr floats, kept near
-// 2 MiB so that it stays in the L3 while every row tile sweeps it. RPF_GEMM_NC overrides.
-int64_t cpu_panel_chunk(int64_t kc, int nr, int64_t panels) {
+// slice_bytes so that it stays in the cache while every row tile sweeps it. RPF_GEMM_NC
+// overrides (columns).
+int64_t cpu_panel_chunk(const KernelParams& kp, int64_t kc, int nr, int64_t panels) {
     int64_t p = 0;
     if (const char* s = std::getenv("RPF_GEMM_NC")) p = std::atol(s) / nr;
-    if (p <= 0) p = std::max<int64_t>(16, ((int64_t(1) << 19) / kc / nr) / 16 * 16);
+    if (p <= 0) p = std::max<int64_t>(16, ((kp.gemm_slice_bytes / 4) / kc / nr) / 16 * 16);
     if (p >= panels) return panels;
     int64_t n = (panels + p - 1) / p;                  // launches
     return ((panels + n - 1) / n + 15) / 16 * 16;       // near-equal, multiple of the local size
@@ -145,8 +141,9 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
 
     cl_kernel kr = dev.kernel("matmul", "gemm_cpu", opts);
     cl_mem bias = g.bias ? g.bias : g.c, pre = g.pre ? g.pre : g.c;
-    int64_t kc = cpu_k_chunk(g.k);
-    int64_t pc = cpu_panel_chunk(kc, nr, panels);
+    const KernelParams& prm = kernel_params(dev);
+    int64_t kc = cpu_k_chunk(prm, g.k);
+    int64_t pc = cpu_panel_chunk(prm, kc, nr, panels);
     size_t local[3] = {16, 1, 1};
     for (int64_t p0 = 0; p0 < panels; p0 += pc) {
         size_t global[3] = {static_cast<size_t>(std::min(pc, panels - p0)),
