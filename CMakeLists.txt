@@ -50,6 +50,8 @@ rpf_require(nlohmann_json_FOUND nlohmann-json3-dev)
 find_path(CLI11_INCLUDE_DIR CLI/CLI.hpp)
 rpf_require(CLI11_INCLUDE_DIR libcli11-dev)
 find_package(Threads REQUIRED)
+find_package(ZLIB)
+rpf_require(ZLIB_FOUND zlib1g-dev)
 
 # ---- OpenCL sources embedded at build time (RPF_CL_SOURCE_DIR overrides at run time) ----
 file(GLOB RPF_CL_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/cl_kernels/*.cl ${CMAKE_SOURCE_DIR}/cl_kernels/*.clh)
@@ -61,12 +63,12 @@ add_custom_command(
   DEPENDS ${RPF_CL_FILES} ${CMAKE_SOURCE_DIR}/cmake/embed_cl.cmake
   COMMENT "Embedding OpenCL kernels")
 
-# ---- rpf_core: devices, buffers, program cache, tensors, autograd, ops ----
-file(GLOB RPF_CORE_SRC CONFIGURE_DEPENDS host/*.cpp host/ops/*.cpp)
+# ---- rpf_core: devices, buffers, program cache, tensors, autograd, ops, file formats (host/io) ----
+file(GLOB RPF_CORE_SRC CONFIGURE_DEPENDS host/*.cpp host/ops/*.cpp host/io/*.cpp)
 add_library(rpf_core STATIC ${RPF_CORE_SRC} ${RPF_EMBED_CPP})
 target_include_directories(rpf_core PUBLIC ${CMAKE_SOURCE_DIR})
 target_compile_definitions(rpf_core PUBLIC CL_TARGET_OPENCL_VERSION=120 CL_USE_DEPRECATED_OPENCL_1_2_APIS)
-target_link_libraries(rpf_core PUBLIC OpenCL::OpenCL Threads::Threads nlohmann_json::nlohmann_json)
+target_link_libraries(rpf_core PUBLIC OpenCL::OpenCL Threads::Threads nlohmann_json::nlohmann_json ZLIB::ZLIB)
 
 # ---- rpf_datasets: meshes, sampling, part data, overlap labels, generators ----
 file(GLOB_RECURSE RPF_DATASETS_SRC CONFIGURE_DEPENDS datasets/*.cpp)

@@ -19,6 +19,7 @@
 #include <nlohmann/json.hpp>
 
 #include "host/error.hpp"
+#include "host/io/byte_source.hpp"
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
 #error "safetensors.cpp assumes a little-endian host"
@@ -424,8 +425,11 @@ SafeTensors read_safetensors(const std::string& path) {
     return parse_impl(bytes.data(), bytes.size(), path);
 }
 
-std::vector<uint8_t> serialize_safetensors(const std::map<std::string, StTensor>& tensors,
-                                           const std::map<std::string, std::string>& metadata) {
+namespace {
+
+// The header of a file holding `entries` in this order (8-byte padded), and the data size.
+std::string header_text(const std::vector<StEntry>& entries,
+                        const std::map<std::string, std::string>& metadata, uint64_t& data_bytes) {
     json header = json::object();
     if (!metadata.empty()) {
         json m = json::object();
@@ -433,21 +437,44 @@ std::vector<uint8_t> serialize_safetensors(const std::map<std::string, StTensor>
         header["__metadata__"] = m;
     }
     uint64_t offset = 0;
-    for (const auto& kv : tensors) {
-        const std::string what = "write_safetensors: tensor '" + kv.first + "'";
-        RPF_CHECK(!kv.first.empty() && kv.first != "__metadata__", what, ": invalid name");
-        check_consistent(kv.second, what);
-        json e = json::object();
-        e["dtype"] = kv.second.dtype;
-        e["shape"] = kv.second.shape;
-        e["data_offsets"] = {offset, offset + kv.second.data.size()};
-        header[kv.first] = e;
-        offset += kv.second.data.size();
+    for (const StEntry& e : entries) {
+        const std::string what = "write_safetensors: tensor '" + e.name + "'";
+        RPF_CHECK(!e.name.empty() && e.name != "__metadata__", what, ": invalid name");
+        RPF_CHECK(!header.contains(e.name), what, ": appears twice");
+        const DtypeInfo* info = find_dtype(e.dtype);
+        RPF_CHECK(info, what, ": unknown dtype '", e.dtype, "' (known: ", known_dtypes(), ")");
+        int64_t n = 0;
+        RPF_CHECK(checked_numel(e.shape, n), what, ": invalid shape ", shape_str(e.shape));
+        const uint64_t bytes = uint64_t(n) * info->size;
+        json j = json::object();
+        j["dtype"] = e.dtype;
+        j["shape"] = e.shape;
+        j["data_offsets"] = {offset, offset + bytes};
+        header[e.name] = j;
+        offset += bytes;
     }
     std::string h = header.dump();
     while (h.size() % 8 != 0) h.push_back(' ');  // keeps the data section 8-byte aligned
+    data_bytes = offset;
+    return h;
+}
 
-    std::vector<uint8_t> out(8 + h.size() + offset);
+std::vector<StEntry> entries_of(const std::map<std::string, StTensor>& tensors) {
+    std::vector<StEntry> e;
+    for (const auto& kv : tensors) {
+        check_consistent(kv.second, "write_safetensors: tensor '" + kv.first + "'");
+        e.push_back({kv.first, kv.second.dtype, kv.second.shape});
+    }
+    return e;
+}
+
+}  // namespace
+
+std::vector<uint8_t> serialize_safetensors(const std::map<std::string, StTensor>& tensors,
+                                           const std::map<std::string, std::string>& metadata) {
+    uint64_t data_bytes = 0;
+    const std::string h = header_text(entries_of(tensors), metadata, data_bytes);
+    std::vector<uint8_t> out(8 + h.size() + data_bytes);
     const uint64_t hl = h.size();
     std::memcpy(out.data(), &hl, 8);
     std::memcpy(out.data() + 8, h.data(), h.size());
@@ -463,26 +490,32 @@ std::vector<uint8_t> serialize_safetensors(const std::map<std::string, StTensor>
 void write_safetensors(const std::string& path, const std::map<std::string, StTensor>& tensors,
                        const std::map<std::string, std::string>& metadata) {
     const std::vector<uint8_t> bytes = serialize_safetensors(tensors, metadata);
-    static std::atomic<unsigned> counter{0};
-    const std::string tmp = path + ".tmp." + std::to_string(::getpid()) + "." +
-                            std::to_string(counter.fetch_add(1));
-    std::FILE* f = std::fopen(tmp.c_str(), "wb");
-    if (!f) throw Error(path + ": cannot create temporary file '" + tmp + "': " +
-                        std::strerror(errno));
-    bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
-    ok = ok && std::fflush(f) == 0;
-    ok = ok && ::fsync(::fileno(f)) == 0;
-    const int saved = errno;
-    ok = (std::fclose(f) == 0) && ok;
-    if (!ok) {
-        std::remove(tmp.c_str());
-        throw Error(path + ": writing failed: " + std::strerror(saved ? saved : errno));
+    io::AtomicFile f(path);
+    f.write(bytes.data(), bytes.size());
+    f.commit();
+}
+
+void write_safetensors_streamed(const std::string& path, std::vector<StEntry> entries,
+                                const std::map<std::string, std::string>& metadata,
+                                const std::function<void(const StEntry&, uint8_t*, size_t)>& fill) {
+    std::sort(entries.begin(), entries.end(),
+              [](const StEntry& a, const StEntry& b) { return a.name < b.name; });
+    uint64_t data_bytes = 0;
+    const std::string h = header_text(entries, metadata, data_bytes);
+    io::AtomicFile f(path);
+    const uint64_t hl = h.size();
+    f.write(&hl, 8);
+    f.write(h.data(), h.size());
+    std::vector<uint8_t> buf;
+    for (const StEntry& e : entries) {
+        int64_t n = 0;
+        checked_numel(e.shape, n);
+        const size_t bytes = static_cast<size_t>(n) * st_dtype_size(e.dtype);
+        if (buf.size() < bytes) buf.resize(bytes);
+        fill(e, buf.data(), bytes);
+        f.write(buf.data(), bytes);
     }
-    if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-        const int e = errno;
-        std::remove(tmp.c_str());
-        throw Error(path + ": cannot rename temporary file into place: " + std::strerror(e));
-    }
+    f.commit();
 }
 
 uint16_t st_float_to_half(float f) {

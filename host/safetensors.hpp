@@ -4,6 +4,7 @@
 // file and throws rpf::Error naming the file and the tensor; writing is atomic (temp + rename).
 #pragma once
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <string>
 #include <vector>
@@ -76,5 +77,17 @@ std::vector<uint8_t> serialize_safetensors(const std::map<std::string, StTensor>
 // Writes atomically: a temporary file in the same directory, then rename over `path`.
 void write_safetensors(const std::string& path, const std::map<std::string, StTensor>& tensors,
                        const std::map<std::string, std::string>& metadata = {});
+
+// A tensor of a streamed file: its name, dtype and shape; the bytes come from a callback.
+struct StEntry {
+    std::string name, dtype;
+    std::vector<int64_t> shape;
+};
+// Writes the same layout as write_safetensors (atomic, tensors in name order) without holding
+// the tensors: fill(entry, dst, n) must write the entry's n bytes into dst. Memory: one buffer
+// of the largest tensor. An exception from fill leaves `path` untouched.
+void write_safetensors_streamed(const std::string& path, std::vector<StEntry> entries,
+                                const std::map<std::string, std::string>& metadata,
+                                const std::function<void(const StEntry&, uint8_t*, size_t)>& fill);
 
 }  // namespace rpf

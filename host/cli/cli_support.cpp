@@ -4,12 +4,15 @@
 #include <unistd.h>
 #include <sys/stat.h>
 
+#include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "host/error.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf::cli {
 
@@ -56,6 +59,10 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
                                                       int& points_per_object, bool deterministic,
                                                       uint64_t seed) {
     SafeTensors st;
+    if (is_torch_checkpoint(ckpt))
+        std::fprintf(stderr, "rpf: %s is a PyTorch checkpoint: converting it in memory (official "
+                             "PTv3 config, anchor-free objective; for RPF_base_full_ep2000.ckpt "
+                             "run `rpf convert --anchor-fixed` once)\n", ckpt.c_str());
     auto m = load_model(dev, ckpt, &st);
     // PTv3: no order shuffle at inference (the official encoder shuffles in eval mode too)
     if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) {
@@ -68,6 +75,47 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
             points_per_object = nlohmann::json::parse(it->second).value("num_points", points_per_object);
     }
     return m;
+}
+
+std::string read_text_file(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    RPF_CHECK(f.good(), path, ": cannot open");
+    std::ostringstream s;
+    s << f.rdbuf();
+    RPF_CHECK(!f.bad(), path, ": cannot read");
+    return s.str();
+}
+
+ConvertOptions convert_options(const std::string& encoder_config, bool anchor_fixed) {
+    ConvertOptions o;
+    if (!encoder_config.empty()) {
+        o.encoder_config_json = read_text_file(encoder_config);
+        o.encoder_config_source = encoder_config;
+    }
+    o.anchor_fixed = anchor_fixed;
+    return o;
+}
+
+std::string plan_summary(const CheckpointPlan& p) {
+    std::ostringstream s;
+    const CheckpointListing& L = p.listing;
+    s << (p.kind == CheckpointKind::kFullModel ? "full model" : "pretrained encoder");
+    if (L.epoch >= 0) s << ", epoch " << L.epoch;
+    if (L.global_step >= 0) s << ", step " << L.global_step;
+    if (!L.lightning_version.empty()) s << ", Lightning " << L.lightning_version;
+    if (p.kind == CheckpointKind::kFullModel)
+        s << "\n  DiT: in_dim " << p.flow.in_dim << ", embed_dim " << p.flow.embed_dim
+          << ", num_layers " << p.flow.num_layers << ", num_heads " << p.flow.num_heads
+          << " (from the shapes); objective " << (p.anchor_free ? "anchor-free" : "anchor-fixed");
+    s << "\n  PTv3: " << ptv3_config_to_json(p.ptv3) << "\n        (" << p.ptv3_origin << ")";
+    if (!p.dropped.empty())
+        s << "\n  not carried over: " << p.dropped.size()
+          << " tensors of feature_extractor.norm / .overlap_head (unused by the flow model)";
+    if (!L.foreign_globals.empty()) {
+        s << "\n  foreign globals in the pickle (recorded, never run):";
+        for (const auto& [g, n] : L.foreign_globals) s << " " << g;
+    }
+    return s.str();
 }
 
 std::vector<int64_t> parse_int_list(const std::string& s) {

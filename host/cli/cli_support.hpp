@@ -9,6 +9,7 @@
 
 #include "host/device.hpp"
 #include "model/io/bundle.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf::cli {
 
@@ -29,6 +30,14 @@ extern const char* const kDeterministicHelp;
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
                                                       int& points_per_object, bool deterministic,
                                                       uint64_t seed);
+// The contents of a text file (throws naming it).
+std::string read_text_file(const std::string& path);
+// Conversion options of --encoder-config FILE (read here) and --anchor-fixed.
+ConvertOptions convert_options(const std::string& encoder_config, bool anchor_fixed);
+// What a conversion found: kind, epoch/step, the configs and where they came from, the dropped
+// tensors and the foreign globals (several lines, no trailing newline).
+std::string plan_summary(const CheckpointPlan& p);
+
 // "1,2,3" -> {1, 2, 3}
 std::vector<int64_t> parse_int_list(const std::string& s);
 

@@ -9,6 +9,7 @@
 #include "host/safetensors.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/encoder/ptv3/inputs.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf::cli {
 
@@ -37,7 +38,7 @@ int cmd_debug_encoder_forward(int argc, char** argv) {
         return app.exit(e);
     }
     Device dev(device);
-    SafeTensors w = read_safetensors(weights), b = read_safetensors(batch);
+    SafeTensors w = read_checkpoint_file(weights), b = read_safetensors(batch);
     Ptv3Config cfg = ptv3_config_from_file(w);
     ag::ParamStore ps;
     Ptv3Encoder enc(dev, ps, cfg, "", seed);

@@ -8,6 +8,7 @@
 #include <map>
 
 #include "host/safetensors.hpp"
+#include "model/io/convert.hpp"
 
 using namespace rpf;
 using namespace rpf::cli;
@@ -23,7 +24,7 @@ int cmd_export(int argc, char** argv) {
     app.add_option("--dtype", dtype, "f32 | f16 (half the size; loads back as float)")->capture_default_str();
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     RPF_CHECK(dtype == "f32" || dtype == "f16", "export: --dtype must be f32 or f16, got ", dtype);
-    SafeTensors st = read_safetensors(in);
+    SafeTensors st = read_checkpoint_file(in);  // a torch .ckpt is converted in memory
     std::map<std::string, StTensor> keep;
     for (auto& [name, t] : st.tensors) {
         if (name.rfind("optimizer.", 0) == 0) continue;

@@ -5,6 +5,7 @@
 #include <set>
 
 #include "model/encoder/ptv3/encoder.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf {
 
@@ -60,7 +61,11 @@ std::string objective_json(const FlowObjective& o) {
 }
 
 std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, SafeTensors* keep) {
-    SafeTensors st = read_safetensors(path);
+    return load_model_from(dev, read_checkpoint_file(path), keep);  // a .ckpt: converted in memory
+}
+
+std::unique_ptr<ModelBundle> load_model_from(Device& dev, SafeTensors st, SafeTensors* keep) {
+    const std::string path = st.source;
     FlowConfig cfg = checkpoint_flow_config(st);
     auto it = st.metadata.find("encoder");
     RPF_CHECK(it != st.metadata.end(), path,

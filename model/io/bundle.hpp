@@ -32,10 +32,15 @@ std::unique_ptr<PointEncoder> make_encoder(Device& dev, ag::ParamStore& params,
 std::unique_ptr<ModelBundle> create_model_with_encoder(Device& dev, const FlowConfig& cfg,
                                                        const std::string& encoder_json,
                                                        bool anchor_free, uint64_t seed);
-// Loads a checkpoint written by save_model (or any file with an "encoder" entry). Throws naming
-// the file and the tensor on any mismatch.
+// Loads a checkpoint written by save_model (or any file with an "encoder" entry), or an
+// official torch .ckpt (recognised by content, converted in memory with the defaults of
+// model/io/convert.hpp: official PTv3 config, anchor-free). Throws naming the file and the
+// tensor on any mismatch.
 std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path,
                                         SafeTensors* keep = nullptr);
+// The same from a file already read (st.source names it in errors).
+std::unique_ptr<ModelBundle> load_model_from(Device& dev, SafeTensors st,
+                                             SafeTensors* keep = nullptr);
 std::string objective_json(const FlowObjective& o);
 void save_model(const std::string& path, ModelBundle& m, ag::AdamW* opt,
                 const std::string& train_state_json);

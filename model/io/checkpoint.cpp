@@ -61,7 +61,12 @@ FlowConfig infer_flow_config(const SafeTensors& st) {
         std::string n = strip_prefix(name);
         const std::string pre = "transformer_layers.";
         if (n.compare(0, pre.size(), pre) != 0) continue;
-        layers = std::max(layers, std::stoi(n.substr(pre.size())) + 1);
+        int idx = 0;
+        size_t i = pre.size();
+        for (; i < n.size() && n[i] >= '0' && n[i] <= '9' && idx < 100000; ++i) idx = idx * 10 + (n[i] - '0');
+        RPF_CHECK(i > pre.size() && i < n.size() && n[i] == '.', st.source, ": tensor '", name,
+                  "' does not name a layer (transformer_layers.<index>.*)");
+        layers = std::max(layers, idx + 1);
     }
     c.num_layers = layers;
     const StTensor* g = find_tensor(st, "transformer_layers.0.self_q_norm.gamma");

@@ -23,6 +23,7 @@
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/train/run_support.hpp"
 #include "model/train/trainer.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf {
 
@@ -104,7 +105,7 @@ std::unique_ptr<OverlapModel> create_overlap_model(Device& dev, const EncoderSpe
 
 std::unique_ptr<OverlapModel> load_overlap_model(Device& dev, const std::string& path,
                                                  SafeTensors* keep) {
-    SafeTensors st = read_safetensors(path);
+    SafeTensors st = read_checkpoint_file(path);  // a torch .ckpt is converted in memory
     RPF_CHECK(
         st.contains("overlap_head.0.weight"), path,
         ": not an overlap checkpoint (no tensor 'overlap_head.0.weight'; `rpf pretrain` writes "

@@ -17,6 +17,7 @@
 #include "model/train/pretrainer.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/train/run_support.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf {
 
@@ -117,7 +118,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         m->objective.anchor_free = o.anchor_free;
     } else if (!o.encoder_ckpt.empty()) {
         // the encoder is the pretrained one: its kind and widths come from the file
-        SafeTensors est = read_safetensors(o.encoder_ckpt);
+        SafeTensors est = read_checkpoint_file(o.encoder_ckpt);
         EncoderCheckpointInfo info = encoder_checkpoint_info(est);
         RPF_CHECK(o.encoder.empty() || o.encoder == info.kind, o.encoder_ckpt, " holds a ",
                   info.kind, " encoder, but --encoder ", o.encoder, " was given");
@@ -145,7 +146,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         m = create_model(dev, cfg, o.encoder_hidden, o.anchor_free, o.seed);
     }
     if (!resumed && !o.encoder_ckpt.empty()) {
-        size_t n = load_pretrained_encoder(read_safetensors(o.encoder_ckpt), *m);
+        size_t n = load_pretrained_encoder(read_checkpoint_file(o.encoder_ckpt), *m);
         std::fprintf(stderr, "rpf train: %zu encoder tensors from %s\n", n, o.encoder_ckpt.c_str());
     }
     if (o.freeze_encoder) {

@@ -376,7 +376,10 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
         make_layout(dev_, g.ser, g.enc.patch, cfg_.enc_depths[s], g.enc.order_pad,
                     g.enc.inv_pad, g.enc.pl, g.enc.whole_objects);
         if (s < S - 1) {
-            g.dec.patch = cfg_.dec_patch_size[s];
+            // Decoder stage s gets back the stage-s Point with the pad/unpad/cu_seqlens its
+            // encoder blocks cached (ptv3-encoder.md §2.6, §3.1): the encoder's patch size, whatever
+            // dec_patch_size says (it only reaches flash as max_seqlen).
+            g.dec.patch = cfg_.enc_patch_size[s];
             make_layout(dev_, g.ser, g.dec.patch, cfg_.dec_depths[s], g.dec.order_pad,
                         g.dec.inv_pad, g.dec.pl, g.dec.whole_objects);
         }
