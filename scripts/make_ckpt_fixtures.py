@@ -390,7 +390,8 @@ def write_evil_fixtures(out, fe, seed):
     pre["callbacks"]["EvilCallback"] = evil_payloads()
     p1 = os.path.join(out, "ckpt_evil.ckpt")
     torch.save(pre, p1)
-    bad = {"state_dict": collections.OrderedDict(fe.state_dict()), "epoch": 1}
+    sd = fe.state_dict()
+    bad = {"state_dict": collections.OrderedDict((k, sd[k]) for k in list(sd)[:3]), "epoch": 1}
     bad["state_dict"]["norm.weight"] = Call(os.system, "touch " + MARKERS[0])
     p2 = os.path.join(out, "ckpt_evil_state.ckpt")
     torch.save(bad, p2)
@@ -411,6 +412,65 @@ def write_evil_fixtures(out, fe, seed):
     print(f"{p1}: torch.load ran all payloads (created {len(MARKERS)} files, imported colorsys)")
 
 
+# --------------------------------------------------------------------------------------------
+# Plain values pickled with every protocol, and their canonical JSON (pickle-machine tests)
+# --------------------------------------------------------------------------------------------
+
+def pickle_values():
+    shared = [1, "two"]
+    return {
+        "ints": [0, 1, -1, 255, 256, 65535, 65536, -129, -2 ** 31, 2 ** 31 - 1, 2 ** 31,
+                 2 ** 63 - 1, -2 ** 63, 10 ** 20, -(10 ** 30)],
+        "floats": [0.0, -0.0, 0.5, -1.25e-300, 1e300, 3.141592653589793, float("inf"),
+                   float("-inf")],
+        "strings": ["", "plain", "quote ' and \" and \\ backslash", "new\nline\ttab",
+                    "latin é ñ", "euro \u20ac", "emoji \U0001F600", "x" * 300],
+        "bytes": [b"", b"\x00\x01\xff", bytes(range(256)), b"y" * 300],
+        "tuples": [(), (1,), (1, 2), (1, 2, 3), (1, 2, 3, 4), ((), ((),))],
+        "containers": [None, True, False, [], {}, {"k": [1, {"n": None}]}, {1: "int key"},
+                       {(1, 2): "tuple key"}, {3, 4}, frozenset([5]), shared, shared],
+        "ordered": collections.OrderedDict([("b", 1), ("a", 2)]),
+    }
+
+
+def canonical(v):
+    """The JSON form the C++ test builds from our pickle machine's values."""
+    if v is None or isinstance(v, bool):
+        return v
+    if isinstance(v, int):
+        return v if -2 ** 63 <= v < 2 ** 63 else {"bigint": True}
+    if isinstance(v, float):
+        return v if v == v and abs(v) != float("inf") else {"float": repr(v)}
+    if isinstance(v, str):
+        return v
+    if isinstance(v, bytes):
+        return {"bytes": v.hex()}
+    if isinstance(v, tuple):
+        return {"tuple": [canonical(x) for x in v]}
+    if isinstance(v, list):
+        return [canonical(x) for x in v]
+    if isinstance(v, frozenset):
+        return {"frozenset": [canonical(x) for x in v]}
+    if isinstance(v, set):
+        return {"set": [canonical(x) for x in v]}
+    if isinstance(v, dict):
+        return {"dict": [[canonical(k), canonical(x)] for k, x in v.items()]}
+    raise TypeError(type(v))
+
+
+def write_pickle_fixture(out):
+    import pickle
+    v = pickle_values()
+    t = {f"protocol{p}": np.frombuffer(pickle.dumps(v, protocol=p), dtype=np.uint8).copy()
+         for p in range(6)}
+    dit.st_write(os.path.join(out, "ckpt_pickles.safetensors"), t,
+                 {"generator": "scripts/make_ckpt_fixtures.py",
+                  "expected": json.dumps(canonical(v), ensure_ascii=False),
+                  "note": "protocolN: pickle.dumps(values, protocol=N) (U8); expected: the values "
+                          "in canonical JSON (tuple/set/frozenset/dict/bytes as tagged objects; "
+                          "ints beyond int64 as {bigint: true}; inf as {float: repr})"})
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)),
@@ -427,6 +487,7 @@ def main():
     fe = write_model_fixtures(args.out, args.seed)
     write_dtype_fixtures(args.out, args.seed + 10)
     write_evil_fixtures(args.out, fe, args.seed + 20)
+    write_pickle_fixture(args.out)
     for n in sorted(os.listdir(args.out)):
         if n.startswith("ckpt_"):
             print(f"{n}: {os.path.getsize(os.path.join(args.out, n))} bytes")

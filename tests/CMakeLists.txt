@@ -31,3 +31,8 @@ if(TARGET test_core)
   add_test(NAME core_leaks COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_leaks.sh $<TARGET_FILE:test_core>)
   set_tests_properties(core_leaks PROPERTIES TIMEOUT 1200)
 endif()
+
+# rpf convert / rpf ckpt inspect on bad and good files: exit codes, one-line errors, no output.
+add_test(NAME cli_ckpt COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_ckpt.sh $<TARGET_FILE:rpf>
+         ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(cli_ckpt PROPERTIES TIMEOUT 300)

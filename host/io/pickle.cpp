@@ -2,6 +2,7 @@
 // and Lib/pickletools.py; where CPython would call something we record an inert object.
 #include "host/io/pickle.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <cstring>
 #include <unordered_map>
@@ -188,6 +189,9 @@ bool utf8_to_latin1(const std::string& in, std::string& out) {
 bool pickle_global_allowed(const std::string& module, const std::string& name) {
     if (module == "collections" && name == "OrderedDict") return true;
     if (module == "_codecs" && name == "encode") return true;
+    if ((module == "builtins" || module == "__builtin__") &&
+        (name == "bytes" || name == "set" || name == "frozenset"))
+        return true;
     if (is_tensor_rebuild(module, name)) return true;
     if (module == "torch" && (is_storage_type(name) || is_dtype(name))) return true;
     return false;
@@ -245,6 +249,8 @@ public:
     Unpickler(const uint8_t* d, size_t n, const std::string& src, const PickleLimits& lim)
         : d_(d), n_(n), lim_(lim) {
         doc_.source_ = src;
+        // Most opcodes make at most one object and take 2 bytes or more with their argument.
+        doc_.objects_.reserve(static_cast<size_t>(std::min<uint64_t>(n / 2 + 16, lim.max_objects)));
     }
 
     PickleDoc run() {
@@ -521,6 +527,18 @@ private:
             std::string bytes;
             if (!utf8_to_latin1(obj(a[0]).s, bytes)) fail("_codecs.encode: not latin-1 text");
             return make_str(PyKind::Bytes, std::move(bytes));
+        }
+        const bool builtin = g && (mod == "builtins" || mod == "__builtin__") && kwargs == kNoObject;
+        if (builtin && nm == "bytes" && a.empty()) return make_str(PyKind::Bytes, "");
+        if (builtin && (nm == "set" || nm == "frozenset") && a.size() <= 1) {
+            std::vector<uint32_t> items;
+            if (a.size() == 1) {
+                const PyObject& src = obj(a[0]);
+                if (src.kind != PyKind::List && src.kind != PyKind::Tuple)
+                    fail(nm, "() of ", doc_.describe(a[0]));
+                items = src.items;
+            }
+            return make_seq(nm == "set" ? PyKind::Set : PyKind::FrozenSet, std::move(items));
         }
         const bool tensor = g && is_tensor_rebuild(mod, nm) && kwargs == kNoObject;
         uint32_t o = make(tensor ? PyKind::Tensor : PyKind::Object);

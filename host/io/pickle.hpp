@@ -13,6 +13,8 @@
 //                                        layer, torch_file.hpp, interprets them)
 //   torch.<X>Storage, torch.<dtype>   -> recognised names (values, never called)
 //   _codecs.encode(str, "latin1")     -> bytes (how protocol 2 stores Python 3 bytes)
+//   builtins.bytes(), set(list), frozenset(list) -> b"", a set (how protocols < 3 / < 4 store
+//                                        them; __builtin__ in protocol 2 spelling)
 // Every other name is "foreign": it is recorded (PickleDoc::foreign_globals) so that callers
 // can report which globals a file refers to (os.system, builtins.eval, numpy..., Counter).
 //

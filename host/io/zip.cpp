@@ -4,6 +4,10 @@
 
 #include <zlib.h>
 
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <cstring>
 
@@ -29,8 +33,9 @@ uint64_t le64(const uint8_t* p) {
 
 }  // namespace
 
-uint32_t crc32_update(uint32_t crc, const void* data, size_t n) {
-    const auto* p = static_cast<const Bytef*>(data);
+namespace {
+
+uint32_t crc32_zlib(uint32_t crc, const uint8_t* p, size_t n) {
     uLong c = crc;
     while (n > 0) {  // zlib takes uInt lengths
         const uInt chunk = static_cast<uInt>(std::min<size_t>(n, 1u << 30));
@@ -39,6 +44,63 @@ uint32_t crc32_update(uint32_t crc, const void* data, size_t n) {
         n -= chunk;
     }
     return static_cast<uint32_t>(c);
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+// CRC-32 by carry-less multiplication (Intel, "Fast CRC Computation for Generic Polynomials
+// Using PCLMULQDQ", 2009): four 128-bit lanes are folded forward 64 bytes at a time with
+// x^(512+32) and x^(512-32) mod P, then into one lane with x^(128+32) and x^(128-32) mod P
+// (bit-reflected, P = 0x104C11DB7). Folding keeps the message's remainder mod P, so the CRC of
+// the last lane's 16 bytes followed by the tail (taken by zlib, with the register at 0, i.e.
+// zlib's crc argument 0xFFFFFFFF) is the CRC of the whole message. Checked against zlib on
+// every length and alignment in tests/test_core_pickle_torch.cpp.
+__attribute__((target("pclmul,sse4.1"))) inline __m128i fold(__m128i x, __m128i k) {
+    return _mm_xor_si128(_mm_clmulepi64_si128(x, k, 0x00), _mm_clmulepi64_si128(x, k, 0x11));
+}
+__attribute__((target("pclmul,sse4.1"))) inline __m128i load(const uint8_t* q) {
+    return _mm_loadu_si128(reinterpret_cast<const __m128i*>(q));
+}
+__attribute__((target("pclmul,sse4.1"))) uint32_t crc32_clmul(uint32_t crc, const uint8_t* p,
+                                                              size_t n) {
+    const __m128i k512 = _mm_set_epi64x(0x1c6e41596ll, 0x154442bd4ll);
+    const __m128i k128 = _mm_set_epi64x(0x0ccaa009ell, 0x1751997d0ll);
+    __m128i x0 = _mm_xor_si128(load(p), _mm_cvtsi32_si128(static_cast<int>(~crc)));
+    __m128i x1 = load(p + 16), x2 = load(p + 32), x3 = load(p + 48);
+    p += 64, n -= 64;
+    for (; n >= 64; p += 64, n -= 64) {
+        x0 = _mm_xor_si128(fold(x0, k512), load(p));
+        x1 = _mm_xor_si128(fold(x1, k512), load(p + 16));
+        x2 = _mm_xor_si128(fold(x2, k512), load(p + 32));
+        x3 = _mm_xor_si128(fold(x3, k512), load(p + 48));
+    }
+    __m128i x = _mm_xor_si128(fold(x0, k128), x1);
+    x = _mm_xor_si128(fold(x, k128), x2);
+    x = _mm_xor_si128(fold(x, k128), x3);
+    for (; n >= 16; p += 16, n -= 16) x = _mm_xor_si128(fold(x, k128), load(p));
+    alignas(16) uint8_t last[16];
+    _mm_store_si128(reinterpret_cast<__m128i*>(last), x);
+    return crc32_zlib(crc32_zlib(0xFFFFFFFFu, last, 16), p, n);
+}
+
+bool have_clmul() {
+    static const bool yes = __builtin_cpu_supports("pclmul") && __builtin_cpu_supports("sse4.1");
+    return yes;
+}
+#endif
+
+}  // namespace
+
+uint32_t crc32_update(uint32_t crc, const void* data, size_t n) {
+    const auto* p = static_cast<const uint8_t*>(data);
+#if defined(__x86_64__) && defined(__GNUC__)
+    if (n >= 64 && have_clmul()) return crc32_clmul(crc, p, n);
+#endif
+    return crc32_zlib(crc, p, n);
+}
+
+// zlib's CRC-32 alone (for tests of the fast path).
+uint32_t crc32_reference(uint32_t crc, const void* data, size_t n) {
+    return crc32_zlib(crc, static_cast<const uint8_t*>(data), n);
 }
 
 bool looks_like_zip(const ByteSource& src) {

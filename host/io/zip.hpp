@@ -64,8 +64,11 @@ private:
     std::unordered_map<std::string, size_t> index_;
 };
 
-// CRC-32 (ISO 3309, as ZIP uses it), continuing from `crc` (0 to start).
+// CRC-32 (ISO 3309, as ZIP uses it), continuing from `crc` (0 to start): carry-less multiply
+// folding where the CPU has PCLMULQDQ (x86-64), else zlib's crc32.
 uint32_t crc32_update(uint32_t crc, const void* data, size_t n);
+// zlib's crc32 alone, the reference of the fast path's tests.
+uint32_t crc32_reference(uint32_t crc, const void* data, size_t n);
 
 // Whether the first bytes look like a ZIP local file header ("PK\3\4") or an empty archive.
 bool looks_like_zip(const ByteSource& src);

@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# CLI checks of `rpf convert` / `rpf ckpt inspect` (issue 11, bad input): every bad file gives one
+# line on stderr naming the file and the problem, exit code 1, and no output or temporary file;
+# a good conversion writes the file. Usage: cli_ckpt.sh RPF_BINARY TESTS_DATA_DIR
+set -u
+rpf=$1
+data=$2
+tmp=$(mktemp -d /tmp/rpf-cli-ckpt-XXXXXX)
+trap 'rm -rf "$tmp"' EXIT
+fail=0
+cfg="$data/ckpt_full_encoder.json"
+
+# expect_error NAME FILE PATTERN [convert options...]
+expect_error() {
+    local name=$1 file=$2 pattern=$3
+    shift 3
+    local out="$tmp/out.safetensors"
+    "$rpf" convert "$file" --out "$out" "$@" >"$tmp/stdout" 2>"$tmp/stderr"
+    local rc=$?
+    local lines
+    lines=$(wc -l <"$tmp/stderr")
+    if [ "$rc" -ne 1 ]; then echo "FAIL $name: exit code $rc (want 1)"; fail=1; fi
+    if [ "$lines" -ne 1 ]; then echo "FAIL $name: $lines lines on stderr (want 1):"; cat "$tmp/stderr"; fail=1; fi
+    if ! grep -qF "$(basename "$file")" "$tmp/stderr"; then echo "FAIL $name: stderr does not name the file:"; cat "$tmp/stderr"; fail=1; fi
+    if ! grep -qE "$pattern" "$tmp/stderr"; then echo "FAIL $name: stderr lacks /$pattern/:"; cat "$tmp/stderr"; fail=1; fi
+    if [ -n "$(ls -A "$tmp" | grep -v '^std')" ]; then echo "FAIL $name: left files:"; ls -A "$tmp"; fail=1; fi
+    rm -f "$tmp"/std*
+}
+
+printf 'not a checkpoint\n' >"$tmp/text.ckpt"
+expect_error "not a zip" "$tmp/text.ckpt" "not a PyTorch checkpoint"
+rm -f "$tmp/text.ckpt"
+head -c 100000 "$data/ckpt_pretrain.ckpt" >"$tmp/cut.ckpt"
+expect_error "truncated" "$tmp/cut.ckpt" "truncated" --encoder-config "$cfg"
+rm -f "$tmp/cut.ckpt"
+expect_error "big-endian" "$data/ckpt_bigendian.pt" "big-endian"
+expect_error "no model" "$data/ckpt_dtypes.pt" "not an RPF checkpoint"
+expect_error "state_dict value is a call" "$data/ckpt_evil_state.ckpt" "'norm.weight' is object made by posix.system \(not run\)"
+expect_error "no heads for a custom PTv3" "$data/ckpt_full.ckpt" "give them with --encoder-config"
+expect_error "anchor-fixed on an encoder" "$data/ckpt_pretrain.ckpt" "--anchor-fixed applies to a full model" --encoder-config "$cfg" --anchor-fixed
+printf '{"enc_num_head": [3, 3, 3]}' >"$tmp/bad.json"
+expect_error "heads that do not divide" "$data/ckpt_full.ckpt" "enc_num_head" --encoder-config "$tmp/bad.json"
+rm -f "$tmp/bad.json"
+python_marker="$tmp/rpf-pwned-system"
+
+# good conversions
+(cd "$tmp" && "$rpf" convert "$data/ckpt_evil.ckpt" --out "$tmp/enc.safetensors" --encoder-config "$cfg" >"$tmp/log" 2>&1) \
+    || { echo "FAIL: converting ckpt_evil.ckpt"; cat "$tmp/log"; fail=1; }
+grep -q "posix.system" "$tmp/log" || { echo "FAIL: convert does not name the foreign globals"; cat "$tmp/log"; fail=1; }
+[ ! -e "$python_marker" ] || { echo "FAIL: a payload ran"; fail=1; }
+"$rpf" convert "$data/ckpt_full.ckpt" --out "$tmp/full.safetensors" --encoder-config "$cfg" >"$tmp/log" 2>&1 \
+    || { echo "FAIL: converting ckpt_full.ckpt"; cat "$tmp/log"; fail=1; }
+[ -s "$tmp/full.safetensors" ] || { echo "FAIL: no output file"; fail=1; }
+"$rpf" ckpt inspect "$data/ckpt_full.ckpt" --json --encoder-config "$cfg" >"$tmp/inspect.json" 2>&1 \
+    || { echo "FAIL: rpf ckpt inspect"; cat "$tmp/inspect.json"; fail=1; }
+grep -q '"global_step": 287000' "$tmp/inspect.json" && grep -q '"collections.Counter": 1' "$tmp/inspect.json" \
+    && grep -q '"embed_dim": 64' "$tmp/inspect.json" \
+    || { echo "FAIL: inspect --json lacks the step, the foreign globals or the config"; head -40 "$tmp/inspect.json"; fail=1; }
+[ "$fail" -eq 0 ] && echo "cli_ckpt: all checks passed"
+exit "$fail"
