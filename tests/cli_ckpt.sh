@@ -3,9 +3,10 @@
 # line on stderr naming the file and the problem, exit code 1, and no output or temporary file;
 # a good conversion writes the file. Usage: cli_ckpt.sh RPF_BINARY TESTS_DATA_DIR
 set -u
-rpf=$1
-data=$2
+rpf=$(realpath "$1")
+data=$(realpath "$2")
 tmp=$(mktemp -d /tmp/rpf-cli-ckpt-XXXXXX)
+mkdir -p "$tmp/in" "$tmp/out"
 trap 'rm -rf "$tmp"' EXIT
 fail=0
 cfg="$data/ckpt_full_encoder.json"
@@ -14,7 +15,7 @@ cfg="$data/ckpt_full_encoder.json"
 expect_error() {
     local name=$1 file=$2 pattern=$3
     shift 3
-    local out="$tmp/out.safetensors"
+    local out="$tmp/out/out.safetensors"
     "$rpf" convert "$file" --out "$out" "$@" >"$tmp/stdout" 2>"$tmp/stderr"
     local rc=$?
     local lines
@@ -23,28 +24,25 @@ expect_error() {
     if [ "$lines" -ne 1 ]; then echo "FAIL $name: $lines lines on stderr (want 1):"; cat "$tmp/stderr"; fail=1; fi
     if ! grep -qF "$(basename "$file")" "$tmp/stderr"; then echo "FAIL $name: stderr does not name the file:"; cat "$tmp/stderr"; fail=1; fi
     if ! grep -qE "$pattern" "$tmp/stderr"; then echo "FAIL $name: stderr lacks /$pattern/:"; cat "$tmp/stderr"; fail=1; fi
-    if [ -n "$(ls -A "$tmp" | grep -v '^std')" ]; then echo "FAIL $name: left files:"; ls -A "$tmp"; fail=1; fi
+    if [ -n "$(ls -A "$tmp/out")" ]; then echo "FAIL $name: left files:"; ls -A "$tmp/out"; fail=1; fi
     rm -f "$tmp"/std*
 }
 
-printf 'not a checkpoint\n' >"$tmp/text.ckpt"
-expect_error "not a zip" "$tmp/text.ckpt" "not a PyTorch checkpoint"
-rm -f "$tmp/text.ckpt"
-head -c 100000 "$data/ckpt_pretrain.ckpt" >"$tmp/cut.ckpt"
-expect_error "truncated" "$tmp/cut.ckpt" "truncated" --encoder-config "$cfg"
-rm -f "$tmp/cut.ckpt"
+printf 'not a checkpoint\n' >"$tmp/in/text.ckpt"
+expect_error "not a zip" "$tmp/in/text.ckpt" "not a PyTorch checkpoint"
+head -c 100000 "$data/ckpt_pretrain.ckpt" >"$tmp/in/cut.ckpt"
+expect_error "truncated" "$tmp/in/cut.ckpt" "truncated" --encoder-config "$cfg"
 expect_error "big-endian" "$data/ckpt_bigendian.pt" "big-endian"
 expect_error "no model" "$data/ckpt_dtypes.pt" "not an RPF checkpoint"
 expect_error "state_dict value is a call" "$data/ckpt_evil_state.ckpt" "'norm.weight' is object made by posix.system \(not run\)"
 expect_error "no heads for a custom PTv3" "$data/ckpt_full.ckpt" "give them with --encoder-config"
 expect_error "anchor-fixed on an encoder" "$data/ckpt_pretrain.ckpt" "--anchor-fixed applies to a full model" --encoder-config "$cfg" --anchor-fixed
-printf '{"enc_num_head": [3, 3, 3]}' >"$tmp/bad.json"
-expect_error "heads that do not divide" "$data/ckpt_full.ckpt" "enc_num_head" --encoder-config "$tmp/bad.json"
-rm -f "$tmp/bad.json"
-python_marker="$tmp/rpf-pwned-system"
+printf '{"enc_num_head": [3, 3, 3], "dec_num_head": [1, 1]}' >"$tmp/in/bad.json"
+expect_error "heads that do not divide" "$data/ckpt_full.ckpt" "enc_num_head\[0\] = 3" --encoder-config "$tmp/in/bad.json"
+python_marker="$tmp/out/rpf-pwned-system"
 
 # good conversions
-(cd "$tmp" && "$rpf" convert "$data/ckpt_evil.ckpt" --out "$tmp/enc.safetensors" --encoder-config "$cfg" >"$tmp/log" 2>&1) \
+(cd "$tmp/out" && "$rpf" convert "$data/ckpt_evil.ckpt" --out "$tmp/enc.safetensors" --encoder-config "$cfg" >"$tmp/log" 2>&1) \
     || { echo "FAIL: converting ckpt_evil.ckpt"; cat "$tmp/log"; fail=1; }
 grep -q "posix.system" "$tmp/log" || { echo "FAIL: convert does not name the foreign globals"; cat "$tmp/log"; fail=1; }
 [ ! -e "$python_marker" ] || { echo "FAIL: a payload ran"; fail=1; }

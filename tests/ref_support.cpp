@@ -1,6 +1,8 @@
 // Implementation of the shared test support (see ref_support.hpp).
 #include "tests/ref_support.hpp"
 
+#include "host/error.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -143,6 +145,15 @@ std::vector<size_t> sample_indices(size_t n, size_t max_n, uint64_t seed) {
     all.resize(max_n);
     std::sort(all.begin(), all.end());
     return all;
+}
+
+std::string error_of(const std::function<void()>& f) {
+    try {
+        f();
+    } catch (const Error& e) {
+        return e.what();
+    }
+    return "";
 }
 
 }  // namespace rpf::test

@@ -31,6 +31,9 @@ struct CompareResult {
 };
 CompareResult compare(const std::vector<float>& got, const std::vector<double>& ref, Tol tol);
 
+// The message of the rpf::Error that f throws, "" when it throws none.
+std::string error_of(const std::function<void()>& f);
+
 // CHECKs compare() and prints the worst element on failure.
 #define RPF_CHECK_CLOSE(got, ref, tol, what)                             \
     do {                                                                  \

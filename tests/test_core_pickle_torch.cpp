@@ -15,24 +15,18 @@
 #include "host/error.hpp"
 #include "host/io/torch_file.hpp"
 #include "host/safetensors.hpp"
+#include "tests/ref_support.hpp"
 #include "tests/torch_writer.hpp"
 
 using namespace rpf;
 using namespace rpf::io;
 namespace fs = std::filesystem;
 
+using test::error_of;
+
 namespace {
 
 const std::string kData = RPF_TEST_DATA_DIR;
-
-std::string error_of(const std::function<void()>& f) {
-    try {
-        f();
-    } catch (const Error& e) {
-        return e.what();
-    }
-    return "";
-}
 
 std::vector<uint8_t> file_bytes(const std::string& path) {
     ByteSource s = ByteSource::open_file(path);

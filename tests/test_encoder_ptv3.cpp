@@ -23,6 +23,8 @@
 
 using namespace rpf;
 
+using test::error_of;
+
 namespace {
 std::string data_path(const std::string& f) { return std::string(RPF_TEST_DATA_DIR) + "/" + f; }
 
@@ -78,14 +80,6 @@ EncoderInputs make_inputs(Device& dev, const std::vector<float>& coords,
     return in;
 }
 
-std::string error_of(const std::function<void()>& f) {
-    try {
-        f();
-    } catch (const Error& e) {
-        return e.what();
-    }
-    return "";
-}
 }  // namespace
 
 TEST_CASE("PTv3 config: presets, JSON roundtrip, validation errors name the field") {

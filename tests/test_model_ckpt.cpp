@@ -25,6 +25,8 @@
 
 using namespace rpf;
 
+using test::error_of;
+
 namespace {
 
 std::string data_path(const std::string& f) { return std::string(RPF_TEST_DATA_DIR) + "/" + f; }
@@ -56,15 +58,6 @@ double rel_err(const std::vector<float>& got, const std::vector<double>& ref) {
     return std::sqrt(num / std::max(den, 1e-300));
 }
 
-std::string error_of(const std::function<void()>& f) {
-    try {
-        f();
-    } catch (const Error& e) {
-        return e.what();
-    }
-    return "";
-}
-
 using Layout = std::vector<std::pair<std::string, std::vector<int64_t>>>;
 
 Layout read_listing(const std::string& path) {
@@ -89,13 +82,14 @@ Layout read_listing(const std::string& path) {
 // A torch.save file with the given state_dict layout whose tensors are stride-0 views of one
 // element (so that the released shapes cost a few KB); `storage` is the type of the
 // non-counter tensors.
-std::vector<uint8_t> layout_file(const Layout& l, const std::string& storage = "FloatStorage") {
+std::vector<uint8_t> layout_file(const Layout& l, const std::string& storage = "FloatStorage",
+                                 bool bare = false) {
     std::vector<test::WriterTensor> ts;
     for (const auto& [n, s] : l) {
         const bool count = n.size() > 20 && n.compare(n.size() - 20, 20, ".num_batches_tracked") == 0;
         ts.push_back({n, s, count ? "LongStorage" : storage});
     }
-    test::PickleWriter p = test::state_dict_pickle(ts, true);
+    test::PickleWriter p = test::state_dict_pickle(ts, true, bare);
     std::vector<uint8_t> out;
     test::ZipWriter z([&](const void* d, size_t n) {
         const auto* b = static_cast<const uint8_t*>(d);
@@ -314,6 +308,22 @@ TEST_CASE("ckpt: bad state_dicts are refused naming the tensor") {
           data_path("ckpt_evil_state.ckpt") +
               ": state_dict entry 'norm.weight' is object made by posix.system (not run), not a "
               "tensor");
+    CheckpointPlan bare = plan_of(layout_file(good, "FloatStorage", true));  // torch.save(sd)
+    CHECK(bare.listing.bare_state_dict);
+    CHECK(bare.kind == CheckpointKind::kFullModel);
+    {
+        test::PickleWriter w;  // {"epoch": 1, "model": None}: neither Lightning nor a state_dict
+        w.proto().empty_dict().mark().str("epoch").integer(1).str("model").none().setitems().stop();
+        std::vector<uint8_t> z;
+        test::ZipWriter zw([&](const void* d, size_t n) {
+            z.insert(z.end(), static_cast<const uint8_t*>(d), static_cast<const uint8_t*>(d) + n);
+        });
+        zw.add("archive/data.pkl", w.bytes.data(), w.bytes.size());
+        zw.finish();
+        CHECK(error_of([&] { plan_of(z); }) ==
+              "layout.ckpt: no 'state_dict' entry (top-level keys: epoch, model); not a Lightning "
+              "checkpoint or a state_dict");
+    }
     CHECK(error_of([&] { read_checkpoint_file(data_path("ckpt_dtypes.pt")); })
               .find("not an RPF checkpoint") != std::string::npos);
     // the hostile pretraining checkpoint converts (its payloads sit outside the state_dict)

@@ -156,10 +156,15 @@ inline std::vector<int64_t> row_major_strides(const std::vector<int64_t>& shape)
     return st;
 }
 
-inline PickleWriter state_dict_pickle(const std::vector<WriterTensor>& tensors, bool shared) {
+inline PickleWriter state_dict_pickle(const std::vector<WriterTensor>& tensors, bool shared,
+                                      bool bare = false) {  // bare: the state_dict alone
     PickleWriter p;
-    p.proto().empty_dict().mark().str("epoch").integer(7).str("global_step").integer(70);
-    p.str("state_dict").global("collections", "OrderedDict").empty_tuple().reduce().mark();
+    p.proto();
+    if (!bare) {
+        p.empty_dict().mark().str("epoch").integer(7).str("global_step").integer(70);
+        p.str("state_dict");
+    }
+    p.global("collections", "OrderedDict").empty_tuple().reduce().mark();
     for (size_t i = 0; i < tensors.size(); ++i) {
         const WriterTensor& t = tensors[i];
         int64_t n = 1;
@@ -171,7 +176,9 @@ inline PickleWriter state_dict_pickle(const std::vector<WriterTensor>& tensors, 
         else
             p.tensor(t.storage_type, std::to_string(i), n, 0, t.shape, row_major_strides(t.shape));
     }
-    p.setitems().setitems().stop();
+    p.setitems();
+    if (!bare) p.setitems();
+    p.stop();
     return p;
 }
 

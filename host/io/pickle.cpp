@@ -355,6 +355,13 @@ private:
             fail("memo larger than ", lim_.max_memo, " entries (limit)");
         memo_[key] = stack_.back();
     }
+    uint64_t memo_key_line() {  // GET / PUT: a decimal key on its own line
+        const std::string l = line();
+        uint64_t k = 0;
+        auto r = std::from_chars(l.data(), l.data() + l.size(), k);
+        if (r.ec != std::errc() || r.ptr != l.data() + l.size()) fail("bad memo key '", l, "'");
+        return k;
+    }
     void memo_get(uint64_t key) {
         auto it = memo_.find(key);
         if (it == memo_.end()) fail("memo key ", key, " was never PUT");
@@ -668,24 +675,10 @@ private:
                 s.items.insert(s.items.end(), v.begin(), v.end());
                 return true;
             }
-            case 'g': {
-                std::string l = line();
-                uint64_t k = 0;
-                auto r = std::from_chars(l.data(), l.data() + l.size(), k);
-                if (r.ec != std::errc() || r.ptr != l.data() + l.size()) fail("bad memo key '", l, "'");
-                memo_get(k);
-                return true;
-            }
+            case 'g': memo_get(memo_key_line()); return true;
             case 'h': memo_get(le(1)); return true;
             case 'j': memo_get(le(4)); return true;
-            case 'p': {
-                std::string l = line();
-                uint64_t k = 0;
-                auto r = std::from_chars(l.data(), l.data() + l.size(), k);
-                if (r.ec != std::errc() || r.ptr != l.data() + l.size()) fail("bad memo key '", l, "'");
-                memo_put(k);
-                return true;
-            }
+            case 'p': memo_put(memo_key_line()); return true;
             case 'q': memo_put(le(1)); return true;
             case 'r': memo_put(le(4)); return true;
             case 0x94: memo_put(memo_.size()); return true;  // MEMOIZE

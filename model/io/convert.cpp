@@ -340,7 +340,7 @@ Ptv3Config ptv3_config_from_shapes(const Shapes& shapes, const std::string& pref
         }
         if (origin) *origin = "shapes + " + js;
     }
-    validate(c, src + " (PTv3 config)");
+    validate(c, src);
     return c;
 }
 
