@@ -3,10 +3,8 @@
 // tensor's data_offsets are [begin, end) byte offsets relative to the start of the data section.
 #include "host/safetensors.hpp"
 
-#include <unistd.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -19,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "host/error.hpp"
+#include "host/file_io.hpp"
 #include "host/io/byte_source.hpp"
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
@@ -490,9 +489,7 @@ std::vector<uint8_t> serialize_safetensors(const std::map<std::string, StTensor>
 void write_safetensors(const std::string& path, const std::map<std::string, StTensor>& tensors,
                        const std::map<std::string, std::string>& metadata) {
     const std::vector<uint8_t> bytes = serialize_safetensors(tensors, metadata);
-    io::AtomicFile f(path);
-    f.write(bytes.data(), bytes.size());
-    f.commit();
+    write_file_atomic(path, bytes.data(), bytes.size(), /*sync=*/true);
 }
 
 void write_safetensors_streamed(const std::string& path, std::vector<StEntry> entries,

@@ -36,3 +36,9 @@ endif()
 add_test(NAME cli_ckpt COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_ckpt.sh $<TARGET_FILE:rpf>
          ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_ckpt PROPERTIES TIMEOUT 300)
+
+# The layering (cmake/check_layers.cmake): rpf_base without OpenCL, host/ without model/ and
+# datasets/ outside host/cli/ and host/capi/, datasets/ on rpf_base only.
+string(REPLACE ";" "," rpf_base_csv "${RPF_BASE_FILES}")
+add_test(NAME layers COMMAND ${CMAKE_COMMAND} -DSRC_DIR=${CMAKE_SOURCE_DIR} -DBASE=${rpf_base_csv}
+         -P ${CMAKE_SOURCE_DIR}/cmake/check_layers.cmake)

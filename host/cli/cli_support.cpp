@@ -2,7 +2,6 @@
 #include "host/cli/cli_support.hpp"
 
 #include <unistd.h>
-#include <sys/stat.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -11,6 +10,7 @@
 #include <sstream>
 
 #include "host/error.hpp"
+#include "host/file_io.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/io/convert.hpp"
 
@@ -31,11 +31,6 @@ std::string exe_dir() {
     if (n <= 0) return ".";
     std::string p(buf, n);
     return p.substr(0, p.find_last_of('/'));
-}
-
-bool path_exists(const std::string& p) {
-    struct stat s;
-    return stat(p.c_str(), &s) == 0;
 }
 
 std::string default_checkpoint() {
@@ -116,15 +111,6 @@ std::string plan_summary(const CheckpointPlan& p) {
         for (const auto& [g, n] : L.foreign_globals) s << " " << g;
     }
     return s.str();
-}
-
-std::vector<int64_t> parse_int_list(const std::string& s) {
-    std::vector<int64_t> out;
-    std::stringstream ss(s);
-    std::string tok;
-    while (std::getline(ss, tok, ','))
-        if (!tok.empty()) out.push_back(std::stoll(tok));
-    return out;
 }
 
 }  // namespace rpf::cli

@@ -17,7 +17,6 @@ namespace rpf::cli {
 int parse_or_exit(CLI::App& app, int argc, char** argv);
 // The folder of the running executable.
 std::string exe_dir();
-bool path_exists(const std::string& p);
 // The shipped weights: $RPF_WEIGHTS_DIR, then <exe>/../model/weights (build tree), then
 // <exe>/../share/rpf-cl/weights (installed). Throws naming the places it looked.
 std::string default_checkpoint();
@@ -37,8 +36,5 @@ ConvertOptions convert_options(const std::string& encoder_config, bool anchor_fi
 // What a conversion found: kind, epoch/step, the configs and where they came from, the dropped
 // tensors and the foreign globals (several lines, no trailing newline).
 std::string plan_summary(const CheckpointPlan& p);
-
-// "1,2,3" -> {1, 2, 3}
-std::vector<int64_t> parse_int_list(const std::string& s);
 
 }  // namespace rpf::cli

@@ -5,12 +5,12 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include <atomic>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
 
 #include "host/error.hpp"
+#include "host/file_io.hpp"
 
 namespace rpf::io {
 
@@ -80,9 +80,7 @@ std::vector<uint8_t> ByteSource::read_vec(uint64_t offset, size_t n, const char*
     return v;
 }
 
-AtomicFile::AtomicFile(const std::string& path) : path_(path) {
-    static std::atomic<unsigned> counter{0};
-    tmp_ = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter.fetch_add(1));
+AtomicFile::AtomicFile(const std::string& path) : path_(path), tmp_(temp_path_beside(path)) {
     fd_ = ::open(tmp_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
     if (fd_ < 0)
         throw Error(path + ": cannot create temporary file '" + tmp_ + "': " + std::strerror(errno));
@@ -112,9 +110,8 @@ void AtomicFile::commit() {
     const int fd = fd_;
     fd_ = -1;
     if (::close(fd) != 0) throw Error(path_ + ": writing failed: " + std::strerror(errno));
-    if (std::rename(tmp_.c_str(), path_.c_str()) != 0)
-        throw Error(path_ + ": cannot rename temporary file into place: " + std::strerror(errno));
-    committed_ = true;
+    committed_ = true;  // from here the temporary file is try_rename_into_place's to remove
+    if (auto problem = try_rename_into_place(tmp_, path_)) throw Error(path_ + ": " + *problem);
 }
 
 }  // namespace rpf::io

@@ -42,8 +42,8 @@ private:
     std::string label_;
 };
 
-// Writes a file atomically: the bytes go to "<path>.tmp.<pid>.<n>" in the same folder, are
-// flushed and fsync'd, then renamed over `path`. On any error (including an exception thrown
+// Writes a file atomically as it streams: the bytes go to temp_path_beside(path)
+// (host/file_io.hpp), are fsync'd, then renamed over `path`. On any error (including an exception thrown
 // between open and commit) the temporary file is removed and `path` is left as it was.
 class AtomicFile {
 public:
