@@ -445,4 +445,45 @@ PartMesh read_part_file(const std::string& path) {
     throw DataError(path, "", "unsupported part file type '" + ext + "' (use .ply .obj .stl .off)");
 }
 
+// ---- `rpf assemble` input ---------------------------------------------------------------
+
+std::vector<std::string> list_part_files(const std::string& dir) {
+    std::vector<std::string> files;
+    std::error_code ec;
+    if (!std::filesystem::is_directory(dir, ec)) throw DataError(dir, "", "not a folder");
+    for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+        if (!e.is_regular_file()) continue;
+        std::string ext = e.path().extension().string();
+        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+        if (ext == ".ply" || ext == ".obj" || ext == ".stl" || ext == ".off") files.push_back(e.path().string());
+    }
+    std::sort(files.begin(), files.end());
+    if (files.empty()) throw DataError(dir, "", "no part files (.ply .obj .stl .off) in the folder");
+    return files;
+}
+
+ObjectData load_part_files(const std::vector<std::string>& paths_in) {
+    std::vector<std::string> paths = paths_in;
+    if (paths.size() == 1 && std::filesystem::is_directory(paths[0])) paths = list_part_files(paths[0]);
+    ObjectData obj;
+    obj.dataset = "assemble";
+    obj.key = "assemble";
+    if (!paths.empty()) obj.source = std::filesystem::path(paths[0]).parent_path().string();
+    for (const auto& p : paths) {
+        PartMesh part = read_part_file(p);
+        part.name = std::filesystem::path(p).filename().string();
+        obj.parts.push_back(std::move(part));
+    }
+    try {
+        validate_object(obj);
+    } catch (const DataError& e) {
+        // name the offending file when the problem is in one part
+        for (const auto& p : paths)
+            if (e.problem.find("'" + std::filesystem::path(p).filename().string() + "'") != std::string::npos)
+                throw DataError(p, "", e.problem);
+        throw;
+    }
+    return obj;
+}
+
 }  // namespace rpf::data

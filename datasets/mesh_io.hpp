@@ -3,6 +3,7 @@
 // atomic write helper (temp file + rename) used by every writer in rpf::data.
 #pragma once
 #include <string>
+#include <vector>
 
 #include "datasets/common.hpp"
 
@@ -30,5 +31,11 @@ void write_ply(const std::string& path, const PartMesh& part);
 // Writes bytes to path through "<path>.tmp.<pid>" + rename, so no half-written file remains.
 void atomic_write_file(const std::string& path, const std::string& bytes);
 std::string read_file_bytes(const std::string& path);
+
+// `rpf assemble` input: one part per file (.ply .obj .stl .off), in any placement and units.
+// A single folder stands for its part files in sorted order. Validated (throws DataError
+// naming the offending file).
+ObjectData load_part_files(const std::vector<std::string>& paths);
+std::vector<std::string> list_part_files(const std::string& dir);
 
 }  // namespace rpf::data

@@ -3,6 +3,7 @@
 // at the first hit. The cost is bounded by N x (P - 1) queries whatever tau is, and is far lower
 // when parts touch only along their boundaries.
 #include "datasets/overlap.hpp"
+#include "datasets/pipeline.hpp"
 
 #include <flann/flann.hpp>
 
@@ -59,6 +60,10 @@ std::vector<uint8_t> overlap_labels(const float* points, const std::vector<int32
             label[i] = hit ? 1 : 0;
         }
     return label;
+}
+
+Sample make_sample(const ObjectData& obj, const PipelineOptions& opt, UpAxis up, uint64_t seed) {
+    return sample_object(obj, opt, up, seed, &overlap_labels);
 }
 
 }  // namespace rpf::data

@@ -3,12 +3,9 @@
 
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
 #include <numeric>
 #include <stdexcept>
 
-#include "datasets/mesh_io.hpp"
-#include "datasets/overlap.hpp"
 
 namespace rpf::data {
 
@@ -228,7 +225,8 @@ static void matvec_row(const double* x, const double R[9], double* y) {  // y = 
     for (int r = 0; r < 3; ++r) y[r] = R[3 * r] * x[0] + R[3 * r + 1] * x[1] + R[3 * r + 2] * x[2];
 }
 
-Sample make_sample(const ObjectData& obj, const PipelineOptions& opt, UpAxis up, uint64_t seed) {
+Sample sample_object(const ObjectData& obj, const PipelineOptions& opt, UpAxis up, uint64_t seed,
+                     OverlapLabeller labeller) {
     Rng rng(seed);
     SampledPoints sp = sample_points(obj, opt, rng);
     const int P = int(obj.parts.size());
@@ -248,6 +246,12 @@ Sample make_sample(const ObjectData& obj, const PipelineOptions& opt, UpAxis up,
     // 2. anchor: most points (first on ties)
     s.anchor_part = int(std::max_element(sp.points_per_part.begin(), sp.points_per_part.end()) -
                         sp.points_per_part.begin());
+    if (opt.anchor_part >= 0) {
+        if (opt.anchor_part >= P)
+            throw DataError(obj.source, obj.key, "anchor part " + std::to_string(opt.anchor_part) +
+                                                     " does not exist (" + std::to_string(P) + " parts)");
+        s.anchor_part = opt.anchor_part;
+    }
     // 3. centre
     std::vector<double> g(sp.points.begin(), sp.points.end());
     std::vector<double> gn(sp.normals.begin(), sp.normals.end());
@@ -331,10 +335,12 @@ Sample make_sample(const ObjectData& obj, const PipelineOptions& opt, UpAxis up,
         off += n;
     }
     if (opt.compute_overlap) {
+        if (!labeller)
+            throw DataError(obj.source, obj.key, "compute_overlap needs the overlap labeller (data::make_sample)");
         const float tau = (opt.overlap_tau == OverlapTau::Normalized && s.is_mesh)
                               ? float(s.overlap_threshold / scale)
                               : s.overlap_threshold;
-        s.overlap = overlap_labels(s.pointclouds_gt.data(), s.points_per_part, tau);
+        s.overlap = labeller(s.pointclouds_gt.data(), s.points_per_part, tau);
     }
     return s;
 }
@@ -408,45 +414,6 @@ RigidPose pose_in_file_frame(const Sample& s, int part, const RigidPose& pred) {
     const auto v = rowmul(pred.t, GS);
     for (int k = 0; k < 3; ++k) out.t[k] = (u[k] + v[k]) * s.scale + c[k];
     return out;
-}
-
-std::vector<std::string> list_part_files(const std::string& dir) {
-    std::vector<std::string> files;
-    std::error_code ec;
-    if (!std::filesystem::is_directory(dir, ec)) throw DataError(dir, "", "not a folder");
-    for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
-        if (!e.is_regular_file()) continue;
-        std::string ext = e.path().extension().string();
-        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
-        if (ext == ".ply" || ext == ".obj" || ext == ".stl" || ext == ".off") files.push_back(e.path().string());
-    }
-    std::sort(files.begin(), files.end());
-    if (files.empty()) throw DataError(dir, "", "no part files (.ply .obj .stl .off) in the folder");
-    return files;
-}
-
-ObjectData load_part_files(const std::vector<std::string>& paths_in) {
-    std::vector<std::string> paths = paths_in;
-    if (paths.size() == 1 && std::filesystem::is_directory(paths[0])) paths = list_part_files(paths[0]);
-    ObjectData obj;
-    obj.dataset = "assemble";
-    obj.key = "assemble";
-    if (!paths.empty()) obj.source = std::filesystem::path(paths[0]).parent_path().string();
-    for (const auto& p : paths) {
-        PartMesh part = read_part_file(p);
-        part.name = std::filesystem::path(p).filename().string();
-        obj.parts.push_back(std::move(part));
-    }
-    try {
-        validate_object(obj);
-    } catch (const DataError& e) {
-        // name the offending file when the problem is in one part
-        for (const auto& p : paths)
-            if (e.problem.find("'" + std::filesystem::path(p).filename().string() + "'") != std::string::npos)
-                throw DataError(p, "", e.problem);
-        throw;
-    }
-    return obj;
 }
 
 }  // namespace rpf::data

@@ -24,6 +24,7 @@ struct PipelineOptions {
     bool train = false;                          // random scale factor + global rotation
     double random_scale_min = 0.75, random_scale_max = 1.25;
     bool anchor_free = true;                     // false: anchor-fixed (anchor not centred)
+    int anchor_part = -1;                        // -1: the part with the most points (official)
     bool center_parts = true;                    // per-part centring (off only for debugging)
     bool rotate_parts = true;                    // random rotation of non-anchor parts
     bool shuffle = true;                         // per-part point permutation
@@ -67,7 +68,16 @@ struct Sample {
     std::array<double, 9> init_rotation{1, 0, 0, 0, 1, 0, 0, 0, 1};  // G, row-major
 };
 
-// Runs the pipeline on a validated object. Every random draw comes from `seed`.
+// Runs the pipeline on a validated object. Every random draw comes from `seed`. Overlap
+// labels (opt.compute_overlap) come from datasets/overlap (FLANN), so make_sample lives in the
+// rpf_datasets library; sample_object is the same pipeline in rpf_data (no FLANN, HDF5 or
+// OpenMesh), which inference links, and takes the labeller as an argument (nullptr: none, and
+// compute_overlap is then an error).
+using OverlapLabeller = std::vector<uint8_t> (*)(const float* points,
+                                                 const std::vector<int32_t>& points_per_part,
+                                                 float tau);
+Sample sample_object(const ObjectData& obj, const PipelineOptions& opt, UpAxis up, uint64_t seed,
+                     OverlapLabeller labeller = nullptr);
 Sample make_sample(const ObjectData& obj, const PipelineOptions& opt, UpAxis up, uint64_t seed);
 
 // Sampled points before any transform (FILE frame), exposed for tests and tools.
@@ -93,10 +103,5 @@ void norm_to_file(const Sample& s, const float* norm, size_t n, float* out);
 // INPUT point of part i -> FILE (undoes the per-part transform, then the global one).
 void input_to_file(const Sample& s, int part, const float* in, size_t n, float* out);
 
-// `rpf assemble` input: one part per file (.ply .obj .stl .off), in any placement and units.
-// A single folder stands for its part files in sorted order. Validated (throws DataError
-// naming the offending file).
-ObjectData load_part_files(const std::vector<std::string>& paths);
-std::vector<std::string> list_part_files(const std::string& dir);
 
 }  // namespace rpf::data

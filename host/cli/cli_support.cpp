@@ -1,14 +1,11 @@
 // Helpers shared by the `rpf` commands (cli_support.hpp).
 #include "host/cli/cli_support.hpp"
 
-#include <unistd.h>
-#include <sys/stat.h>
-
-#include <cstdlib>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "host/error.hpp"
+#include "rpf/rpf.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 
 namespace rpf::cli {
@@ -22,30 +19,12 @@ int parse_or_exit(CLI::App& app, int argc, char** argv) {
     return 0;
 }
 
-std::string exe_dir() {
+std::string default_checkpoint() { return shipped_model(RPF_TASK_ASSEMBLY); }
+
+std::string shipped_model(int32_t task) {
     char buf[4096];
-    ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
-    if (n <= 0) return ".";
-    std::string p(buf, n);
-    return p.substr(0, p.find_last_of('/'));
-}
-
-bool path_exists(const std::string& p) {
-    struct stat s;
-    return stat(p.c_str(), &s) == 0;
-}
-
-std::string default_checkpoint() {
-    const std::string file = "cylinders-small.safetensors";
-    std::vector<std::string> dirs;
-    if (const char* e = std::getenv("RPF_WEIGHTS_DIR")) dirs.push_back(e);
-    dirs.push_back(exe_dir() + "/../model/weights");
-    dirs.push_back(exe_dir() + "/../share/rpf-cl/weights");
-    for (const auto& d : dirs)
-        if (path_exists(d + "/" + file)) return d + "/" + file;
-    throw Error("no --ckpt given and the default weights " + file +
-                " were not found (looked in $RPF_WEIGHTS_DIR, <exe>/../model/weights, "
-                "<exe>/../share/rpf-cl/weights)");
+    rpf::api::check(rpf_default_model_path(task, buf, sizeof buf));
+    return buf;
 }
 
 const char* const kDeterministicHelp =

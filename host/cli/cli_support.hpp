@@ -14,12 +14,10 @@ namespace rpf::cli {
 
 // Parses; returns 0 to go on, -1 after --help (exit 0), or the exit code of a parse error (2).
 int parse_or_exit(CLI::App& app, int argc, char** argv);
-// The folder of the running executable.
-std::string exe_dir();
-bool path_exists(const std::string& p);
-// The shipped weights: $RPF_WEIGHTS_DIR, then <exe>/../model/weights (build tree), then
-// <exe>/../share/rpf-cl/weights (installed). Throws naming the places it looked.
-std::string default_checkpoint();
+// The shipped models, where librpf finds them (rpf_default_model_path): $RPF_WEIGHTS_DIR, then
+// <librpf's folder>/../share/rpf (the build tree and the install tree). Throws naming the file.
+std::string default_checkpoint();          // the assembly model (cylinders-small)
+std::string shipped_model(int32_t task);  // RPF_TASK_ASSEMBLY or RPF_TASK_REGISTRATION
 
 extern const char* const kDeterministicHelp;
 

@@ -155,16 +155,48 @@ double RectifiedFlow::loss(const DeviceBatch& db, const FlowObjective& obj, std:
     return objective(db, obj, rng, false);
 }
 
+int64_t velocity_calls(const SamplerConfig& sc) {
+    const int per = sc.integrator == Integrator::kEuler ? 1 : sc.integrator == Integrator::kRk2 ? 2 : 4;
+    return int64_t(sc.steps) * per;
+}
+
+ag::Var RectifiedFlow::encode_eval(const DeviceBatch& db) {
+    ag::Tape tape;
+    tape.enabled = false;
+    encoder_->set_training(false);
+    return encoder_->encode(tape, db.enc);
+}
+
+std::vector<float> RectifiedFlow::velocity_host(const DeviceBatch& db, const ag::Var& feats,
+                                                const std::vector<float>& x_t,
+                                                const std::vector<float>& t) const {
+    ag::Tape tape;
+    tape.enabled = false;
+    return velocity(tape, db, feats, x_t, t)->value.to_host();
+}
+
 std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
                                                       const FlowObjective& obj,
                                                       const SamplerConfig& sc) {
     RPF_CHECK(sc.steps >= 1, "sampler: steps must be >= 1, got ", sc.steps);
     RPF_CHECK(sc.generations >= 1, "sampler: generations must be >= 1, got ", sc.generations);
+    return sample(db, obj, sc, encode_eval(db));  // one encoding for all K generations
+}
+
+std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
+                                                      const FlowObjective& obj,
+                                                      const SamplerConfig& sc,
+                                                      const ag::Var& feats) {
+    RPF_CHECK(sc.steps >= 1, "sampler: steps must be >= 1, got ", sc.steps);
+    RPF_CHECK(sc.generations >= 1, "sampler: generations must be >= 1, got ", sc.generations);
     const int64_t B = db.flow.batch, N = db.flow.points, T = B * N;
+    RPF_CHECK(sc.noise.empty() || sc.noise.size() == size_t(sc.generations), "sampler: ",
+              sc.noise.size(), " noise arrays given for ", sc.generations, " generations");
+    for (const auto& e : sc.noise)
+        RPF_CHECK(e.size() == size_t(T) * 3, "sampler: a noise array has ", e.size() / 3,
+                  " points, the batch has ", T);
     ag::Tape tape;
     tape.enabled = false;
-    encoder_->set_training(false);
-    ag::Var feats = encoder_->encode(tape, db.enc);  // one encoding for all K generations
     std::mt19937_64 rng(sc.seed);
     std::normal_distribution<float> nd(0.0f, 1.0f);
     auto reset_anchor = [&](std::vector<float>& x) {
@@ -173,14 +205,21 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
             if (db.anchor_points[i])
                 for (int d = 0; d < 3; ++d) x[i * 3 + d] = db.host_cond[i * 3 + d];
     };
+    const int64_t total = velocity_calls(sc) * sc.generations;
+    int64_t done = 0;
     auto vel = [&](const std::vector<float>& x, float t) {
         std::vector<float> tt(B, t);
-        return velocity(tape, db, feats, x, tt)->value.to_host();
+        auto v = velocity(tape, db, feats, x, tt)->value.to_host();
+        if (sc.on_velocity) sc.on_velocity(++done, total);
+        return v;
     };
     std::vector<std::vector<float>> out;
     for (int k = 0; k < sc.generations; ++k) {
         std::vector<float> x(T * 3);
-        for (auto& e : x) e = nd(rng);
+        if (sc.noise.empty())
+            for (auto& e : x) e = nd(rng);
+        else
+            x = sc.noise[size_t(k)];
         x = integrate_flow(vel, std::move(x), sc.steps, sc.integrator, reset_anchor);
         out.push_back(std::move(x));
     }

@@ -35,7 +35,13 @@ struct SamplerConfig {
     int steps = 50;        // official config value (README says 20)
     int generations = 1;   // K
     uint64_t seed = 0;
+    // Optional initial noise x_1 per generation ((T, 3) each, K of them); empty: drawn from seed.
+    std::vector<std::vector<float>> noise;
+    // Optional hook after every flow-model call (done, total calls); it may throw to stop.
+    std::function<void(int64_t done, int64_t total)> on_velocity;
 };
+// Flow-model calls per generation: steps x (1 Euler, 2 RK2, 4 RK4).
+int64_t velocity_calls(const SamplerConfig& sc);
 
 // Integrates dx/dt = v(x, t) from t = 1 to t = 0 in `steps` steps (x <- x - dt v for Euler);
 // `reset` (may be empty) is applied after every step and sub-step (anchor reset).
@@ -67,6 +73,15 @@ public:
     // K generations of the assembled points, each (T, 3) host floats, in NORM frame.
     std::vector<std::vector<float>> sample(const DeviceBatch& db, const FlowObjective& obj,
                                            const SamplerConfig& sc);
+    // The same with the features given (encode_eval of the same batch).
+    std::vector<std::vector<float>> sample(const DeviceBatch& db, const FlowObjective& obj,
+                                           const SamplerConfig& sc, const ag::Var& feats);
+    // The encoder features of a batch in eval mode, as sample() computes them once for all K.
+    ag::Var encode_eval(const DeviceBatch& db);
+    // One flow-model call on host arrays: v(x_t, t), x_t (T, 3), t (B,) -> (T, 3).
+    std::vector<float> velocity_host(const DeviceBatch& db, const ag::Var& feats,
+                                     const std::vector<float>& x_t,
+                                     const std::vector<float>& t) const;
 
     const FlowModel& flow() const { return flow_; }
     const PointEncoder& encoder() const { return *encoder_; }
