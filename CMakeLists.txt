@@ -124,7 +124,9 @@ add_library(rpf_shared SHARED ${RPF_CAPI_SRC})
 add_library(rpf::rpf ALIAS rpf_shared)
 target_include_directories(rpf_shared PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/host/capi>
                                              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_compile_definitions(rpf_shared PRIVATE RPF_PROJECT_VERSION="${PROJECT_VERSION}")
+file(RELATIVE_PATH RPF_LIB_TO_DATA /${CMAKE_INSTALL_LIBDIR} /${CMAKE_INSTALL_DATADIR}/rpf)
+target_compile_definitions(rpf_shared PRIVATE RPF_PROJECT_VERSION="${PROJECT_VERSION}"
+                           RPF_LIB_TO_DATA="${RPF_LIB_TO_DATA}")
 target_link_libraries(rpf_shared PRIVATE rpf_model ${CMAKE_DL_LIBS})
 target_link_options(rpf_shared PRIVATE -Wl,--version-script=${CMAKE_SOURCE_DIR}/host/capi/rpf.map
                     -Wl,--no-undefined -Wl,--exclude-libs,ALL)

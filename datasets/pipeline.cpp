@@ -271,6 +271,7 @@ Sample sample_object(const ObjectData& obj, const PipelineOptions& opt, UpAxis u
     // 5. scale
     double m = 0;
     for (double v : g) m = std::max(m, std::fabs(v));
+    if (opt.extent > 0) m = opt.extent;
     if (!(m > 0)) throw DataError(obj.source, obj.key, "all sampled points coincide (zero extent)");
     s.random_scale = opt.train ? float(rng.uniform(opt.random_scale_min, opt.random_scale_max)) : 1.f;
     const double scale = m * s.random_scale;

@@ -25,6 +25,7 @@ struct PipelineOptions {
     double random_scale_min = 0.75, random_scale_max = 1.25;
     bool anchor_free = true;                     // false: anchor-fixed (anchor not centred)
     int anchor_part = -1;                        // -1: the part with the most points (official)
+    double extent = 0;                           // > 0: replaces max|coord| of the centred object (step 5)
     bool center_parts = true;                    // per-part centring (off only for debugging)
     bool rotate_parts = true;                    // random rotation of non-anchor parts
     bool shuffle = true;                         // per-part point permutation

@@ -26,6 +26,9 @@
 #ifndef RPF_PROJECT_VERSION
 #define RPF_PROJECT_VERSION "unknown"
 #endif
+#ifndef RPF_LIB_TO_DATA
+#define RPF_LIB_TO_DATA "../share/rpf"  // <libdir> -> <datadir>/rpf, set by CMake
+#endif
 
 namespace {
 
@@ -102,7 +105,8 @@ std::string default_model(int32_t task) {
     const char* file = task == RPF_TASK_ASSEMBLY ? rpf::kDefaultAssemblyModel : rpf::kDefaultRegistrationModel;
     std::vector<std::string> dirs;
     if (const char* e = std::getenv("RPF_WEIGHTS_DIR")) dirs.push_back(e);
-    dirs.push_back(library_dir() + "/../share/rpf");
+    dirs.push_back(library_dir() + "/" RPF_LIB_TO_DATA);  // installed
+    if (std::string(RPF_LIB_TO_DATA) != "../share/rpf") dirs.push_back(library_dir() + "/../share/rpf");  // build tree
     try {
         return rpf::find_shipped_model(file, dirs);
     } catch (const rpf::Error& e) {

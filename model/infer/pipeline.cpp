@@ -3,6 +3,7 @@
 
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
 
@@ -12,6 +13,10 @@
 namespace rpf {
 
 namespace {
+
+// max over two unposed scans of each one's own extent / the assembled pair's extent: median
+// over 100 generated pairs (the "reg" helper's measurement; 5-95 %: 0.93-1.25).
+constexpr double kPairExtentRatio = 1.06;
 
 bool file_exists(const std::string& p) {
     struct stat s;
@@ -147,8 +152,16 @@ SamplerConfig sampler_config(const AssembleOptions& o) {
     return sc;
 }
 
-std::unique_ptr<EncodedParts> encode_impl(InferenceModel& m, const data::ObjectData& parts,
-                                          const AssembleOptions& o, bool registration) {
+data::PipelineOptions pipeline_options(const InferenceModel& m, const AssembleOptions& o) {
+    data::PipelineOptions po = data::PipelineOptions::for_assembly(o.num_points > 0 ? o.num_points : m.num_points);
+    po.anchor_free = m.bundle->objective.anchor_free;
+    po.anchor_part = o.anchor_part;
+    return po;
+}
+
+std::unique_ptr<EncodedParts> encode_with(InferenceModel& m, const data::ObjectData& parts,
+                                          const AssembleOptions& o, const data::PipelineOptions& po,
+                                          bool registration) {
     check_options(o);
     data::validate_object(parts);
     ModelBundle& b = *m.bundle;
@@ -158,15 +171,17 @@ std::unique_ptr<EncodedParts> encode_impl(InferenceModel& m, const data::ObjectD
         p->set_seed(o.seed ^ 0x70747633ull);  // "ptv3": a stream apart from the noise
     }
     auto e = std::make_unique<EncodedParts>();
-    data::PipelineOptions po = data::PipelineOptions::for_assembly(o.num_points > 0 ? o.num_points : m.num_points);
-    po.anchor_free = b.objective.anchor_free;
-    po.anchor_part = o.anchor_part;
     e->sample = data::sample_object(parts, po, data::UpAxis::Y, o.seed);
     e->batch = data::collate({e->sample}, true);
     e->db = upload_batch(b.rf->device(), e->batch);
     e->feats = b.rf->encode_eval(e->db);
     e->warnings = task_warnings(m, int(parts.parts.size()), registration);
     return e;
+}
+
+std::unique_ptr<EncodedParts> encode_impl(InferenceModel& m, const data::ObjectData& parts,
+                                          const AssembleOptions& o, bool registration) {
+    return encode_with(m, parts, o, pipeline_options(m, o), registration);
 }
 
 AssemblyResult sample_and_rank(InferenceModel& m, EncodedParts& e, const AssembleOptions& o) {
@@ -232,21 +247,41 @@ std::array<double, 16> pose_matrix(const data::RigidPose& p) {
     return T;
 }
 
+namespace {
+// L-inf extent of a part about its own centroid (as the pipeline's max|coord|).
+double part_extent(const data::PartMesh& m) {
+    const size_t n = m.num_vertices();
+    double c[3] = {0, 0, 0}, e = 0;
+    for (size_t i = 0; i < n; ++i)
+        for (int k = 0; k < 3; ++k) c[k] += m.vertices[3 * i + k];
+    for (int k = 0; k < 3; ++k) c[k] /= double(n);
+    for (size_t i = 0; i < n; ++i)
+        for (int k = 0; k < 3; ++k) e = std::max(e, std::fabs(m.vertices[3 * i + k] - c[k]));
+    return e;
+}
+}  // namespace
+
 AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
-                             const data::PartMesh& target, const AssembleOptions& o_in) {
+                             const data::PartMesh& target, const AssembleOptions& o) {
     data::ObjectData obj;
     obj.dataset = obj.key = "register";
     obj.source = "pair";
-    obj.parts = {source, target};
-    obj.parts[0].name = "source";
-    obj.parts[1].name = "target";
-    AssembleOptions o = o_in;
-    o.anchor_part = 1;  // the target is the anchor
-    auto e = encode_impl(m, obj, o, true);
+    // as the pairs are trained: the target is part 0 and the anchor
+    obj.parts = {target, source};
+    obj.parts[0].name = "target";
+    obj.parts[1].name = "source";
+    data::validate_object(obj);
+    data::PipelineOptions po = pipeline_options(m, o);
+    po.anchor_part = 0;
+    // The scale from the parts' own extents, not from their placement (unknown to the model):
+    // the union of two unposed scans is ~1.33x the assembled object's extent (median over 100
+    // generated pairs), the larger of the two parts' own extents ~1.06x.
+    po.extent = std::max(part_extent(obj.parts[0]), part_extent(obj.parts[1])) / kPairExtentRatio;
+    auto e = encode_with(m, obj, o, po, true);
     AssemblyResult r = sample_and_rank(m, *e, o);
     // into the target's frame: T_target_source = T_target^-1 T_source (both into the common frame)
     for (auto& h : r.hypotheses) {
-        const data::RigidPose &s = h.poses[0], &t = h.poses[1];
+        const data::RigidPose &t = h.poses[0], &s = h.poses[1];
         data::RigidPose rel;
         for (int i = 0; i < 3; ++i) {
             for (int j = 0; j < 3; ++j) {

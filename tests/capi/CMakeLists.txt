@@ -26,5 +26,6 @@ if(RPF_PYTHON3)
     "RPF_LIBRARY=$<TARGET_FILE:rpf_shared>;PYTHONPATH=${CMAKE_SOURCE_DIR}/host/capi/python;RPF_CLI=$<TARGET_FILE:rpf>;RPF_LAYOUT=$<TARGET_FILE:capi_layout>;RPF_SHIPPED_MODEL=${CMAKE_SOURCE_DIR}/model/weights/cylinders-small.safetensors")
 endif()
 
-add_test(NAME capi_install COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_install.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR})
+add_test(NAME capi_install COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_install.sh ${CMAKE_BINARY_DIR}
+         ${CMAKE_SOURCE_DIR} ${RPF_PYTHON3})
 set_tests_properties(capi_install PROPERTIES TIMEOUT 600)

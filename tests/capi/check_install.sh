@@ -2,9 +2,9 @@
 # `cmake --install` into a temporary prefix, then use what it installed as a user would: a C
 # program built through find_package(rpf CONFIG) and through pkg-config, the installed CLI (its
 # rpath and the shipped model under share/rpf), and the Python package without RPF_LIBRARY.
-# Usage: check_install.sh BUILD_DIR SOURCE_DIR
+# Usage: check_install.sh BUILD_DIR SOURCE_DIR [PYTHON3 with numpy]
 set -euo pipefail
-build=$1 src=$2
+build=$1 src=$2 py=${3:-}
 P=$(mktemp -d "${TMPDIR:-/tmp}/rpf-install.XXXXXX")
 trap 'rm -rf "$P"' EXIT
 unset RPF_LIBRARY RPF_WEIGHTS_DIR
@@ -37,8 +37,8 @@ printf 'ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty floa
 env -u LD_LIBRARY_PATH "$Q/bin/rpf" assemble "$P/a.ply" "$P/b.ply" --out "$P/asm" --steps 2 --no-preview
 [ -f "$P/asm/poses.json" ] || { echo "FAIL: installed rpf wrote no poses.json"; exit 1; }
 # 4. Python, finding librpf relative to the package
-if python3 -c 'import numpy' 2>/dev/null; then
-  PYTHONPATH="$Q/lib/python3/dist-packages" python3 -c '
+if [ -n "$py" ]; then
+  PYTHONPATH="$Q/lib/python3/dist-packages" "$py" -c '
 import rpfcl, numpy as np
 m = rpfcl.Model()
 a = np.random.default_rng(0).normal(size=(100, 3)).astype(np.float32)

@@ -356,9 +356,9 @@ TEST_CASE("capi: a sampler of the caller's own over rpf_encode / rpf_velocity / 
     const int64_t N = lat.num_points();
     REQUIRE(N == m.num_points());
     CHECK(lat.n_parts() == 2);
-    std::vector<float> cond(size_t(N) * 3);
-    std::vector<int32_t> part(size_t(N));
-    std::vector<uint8_t> anchor(size_t(N));
+    std::vector<float> cond(static_cast<size_t>(N) * 3);
+    std::vector<int32_t> part(static_cast<size_t>(N));
+    std::vector<uint8_t> anchor(static_cast<size_t>(N));
     REQUIRE(rpf_latent_get_points(lat.get(), cond.data(), part.data(), anchor.data()) == RPF_OK);
     int64_t n_anchor = 0;
     for (auto a : anchor) n_anchor += a;

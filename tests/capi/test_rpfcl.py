@@ -100,7 +100,8 @@ class Api(unittest.TestCase):
             args = ["--steps", "3", "--seed", "8", "--generations", "2", "--no-preview", "--ckpt", MODEL]
             subprocess.check_call([os.environ["RPF_CLI"], "assemble"] + files + ["--out", t + "/asm"] + args,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            j = json.load(open(t + "/asm/poses.json"))
+            with open(t + "/asm/poses.json") as f:
+                j = json.load(f)
             res = model().assemble(parts, hypotheses=2, steps=3, seed=8)
             for k in range(2):
                 self.assertAlmostEqual(j["hypotheses"][k]["score"], res.scores[k], places=12)
@@ -109,7 +110,8 @@ class Api(unittest.TestCase):
                                                res.poses[k, i], rtol=0, atol=1e-12)
             subprocess.check_call([os.environ["RPF_CLI"], "register"] + files + ["--out", t + "/reg"] + args,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            rj = json.load(open(t + "/reg/registration.json"))
+            with open(t + "/reg/registration.json") as f:
+                rj = json.load(f)
             T, full = model().register(parts[0], parts[1], seed=8, steps=3, hypotheses=2, full=True)
             np.testing.assert_allclose(np.array(rj["T_target_source"]), T, rtol=0, atol=1e-12)
             np.testing.assert_array_equal(full.poses[:, 1], np.broadcast_to(np.eye(4), (2, 4, 4)))
