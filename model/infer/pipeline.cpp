@@ -273,10 +273,13 @@ AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
     data::validate_object(obj);
     data::PipelineOptions po = pipeline_options(m, o);
     po.anchor_part = 0;
-    // The scale from the parts' own extents, not from their placement (unknown to the model):
-    // the union of two unposed scans is ~1.33x the assembled object's extent (median over 100
-    // generated pairs), the larger of the two parts' own extents ~1.06x.
-    po.extent = std::max(part_extent(obj.parts[0]), part_extent(obj.parts[1])) / kPairExtentRatio;
+    // Anchor-free models (every part centred): the scale from the parts' own extents, not from
+    // their placement (unknown to the model): the union of two unposed scans is ~1.33x the
+    // assembled object's extent (median over 100 generated pairs), the larger of the two parts'
+    // own extents ~1.06x. Anchor-fixed models keep the anchor where it lies in the object frame,
+    // so they keep the union's centre and scale, as `rpf assemble` does.
+    if (m.bundle->objective.anchor_free)
+        po.extent = std::max(part_extent(obj.parts[0]), part_extent(obj.parts[1])) / kPairExtentRatio;
     auto e = encode_with(m, obj, o, po, true);
     AssemblyResult r = sample_and_rank(m, *e, o);
     // into the target's frame: T_target_source = T_target^-1 T_source (both into the common frame)

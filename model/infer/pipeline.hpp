@@ -95,8 +95,8 @@ AssemblyResult assemble_parts(InferenceModel& m, const data::ObjectData& parts,
                               const AssembleOptions& o);
 
 // Pairwise registration: the target is part 0 and the anchor (as pairs are trained), the source
-// is posed against it; the model frame's scale comes from the parts' own extents, not from their
-// union (their placement is unknown). Each hypothesis has two poses in the target's frame:
+// is posed against it; for anchor-free models the model frame's scale comes from the parts' own
+// extents, not from their union (their placement is unknown). Each hypothesis has two poses in the target's frame:
 // [0] T_target_source (source -> target), [1] the identity. o.anchor_part is ignored.
 AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
                              const data::PartMesh& target, const AssembleOptions& o);

@@ -12,6 +12,8 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <string>
@@ -464,3 +466,77 @@ TEST_CASE("capi: the CLI and the C API give the same poses (assemble, register)"
         for (int k = 0; k < 3; ++k) RtR += best[size_t(4 * k + i)] * best[size_t(4 * k + i)];
     CHECK(RtR == doctest::Approx(3.0).epsilon(1e-9));
 }
+
+namespace {
+// The shipped model's file with its objective switched to anchor-free (every part centred), so
+// that the model's input no longer depends on where the parts lie: the weights are unchanged.
+std::string anchor_free_copy(const fs::path& dir) {
+    std::ifstream in(RPF_SHIPPED_MODEL, std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    uint64_t n = 0;
+    std::memcpy(&n, bytes.data(), 8);
+    nlohmann::json h = nlohmann::json::parse(bytes.substr(8, n));
+    h["__metadata__"]["objective"] = R"({"anchor_free":true,"t_min":0.01,"u_shape_a":4.0})";
+    std::string js = h.dump();
+    uint64_t m = js.size();
+    const fs::path out = dir / "anchor-free.safetensors";
+    std::ofstream f(out, std::ios::binary);
+    f.write(reinterpret_cast<const char*>(&m), 8);
+    f << js << bytes.substr(8 + n);
+    return out.string();
+}
+
+// C = A B for row-major 4x4
+std::vector<double> mul4(const std::vector<double>& A, const std::vector<double>& B) {
+    std::vector<double> C(16, 0.0);
+    for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < 4; ++j)
+            for (int k = 0; k < 4; ++k) C[size_t(4 * i + j)] += A[size_t(4 * i + k)] * B[size_t(4 * k + j)];
+    return C;
+}
+std::vector<double> translation(double x, double y, double z) {
+    return {1, 0, 0, x, 0, 1, 0, y, 0, 0, 1, z, 0, 0, 0, 1};
+}
+}  // namespace
+
+TEST_CASE("capi: poses are in the parts' own frames (anchor-free: moving a part moves its pose)") {
+    // With every part centred the model sees the same input wherever the parts lie, so moving
+    // part i by a translation D must change its pose T_i to T_i D^-1 (the same motion of its
+    // points into the assembled frame), and moving the source of a registration by D must change
+    // T_target_source to T D^-1, moving the target by D to D T: a check of the frames and of the
+    // composition T_target^-1 T_source that needs no trained model.
+    TempDir t;
+    rpf::api::Model m(ctx(), anchor_free_copy(t.path));
+    REQUIRE(m.anchor_free());
+    Parts pa = split_cylinder(160, 9);
+    const double d[3] = {3.5, -2.0, 7.25};
+    Parts moved = pa;
+    for (int i = 160; i < 320; ++i)
+        for (int k = 0; k < 3; ++k) moved.points[size_t(3 * i + k)] += float(d[k]);
+    const AssembleParams p = quick(3, 4);
+    auto A = m.assemble(pa.points, pa.sizes, p).poses(0);
+    auto B = m.assemble(moved.points, moved.sizes, p).poses(0);
+    const std::vector<double> Dinv = translation(-d[0], -d[1], -d[2]), D = translation(d[0], d[1], d[2]);
+    const std::vector<double> A1(A.begin() + 16, A.end()), B1(B.begin() + 16, B.end());
+    auto expect = mul4(A1, Dinv);
+    for (int i = 0; i < 16; ++i) {
+        CHECK(B[size_t(i)] == doctest::Approx(A[size_t(i)]).epsilon(1e-4).scale(1.0));  // part 0 unmoved
+        CHECK(B1[size_t(i)] == doctest::Approx(expect[size_t(i)]).epsilon(1e-4).scale(1.0));
+    }
+    auto reg = [&](const std::vector<float>& src, const std::vector<float>& tgt) {
+        return m.register_points(src, tgt, p).all.poses(0);
+    };
+    const std::vector<float> src(pa.points.begin() + 3 * 160, pa.points.end()), tgt(pa.points.begin(), pa.points.begin() + 3 * 160);
+    const std::vector<float> src_moved(moved.points.begin() + 3 * 160, moved.points.end());
+    std::vector<float> tgt_moved = tgt;
+    for (size_t i = 0; i < tgt_moved.size(); ++i) tgt_moved[i] += float(d[i % 3]);
+    auto T = reg(src, tgt);
+    auto Ts = reg(src_moved, tgt), Tt = reg(src, tgt_moved);
+    const std::vector<double> T0(T.begin(), T.begin() + 16);
+    auto es = mul4(T0, Dinv), et = mul4(D, T0);
+    for (int i = 0; i < 16; ++i) {
+        CHECK(Ts[size_t(i)] == doctest::Approx(es[size_t(i)]).epsilon(1e-4).scale(1.0));
+        CHECK(Tt[size_t(i)] == doctest::Approx(et[size_t(i)]).epsilon(1e-4).scale(1.0));
+    }
+}
+
