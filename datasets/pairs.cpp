@@ -7,7 +7,6 @@
 #include <nlohmann/json.hpp>
 #include <unistd.h>
 
-#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -17,6 +16,7 @@
 #include <stdexcept>
 
 #include "datasets/mesh_io.hpp"
+#include "datasets/normals.hpp"
 
 namespace rpf::data {
 
@@ -339,43 +339,6 @@ std::vector<uint8_t> visible_samples(const PartMesh& mesh, const Camera& cam, co
         if (std::abs(t - 1) * y[2] <= 0.25 * footprint * (1 + tan_t) + 1e-9) vis[i] = 1;
     }
     return vis;
-}
-
-// ------------------------------------------------------------------ normals
-std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]) {
-    const size_t n = xyz.size() / 3;
-    check(n >= 3, "estimate_normals: needs at least 3 points");
-    check(k >= 3, "estimate_normals: k must be at least 3");
-    const size_t kk = std::min(size_t(k), n);
-    std::vector<float> pts(xyz);
-    flann::Matrix<float> pm(pts.data(), n, 3);
-    flann::Index<flann::L2_Simple<float>> tree(pm, flann::KDTreeSingleIndexParams(10));
-    tree.buildIndex();
-    std::vector<size_t> idx(n * kk);
-    std::vector<float> d2(n * kk);
-    flann::Matrix<size_t> im(idx.data(), n, kk);
-    flann::Matrix<float> dm(d2.data(), n, kk);
-    tree.knnSearch(pm, im, dm, kk, flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED));
-    std::vector<float> out(3 * n);
-    for (size_t i = 0; i < n; ++i) {
-        Eigen::Vector3d mu = Eigen::Vector3d::Zero();
-        for (size_t j = 0; j < kk; ++j) mu += Eigen::Vector3d(pts[3 * idx[i * kk + j]], pts[3 * idx[i * kk + j] + 1], pts[3 * idx[i * kk + j] + 2]);
-        mu /= double(kk);
-        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-        for (size_t j = 0; j < kk; ++j) {
-            const size_t q = idx[i * kk + j];
-            const Eigen::Vector3d d = Eigen::Vector3d(pts[3 * q], pts[3 * q + 1], pts[3 * q + 2]) - mu;
-            C += d * d.transpose();
-        }
-        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C);
-        Eigen::Vector3d nrm = es.eigenvectors().col(0);
-        if (!(nrm.norm() > 0.5)) nrm = Eigen::Vector3d(0, 0, 1);
-        const Eigen::Vector3d to_view(viewpoint[0] - pts[3 * i], viewpoint[1] - pts[3 * i + 1], viewpoint[2] - pts[3 * i + 2]);
-        if (nrm.dot(to_view) < 0) nrm = -nrm;
-        nrm.normalize();
-        for (int q = 0; q < 3; ++q) out[3 * i + size_t(q)] = float(nrm[q]);
-    }
-    return out;
 }
 
 // ------------------------------------------------------------------ options

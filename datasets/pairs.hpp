@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "datasets/common.hpp"
+#include "datasets/normals.hpp"  // estimate_normals
 
 namespace rpf::data {
 
@@ -78,10 +79,6 @@ SurfaceSamples sample_surface(const PartMesh& mesh, int count, Rng& rng);
 // estimates the visible share of the surface area.
 std::vector<uint8_t> visible_samples(const PartMesh& mesh, const Camera& cam, const DepthImage& img,
                                      const SurfaceSamples& s);
-
-// PCA normals over the k nearest neighbours (the point itself included), each oriented toward
-// `viewpoint`. Throws std::invalid_argument for fewer than 3 points or k < 3.
-std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]);
 
 // Inclusive range of a per-scan or per-pair draw.
 struct Range {

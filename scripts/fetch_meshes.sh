@@ -2,12 +2,13 @@
 # Fetches real meshes from Debian's packages (apt-get download + dpkg-deb -x, no root needed)
 # into a cache folder outside git.
 #   default set: closed, manifold meshes of libcgal-demo, for `rpf data gen fracture`;
-#   --set pairs: 50 distinct objects for `rpf data gen pairs` (registration scans need no closed
-#     mesh): 42 of libcgal-demo, 4 of gmsh-doc, 4 of assimp-testmodels, into DIR/pairs/.
+#   --set pairs: 48 distinct objects for `rpf data gen pairs` (registration scans need no closed
+#     mesh): 40 of libcgal-demo, 4 of gmsh-doc, 4 of assimp-testmodels, into DIR/pairs/.
 #     Left out on purpose: shapes with a rotational or mirror symmetry that makes a pose
 #     ambiguous (spheres, cubes, cylinders, tori, knots, gears, rotors, turbines, spools), copies
 #     of one object (bear_bis, elephant-with-holes, refined_elephant, anchor, fandisk_large,
-#     Wuson in four formats, ...), height fields and patches, and meshes of a few faces.
+#     Wuson in four formats, ...), height fields and patches, meshes of a few faces, and cheese and
+#     polygon_mesh, whose views cover about 20 % and 54 % of their surface (the edges of the range).
 # usage: scripts/fetch_meshes.sh [--dest DIR] [--all] [--set pairs] [NAME ...]  (NAME: mesh stem)
 # DIR defaults to $RPF_MESH_CACHE or ${XDG_CACHE_HOME:-$HOME/.cache}/rpf-cl/meshes. Prints the
 # folder that holds the meshes (DIR, or DIR/pairs with --set pairs).
@@ -54,9 +55,9 @@ if [ "$SET" = pairs ]; then
   OUT="$DEST/pairs"
   mkdir -p "$OUT"
   CGAL=(ChineseDragon-10kv anchor_dense armadillo b9_mesh bear blade blobby boeing bones bull bunny00
-        cactus camel cheese couplingdown cow dino diplodocus dragknob elephant elk fandisk femur hand
+        cactus camel couplingdown cow dino diplodocus dragknob elephant elk fandisk femur hand
         handle head helmet homer joint lion lion-head man mannequin-devil mask_cone mech-holes-shark
-        nefertiti oblong part pig polygon_mesh retinal triceratops)
+        nefertiti oblong part pig retinal triceratops)
   PATTERNS=()
   for n in "${CGAL[@]}"; do PATTERNS+=("data/meshes/$n.off"); done
   tar -xzf "$DATA" -C "$WORK" "${PATTERNS[@]}"

@@ -198,35 +198,41 @@ def run_baseline(scans, ps, prm):
 
 
 def cmd_tune(a):
+    """Coordinate search on training pairs, by recall at 5 degrees (ties: median RE): first the
+    voxel size and the FPFH radius, then the ICP kernel and distance, then the RANSAC budget."""
     pairs = select(load_index(a.scans), "train", a.limit)
-    grid = {"voxel": [0.01, 0.015, 0.02, 0.03], "fpfh_radius": [3.0, 5.0, 8.0], "icp_kernel": ["none", "tukey"],
-            "icp_distance": [1.0, 2.0]}
-    results = []
-    keys = list(grid)
-    for vals in itertools.product(*(grid[k] for k in keys)):
-        prm = dict(DEFAULT_PARAMS, **dict(zip(keys, vals)))
-        prm["ransac_iterations"] = a.iterations
-        rows, secs = run_baseline(a.scans, pairs, prm)
-        s = summarize(rows)
-        s["params"] = prm
-        s["seconds_per_pair"] = secs / len(rows)
-        results.append(s)
-        print(json.dumps({k: prm[k] for k in keys} | {"recall_5deg": s["recall_5deg"], "re_median": s["re_median"],
-                                                       "s_per_pair": round(s["seconds_per_pair"], 3)}), flush=True)
-    best = max(results, key=lambda s: (s["recall_5deg"], -s["re_median"]))
-    # then the RANSAC budget of the best setting: more iterations, higher confidence
-    for it, conf in [(4000000, 0.9999)]:
-        prm = dict(best["params"], ransac_iterations=it, ransac_confidence=conf)
+    tried = []
+
+    def trial(prm):
         rows, secs = run_baseline(a.scans, pairs, prm)
         s = summarize(rows)
         s["params"], s["seconds_per_pair"] = prm, secs / len(rows)
-        print(json.dumps({"ransac_iterations": it, "ransac_confidence": conf, "recall_5deg": s["recall_5deg"],
-                          "re_median": s["re_median"], "s_per_pair": round(s["seconds_per_pair"], 3)}), flush=True)
-        if (s["recall_5deg"], -s["re_median"]) > (best["recall_5deg"], -best["re_median"]):
-            best = s
-    out = {"chosen_on": f"{len(pairs)} train pairs", "summary": {k: v for k, v in best.items() if k != "params"},
-           "params": best["params"]}
-    print(json.dumps(out, indent=1))
+        tried.append(s)
+        print(json.dumps({k: prm[k] for k in ("voxel", "fpfh_radius", "icp_kernel", "icp_distance", "ransac_iterations",
+                                              "ransac_confidence")} |
+                         {"recall_5deg": s["recall_5deg"], "re_median": round(s["re_median"], 2),
+                          "s_per_pair": round(s["seconds_per_pair"], 3)}), flush=True)
+        return s
+
+    def better(x, y):
+        return (x["recall_5deg"], -x["re_median"]) > (y["recall_5deg"], -y["re_median"])
+
+    best = None
+    for v, f in itertools.product([0.01, 0.015, 0.02, 0.03], [3.0, 5.0]):
+        s = trial(dict(DEFAULT_PARAMS, voxel=v, fpfh_radius=f, ransac_iterations=a.iterations))
+        best = s if best is None or better(s, best) else best
+    for kernel, d in itertools.product(["none", "tukey"], [1.0, 2.0]):
+        prm = dict(best["params"], icp_kernel=kernel, icp_distance=d)
+        if prm == best["params"]:
+            continue
+        s = trial(prm)
+        best = s if better(s, best) else best
+    s = trial(dict(best["params"], ransac_iterations=4 * a.iterations, ransac_confidence=0.9999))
+    best = s if better(s, best) else best
+    out = {"chosen_on": f"{len(pairs)} train pairs (round-robin over the training meshes)",
+           "summary": {k: v for k, v in best.items() if k != "params"}, "params": best["params"],
+           "tried": [{k: v for k, v in t.items()} for t in tried]}
+    print(json.dumps({"params": best["params"], "recall_5deg": best["recall_5deg"]}, indent=1))
     if a.out:
         with open(a.out, "w") as f:
             json.dump(out, f, indent=1)

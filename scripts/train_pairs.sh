@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Reproduces model/weights/pairs-small.safetensors, the registration model of `rpf register`
 # (issue 15 part 4), and its comparison with the classical baseline:
-#   1. meshes: 50 distinct objects of Debian's libcgal-demo, gmsh-doc and assimp-testmodels
+#   1. meshes: 48 distinct objects of Debian's libcgal-demo, gmsh-doc and assimp-testmodels
 #      (scripts/fetch_meshes.sh --set pairs);
 #   2. data: `rpf data gen pairs`, two depth scans per pair (z-buffer views covering 20-55 % of
 #      the surface, depth noise 1 % of the diagonal, 5-40 % outliers, overlap 0.3-0.9), split BY
-#      MESH: 40 training meshes x 80 pairs, 10 held-out meshes x 12 pairs (120 evaluation pairs);
+#      MESH: 38 training meshes x 64 pairs, 10 held-out meshes x 12 pairs (120 evaluation pairs);
 #   3. the baseline (Open3D FPFH + RANSAC + point-to-plane ICP) tuned on 24 training pairs
 #      (scripts/pairs_eval.py tune);
 #   4. `rpf train`: small preset, MLP encoder, anchor-free, 256 points per pair (128 per scan),
@@ -33,7 +33,7 @@ EXTRA=${RPF_PAIRS_TRAIN_ARGS:-}            # more `rpf train` options (e.g. reci
 mkdir -p "$WORK"
 if [ ! -f "$WORK/data/pairs.hdf5" ]; then
   MESHES=$(bash "$ROOT/scripts/fetch_meshes.sh" --set pairs | tail -n 1)
-  nice -n "$NICE" "$RPF" data gen pairs --out "$WORK/data" --input "$MESHES"/* --per-input 80 --val-per-input 12 \
+  nice -n "$NICE" "$RPF" data gen pairs --out "$WORK/data" --input "$MESHES"/* --per-input 64 --val-per-input 12 --on-bad-object skip \
     --val-fraction 0.2 --seed "$SEED" --points 2048
 fi
 "$RPF" data info "$WORK/data"

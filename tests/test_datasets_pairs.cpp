@@ -6,10 +6,12 @@
 // range checks of every option.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 
 #include "datasets/mesh_io.hpp"
+#include "datasets/normals.hpp"
 #include "datasets/pairs.hpp"
 #include "tests/test_datasets_support.hpp"
 
@@ -255,6 +257,44 @@ TEST_CASE("pairs: depth noise and outlier shares measured on scans equal the req
         CHECK(mesh_d2 / sum_expect == doctest::Approx(1.0).epsilon(0.07));  // the exact distance agrees
         const double pf = far_expect / double(n);
         CHECK(std::abs(far / double(n) - pf) <= 4 * std::sqrt(pf * (1 - pf) / double(n)) + 0.002);
+    }
+}
+
+TEST_CASE("pairs: grid neighbour search equals brute force") {
+    Rng rng(9);
+    for (int trial = 0; trial < 3; ++trial) {
+        std::vector<float> xyz;
+        const int n = trial == 0 ? 5 : 700;
+        for (int i = 0; i < n; ++i)  // clustered on a shell plus a few far points
+            for (int d = 0; d < 3; ++d) xyz.push_back(float(i % 50 == 0 ? rng.uniform(-5, 5) : rng.normal() * (d == 2 ? 0.1 : 1.0)));
+        const PointGrid grid(xyz, trial == 2 ? 0.05 : 0);
+        std::vector<size_t> idx;
+        std::vector<double> d2;
+        for (int k = 0; k < 40; ++k) {
+            const double q[3] = {rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-1, 1)};
+            std::vector<std::pair<double, size_t>> all;
+            for (size_t i = 0; i < size_t(n); ++i) {
+                const double dx = xyz[3 * i] - q[0], dy = xyz[3 * i + 1] - q[1], dz = xyz[3 * i + 2] - q[2];
+                all.push_back({dx * dx + dy * dy + dz * dz, i});
+            }
+            std::sort(all.begin(), all.end());
+            grid.knn(q, 16, idx, d2);
+            REQUIRE(idx.size() == std::min<size_t>(16, size_t(n)));
+            for (size_t j = 0; j < idx.size(); ++j) {
+                CHECK(idx[j] == all[j].second);
+                CHECK(d2[j] == all[j].first);
+            }
+            for (double radius : {0.05, 0.3, 2.0}) {
+                double got_d2 = -1;
+                const int64_t got = grid.nearest(q, radius, &got_d2);
+                if (all[0].first <= radius * radius) {
+                    CHECK(got == int64_t(all[0].second));
+                    CHECK(got_d2 == all[0].first);
+                } else {
+                    CHECK(got == -1);
+                }
+            }
+        }
     }
 }
 

@@ -223,7 +223,7 @@ int gen_pairs(const GenCommon& g, PairsArgs a) {
     ScanFolderWriter scans((fs::path(g.out) / (g.name + "_scans")).string(), g.overwrite);
     std::vector<std::string> tr, va, tr_meshes, va_meshes;
     ProgressBar bar("pairs");
-    size_t total = 0, done = 0, skipped = 0;
+    size_t total = 0, done = 0, skipped = 0, skipped_pairs = 0;
     for (const auto& [p, v] : meshes) total += size_t(v ? a.val_per_input : a.per_input);
     for (size_t m = 0; m < meshes.size(); ++m) {
         const auto& [path, is_val] = meshes[m];
@@ -233,16 +233,26 @@ int gen_pairs(const GenCommon& g, PairsArgs a) {
         std::vector<ScanPair> pairs;
         try {
             mesh = normalize_to_unit_diagonal(read_part_file(path), path);
-            for (int j = 0; j < count; ++j) {
-                Rng rng(derive_seed(g.seed, 1000 + m, uint64_t(j)));
-                pairs.push_back(make_scan_pair(mesh, a.scan, rng, path));
-                bar.update(++done, total);
-            }
         } catch (const DataError& e) {
             if (on_bad == OnBad::Fail) throw;
             warn(std::string(e.what()) + " (mesh skipped)");
             ++skipped;
-            done += size_t(count) - pairs.size();
+            done += size_t(count);
+            continue;
+        }
+        for (int j = 0; j < count; ++j) {
+            Rng rng(derive_seed(g.seed, 1000 + m, uint64_t(j)));
+            try {
+                pairs.push_back(make_scan_pair(mesh, a.scan, rng, path));
+            } catch (const DataError& e) {
+                if (on_bad == OnBad::Fail) throw;
+                warn(std::string(e.what()) + " (pair " + std::to_string(j) + " skipped)");
+                ++skipped_pairs;
+            }
+            bar.update(++done, total);
+        }
+        if (pairs.empty()) {
+            ++skipped;
             continue;
         }
         (is_val ? va_meshes : tr_meshes).push_back(stem);
@@ -259,8 +269,8 @@ int gen_pairs(const GenCommon& g, PairsArgs a) {
     std::string vm;
     for (const auto& s : va_meshes) vm += (vm.empty() ? "" : " ") + s;
     std::fprintf(stderr, "wrote %s: %zu train pairs from %zu meshes + %zu val pairs from %zu other meshes (%s), "
-                 "%zu meshes skipped, unposed scans in %s_scans/, in %.1fs\n", g.name.c_str(), tr.size(), tr_meshes.size(),
-                 va.size(), va_meshes.size(), vm.c_str(), skipped, g.name.c_str(), bar.elapsed());
+                 "%zu meshes and %zu pairs skipped, unposed scans in %s_scans/, in %.1fs\n", g.name.c_str(), tr.size(),
+                 tr_meshes.size(), va.size(), va_meshes.size(), vm.c_str(), skipped, skipped_pairs, g.name.c_str(), bar.elapsed());
     return 0;
 }
 
@@ -318,7 +328,7 @@ int run_data(int argc, char** argv) {
         ->capture_default_str();
     pr->add_option("--image", pa.scan.image, "depth image side in pixels")->capture_default_str();
     pr->add_option("--normal-k", pa.scan.normal_k, "neighbours of the PCA normal estimate")->capture_default_str();
-    pr->add_option("--on-bad-object", gp.on_bad, "a mesh without usable views: skip or fail")->check(CLI::IsMember({"skip", "fail"}));
+    pr->add_option("--on-bad-object", gp.on_bad, "an unreadable mesh or a pair without usable views: skip or fail")->check(CLI::IsMember({"skip", "fail"}));
 
     std::string conv_in, conv_out, conv_bad = "fail";
     bool conv_over = false;
