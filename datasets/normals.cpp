@@ -12,12 +12,7 @@ namespace rpf::data {
 PointGrid::PointGrid(const std::vector<float>& xyz, double cell) : pts_(xyz), n_(xyz.size() / 3) {
     if (n_ == 0) throw std::invalid_argument("PointGrid: no points");
     double hi[3];
-    for (int q = 0; q < 3; ++q) lo_[q] = hi[q] = xyz[size_t(q)];
-    for (size_t i = 0; i < n_; ++i)
-        for (int q = 0; q < 3; ++q) {
-            lo_[q] = std::min(lo_[q], double(xyz[3 * i + size_t(q)]));
-            hi[q] = std::max(hi[q], double(xyz[3 * i + size_t(q)]));
-        }
+    bbox(xyz, lo_, hi);
     if (!(cell > 0)) {
         // a surface of extent E sampled by n points: about 8 points per cell of side E*sqrt(8/n)
         double ext = 0;
@@ -116,6 +111,21 @@ int64_t PointGrid::nearest(const double q[3], double radius, double* d2) const {
     }
     if (d2) *d2 = bd;
     return bi;
+}
+
+void bbox(const std::vector<float>& xyz, double lo[3], double hi[3]) {
+    for (int q = 0; q < 3; ++q) lo[q] = hi[q] = xyz.empty() ? 0.0 : double(xyz[size_t(q)]);
+    for (size_t i = 0; i + 2 < xyz.size(); i += 3)
+        for (int q = 0; q < 3; ++q) {
+            lo[q] = std::min(lo[q], double(xyz[i + size_t(q)]));
+            hi[q] = std::max(hi[q], double(xyz[i + size_t(q)]));
+        }
+}
+
+double bbox_diagonal(const std::vector<float>& xyz) {
+    double lo[3], hi[3];
+    bbox(xyz, lo, hi);
+    return std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) + (hi[2] - lo[2]) * (hi[2] - lo[2]));
 }
 
 std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]) {

@@ -31,6 +31,10 @@ private:
     std::unordered_map<int64_t, std::vector<uint32_t>> cells_;
 };
 
+// Axis-aligned bounds of a point set (n, 3) and the length of their diagonal (0 when empty).
+void bbox(const std::vector<float>& xyz, double lo[3], double hi[3]);
+double bbox_diagonal(const std::vector<float>& xyz);
+
 // PCA normals over the k nearest neighbours (the point itself included), each oriented toward
 // `viewpoint` (the sensor; the origin of a scan's camera frame). Throws std::invalid_argument
 // for fewer than 3 points or k < 3.

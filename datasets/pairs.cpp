@@ -79,29 +79,12 @@ void check(bool ok, const std::string& msg) {
 }  // namespace
 
 // ------------------------------------------------------------------ normalisation, distance
-double bbox_diagonal(const std::vector<float>& xyz) {
-    if (xyz.empty()) return 0;
-    double lo[3], hi[3];
-    for (int q = 0; q < 3; ++q) lo[q] = hi[q] = xyz[size_t(q)];
-    for (size_t i = 0; i < xyz.size(); i += 3)
-        for (int q = 0; q < 3; ++q) {
-            lo[q] = std::min(lo[q], double(xyz[i + size_t(q)]));
-            hi[q] = std::max(hi[q], double(xyz[i + size_t(q)]));
-        }
-    return std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) + (hi[2] - lo[2]) * (hi[2] - lo[2]));
-}
-
 PartMesh normalize_to_unit_diagonal(const PartMesh& mesh, const std::string& source) {
     if (!mesh.has_faces()) throw DataError(source, "", "pairs: needs a triangle mesh (this file has no faces)");
     const double diag = bbox_diagonal(mesh.vertices);
     if (!(diag > 0) || !std::isfinite(diag)) throw DataError(source, "", "pairs: the mesh has a zero or invalid extent");
     double lo[3], hi[3];
-    for (int q = 0; q < 3; ++q) lo[q] = hi[q] = mesh.vertices[size_t(q)];
-    for (size_t i = 0; i < mesh.vertices.size(); i += 3)
-        for (int q = 0; q < 3; ++q) {
-            lo[q] = std::min(lo[q], double(mesh.vertices[i + size_t(q)]));
-            hi[q] = std::max(hi[q], double(mesh.vertices[i + size_t(q)]));
-        }
+    bbox(mesh.vertices, lo, hi);
     PartMesh out = mesh;
     out.normals.clear();
     for (size_t i = 0; i < out.vertices.size(); i += 3)
@@ -441,16 +424,16 @@ Scan make_scan(const PartMesh& mesh, const MeshDistance& dist, const Camera& cam
     }
     // outliers: flying pixels (along a ray, off the surface) and clutter (uniform in the
     // scan's box grown by 10 % of its diagonal), each farther than outlier_distance from the mesh
-    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+    std::vector<float> seen;
+    seen.reserve(3 * pix.size());
     for (size_t k : pix) {
         V3 p, d;
         hit(k, p, d);
-        for (int q = 0; q < 3; ++q) {
-            lo[q] = std::min(lo[q], p[size_t(q)]);
-            hi[q] = std::max(hi[q], p[size_t(q)]);
-        }
+        for (int q = 0; q < 3; ++q) seen.push_back(float(p[size_t(q)]));
     }
-    const double grow = 0.1 * std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) + (hi[2] - lo[2]) * (hi[2] - lo[2]));
+    double lo[3], hi[3];
+    bbox(seen, lo, hi);
+    const double grow = 0.1 * bbox_diagonal(seen);
     int made = 0;
     for (long tries = 0; made < n_out; ++tries) {
         if (tries > 200L * n_out + 1000)

@@ -24,7 +24,6 @@ namespace rpf::data {
 // Centres the mesh on its bounding-box centre and scales it to a unit bounding-box diagonal.
 // Throws DataError naming `source` for a mesh without faces or with a zero diagonal.
 PartMesh normalize_to_unit_diagonal(const PartMesh& mesh, const std::string& source = "");
-double bbox_diagonal(const std::vector<float>& xyz);
 
 // Exact Euclidean distance from a point to a triangle mesh: a k-d tree over the triangle
 // centroids gives a first triangle and so an upper bound u; every triangle whose centroid lies

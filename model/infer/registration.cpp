@@ -16,16 +16,6 @@ void check_part(const std::vector<float>& p, const char* what) {
     for (float v : p) RPF_CHECK(std::isfinite(v), "registration: the ", what, " has a non-finite coordinate");
 }
 
-double bbox_diag(const std::vector<float>& p) {
-    double lo[3] = {p[0], p[1], p[2]}, hi[3] = {p[0], p[1], p[2]};
-    for (size_t i = 0; i < p.size(); i += 3)
-        for (int q = 0; q < 3; ++q) {
-            lo[q] = std::min(lo[q], double(p[i + size_t(q)]));
-            hi[q] = std::max(hi[q], double(p[i + size_t(q)]));
-        }
-    return std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) + (hi[2] - lo[2]) * (hi[2] - lo[2]));
-}
-
 Eigen::Matrix3d rot(const data::RigidPose& p) {
     Eigen::Matrix3d R;
     for (int i = 0; i < 3; ++i)
@@ -37,7 +27,7 @@ Eigen::Matrix3d rot(const data::RigidPose& p) {
 
 double default_overlap_tau(const std::vector<float>& target) {
     check_part(target, "target");
-    const double d = bbox_diag(target);
+    const double d = data::bbox_diagonal(target);
     return d > 0 ? 0.02 * d : 1e-6;
 }
 
