@@ -17,13 +17,13 @@
 #include <vector>
 
 #include "datasets/common.hpp"
+#include "datasets/normals.hpp"  // estimate_normals
 
 namespace rpf::data {
 
 // Centres the mesh on its bounding-box centre and scales it to a unit bounding-box diagonal.
 // Throws DataError naming `source` for a mesh without faces or with a zero diagonal.
 PartMesh normalize_to_unit_diagonal(const PartMesh& mesh, const std::string& source = "");
-double bbox_diagonal(const std::vector<float>& xyz);
 
 // Exact Euclidean distance from a point to a triangle mesh: a k-d tree over the triangle
 // centroids gives a first triangle and so an upper bound u; every triangle whose centroid lies
@@ -78,10 +78,6 @@ SurfaceSamples sample_surface(const PartMesh& mesh, int count, Rng& rng);
 // estimates the visible share of the surface area.
 std::vector<uint8_t> visible_samples(const PartMesh& mesh, const Camera& cam, const DepthImage& img,
                                      const SurfaceSamples& s);
-
-// PCA normals over the k nearest neighbours (the point itself included), each oriented toward
-// `viewpoint`. Throws std::invalid_argument for fewer than 3 points or k < 3.
-std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]);
 
 // Inclusive range of a per-scan or per-pair draw.
 struct Range {
