@@ -82,11 +82,12 @@ target_link_libraries(rpf_core PUBLIC OpenCL::OpenCL Threads::Threads nlohmann_j
 # ---- rpf_data: the sampling pipeline, part types, collate (no file formats, no FLANN) ----
 # Inference (librpf) links this part of datasets/ only; the readers, writers, loaders and overlap
 # labels (HDF5, OpenMesh, FLANN, LZ4) are rpf_datasets, which training and the CLI link.
-set(RPF_DATA_SRC datasets/common.cpp datasets/pipeline.cpp datasets/batch.cpp)
+set(RPF_DATA_SRC datasets/common.cpp datasets/pipeline.cpp datasets/batch.cpp datasets/normals.cpp)
 list(TRANSFORM RPF_DATA_SRC PREPEND ${CMAKE_SOURCE_DIR}/)
 add_library(rpf_data STATIC ${RPF_DATA_SRC})
 target_include_directories(rpf_data PUBLIC ${CMAKE_SOURCE_DIR})
 target_compile_definitions(rpf_data PUBLIC _USE_MATH_DEFINES)
+target_link_libraries(rpf_data PUBLIC Eigen3::Eigen)
 
 # ---- rpf_datasets: meshes, part data, datasets, loader, overlap labels, generators ----
 file(GLOB_RECURSE RPF_DATASETS_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/datasets/*.cpp)

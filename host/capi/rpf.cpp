@@ -16,6 +16,7 @@
 #include <mutex>
 #include <new>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "datasets/common.hpp"
@@ -190,6 +191,7 @@ rpf::AssembleOptions assemble_options(const rpf_model* model, const rpf_assemble
     o.hypotheses = p.n_hypotheses;
     o.seed = p.seed;
     o.deterministic = p.deterministic != 0;
+    o.refine = p.refine != 0;
     if (p.progress) {
         rpf_progress_fn fn = p.progress;
         void* ud = p.user_data;
@@ -252,6 +254,18 @@ rpf::data::ObjectData object_from_points(const float* points, const float* norma
         off += part_sizes[p];
     }
     return obj;
+}
+
+// The shared start of the calls that take points: arguments checked, *out cleared.
+template <typename Out>
+std::pair<rpf::data::ObjectData, rpf::AssembleOptions> points_call(
+    const rpf_model* model, Out** out, const float* points, const float* normals,
+    const int64_t* part_sizes, int32_t n_parts, const rpf_assemble_params* params) {
+    need(model, "model");
+    need(out, "out");
+    *out = nullptr;
+    check_parts_count(model, n_parts);
+    return {object_from_points(points, normals, part_sizes, n_parts), assemble_options(model, params)};
 }
 
 rpf_status finish_result(rpf::AssemblyResult&& r, int32_t n_parts, rpf_result** out) {
@@ -424,6 +438,7 @@ void rpf_assemble_params_init_v(rpf_assemble_params* p, uint32_t struct_size) {
     d.progress = nullptr;
     d.user_data = nullptr;
     d.noise = nullptr;
+    d.refine = 0;
     std::memcpy(static_cast<void*>(p), &d, d.struct_size);
 }
 
@@ -431,12 +446,7 @@ rpf_status rpf_assemble(rpf_model* model, const float* points, const float* norm
                         const int64_t* part_sizes, int32_t n_parts,
                         const rpf_assemble_params* params, rpf_result** out) {
     return guard("rpf_assemble", RPF_ERR_BAD_INPUT, [&] {
-        need(model, "model");
-        need(out, "out");
-        *out = nullptr;
-        check_parts_count(model, n_parts);
-        rpf::data::ObjectData obj = object_from_points(points, normals, part_sizes, n_parts);
-        rpf::AssembleOptions o = assemble_options(model, params);
+        auto [obj, o] = points_call(model, out, points, normals, part_sizes, n_parts, params);
         std::lock_guard<std::mutex> lock(model->ctx->mu);
         finish_result(rpf::assemble_parts(model->m, obj, o), n_parts, out);
     });
@@ -492,6 +502,12 @@ double rpf_result_score(const rpf_result* r, int32_t k) {
     return r->r.hypotheses[size_t(k)].score;
 }
 
+double rpf_result_overlap(const rpf_result* r, int32_t k) {
+    if (!r || k < 0 || size_t(k) >= r->r.hypotheses.size()) return std::nan("");
+    const double v = r->r.hypotheses[size_t(k)].overlap;
+    return v < 0 ? std::nan("") : v;
+}
+
 rpf_status rpf_result_get_poses_f64(const rpf_result* r, int32_t k, double* out) {
     return guard("rpf_result_get_poses", RPF_ERR_INVALID_ARGUMENT, [&] {
         need(r, "result");
@@ -532,12 +548,7 @@ rpf_status rpf_encode(rpf_model* model, const float* points, const float* normal
                       const int64_t* part_sizes, int32_t n_parts, const rpf_assemble_params* params,
                       rpf_latent** out) {
     return guard("rpf_encode", RPF_ERR_BAD_INPUT, [&] {
-        need(model, "model");
-        need(out, "out");
-        *out = nullptr;
-        check_parts_count(model, n_parts);
-        rpf::data::ObjectData obj = object_from_points(points, normals, part_sizes, n_parts);
-        rpf::AssembleOptions o = assemble_options(model, params);
+        auto [obj, o] = points_call(model, out, points, normals, part_sizes, n_parts, params);
         o.noise.clear();
         std::lock_guard<std::mutex> lock(model->ctx->mu);
         auto lat = std::make_unique<rpf_latent>();

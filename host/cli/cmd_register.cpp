@@ -26,7 +26,9 @@ int cmd_register(int argc, char** argv) {
     InferOptions o;
     app.add_option("source", source, "the part or scan to move (.ply .obj .stl .off)")->required();
     app.add_option("target", target, "the part or scan that stays (the anchor)")->required();
+    bool refine = false;
     add_infer_options(app, o, "model (default: the shipped pairs-small weights)");
+    app.add_flag("--refine", refine, "refine every hypothesis by point-to-plane ICP on the full scans");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     // read both files before the model, so a bad file is named first
     data::PartMesh src = data::read_part_file(source), tgt = data::read_part_file(target);
@@ -57,7 +59,9 @@ int cmd_register(int argc, char** argv) {
     api::Model model(ctx, o.ckpt);
     int64_t calls = int64_t(o.steps) * o.generations * (o.integrator == "rk4" ? 4 : o.integrator == "rk2" ? 2 : 1);
     ProgressBar bar("register", calls, "call");
-    api::Registration reg = model.register_parts(c_part(src), c_part(tgt), infer_params(o, &bar));
+    api::AssembleParams params = infer_params(o, &bar);
+    params.refine = refine ? 1 : 0;
+    api::Registration reg = model.register_parts(c_part(src), c_part(tgt), params);
     bar.finish();
     print_warnings(reg.all);
 
@@ -65,11 +69,14 @@ int cmd_register(int argc, char** argv) {
     nlohmann::json j;
     const std::vector<double> best = reg.all.poses(0);  // [0] source -> target (double precision)
     j["T_target_source"] = matrix_json(best.data());
+    j["overlap"] = reg.all.overlap(0);
+    j["overlap_meaning"] = "share of source points within 2 % of the target's bounding-box diagonal of a target point; higher is better (the ranking)";
     j["score"] = reg.all.score(0);
-    j["score_meaning"] = "point-weighted RMS of the rigid-fit residuals, file units; lower is better";
+    j["score_meaning"] = "point-weighted RMS of the flow's rigid-fit residuals, file units; lower is better";
+    j["refined"] = refine;
     j["hypotheses"] = nlohmann::json::array();
     for (int32_t k = 0; k < reg.all.count(); ++k)
-        j["hypotheses"].push_back({{"rank", k + 1}, {"score", reg.all.score(k)},
+        j["hypotheses"].push_back({{"rank", k + 1}, {"overlap", reg.all.overlap(k)}, {"score", reg.all.score(k)},
                                    {"T_target_source", matrix_json(reg.all.poses(k).data())}});
     j["source"] = source;
     j["target"] = target;
@@ -85,8 +92,8 @@ int cmd_register(int argc, char** argv) {
         std::vector<std::vector<float>> after = {transform_points(before[0], best.data()), before[1]};
         write_preview(o.out + "/preview.png", before, after);
     }
-    std::printf("registered %s to %s; score %.6g; wrote %s/registration.json, %s/source_in_target.ply%s\n",
-                source.c_str(), target.c_str(), reg.all.score(0), o.out.c_str(), o.out.c_str(),
+    std::printf("registered %s to %s; overlap %.3f; wrote %s/registration.json, %s/source_in_target.ply%s\n",
+                source.c_str(), target.c_str(), reg.all.overlap(0), o.out.c_str(), o.out.c_str(),
                 o.no_preview ? "" : (", " + o.out + "/preview.png").c_str());
     return 0;
 }

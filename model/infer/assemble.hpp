@@ -11,6 +11,8 @@ namespace rpf {
 
 struct AssemblyHypothesis {
     double score = 0;                     // file units, lower is better
+    double overlap = -1;                  // registration: share of source points on the target
+                                          // (higher is better); -1 for assembly
     int generation = 0;                   // index into the sampled generations
     std::vector<data::RigidPose> poses;   // (P,) file -> assembled, column vectors
 };

@@ -8,7 +8,9 @@
 #include <nlohmann/json.hpp>
 
 #include "host/error.hpp"
+#include "datasets/normals.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
+#include "model/infer/registration.hpp"
 
 namespace rpf {
 
@@ -21,10 +23,6 @@ constexpr double kPairExtentRatio = 1.06;
 bool file_exists(const std::string& p) {
     struct stat s;
     return stat(p.c_str(), &s) == 0 && S_ISREG(s.st_mode);
-}
-
-bool ends_with(const std::string& s, const std::string& suffix) {
-    return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
 // Why a safetensors file that load_model rejected is not a flow model, or "" if it looks like one.
@@ -64,12 +62,14 @@ InferenceModel load_inference_model(Device& dev, const std::string& path) {
     try {
         m.bundle = load_model(dev, path, &st);
     } catch (const Error& e) {
-        // a readable safetensors file of the wrong kind: say what it is
-        if (!ends_with(path, ".ckpt")) {
-            SafeTensors probe = read_safetensors(path);  // throws naming the file if corrupt
-            std::string why = not_a_flow_model(probe);
-            if (!why.empty()) throw Error(path + ": not a flow model: " + why);
+        // a readable safetensors file of the wrong kind: say what it is; anything else (corrupt,
+        // an official .ckpt that failed) keeps load_model's message
+        std::string why;
+        try {
+            why = not_a_flow_model(read_safetensors(path));
+        } catch (const std::exception&) {
         }
+        if (!why.empty()) throw Error(path + ": not a flow model: " + why);
         throw;
     }
     m.num_points = m.bundle->cfg.num_points;
@@ -123,6 +123,12 @@ namespace {
 
 std::vector<std::string> task_warnings(const InferenceModel& m, int n_parts, bool registration) {
     std::vector<std::string> w;
+    // (issue 15) the anchor of an anchor-fixed model stays where it is given; in a registration
+    // that is the target, which is what the caller wants
+    if (!registration && !m.bundle->objective.anchor_free)
+        w.push_back(m.path + " is an anchor-fixed model: the anchor (the largest part) is kept where "
+                    "it is and the other parts are placed relative to it; give the anchor in its "
+                    "assembled place, or use an anchor-free model");
     if (m.task.empty()) return w;
     if (registration && m.task != "registration")
         w.push_back(m.path + " was trained for '" + m.task +
@@ -271,6 +277,10 @@ AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
     obj.parts[0].name = "target";
     obj.parts[1].name = "source";
     data::validate_object(obj);
+    const double origin[3] = {0, 0, 0};
+    for (auto& part : obj.parts)
+        if (part.normals.empty() && !part.has_faces() && part.num_vertices() >= 3)
+            part.normals = data::estimate_normals(part.vertices, 16, origin);
     data::PipelineOptions po = pipeline_options(m, o);
     po.anchor_part = 0;
     // Anchor-free models (every part centred): the scale from the parts' own extents, not from
@@ -297,7 +307,16 @@ AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
             rel.t[i] = acc;
         }
         h.poses = {rel, data::RigidPose()};
+        const std::vector<float>& src = obj.parts[1].vertices;
+        const std::vector<float>& tgt = obj.parts[0].vertices;
+        if (o.refine) {
+            IcpResult icp = refine_icp(src, tgt, obj.parts[0].normals, rel);
+            h.poses[0] = icp.pose;
+        }
+        h.overlap = overlap_score(src, tgt, h.poses[0], default_overlap_tau(tgt));
     }
+    std::stable_sort(r.hypotheses.begin(), r.hypotheses.end(),
+                     [](const AssemblyHypothesis& a, const AssemblyHypothesis& b) { return a.overlap > b.overlap; });
     return r;
 }
 

@@ -23,6 +23,7 @@ int main(void) {
     F(rpf_assemble_params, num_points); F(rpf_assemble_params, deterministic);
     F(rpf_assemble_params, seed); F(rpf_assemble_params, progress);
     F(rpf_assemble_params, user_data); F(rpf_assemble_params, noise);
+    F(rpf_assemble_params, refine);
     END();
     BEGIN(rpf_device_info);
     F(rpf_device_info, struct_size); F(rpf_device_info, index); F(rpf_device_info, is_gpu);

@@ -458,6 +458,11 @@ TEST_CASE("capi: the CLI and the C API give the same poses (assemble, register)"
         CHECK(best[size_t(16 + i)] == (i % 5 == 0 ? 1.0 : 0.0));  // the target stays: identity
     }
     CHECK(rj["hypotheses"].size() == 2);
+    CHECK(ra.overlap(0) >= ra.overlap(1));  // registrations are ranked by overlap
+    CHECK(ra.overlap(1) >= 0.0);
+    CHECK(ra.overlap(0) <= 1.0);
+    CHECK(rj["overlap"].get<double>() == doctest::Approx(ra.overlap(0)).epsilon(1e-12));
+    CHECK(std::isnan(r.overlap(0)));  // assembly results have none
     CHECK(fs::exists(reg + "/source_in_target.ply"));
     CHECK(!fs::exists(reg + "/preview.png"));  // --no-preview
 
@@ -523,8 +528,15 @@ TEST_CASE("capi: poses are in the parts' own frames (anchor-free: moving a part 
         CHECK(B[size_t(i)] == doctest::Approx(A[size_t(i)]).epsilon(1e-4).scale(1.0));  // part 0 unmoved
         CHECK(B1[size_t(i)] == doctest::Approx(expect[size_t(i)]).epsilon(1e-4).scale(1.0));
     }
+    // normals given (unit, arbitrary but fixed): estimated ones would face the origin, which moves
+    std::vector<float> nrm(size_t(160) * 3);
+    for (size_t i = 0; i < nrm.size(); i += 3) {
+        const double a = 0.1 * double(i);
+        nrm[i] = float(std::cos(a)), nrm[i + 1] = 0.f, nrm[i + 2] = float(std::sin(a));
+    }
     auto reg = [&](const std::vector<float>& src, const std::vector<float>& tgt) {
-        return m.register_points(src, tgt, p).all.poses(0);
+        const rpf_part s{src.data(), nrm.data(), 160, nullptr, 0}, t{tgt.data(), nrm.data(), 160, nullptr, 0};
+        return m.register_parts(s, t, p).all.poses(0);
     };
     const std::vector<float> src(pa.points.begin() + 3 * 160, pa.points.end()), tgt(pa.points.begin(), pa.points.begin() + 3 * 160);
     const std::vector<float> src_moved(moved.points.begin() + 3 * 160, moved.points.end());

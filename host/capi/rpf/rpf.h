@@ -164,6 +164,9 @@ typedef struct rpf_assemble_params {
     /* Optional initial noise x_1 (n_hypotheses x N x 3 floats, model frame, N = the points the
        call samples: num_points or rpf_model_num_points); NULL: drawn from seed (default). */
     const float* noise;
+    /* Registration: 1 = refine every hypothesis by point-to-plane ICP on the full parts before
+       ranking (default 0). */
+    int32_t refine;
 } rpf_assemble_params;
 
 RPF_API void rpf_assemble_params_init_v(rpf_assemble_params* p, uint32_t struct_size);
@@ -204,8 +207,13 @@ RPF_API rpf_status rpf_register_parts(rpf_model* model, const rpf_part* source,
 RPF_API int32_t rpf_result_count(const rpf_result* r);    /* hypotheses, best first; 0 if NULL */
 RPF_API int32_t rpf_result_n_parts(const rpf_result* r);  /* 0 if NULL */
 /* Hypothesis k's score: the point-weighted RMS of the per-part rigid-fit residuals, in the
-   caller's units; lower is better. NaN if r is NULL or k is out of range. */
+   caller's units; lower is better (assembly results are ranked by it). NaN if r is NULL or k is
+   out of range. */
 RPF_API double rpf_result_score(const rpf_result* r, int32_t k);
+/* Registration results: hypothesis k's overlap, the share of source points that have a target
+   point within 2 % of the target's bounding-box diagonal (higher is better; registrations are
+   ranked by it). NaN for assembly results, NULL or k out of range. */
+RPF_API double rpf_result_overlap(const rpf_result* r, int32_t k);
 /* Hypothesis k's poses: n_parts row-major 4x4 matrices (out: n_parts x 16 floats). */
 RPF_API rpf_status rpf_result_get_poses(const rpf_result* r, int32_t k, float* out);
 /* The same in double precision. */

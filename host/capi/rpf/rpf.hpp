@@ -94,6 +94,7 @@ public:
     int32_t n_parts() const { return rpf_result_n_parts(p_); }
     int32_t num_points() const { return rpf_result_num_points(p_); }
     double score(int32_t k) const { return rpf_result_score(p_, k); }
+    double overlap(int32_t k) const { return rpf_result_overlap(p_, k); }
     std::vector<double> poses(int32_t k) const {
         std::vector<double> out(size_t(n_parts()) * 16);
         check(rpf_result_get_poses_f64(p_, k, out.data()));

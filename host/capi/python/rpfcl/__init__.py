@@ -96,7 +96,9 @@ def _fptr(a):
 
 class Result:
     """Ranked hypotheses, best first: poses (K, P, 4, 4) float64, scores (K,) float64 (the
-    point-weighted RMS of the per-part rigid fits in the input units; lower is better),
+    point-weighted RMS of the per-part rigid fits in the input units; lower is better; assemblies
+    are ranked by it), overlaps (K,) (registrations: the share of source points on the target,
+    higher is better, the ranking; NaN for assemblies),
     warnings (list of str), num_points (the points the model saw)."""
 
     def __init__(self, handle):
@@ -107,6 +109,7 @@ class Result:
             for i in range(k):
                 _check(lib.rpf_result_get_poses_f64(handle, i, self.poses[i].ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
             self.scores = np.array([lib.rpf_result_score(handle, i) for i in range(k)], np.float64)
+            self.overlaps = np.array([lib.rpf_result_overlap(handle, i) for i in range(k)], np.float64)
             self.warnings = [lib.rpf_result_warning(handle, i).decode()
                              for i in range(lib.rpf_result_warning_count(handle))]
             self.num_points = int(lib.rpf_result_num_points(handle))
@@ -195,7 +198,8 @@ class Model:
         self.anchor_free = bool(lib.rpf_model_anchor_free(self._h))
         self.task = lib.rpf_model_task(self._h).decode()
 
-    def _params(self, hypotheses, steps, seed, integrator, num_points, deterministic, progress, noise):
+    def _params(self, hypotheses, steps, seed, integrator, num_points, deterministic, progress, noise,
+                refine=False):
         lib = _L()
         p = _lib.AssembleParams()
         lib.rpf_assemble_params_init_v(ctypes.byref(p), ctypes.sizeof(p))
@@ -212,6 +216,7 @@ class Model:
         p.integrator = _lib.INTEGRATORS[integrator]
         p.num_points = int(num_points)
         p.deterministic = 1 if deterministic else 0
+        p.refine = 1 if refine else 0
         p.seed = int(seed) & 0xFFFFFFFFFFFFFFFF
         keep = []
         if progress is not None:
@@ -283,13 +288,15 @@ class Model:
         return Result(r.value)
 
     def register(self, source, target, seed=0, hypotheses=1, steps=None, integrator="euler",
-                 num_points=0, deterministic=False, full=False):
+                 num_points=0, deterministic=False, refine=False, full=False):
         """Pairwise registration: the 4 x 4 T_target_source (float64) that maps the source points
         into the target's frame; the target is the anchor. full=True: (T, Result), the Result's
-        poses being [T_target_source, identity] per hypothesis."""
+        poses being [T_target_source, identity] per hypothesis, ranked by overlap. refine: ICP
+        of every hypothesis on the full point sets."""
         s = _points(source, "source")
         t = _points(target, "target")
-        p, keep = self._params(hypotheses, steps, seed, integrator, num_points, deterministic, None, None)
+        p, keep = self._params(hypotheses, steps, seed, integrator, num_points, deterministic, None, None,
+                               refine)
         T = np.zeros((4, 4), np.float32)
         r = ctypes.c_void_p()
         _check(_L().rpf_register(self._h, _fptr(s), s.shape[0], _fptr(t), t.shape[0], ctypes.byref(p),

@@ -31,7 +31,8 @@ class AssembleParams(ctypes.Structure):
                 ("n_steps", ctypes.c_int32), ("integrator", ctypes.c_int32),
                 ("num_points", ctypes.c_int32), ("deterministic", ctypes.c_int32),
                 ("seed", ctypes.c_uint64), ("progress", PROGRESS_FN),
-                ("user_data", ctypes.c_void_p), ("noise", ctypes.POINTER(ctypes.c_float))]
+                ("user_data", ctypes.c_void_p), ("noise", ctypes.POINTER(ctypes.c_float)),
+                ("refine", ctypes.c_int32)]
 
 
 class DeviceInfo(ctypes.Structure):
@@ -86,6 +87,7 @@ _SIGNATURES = {
     "rpf_result_n_parts": (ctypes.c_int32, [_P]),
     "rpf_result_num_points": (ctypes.c_int32, [_P]),
     "rpf_result_score": (ctypes.c_double, [_P, ctypes.c_int32]),
+    "rpf_result_overlap": (ctypes.c_double, [_P, ctypes.c_int32]),
     "rpf_result_get_poses": (_S, [_P, ctypes.c_int32, _F]),
     "rpf_result_get_poses_f64": (_S, [_P, ctypes.c_int32, _D]),
     "rpf_result_warning_count": (ctypes.c_int32, [_P]),
