@@ -505,28 +505,33 @@ std::vector<double> translation(double x, double y, double z) {
 }  // namespace
 
 TEST_CASE("capi: poses are in the parts' own frames (anchor-free: moving a part moves its pose)") {
-    // With every part centred the model sees the same input wherever the parts lie, so moving
-    // part i by a translation D must change its pose T_i to T_i D^-1 (the same motion of its
-    // points into the assembled frame), and moving the source of a registration by D must change
-    // T_target_source to T D^-1, moving the target by D to D T: a check of the frames and of the
+    // With every part centred (and a registration's scale from the parts' own extents) the model
+    // sees the same input wherever the parts lie, so moving the source of a registration by D must
+    // change T_target_source to T D^-1, moving the target by D to D T, and moving all parts of an
+    // assembly by D must change each T_i to D T_i D^-1: a check of the frames and of the
     // composition T_target^-1 T_source that needs no trained model.
     TempDir t;
     rpf::api::Model m(ctx(), anchor_free_copy(t.path));
     REQUIRE(m.anchor_free());
     Parts pa = split_cylinder(160, 9);
     const double d[3] = {3.5, -2.0, 7.25};
-    Parts moved = pa;
-    for (int i = 160; i < 320; ++i)
-        for (int k = 0; k < 3; ++k) moved.points[size_t(3 * i + k)] += float(d[k]);
+    // assembly: the scale is the union's extent, so only a common motion keeps the input; the
+    // assembled frame moves with the parts: T_i' = D T_i D^-1
+    Parts moved = pa, all = pa;
+    for (int i = 0; i < 320; ++i)
+        for (int k = 0; k < 3; ++k) {
+            all.points[size_t(3 * i + k)] += float(d[k]);
+            if (i >= 160) moved.points[size_t(3 * i + k)] += float(d[k]);
+        }
     const AssembleParams p = quick(3, 4);
     auto A = m.assemble(pa.points, pa.sizes, p).poses(0);
-    auto B = m.assemble(moved.points, moved.sizes, p).poses(0);
+    auto B = m.assemble(all.points, all.sizes, p).poses(0);
     const std::vector<double> Dinv = translation(-d[0], -d[1], -d[2]), D = translation(d[0], d[1], d[2]);
-    const std::vector<double> A1(A.begin() + 16, A.end()), B1(B.begin() + 16, B.end());
-    auto expect = mul4(A1, Dinv);
-    for (int i = 0; i < 16; ++i) {
-        CHECK(B[size_t(i)] == doctest::Approx(A[size_t(i)]).epsilon(1e-4).scale(1.0));  // part 0 unmoved
-        CHECK(B1[size_t(i)] == doctest::Approx(expect[size_t(i)]).epsilon(1e-4).scale(1.0));
+    for (int part = 0; part < 2; ++part) {
+        const std::vector<double> Ai(A.begin() + 16 * part, A.begin() + 16 * (part + 1));
+        auto expect = mul4(mul4(D, Ai), Dinv);
+        for (int i = 0; i < 16; ++i)
+            CHECK(B[size_t(16 * part + i)] == doctest::Approx(expect[size_t(i)]).epsilon(1e-4).scale(1.0));
     }
     // normals given (unit, arbitrary but fixed): estimated ones would face the origin, which moves
     std::vector<float> nrm(size_t(160) * 3);
