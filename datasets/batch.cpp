@@ -1,7 +1,7 @@
 // collate (batch.hpp): samples of one point count -> the padded host Batch.
 #include "datasets/batch.hpp"
 
-#include <stdexcept>
+#include "host/error.hpp"
 
 namespace rpf::data {
 
@@ -24,8 +24,8 @@ Batch collate(std::vector<Sample> samples, bool keep_samples, int max_parts) {
     for (size_t i = 0; i < B; ++i) {
         const Sample& s = samples[i];
         if (size_t(s.num_points) != N)
-            throw std::invalid_argument("collate: samples have different point counts");
-        if (s.num_parts > max_parts) throw std::invalid_argument("collate: too many parts");
+            throw Error("collate: samples have different point counts");
+        if (s.num_parts > max_parts) throw Error("collate: too many parts");
         b.pointclouds.insert(b.pointclouds.end(), s.pointclouds.begin(), s.pointclouds.end());
         b.pointclouds_gt.insert(b.pointclouds_gt.end(), s.pointclouds_gt.begin(), s.pointclouds_gt.end());
         b.normals.insert(b.normals.end(), s.normals.begin(), s.normals.end());

@@ -49,13 +49,4 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
     return m;
 }
 
-std::vector<int64_t> parse_int_list(const std::string& s) {
-    std::vector<int64_t> out;
-    std::stringstream ss(s);
-    std::string tok;
-    while (std::getline(ss, tok, ','))
-        if (!tok.empty()) out.push_back(std::stoll(tok));
-    return out;
-}
-
 }  // namespace rpf::cli

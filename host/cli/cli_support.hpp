@@ -27,7 +27,4 @@ extern const char* const kDeterministicHelp;
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
                                                       int& points_per_object, bool deterministic,
                                                       uint64_t seed);
-// "1,2,3" -> {1, 2, 3}
-std::vector<int64_t> parse_int_list(const std::string& s);
-
 }  // namespace rpf::cli
