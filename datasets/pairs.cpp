@@ -7,7 +7,6 @@
 #include <nlohmann/json.hpp>
 #include <unistd.h>
 
-#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -17,6 +16,7 @@
 #include <stdexcept>
 
 #include "datasets/mesh_io.hpp"
+#include "datasets/normals.hpp"
 
 namespace rpf::data {
 
@@ -79,29 +79,12 @@ void check(bool ok, const std::string& msg) {
 }  // namespace
 
 // ------------------------------------------------------------------ normalisation, distance
-double bbox_diagonal(const std::vector<float>& xyz) {
-    if (xyz.empty()) return 0;
-    double lo[3], hi[3];
-    for (int q = 0; q < 3; ++q) lo[q] = hi[q] = xyz[size_t(q)];
-    for (size_t i = 0; i < xyz.size(); i += 3)
-        for (int q = 0; q < 3; ++q) {
-            lo[q] = std::min(lo[q], double(xyz[i + size_t(q)]));
-            hi[q] = std::max(hi[q], double(xyz[i + size_t(q)]));
-        }
-    return std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) + (hi[2] - lo[2]) * (hi[2] - lo[2]));
-}
-
 PartMesh normalize_to_unit_diagonal(const PartMesh& mesh, const std::string& source) {
     if (!mesh.has_faces()) throw DataError(source, "", "pairs: needs a triangle mesh (this file has no faces)");
     const double diag = bbox_diagonal(mesh.vertices);
     if (!(diag > 0) || !std::isfinite(diag)) throw DataError(source, "", "pairs: the mesh has a zero or invalid extent");
     double lo[3], hi[3];
-    for (int q = 0; q < 3; ++q) lo[q] = hi[q] = mesh.vertices[size_t(q)];
-    for (size_t i = 0; i < mesh.vertices.size(); i += 3)
-        for (int q = 0; q < 3; ++q) {
-            lo[q] = std::min(lo[q], double(mesh.vertices[i + size_t(q)]));
-            hi[q] = std::max(hi[q], double(mesh.vertices[i + size_t(q)]));
-        }
+    bbox(mesh.vertices, lo, hi);
     PartMesh out = mesh;
     out.normals.clear();
     for (size_t i = 0; i < out.vertices.size(); i += 3)
@@ -341,43 +324,6 @@ std::vector<uint8_t> visible_samples(const PartMesh& mesh, const Camera& cam, co
     return vis;
 }
 
-// ------------------------------------------------------------------ normals
-std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]) {
-    const size_t n = xyz.size() / 3;
-    check(n >= 3, "estimate_normals: needs at least 3 points");
-    check(k >= 3, "estimate_normals: k must be at least 3");
-    const size_t kk = std::min(size_t(k), n);
-    std::vector<float> pts(xyz);
-    flann::Matrix<float> pm(pts.data(), n, 3);
-    flann::Index<flann::L2_Simple<float>> tree(pm, flann::KDTreeSingleIndexParams(10));
-    tree.buildIndex();
-    std::vector<size_t> idx(n * kk);
-    std::vector<float> d2(n * kk);
-    flann::Matrix<size_t> im(idx.data(), n, kk);
-    flann::Matrix<float> dm(d2.data(), n, kk);
-    tree.knnSearch(pm, im, dm, kk, flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED));
-    std::vector<float> out(3 * n);
-    for (size_t i = 0; i < n; ++i) {
-        Eigen::Vector3d mu = Eigen::Vector3d::Zero();
-        for (size_t j = 0; j < kk; ++j) mu += Eigen::Vector3d(pts[3 * idx[i * kk + j]], pts[3 * idx[i * kk + j] + 1], pts[3 * idx[i * kk + j] + 2]);
-        mu /= double(kk);
-        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-        for (size_t j = 0; j < kk; ++j) {
-            const size_t q = idx[i * kk + j];
-            const Eigen::Vector3d d = Eigen::Vector3d(pts[3 * q], pts[3 * q + 1], pts[3 * q + 2]) - mu;
-            C += d * d.transpose();
-        }
-        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C);
-        Eigen::Vector3d nrm = es.eigenvectors().col(0);
-        if (!(nrm.norm() > 0.5)) nrm = Eigen::Vector3d(0, 0, 1);
-        const Eigen::Vector3d to_view(viewpoint[0] - pts[3 * i], viewpoint[1] - pts[3 * i + 1], viewpoint[2] - pts[3 * i + 2]);
-        if (nrm.dot(to_view) < 0) nrm = -nrm;
-        nrm.normalize();
-        for (int q = 0; q < 3; ++q) out[3 * i + size_t(q)] = float(nrm[q]);
-    }
-    return out;
-}
-
 // ------------------------------------------------------------------ options
 Range parse_range(const std::string& text, const std::string& what) {
     Range r;
@@ -478,16 +424,16 @@ Scan make_scan(const PartMesh& mesh, const MeshDistance& dist, const Camera& cam
     }
     // outliers: flying pixels (along a ray, off the surface) and clutter (uniform in the
     // scan's box grown by 10 % of its diagonal), each farther than outlier_distance from the mesh
-    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+    std::vector<float> seen;
+    seen.reserve(3 * pix.size());
     for (size_t k : pix) {
         V3 p, d;
         hit(k, p, d);
-        for (int q = 0; q < 3; ++q) {
-            lo[q] = std::min(lo[q], p[size_t(q)]);
-            hi[q] = std::max(hi[q], p[size_t(q)]);
-        }
+        for (int q = 0; q < 3; ++q) seen.push_back(float(p[size_t(q)]));
     }
-    const double grow = 0.1 * std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) + (hi[2] - lo[2]) * (hi[2] - lo[2]));
+    double lo[3], hi[3];
+    bbox(seen, lo, hi);
+    const double grow = 0.1 * bbox_diagonal(seen);
     int made = 0;
     for (long tries = 0; made < n_out; ++tries) {
         if (tries > 200L * n_out + 1000)

@@ -12,7 +12,7 @@ foreach(area core datasets model encoder)
   file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_${area}_*.cpp)
   if(srcs)
     add_executable(test_${area} ${CMAKE_CURRENT_SOURCE_DIR}/main.cpp ${srcs})
-    set(area_lib rpf_model)
+    set(area_lib rpf_train)
     if(area STREQUAL "core")
       set(area_lib rpf_core)
     elseif(area STREQUAL "datasets")
@@ -42,3 +42,6 @@ set_tests_properties(cli_ckpt PROPERTIES TIMEOUT 300)
 string(REPLACE ";" "," rpf_base_csv "${RPF_BASE_FILES}")
 add_test(NAME layers COMMAND ${CMAKE_COMMAND} -DSRC_DIR=${CMAKE_SOURCE_DIR} -DBASE=${rpf_base_csv}
          -P ${CMAKE_SOURCE_DIR}/cmake/check_layers.cmake)
+
+# librpf: the C API, its exports, Python and install (tests/capi/).
+add_subdirectory(capi)
