@@ -2,8 +2,6 @@
 // ascii / binary little / big endian), OpenMesh for OBJ/STL/OFF, atomic file writes.
 #include "datasets/mesh_io.hpp"
 
-#include <unistd.h>
-
 #include <algorithm>
 #include <cerrno>
 #include <cstdio>
@@ -16,6 +14,8 @@
 #include <OpenMesh/Core/IO/MeshIO.hh>
 #include <OpenMesh/Core/Mesh/TriMesh_ArrayKernelT.hh>
 #include <OpenMesh/Core/System/omstream.hh>
+
+#include "host/file_io.hpp"
 
 namespace fs = std::filesystem;
 
@@ -33,24 +33,8 @@ std::string read_file_bytes(const std::string& path) {
 void atomic_write_file(const std::string& path, const std::string& bytes) {
     const fs::path p(path);
     if (p.has_parent_path()) fs::create_directories(p.parent_path());
-    const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-    {
-        std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-        if (!out) throw DataError(path, "", "cannot create " + tmp);
-        out.write(bytes.data(), std::streamsize(bytes.size()));
-        out.flush();
-        if (!out) {
-            out.close();
-            std::remove(tmp.c_str());
-            throw DataError(path, "", "write failed (disk full?)");
-        }
-    }
-    std::error_code ec;
-    fs::rename(tmp, path, ec);
-    if (ec) {
-        std::remove(tmp.c_str());
-        throw DataError(path, "", "rename failed: " + ec.message());
-    }
+    if (auto problem = try_write_file_atomic(path, bytes.data(), bytes.size()))
+        throw DataError(path, "", *problem);
 }
 
 // ------------------------------------------------------------------------------------------
@@ -443,6 +427,47 @@ PartMesh read_part_file(const std::string& path) {
     if (ext == ".ply") return read_ply(path);
     if (ext == ".obj" || ext == ".stl" || ext == ".off") return read_with_openmesh(path);
     throw DataError(path, "", "unsupported part file type '" + ext + "' (use .ply .obj .stl .off)");
+}
+
+// ---- `rpf assemble` input ---------------------------------------------------------------
+
+std::vector<std::string> list_part_files(const std::string& dir) {
+    std::vector<std::string> files;
+    std::error_code ec;
+    if (!std::filesystem::is_directory(dir, ec)) throw DataError(dir, "", "not a folder");
+    for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+        if (!e.is_regular_file()) continue;
+        std::string ext = e.path().extension().string();
+        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+        if (ext == ".ply" || ext == ".obj" || ext == ".stl" || ext == ".off") files.push_back(e.path().string());
+    }
+    std::sort(files.begin(), files.end());
+    if (files.empty()) throw DataError(dir, "", "no part files (.ply .obj .stl .off) in the folder");
+    return files;
+}
+
+ObjectData load_part_files(const std::vector<std::string>& paths_in) {
+    std::vector<std::string> paths = paths_in;
+    if (paths.size() == 1 && std::filesystem::is_directory(paths[0])) paths = list_part_files(paths[0]);
+    ObjectData obj;
+    obj.dataset = "assemble";
+    obj.key = "assemble";
+    if (!paths.empty()) obj.source = std::filesystem::path(paths[0]).parent_path().string();
+    for (const auto& p : paths) {
+        PartMesh part = read_part_file(p);
+        part.name = std::filesystem::path(p).filename().string();
+        obj.parts.push_back(std::move(part));
+    }
+    try {
+        validate_object(obj);
+    } catch (const DataError& e) {
+        // name the offending file when the problem is in one part
+        for (const auto& p : paths)
+            if (e.problem.find("'" + std::filesystem::path(p).filename().string() + "'") != std::string::npos)
+                throw DataError(p, "", e.problem);
+        throw;
+    }
+    return obj;
 }
 
 }  // namespace rpf::data

@@ -12,7 +12,7 @@ foreach(area core datasets model encoder)
   file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_${area}_*.cpp)
   if(srcs)
     add_executable(test_${area} ${CMAKE_CURRENT_SOURCE_DIR}/main.cpp ${srcs})
-    set(area_lib rpf_model)
+    set(area_lib rpf_train)
     if(area STREQUAL "core")
       set(area_lib rpf_core)
     elseif(area STREQUAL "datasets")
@@ -31,3 +31,17 @@ if(TARGET test_core)
   add_test(NAME core_leaks COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_leaks.sh $<TARGET_FILE:test_core>)
   set_tests_properties(core_leaks PROPERTIES TIMEOUT 1200)
 endif()
+
+# rpf convert / rpf ckpt inspect on bad and good files: exit codes, one-line errors, no output.
+add_test(NAME cli_ckpt COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_ckpt.sh $<TARGET_FILE:rpf>
+         ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(cli_ckpt PROPERTIES TIMEOUT 300)
+
+# The layering (cmake/check_layers.cmake): rpf_base without OpenCL, host/ without model/ and
+# datasets/ outside host/cli/ and host/capi/, datasets/ on rpf_base only.
+string(REPLACE ";" "," rpf_base_csv "${RPF_BASE_FILES}")
+add_test(NAME layers COMMAND ${CMAKE_COMMAND} -DSRC_DIR=${CMAKE_SOURCE_DIR} -DBASE=${rpf_base_csv}
+         -P ${CMAKE_SOURCE_DIR}/cmake/check_layers.cmake)
+
+# librpf: the C API, its exports, Python and install (tests/capi/).
+add_subdirectory(capi)

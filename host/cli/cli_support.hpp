@@ -9,17 +9,16 @@
 
 #include "host/device.hpp"
 #include "model/io/bundle.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf::cli {
 
 // Parses; returns 0 to go on, -1 after --help (exit 0), or the exit code of a parse error (2).
 int parse_or_exit(CLI::App& app, int argc, char** argv);
-// The folder of the running executable.
-std::string exe_dir();
-bool path_exists(const std::string& p);
-// The shipped weights: $RPF_WEIGHTS_DIR, then <exe>/../model/weights (build tree), then
-// <exe>/../share/rpf-cl/weights (installed). Throws naming the places it looked.
-std::string default_checkpoint();
+// The shipped models, where librpf finds them (rpf_default_model_path): $RPF_WEIGHTS_DIR, then
+// <librpf's folder>/../share/rpf (the build tree and the install tree). Throws naming the file.
+std::string default_checkpoint();          // the assembly model (cylinders-small)
+std::string shipped_model(int32_t task);  // RPF_TASK_ASSEMBLY or RPF_TASK_REGISTRATION
 
 extern const char* const kDeterministicHelp;
 
@@ -29,7 +28,12 @@ extern const char* const kDeterministicHelp;
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
                                                       int& points_per_object, bool deterministic,
                                                       uint64_t seed);
-// "1,2,3" -> {1, 2, 3}
-std::vector<int64_t> parse_int_list(const std::string& s);
+// The contents of a text file (throws naming it).
+std::string read_text_file(const std::string& path);
+// Conversion options of --encoder-config FILE (read here) and --anchor-fixed.
+ConvertOptions convert_options(const std::string& encoder_config, bool anchor_fixed);
+// What a conversion found: kind, epoch/step, the configs and where they came from, the dropped
+// tensors and the foreign globals (several lines, no trailing newline).
+std::string plan_summary(const CheckpointPlan& p);
 
 }  // namespace rpf::cli

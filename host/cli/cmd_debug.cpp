@@ -1,4 +1,5 @@
-// `rpf debug`: entry points that compare rpf-cl with any reference (flow-forward here; encoder-forward in cmd_debug_encoder.cpp).
+// `rpf debug`: entry points that compare rpf-cl with any reference (flow-forward and
+// model-forward here; encoder-forward in cmd_debug_encoder.cpp).
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
@@ -9,7 +10,10 @@
 
 #include "host/safetensors.hpp"
 #include "model/flow/flow_model.hpp"
+#include "model/io/bundle.hpp"
+#include "model/io/debug_batch.hpp"
 #include "model/io/checkpoint.hpp"
+#include "model/io/convert.hpp"
 
 using namespace rpf;
 using namespace rpf::cli;
@@ -30,60 +34,49 @@ int cmd_debug(int argc, char** argv) {
     app.add_subcommand("encoder-forward", "one PTv3 encoder forward pass on a batch given as tensors "
                                           "(rpf debug encoder-forward --help)");
     auto* ff = app.add_subcommand("flow-forward", "one DiT forward pass on a batch given as tensors");
-    std::string weights, batch, out;
+    std::string weights, batch, out, encoder_config;
     int device = -1;
-    ff->add_option("--weights", weights, "DiT weights (official names; config in __metadata__ or inferred)")->required();
+    ff->add_option("--weights", weights, "DiT weights (official names; config in __metadata__ or inferred; a .ckpt is converted)")->required();
     ff->add_option("--batch", batch, "batch: features, pointclouds, pointclouds_normals, x_t, timesteps, scales, anchor_indices, points_per_part")->required();
     ff->add_option("--out", out, "output safetensors with `velocity` (B, N, 3)")->required();
     ff->add_option("--device", device, "OpenCL device index");
+    auto* mf = app.add_subcommand("model-forward",
+                                  "the whole model on a batch given as tensors: the encoder in eval "
+                                  "mode with its serialization orders as listed (no shuffle), then "
+                                  "the DiT on its features");
+    mf->add_option("--ckpt", weights, "model: an rpf-cl model file or an official .ckpt")->required();
+    mf->add_option("--batch", batch, "batch: pointclouds, pointclouds_normals, points_per_part, x_t, timesteps, scales, anchor_indices")->required();
+    mf->add_option("--out", out, "output safetensors with `features` (B, N, C) and `velocity` (B, N, 3)")->required();
+    mf->add_option("--encoder-config", encoder_config, "PTv3 constructor arguments for a .ckpt (as rpf convert)");
+    mf->add_option("--device", device, "OpenCL device index");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     Device dev(device);
-    SafeTensors w = read_safetensors(weights), b = read_safetensors(batch);
+    SafeTensors b = read_safetensors(batch);
+    if (mf->parsed()) {
+        auto m = load_model_from(dev, read_checkpoint_file(weights, convert_options(encoder_config, false)));
+        ModelForward r = model_forward(*m, b);
+        const int64_t B = r.batch, N = r.points, C = m->rf->encoder().out_dim();
+        write_safetensors(out, {{"features", st_from_f32({B, N, C}, r.features->value.to_host())},
+                                {"velocity", st_from_f32({B, N, 3}, r.velocity->value.to_host())}},
+                          {{"config", flow_config_json(m->cfg)}, {"encoder", m->encoder_json},
+                           {"generator", "rpf debug model-forward"},
+                           {"mode", "encoder eval, orders as listed (no shuffle)"}});
+        std::printf("wrote %s: features (%lld, %lld, %lld), velocity (%lld, %lld, 3)\n", out.c_str(),
+                    (long long)B, (long long)N, (long long)C, (long long)B, (long long)N);
+        return 0;
+    }
+    SafeTensors w = read_checkpoint_file(weights);
     FlowConfig cfg = checkpoint_flow_config(w);
     ag::ParamStore ps;
     FlowModel model(dev, cfg, ps, 0);
     load_parameters(w, ps, /*strict=*/false);
-    const StTensor& xt = b.get("x_t");
-    RPF_CHECK(xt.shape.size() == 3 && xt.shape[2] == 3, batch, ": x_t must be (B, N, 3), got ", shape_str(xt.shape));
-    const int64_t B = xt.shape[0], N = xt.shape[1], T = B * N;
-    const StTensor& pppt = b.get("points_per_part");
-    RPF_CHECK(pppt.shape.size() == 2 && pppt.shape[0] == B, batch, ": points_per_part must be (B, P)");
-    auto ppp = b.get_i64("points_per_part");
-    auto anchor = b.get_bool("anchor_indices");
-    RPF_CHECK(static_cast<int64_t>(anchor.size()) == T, batch, ": anchor_indices must be (B, N)");
-    const int64_t P = pppt.shape[1];
-    FlowLayout L;
-    L.batch = B, L.points = N;
-    for (int64_t i = 0; i < B; ++i) {
-        std::vector<int64_t> counts;
-        std::vector<int> anc;
-        int64_t start = 0;
-        for (int64_t p = 0; p < P; ++p) {
-            int64_t c = ppp[i * P + p];
-            if (c == 0) continue;
-            RPF_CHECK(c > 0 && start + c <= N, batch, ": object ", i, " points_per_part exceeds N=", N);
-            counts.push_back(c);
-            anc.push_back(anchor[i * N + start] ? 1 : 0);
-            start += c;
-        }
-        RPF_CHECK(counts.size() >= 2, batch, ": object ", i, " has fewer than 2 parts");
-        L.points_per_part.push_back(counts);
-        L.anchor_parts.push_back(anc);
-    }
-    FlowInputs in;
-    make_flow_layout_tensors(dev, L, in);
-    auto get = [&](const char* name, int64_t cols) {
-        auto v = b.get_f32(name);
-        RPF_CHECK(static_cast<int64_t>(v.size()) == T * cols, batch, ": ", name, " must have ", T * cols, " values");
-        for (float x : v) RPF_CHECK(std::isfinite(x), batch, ": ", name, " holds NaN or Inf");
-        return Tensor::from_host(dev, {T, cols}, v);
-    };
-    in.features = ag::constant(get("features", cfg.in_dim));
-    in.cond_coords = get("pointclouds", 3);
-    in.cond_normals = get("pointclouds_normals", 3);
-    in.x_t = get("x_t", 3);
-    in.timesteps = Tensor::from_host(dev, {B}, b.get_f32("timesteps"));
-    in.scales = Tensor::from_host(dev, {B}, b.get_f32("scales"));
+    FlowInputs in = flow_inputs_from_batch(dev, b);
+    const int64_t B = in.batch, N = in.points;
+    auto feat = b.get_f32("features");
+    RPF_CHECK(static_cast<int64_t>(feat.size()) == B * N * cfg.in_dim, batch, ": features must be (",
+              B, ", ", N, ", ", cfg.in_dim, ")");
+    for (float x : feat) RPF_CHECK(std::isfinite(x), batch, ": features holds NaN or Inf");
+    in.features = ag::constant(Tensor::from_host(dev, {B * N, cfg.in_dim}, feat));
     ag::Tape tape;
     tape.enabled = false;
     ag::Var v = model.forward(tape, in);
@@ -95,4 +88,4 @@ int cmd_debug(int argc, char** argv) {
 
 }  // namespace
 
-RPF_COMMAND("debug", "debug entry points (flow-forward, encoder-forward)", cmd_debug);
+RPF_COMMAND("debug", "debug entry points (flow-forward, encoder-forward, model-forward)", cmd_debug);

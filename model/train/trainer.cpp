@@ -10,6 +10,7 @@
 #include <set>
 #include <sstream>
 
+#include "host/file_io.hpp"
 #include "host/progress.hpp"
 #include "model/train/bn_recalibration.hpp"
 #include "model/io/bundle.hpp"
@@ -17,6 +18,7 @@
 #include "model/train/pretrainer.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/train/run_support.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf {
 
@@ -88,7 +90,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     RPF_CHECK(o.steps >= 1, "train: --steps must be >= 1");
     RPF_CHECK(o.batch_size >= 1, "train: --batch-size must be >= 1");
     mkdir(o.out_dir.c_str(), 0755);
-    RPF_CHECK(file_exists(o.out_dir), "train: cannot create output folder ", o.out_dir);
+    RPF_CHECK(path_exists(o.out_dir), "train: cannot create output folder ", o.out_dir);
     const std::string last = o.out_dir + "/last.safetensors", best_path = o.out_dir + "/best.safetensors";
 
     FlowConfig cfg = flow_preset(o.preset);
@@ -98,7 +100,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     int64_t step = 0;
     double best_chamfer = 1e300;
     bool resumed = false;
-    if (o.resume && file_exists(last)) {
+    if (o.resume && path_exists(last)) {
         SafeTensors st;
         m = load_model(dev, last, &st);
         auto it = st.metadata.find("train_state");
@@ -117,7 +119,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         m->objective.anchor_free = o.anchor_free;
     } else if (!o.encoder_ckpt.empty()) {
         // the encoder is the pretrained one: its kind and widths come from the file
-        SafeTensors est = read_safetensors(o.encoder_ckpt);
+        SafeTensors est = read_checkpoint_file(o.encoder_ckpt);
         EncoderCheckpointInfo info = encoder_checkpoint_info(est);
         RPF_CHECK(o.encoder.empty() || o.encoder == info.kind, o.encoder_ckpt, " holds a ",
                   info.kind, " encoder, but --encoder ", o.encoder, " was given");
@@ -145,7 +147,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         m = create_model(dev, cfg, o.encoder_hidden, o.anchor_free, o.seed);
     }
     if (!resumed && !o.encoder_ckpt.empty()) {
-        size_t n = load_pretrained_encoder(read_safetensors(o.encoder_ckpt), *m);
+        size_t n = load_pretrained_encoder(read_checkpoint_file(o.encoder_ckpt), *m);
         std::fprintf(stderr, "rpf train: %zu encoder tensors from %s\n", n, o.encoder_ckpt.c_str());
     }
     if (o.freeze_encoder) {
