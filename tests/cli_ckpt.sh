@@ -22,8 +22,8 @@ expect_error() {
     lines=$(wc -l <"$tmp/stderr")
     if [ "$rc" -ne 1 ]; then echo "FAIL $name: exit code $rc (want 1)"; fail=1; fi
     if [ "$lines" -ne 1 ]; then echo "FAIL $name: $lines lines on stderr (want 1):"; cat "$tmp/stderr"; fail=1; fi
-    if ! grep -qF "$(basename "$file")" "$tmp/stderr"; then echo "FAIL $name: stderr does not name the file:"; cat "$tmp/stderr"; fail=1; fi
-    if ! grep -qE "$pattern" "$tmp/stderr"; then echo "FAIL $name: stderr lacks /$pattern/:"; cat "$tmp/stderr"; fail=1; fi
+    if ! grep -qF -- "$(basename "$file")" "$tmp/stderr"; then echo "FAIL $name: stderr does not name the file:"; cat "$tmp/stderr"; fail=1; fi
+    if ! grep -qE -- "$pattern" "$tmp/stderr"; then echo "FAIL $name: stderr lacks /$pattern/:"; cat "$tmp/stderr"; fail=1; fi
     if [ -n "$(ls -A "$tmp/out")" ]; then echo "FAIL $name: left files:"; ls -A "$tmp/out"; fail=1; fi
     rm -f "$tmp"/std*
 }
