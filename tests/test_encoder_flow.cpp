@@ -65,7 +65,7 @@ TEST_CASE("Flow model with the PTv3 encoder: gradients reach the encoder; checkp
     CHECK(m->params.has("feature_extractor.encoder.embedding.stem.conv.weight"));
     DeviceBatch db = upload_batch(dev, tiny_batch(80));
 
-    std::mt19937_64 rng(1);
+    ops::RngStream rng(1);
     m->params.zero_grad();
     double loss = m->rf->loss_and_backward(db, m->objective, rng);
     CHECK(std::isfinite(loss));

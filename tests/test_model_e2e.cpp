@@ -1,5 +1,5 @@
 // The flow pipeline around the DiT: ODE integrators against the exact solution of linear
-// fields (orders 1, 2, 4 and the sub-step times), anchor resets, the U-shaped t distribution,
+// fields (orders 1, 2, 4 and the sub-step times), anchor resets, the timestep distributions,
 // assembly poses mapped back to the files (a perfect prediction gives identity transforms and
 // ranks first), and resumable training (2 steps + resume to 4 = 4 steps straight).
 #include <doctest/doctest.h>
@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <functional>
 
 #include "datasets/generators.hpp"
 #include "datasets/tools.hpp"
@@ -56,23 +57,47 @@ TEST_CASE("anchor reset holds the anchor at its condition points at every step")
     CHECK(calls == 1 + 10 * 4);
 }
 
-TEST_CASE("U-shaped timestep sampling: density a cosh(a(2t-1))/sinh a, clamped at 0.01") {
-    std::mt19937_64 rng(5);
-    const int n = 200000;
-    int below01 = 0, mid = 0, at_min = 0, outside = 0;
-    for (int i = 0; i < n; ++i) {
-        double t = sample_t_ushaped(rng, 4.0, 0.01);
-        outside += t < 0.01 || t > 1.0;
-        below01 += t < 0.1;
-        mid += t > 0.4 && t < 0.6;
-        at_min += t == 0.01;
-    }
-    CHECK(outside == 0);
-    // CDF F(t) = (sinh(a(2t-1)) + sinh a) / (2 sinh a)
-    auto F = [](double t) { return (std::sinh(4 * (2 * t - 1)) + std::sinh(4.0)) / (2 * std::sinh(4.0)); };
-    CHECK(below01 / double(n) == doctest::Approx(F(0.1)).epsilon(0.03));
-    CHECK(mid / double(n) == doctest::Approx(F(0.6) - F(0.4)).epsilon(0.1));
-    CHECK(at_min / double(n) == doctest::Approx(F(0.01)).epsilon(0.05));
+TEST_CASE("timestep sampling: u_shaped, logit_normal and uniform follow their CDFs, clamped at t_min") {
+    Device& dev = test::device();
+    const int64_t n = 200000;
+    // Fraction of draws in [lo, hi) against the CDF F of the scheme before the clamp.
+    auto check_scheme = [&](FlowObjective o, const std::function<double(double)>& F) {
+        ops::RngStream rng(5);
+        std::vector<float> t = sample_timesteps(dev, rng, o, n);
+        CHECK(rng.offset() == ops::philox_blocks(n));  // one draw per object
+        int64_t outside = 0, at_min = 0;
+        std::vector<int64_t> bins(10, 0);
+        for (float v : t) {
+            outside += v < float(o.t_min) || v > 1.0f;
+            at_min += v == float(o.t_min);
+            if (v > float(o.t_min)) bins[std::min<size_t>(9, size_t(v * 10))]++;
+        }
+        CHECK(outside == 0);
+        // each frequency within 5 binomial standard deviations of its probability
+        auto near = [&](int64_t count, double p) {
+            return std::fabs(count / double(n) - p) < 5 * std::sqrt(p * (1 - p) / double(n));
+        };
+        CHECK(near(at_min, F(o.t_min)));
+        for (int b = 1; b < 10; ++b) {  // bin 0 holds the clamp
+            INFO("bin " << b << ": " << bins[b]);
+            CHECK(near(bins[b], F((b + 1) / 10.0) - F(b / 10.0)));
+        }
+    };
+    FlowObjective o;
+    CHECK(o.t_sampling == TimeSampling::kUShaped);  // official default
+    // u_shaped, a = 4: F(t) = (sinh(a(2t-1)) + sinh a) / (2 sinh a)
+    check_scheme(o, [](double t) { return (std::sinh(4 * (2 * t - 1)) + std::sinh(4.0)) / (2 * std::sinh(4.0)); });
+    o.t_sampling = TimeSampling::kUniform;
+    check_scheme(o, [](double t) { return t; });
+    o.t_sampling = TimeSampling::kLogitNormal;
+    o.logit_mean = 0.3, o.logit_std = 0.8;
+    check_scheme(o, [](double t) { return 0.5 * std::erfc(-(std::log(t / (1 - t)) - 0.3) / (0.8 * std::sqrt(2.0))); });
+    // bad values are named
+    o.logit_std = 0;
+    CHECK_THROWS_WITH_AS(check_objective(o), doctest::Contains("--t-logit-std"), Error);
+    o.logit_std = 1, o.t_min = 1.0;
+    CHECK_THROWS_WITH_AS(check_objective(o), doctest::Contains("--t-min"), Error);
+    CHECK_THROWS_WITH_AS(parse_time_sampling("mode"), doctest::Contains("u_shaped, logit_normal or uniform"), Error);
 }
 
 TEST_CASE("assembly: a perfect prediction maps every part file onto itself and ranks first") {

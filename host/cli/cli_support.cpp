@@ -54,9 +54,9 @@ const char* const kDeterministicHelp =
 
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
                                                       int& points_per_object, bool deterministic,
-                                                      uint64_t seed) {
+                                                      uint64_t seed, bool raw_weights) {
     SafeTensors st;
-    auto m = load_model(dev, ckpt, &st);
+    auto m = load_model(dev, ckpt, &st, !raw_weights);
     // PTv3: no order shuffle at inference (the official encoder shuffles in eval mode too)
     if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) {
         p->set_deterministic(deterministic);
@@ -70,12 +70,22 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
     return m;
 }
 
-std::vector<int64_t> parse_int_list(const std::string& s) {
+std::vector<int64_t> parse_int_list(const std::string& s, const std::string& option) {
     std::vector<int64_t> out;
     std::stringstream ss(s);
     std::string tok;
-    while (std::getline(ss, tok, ','))
-        if (!tok.empty()) out.push_back(std::stoll(tok));
+    while (std::getline(ss, tok, ',')) {
+        if (tok.empty()) continue;
+        size_t used = 0;
+        long long v = 0;
+        try {
+            v = std::stoll(tok, &used);
+        } catch (const std::exception&) {
+            used = 0;
+        }
+        RPF_CHECK(used == tok.size(), option, ": '", tok, "' is not an integer (expected e.g. 100,200)");
+        out.push_back(v);
+    }
     return out;
 }
 

@@ -25,11 +25,12 @@ extern const char* const kDeterministicHelp;
 
 // Loads a checkpoint for sampling; when points_per_object <= 0 it becomes the value the model
 // was trained with (train_state.num_points), else the preset's. PTv3: order shuffle per
-// `deterministic`, seeded from `seed`.
+// `deterministic`, seeded from `seed`. A file with an EMA of the weights ("ema.*") gives the
+// averages unless `raw_weights`.
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
                                                       int& points_per_object, bool deterministic,
-                                                      uint64_t seed);
-// "1,2,3" -> {1, 2, 3}
-std::vector<int64_t> parse_int_list(const std::string& s);
+                                                      uint64_t seed, bool raw_weights = false);
+// "1,2,3" -> {1, 2, 3}; a token that is not an integer is refused naming `option`.
+std::vector<int64_t> parse_int_list(const std::string& s, const std::string& option = "list");
 
 }  // namespace rpf::cli

@@ -1,4 +1,6 @@
 // `rpf export`: a checkpoint's weights without optimizer state (optionally f16) for shipping.
+// A checkpoint of a run with an EMA of the weights ships the averages under the weights' names
+// (the "ema.*" tensors replace what they average), unless --raw-weights.
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
@@ -18,15 +20,26 @@ namespace {
 int cmd_export(int argc, char** argv) {
     CLI::App app{"Write the weights of a checkpoint without optimizer state (for shipping)"};
     std::string in, out, dtype = "f32";
+    bool raw_weights = false;
     app.add_option("--ckpt", in, "training checkpoint (e.g. DIR/best.safetensors)")->required();
     app.add_option("--out", out, "weights file to write")->required();
     app.add_option("--dtype", dtype, "f32 | f16 (half the size; loads back as float)")->capture_default_str();
+    app.add_flag("--raw-weights", raw_weights, "ship the trained weights, not their EMA (when the checkpoint has one)");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     RPF_CHECK(dtype == "f32" || dtype == "f16", "export: --dtype must be f32 or f16, got ", dtype);
     SafeTensors st = read_safetensors(in);
     std::map<std::string, StTensor> keep;
-    for (auto& [name, t] : st.tensors) {
-        if (name.rfind("optimizer.", 0) == 0) continue;
+    size_t averaged = 0;
+    for (auto& [name_in, t] : st.tensors) {
+        if (name_in.rfind("optimizer.", 0) == 0) continue;
+        std::string name = name_in;
+        if (name.rfind("ema.", 0) == 0) {  // the average of the tensor named after the prefix
+            if (raw_weights) continue;
+            name = name.substr(4);
+            ++averaged;
+        } else if (!raw_weights && st.tensors.count("ema." + name)) {
+            continue;  // replaced by its average
+        }
         if (dtype == "f16" && t.dtype == "F32") {
             std::vector<float> v = st_to_f32(t, in + ": " + name);
             StTensor h;
@@ -52,7 +65,8 @@ int cmd_export(int argc, char** argv) {
         meta["train_state"] = ts.dump();
     }
     write_safetensors(out, keep, meta);
-    std::printf("wrote %s: %zu tensors (%s)\n", out.c_str(), keep.size(), dtype.c_str());
+    std::printf("wrote %s: %zu tensors (%s%s)\n", out.c_str(), keep.size(), dtype.c_str(),
+                averaged ? (", " + std::to_string(averaged) + " of them the EMA of the weights").c_str() : "");
     return 0;
 }
 

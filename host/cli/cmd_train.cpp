@@ -20,7 +20,7 @@ int cmd_train(int argc, char** argv) {
     CLI::App app{"Train the flow model (rectified flow) on datasets in the official layouts"};
     TrainOptions o;
     int device = -1;
-    std::string datasets, milestones, encoder_config;
+    std::string datasets, milestones, encoder_config, t_sampling = "u_shaped";
     bool anchor_fixed = false, no_resume = false;
     app.add_option("--data", o.data_root, "data root (HDF5 files and/or PLY dataset folders)")->required();
     app.add_option("--datasets", datasets, "comma-separated dataset names (default: all)");
@@ -29,9 +29,27 @@ int cmd_train(int argc, char** argv) {
     app.add_option("--steps", o.steps, "training steps")->capture_default_str();
     app.add_option("--batch-size", o.batch_size, "objects per step")->capture_default_str();
     app.add_option("--num-points", o.num_points, "points per object (default: the preset's)");
-    app.add_option("--lr", o.lr, "AdamW learning rate")->capture_default_str();
-    app.add_option("--milestones", milestones, "LR milestones in steps, comma-separated (default 50,60,70,80,90 % of --steps)");
-    app.add_option("--clip", o.clip, "gradient-norm clipping")->capture_default_str();
+    app.add_option("--lr", o.lr, "AdamW learning rate, in [0, 1]")->capture_default_str();
+    app.add_option("--lr-schedule", o.lr_schedule,
+                   "multistep (official: halved at --milestones) | cosine (to --min-lr at the last step)")
+        ->capture_default_str();
+    app.add_option("--warmup-steps", o.warmup_steps,
+                   "linear learning-rate warm-up over the first N steps, before either schedule")
+        ->capture_default_str();
+    app.add_option("--milestones", milestones, "multistep: LR milestones in steps, comma-separated (default 50,60,70,80,90 % of --steps)");
+    app.add_option("--lr-gamma", o.lr_gamma, "multistep: factor at each milestone, in (0, 1]")->capture_default_str();
+    app.add_option("--min-lr", o.min_lr, "cosine: the final learning rate, in [0, --lr]")->capture_default_str();
+    app.add_option("--clip", o.clip, "gradient-norm clipping (0: off)")->capture_default_str();
+    app.add_option("--ema", o.ema_decay,
+                   "keep an exponential moving average of the weights with this decay, in (0, 1) "
+                   "(e.g. 0.999); validation and sampling use it, checkpoints hold it (default: off, "
+                   "as the official code)");
+    app.add_option("--t-sampling", t_sampling,
+                   "timestep distribution: u_shaped (official) | logit_normal | uniform")
+        ->capture_default_str();
+    app.add_option("--t-ushape-a", o.objective.u_shape_a, "u_shaped: a, in (0, 20]")->capture_default_str();
+    app.add_option("--t-logit-mean", o.objective.logit_mean, "logit_normal: mean, in [-10, 10]")->capture_default_str();
+    app.add_option("--t-logit-std", o.objective.logit_std, "logit_normal: standard deviation, in (0, 10]")->capture_default_str();
     app.add_option("--seed", o.seed, "seed of every random draw")->capture_default_str();
     app.add_option("--workers", o.workers, "data loader threads")->capture_default_str();
     app.add_option("--encoder", o.encoder,
@@ -60,7 +78,8 @@ int cmd_train(int argc, char** argv) {
     app.add_option("--device", device, "OpenCL device index (see rpf devices)");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     o.datasets = cli::parse_str_list(datasets);
-    o.milestones = parse_int_list(milestones);
+    o.milestones = parse_int_list(milestones, "--milestones");
+    o.objective.t_sampling = parse_time_sampling(t_sampling);
     o.ptv3_config_json = encoder_config;
     if (!encoder_config.empty() && encoder_config.front() != '{') {  // a file
         std::ifstream f(encoder_config);
@@ -71,10 +90,17 @@ int cmd_train(int argc, char** argv) {
               "--encoder-config needs --encoder ptv3");
     o.anchor_free = !anchor_fixed;
     o.resume = !no_resume;
+    check_train_options(o);  // before the device starts
     Device dev(device);
     TrainSummary s = train_flow(dev, o);
-    std::printf("{\"steps\":%lld,\"loss\":%.6f,\"val_part_accuracy\":%.6f,\"best_val_object_chamfer\":%.8g,\"seconds\":%.1f}\n",
-                (long long)s.steps_done, s.final_loss, s.last_val_part_accuracy, s.best_val_chamfer, s.seconds);
+    nlohmann::json j = {{"steps", s.steps_done}, {"loss", s.final_loss}, {"seconds", s.seconds},
+                        {"cpu_seconds", s.cpu_seconds}};
+    if (s.validations > 0) {
+        j["val_part_accuracy"] = s.last_val_part_accuracy;
+        j["val_object_chamfer"] = s.last_val_chamfer;
+        j["best_val_object_chamfer"] = s.best_val_chamfer;
+    }
+    std::printf("%s\n", j.dump().c_str());
     return 0;
 }
 

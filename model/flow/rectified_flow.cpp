@@ -1,6 +1,7 @@
 // Rectified-flow objective and ODE integrators (see rectified_flow.hpp).
 #include "model/flow/rectified_flow.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "host/autograd_ops.hpp"
@@ -11,13 +12,58 @@ Integrator parse_integrator(const std::string& s) {
     if (s == "euler") return Integrator::kEuler;
     if (s == "rk2") return Integrator::kRk2;
     if (s == "rk4") return Integrator::kRk4;
-    throw Error("unknown integrator '" + s + "' (valid: euler, rk2, rk4)");
+    throw Error("--integrator must be euler, rk2 or rk4, got '" + s + "'");
 }
 
-double sample_t_ushaped(std::mt19937_64& rng, double a, double t_min) {
-    std::uniform_real_distribution<double> u(-1.0, 1.0);
-    double t = (std::asinh(u(rng) * std::sinh(a)) / a + 1.0) / 2.0;
+TimeSampling parse_time_sampling(const std::string& s) {
+    if (s == "u_shaped") return TimeSampling::kUShaped;
+    if (s == "logit_normal") return TimeSampling::kLogitNormal;
+    if (s == "uniform") return TimeSampling::kUniform;
+    throw Error("--t-sampling must be u_shaped, logit_normal or uniform, got '" + s + "'");
+}
+
+std::string time_sampling_name(TimeSampling t) {
+    switch (t) {
+        case TimeSampling::kUShaped: return "u_shaped";
+        case TimeSampling::kLogitNormal: return "logit_normal";
+        case TimeSampling::kUniform: return "uniform";
+    }
+    return "?";
+}
+
+void check_objective(const FlowObjective& o) {
+    RPF_CHECK(std::isfinite(o.u_shape_a) && o.u_shape_a > 0 && o.u_shape_a <= 20,
+              "--t-ushape-a must be in (0, 20], got ", o.u_shape_a);
+    RPF_CHECK(std::isfinite(o.logit_mean) && std::fabs(o.logit_mean) <= 10,
+              "--t-logit-mean must be in [-10, 10], got ", o.logit_mean);
+    RPF_CHECK(std::isfinite(o.logit_std) && o.logit_std > 0 && o.logit_std <= 10,
+              "--t-logit-std must be in (0, 10], got ", o.logit_std);
+    RPF_CHECK(std::isfinite(o.t_min) && o.t_min >= 0 && o.t_min < 1,
+              "--t-min must be in [0, 1), got ", o.t_min);
+}
+
+double t_u_shaped(double u, double a, double t_min) {
+    const double t = (std::asinh(u * std::sinh(a)) / a + 1.0) / 2.0;
     return std::min(1.0, std::max(t_min, t));
+}
+
+std::vector<float> sample_timesteps(Device& dev, ops::RngStream& rng, const FlowObjective& o,
+                                    int64_t B) {
+    std::vector<float> t(static_cast<size_t>(B));
+    auto clamp = [&](double v) { return static_cast<float>(std::min(1.0, std::max(o.t_min, v))); };
+    if (o.t_sampling == TimeSampling::kUShaped) {
+        const std::vector<float> u = rng.uniform(dev, {B}, -1.0f, 1.0f).to_host();
+        for (int64_t b = 0; b < B; ++b) t[b] = static_cast<float>(t_u_shaped(u[b], o.u_shape_a, o.t_min));
+    } else if (o.t_sampling == TimeSampling::kUniform) {
+        const std::vector<float> u = rng.uniform(dev, {B}).to_host();
+        for (int64_t b = 0; b < B; ++b) t[b] = clamp(u[b]);
+    } else {
+        const std::vector<float> z =
+            rng.normal(dev, {B}, static_cast<float>(o.logit_mean), static_cast<float>(o.logit_std))
+                .to_host();
+        for (int64_t b = 0; b < B; ++b) t[b] = clamp(1.0 / (1.0 + std::exp(-double(z[b]))));
+    }
+    return t;
 }
 
 std::vector<float> integrate_flow(const VelocityFn& vel, std::vector<float> x, int steps,
@@ -120,16 +166,16 @@ ag::Var RectifiedFlow::velocity(ag::Tape& tape, const DeviceBatch& db, const ag:
 }
 
 double RectifiedFlow::objective(const DeviceBatch& db, const FlowObjective& obj,
-                                std::mt19937_64& rng, bool backward) {
+                                ops::RngStream& rng, bool backward) {
     const int64_t B = db.flow.batch, N = db.flow.points, T = B * N;
-    std::vector<float> t(B), x_t(T * 3), target(T * 3);
-    std::normal_distribution<float> nd(0.0f, 1.0f);
-    for (int64_t b = 0; b < B; ++b) t[b] = static_cast<float>(sample_t_ushaped(rng, obj.u_shape_a, obj.t_min));
+    const std::vector<float> t = sample_timesteps(dev_, rng, obj, B);
+    const std::vector<float> eps = rng.normal(dev_, {T, 3}).to_host();
+    std::vector<float> x_t(T * 3), target(T * 3);
     for (int64_t i = 0; i < T; ++i) {
         float tb = t[i / N];
         bool fixed = !obj.anchor_free && db.anchor_points[i];
         for (int d = 0; d < 3; ++d) {
-            float x0 = db.host_x0[i * 3 + d], e = nd(rng);
+            float x0 = db.host_x0[i * 3 + d], e = eps[i * 3 + d];
             x_t[i * 3 + d] = fixed ? x0 : (1.0f - tb) * x0 + tb * e;
             target[i * 3 + d] = fixed ? 0.0f : e - x0;
         }
@@ -147,11 +193,11 @@ double RectifiedFlow::objective(const DeviceBatch& db, const FlowObjective& obj,
 }
 
 double RectifiedFlow::loss_and_backward(const DeviceBatch& db, const FlowObjective& obj,
-                                        std::mt19937_64& rng) {
+                                        ops::RngStream& rng) {
     return objective(db, obj, rng, true);
 }
 
-double RectifiedFlow::loss(const DeviceBatch& db, const FlowObjective& obj, std::mt19937_64& rng) {
+double RectifiedFlow::loss(const DeviceBatch& db, const FlowObjective& obj, ops::RngStream& rng) {
     return objective(db, obj, rng, false);
 }
 
@@ -165,8 +211,7 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
     tape.enabled = false;
     encoder_->set_training(false);
     ag::Var feats = encoder_->encode(tape, db.enc);  // one encoding for all K generations
-    std::mt19937_64 rng(sc.seed);
-    std::normal_distribution<float> nd(0.0f, 1.0f);
+    ops::RngStream rng(sc.seed);
     auto reset_anchor = [&](std::vector<float>& x) {
         if (obj.anchor_free) return;
         for (int64_t i = 0; i < T; ++i)
@@ -179,8 +224,7 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
     };
     std::vector<std::vector<float>> out;
     for (int k = 0; k < sc.generations; ++k) {
-        std::vector<float> x(T * 3);
-        for (auto& e : x) e = nd(rng);
+        std::vector<float> x = rng.normal(dev_, {T, 3}).to_host();
         x = integrate_flow(vel, std::move(x), sc.steps, sc.integrator, reset_anchor);
         out.push_back(std::move(x));
     }

@@ -4,15 +4,18 @@
 // RK4 from t = 1 to 0, anchor reset in anchor-fixed mode, K generations sharing one encoding).
 // RK2 is Heun's method (v at t and at t - dt after an Euler predictor), as the official
 // sampler.py; RK4 evaluates at t, t - dt/2, t - dt/2, t - dt (clamped at 0).
+// Every draw (timesteps, training noise, the sampler's starting noise) comes from our Philox
+// generator (host/ops/random.hpp) keyed by (seed, offset), so a seed gives the same numbers with
+// every standard library and every device.
 #pragma once
 #include <cstdint>
 #include <functional>
 #include <memory>
-#include <random>
 #include <string>
 #include <vector>
 
 #include "datasets/batch.hpp"
+#include "host/ops/random.hpp"
 #include "model/encoder/encoder.hpp"
 #include "model/flow/flow_model.hpp"
 
@@ -21,20 +24,35 @@ namespace rpf {
 enum class Integrator { kEuler, kRk2, kRk4 };
 Integrator parse_integrator(const std::string& s);  // "euler", "rk2", "rk4"
 
+// The official timestep_sampling choices we offer: u_shaped (the default), logit_normal
+// (t = sigmoid(N(mean, std))) and uniform. Every scheme is then clamped to [t_min, 1], as the
+// official _sample_timesteps.
+enum class TimeSampling { kUShaped, kLogitNormal, kUniform };
+TimeSampling parse_time_sampling(const std::string& s);  // "u_shaped", "logit_normal", "uniform"
+std::string time_sampling_name(TimeSampling t);
+
 struct FlowObjective {
     bool anchor_free = true;   // official default since v1.1
-    double u_shape_a = 4.0;    // timestep_sampling u_shaped
+    TimeSampling t_sampling = TimeSampling::kUShaped;
+    double u_shape_a = 4.0;    // u_shaped: a
+    double logit_mean = 0.0, logit_std = 1.0;  // logit_normal
     double t_min = 0.01;       // clamp (PR #17)
 };
+// Refuses values outside their ranges (a > 0, std > 0, t_min in [0, 1)), naming the option.
+void check_objective(const FlowObjective& o);
 
-// t = (asinh(u sinh a) / a + 1) / 2 with u ~ U(-1, 1), clamped to [t_min, 1].
-double sample_t_ushaped(std::mt19937_64& rng, double a, double t_min);
+// u_shaped from u ~ U(-1, 1): t = (asinh(u sinh a) / a + 1) / 2, clamped to [t_min, 1].
+double t_u_shaped(double u, double a, double t_min);
+// One timestep per object (B values) by the objective's scheme, drawn from `rng` (U(-1, 1)
+// for u_shaped, U(0, 1) for uniform, N(mean, std) for logit_normal, B values each).
+std::vector<float> sample_timesteps(Device& dev, ops::RngStream& rng, const FlowObjective& o,
+                                    int64_t B);
 
 struct SamplerConfig {
     Integrator integrator = Integrator::kEuler;
     int steps = 50;        // official config value (README says 20)
     int generations = 1;   // K
-    uint64_t seed = 0;
+    uint64_t seed = 0;     // generation k starts from N(0, I) of RngStream(seed), drawn in turn
 };
 
 // Integrates dx/dt = v(x, t) from t = 1 to t = 0 in `steps` steps (x <- x - dt v for Euler);
@@ -60,9 +78,10 @@ public:
                   ag::ParamStore& params, uint64_t seed);
 
     // One forward+backward; gradients accumulate into the parameters. Returns the loss.
-    double loss_and_backward(const DeviceBatch& db, const FlowObjective& obj, std::mt19937_64& rng);
+    // Draws the B timesteps, then the (T, 3) noise, from `rng`.
+    double loss_and_backward(const DeviceBatch& db, const FlowObjective& obj, ops::RngStream& rng);
     // Loss only (no gradients), e.g. validation loss with fixed draws.
-    double loss(const DeviceBatch& db, const FlowObjective& obj, std::mt19937_64& rng);
+    double loss(const DeviceBatch& db, const FlowObjective& obj, ops::RngStream& rng);
 
     // K generations of the assembled points, each (T, 3) host floats, in NORM frame.
     std::vector<std::vector<float>> sample(const DeviceBatch& db, const FlowObjective& obj,
@@ -80,7 +99,7 @@ public:
 private:
     ag::Var velocity(ag::Tape& tape, const DeviceBatch& db, const ag::Var& feats,
                      const std::vector<float>& x_t, const std::vector<float>& t) const;
-    double objective(const DeviceBatch& db, const FlowObjective& obj, std::mt19937_64& rng,
+    double objective(const DeviceBatch& db, const FlowObjective& obj, ops::RngStream& rng,
                      bool backward);
 
     Device& dev_;

@@ -1,6 +1,7 @@
 // Model creation and checkpoint loading.
 #include "model/io/bundle.hpp"
 
+#include <cmath>
 #include <nlohmann/json.hpp>
 #include <set>
 
@@ -55,11 +56,38 @@ std::unique_ptr<ModelBundle> create_model_with_encoder(Device& dev, const FlowCo
 }
 
 std::string objective_json(const FlowObjective& o) {
-    nlohmann::json j = {{"anchor_free", o.anchor_free}, {"u_shape_a", o.u_shape_a}, {"t_min", o.t_min}};
+    nlohmann::json j = {{"anchor_free", o.anchor_free},
+                        {"timestep_sampling", time_sampling_name(o.t_sampling)},
+                        {"u_shape_a", o.u_shape_a},
+                        {"logit_mean", o.logit_mean},
+                        {"logit_std", o.logit_std},
+                        {"t_min", o.t_min}};
     return j.dump();
 }
 
-std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, SafeTensors* keep) {
+namespace {
+// "ema.<name>" tensors (EMA of the weights): known to the strict load; with `use`, their
+// values replace the parameters they average.
+std::set<std::string> apply_ema(const SafeTensors& st, ag::ParamStore& params, bool use) {
+    std::set<std::string> names;
+    for (const auto& p : params.all()) {
+        const std::string e = "ema." + p->name;
+        if (!st.contains(e)) continue;
+        names.insert(e);
+        if (!use) continue;
+        const StTensor& t = st.get(e);
+        RPF_CHECK(t.shape == p->value.shape(), st.source, ": tensor '", e, "' has shape ",
+                  shape_str(t.shape), ", the model expects ", shape_str(p->value.shape()));
+        std::vector<float> v = st_to_f32(t, st.source + ": " + e);
+        for (float x : v) RPF_CHECK(std::isfinite(x), st.source, ": tensor '", e, "' holds NaN or Inf");
+        p->value.write_host(v);
+    }
+    return names;
+}
+}  // namespace
+
+std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, SafeTensors* keep,
+                                        bool ema_weights) {
     SafeTensors st = read_safetensors(path);
     FlowConfig cfg = checkpoint_flow_config(st);
     auto it = st.metadata.find("encoder");
@@ -85,9 +113,10 @@ std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, Sa
     }
     if (kind == "ptv3") {
         auto m = create_model_with_encoder(dev, cfg, it->second, anchor_free, 0);
-        std::set<std::string> buffers;
+        std::set<std::string> buffers = apply_ema(st, m->params, false);
         for (const auto& [name, t] : m->rf->encoder().buffers()) buffers.insert(name);
         load_parameters(st, m->params, /*strict=*/true, nullptr, buffers);
+        apply_ema(st, m->params, ema_weights);
         m->rf->mutable_encoder().load_buffers(st);
         if (keep) *keep = std::move(st);
         return m;
@@ -96,19 +125,22 @@ std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, Sa
     RPF_CHECK(ej.value("out_dim", cfg.in_dim) == cfg.in_dim, path, ": encoder out_dim ",
               ej.value("out_dim", 0), " does not match the flow model's in_dim ", cfg.in_dim);
     auto m = create_model(dev, cfg, hidden, anchor_free, 0);
-    load_parameters(st, m->params, /*strict=*/true);
+    load_parameters(st, m->params, /*strict=*/true, nullptr, apply_ema(st, m->params, false));
+    apply_ema(st, m->params, ema_weights);
     if (keep) *keep = std::move(st);
     return m;
 }
 
 void save_model(const std::string& path, ModelBundle& m, ag::AdamW* opt,
-                const std::string& train_state_json) {
+                const std::string& train_state_json,
+                const std::map<std::string, StTensor>& extra) {
     CheckpointExtras ex;
     ex.encoder_json = m.encoder_json;
     ex.train_state_json = train_state_json;
     ex.optimizer = opt;
     ex.objective_json = objective_json(m.objective);
     ex.buffers = m.rf->encoder().buffers();
+    for (const auto& [name, t] : extra) ex.buffers[name] = t;
     save_checkpoint(path, m.params, m.cfg, ex);
 }
 

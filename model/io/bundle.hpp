@@ -33,11 +33,15 @@ std::unique_ptr<ModelBundle> create_model_with_encoder(Device& dev, const FlowCo
                                                        const std::string& encoder_json,
                                                        bool anchor_free, uint64_t seed);
 // Loads a checkpoint written by save_model (or any file with an "encoder" entry). Throws naming
-// the file and the tensor on any mismatch.
+// the file and the tensor on any mismatch. A file of a run with an EMA of the weights holds the
+// averages as "ema.<name>" (model/train/ema.hpp): with `ema_weights` (inference) they replace
+// the weights they average; without (resuming), the raw weights load.
 std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path,
-                                        SafeTensors* keep = nullptr);
+                                        SafeTensors* keep = nullptr, bool ema_weights = true);
 std::string objective_json(const FlowObjective& o);
+// `extra` (e.g. the EMA tensors) is written beside the weights as is.
 void save_model(const std::string& path, ModelBundle& m, ag::AdamW* opt,
-                const std::string& train_state_json);
+                const std::string& train_state_json,
+                const std::map<std::string, StTensor>& extra = {});
 
 }  // namespace rpf

@@ -4,35 +4,87 @@
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <sstream>
+#include <functional>
 
 #include "host/progress.hpp"
 #include "model/train/bn_recalibration.hpp"
 #include "model/io/bundle.hpp"
 #include "model/infer/pose.hpp"
-#include "model/train/pretrainer.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/train/run_support.hpp"
+#include "model/train/ema.hpp"
+#include "model/io/encoder_checkpoint.hpp"
 
 namespace rpf {
 
 namespace {
 
+// Validation draws (the sampler's noise of object i: seed + kValSeedOffset + i) are apart from
+// the training draws and the same at every validation.
+constexpr uint64_t kValSeedOffset = 12345;
+
 std::vector<std::shared_ptr<data::Dataset>> open_split(const TrainOptions& o, const std::string& split) {
     return open_training_split(o.data_root, o.datasets, o.on_bad, split);
 }
 
-float lr_at(const TrainOptions& o, const std::vector<int64_t>& ms, int64_t step) {
-    float lr = o.lr;
-    for (int64_t m : ms)
-        if (step >= m) lr *= o.lr_gamma;
-    return lr;
+LrScheduleConfig schedule_of(const TrainOptions& o) {
+    LrScheduleConfig c;
+    c.kind = parse_lr_schedule(o.lr_schedule);
+    c.base = o.lr;
+    c.total_steps = o.steps;
+    c.warmup_steps = o.warmup_steps;
+    c.milestones = o.milestones;
+    c.gamma = o.lr_gamma;
+    c.min_lr = o.min_lr;
+    return c;
+}
+
+nlohmann::json recipe_json(const TrainOptions& o) {
+    return {{"lr", o.lr},
+            {"lr_schedule", o.lr_schedule},
+            {"warmup_steps", o.warmup_steps},
+            {"milestones", o.milestones},
+            {"lr_gamma", o.lr_gamma},
+            {"min_lr", o.min_lr},
+            {"clip", o.clip},
+            {"ema", o.ema_decay},
+            {"t_sampling", time_sampling_name(o.objective.t_sampling)},
+            {"u_shape_a", o.objective.u_shape_a},
+            {"logit_mean", o.objective.logit_mean},
+            {"logit_std", o.objective.logit_std},
+            {"t_min", o.objective.t_min},
+            {"batch_size", o.batch_size},
+            {"anchor_free", o.anchor_free},
+            {"steps", o.steps}};
 }
 }  // namespace
+
+void check_train_options(const TrainOptions& o) {
+    RPF_CHECK(!o.out_dir.empty(), "train: --out is required");
+    RPF_CHECK(o.steps >= 1, "train: --steps must be >= 1, got ", o.steps);
+    RPF_CHECK(o.batch_size >= 1 && o.batch_size <= 4096, "train: --batch-size must be in [1, 4096], got ",
+              o.batch_size);
+    RPF_CHECK(o.num_points == 0 || (o.num_points >= 8 && o.num_points <= 1000000),
+              "train: --num-points must be in [8, 1000000] (or 0: the preset's), got ", o.num_points);
+    RPF_CHECK(std::isfinite(o.clip) && o.clip >= 0, "train: --clip must be >= 0 (0: off), got ", o.clip);
+    RPF_CHECK(o.ema_decay == 0 || (o.ema_decay > 0 && o.ema_decay < 1),
+              "train: --ema must be in (0, 1) (e.g. 0.999), got ", o.ema_decay);
+    RPF_CHECK(o.val_every >= 0 && o.ckpt_every >= 0 && o.log_every >= 1,
+              "train: --val-every and --ckpt-every must be >= 0, --log-every >= 1");
+    RPF_CHECK(o.val_limit >= 1, "train: --val-limit must be >= 1, got ", o.val_limit);
+    RPF_CHECK(o.val_steps >= 1 && o.val_steps <= 10000, "train: --val-steps must be in [1, 10000], got ",
+              o.val_steps);
+    RPF_CHECK(o.workers >= 0 && o.workers <= 64, "train: --workers must be in [0, 64], got ", o.workers);
+    RPF_CHECK(o.encoder_hidden >= 1, "train: --encoder-hidden must be >= 1, got ", o.encoder_hidden);
+    RPF_CHECK(o.bn_recalibrate >= 0, "train: --bn-recalibrate must be >= 0, got ", o.bn_recalibrate);
+    check_lr_schedule(schedule_of(o));
+    check_objective(o.objective);
+}
 
 EvalResult evaluate_flow(RectifiedFlow& rf, const FlowObjective& obj, data::DataLoader& loader,
                          const SamplerConfig& sc, const MetricsConfig& mc, size_t limit,
@@ -72,21 +124,8 @@ EvalResult evaluate_flow(RectifiedFlow& rf, const FlowObjective& obj, data::Data
     return r;
 }
 
-std::vector<std::shared_ptr<data::Dataset>> open_training_split(
-    const std::string& root, const std::vector<std::string>& names, const std::string& on_bad,
-    const std::string& split) {
-    data::DatasetOptions dopt;
-    dopt.split = split;
-    dopt.on_bad = data::parse_on_bad(on_bad);
-    auto ds = data::open_data_root(root, names, dopt);
-    RPF_CHECK(!ds.empty(), root, ": no dataset found for split '", split, "'");
-    return ds;
-}
-
 TrainSummary train_flow(Device& dev, const TrainOptions& o) {
-    RPF_CHECK(!o.out_dir.empty(), "train: --out is required");
-    RPF_CHECK(o.steps >= 1, "train: --steps must be >= 1");
-    RPF_CHECK(o.batch_size >= 1, "train: --batch-size must be >= 1");
+    check_train_options(o);
     mkdir(o.out_dir.c_str(), 0755);
     RPF_CHECK(file_exists(o.out_dir), "train: cannot create output folder ", o.out_dir);
     const std::string last = o.out_dir + "/last.safetensors", best_path = o.out_dir + "/best.safetensors";
@@ -94,21 +133,23 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     FlowConfig cfg = flow_preset(o.preset);
     if (o.num_points > 0) cfg.num_points = o.num_points;
     std::unique_ptr<ModelBundle> m;
-    std::mt19937_64 rng(o.seed);
-    int64_t step = 0;
-    double best_chamfer = 1e300;
+    TrainState state;
+    state.seed = o.seed;
+    state.preset = o.preset;
+    state.best_metric = "object_chamfer";
     bool resumed = false;
+    SafeTensors resume_st;
     if (o.resume && file_exists(last)) {
-        SafeTensors st;
-        m = load_model(dev, last, &st);
-        auto it = st.metadata.find("train_state");
-        RPF_CHECK(it != st.metadata.end(), last, ": not a training checkpoint (no train_state)");
-        nlohmann::json ts = nlohmann::json::parse(it->second);
-        step = ts.at("step").get<int64_t>();
-        best_chamfer = ts.value("best_val_chamfer", 1e300);
-        std::istringstream(ts.at("rng").get<std::string>()) >> rng;
+        m = load_model(dev, last, &resume_st, /*ema_weights=*/false);
+        auto it = resume_st.metadata.find("train_state");
+        RPF_CHECK(it != resume_st.metadata.end(), last, ": not a training checkpoint (no train_state)");
+        state = train_state_from_json(it->second, last);
+        state.best_metric = "object_chamfer";
+        if (state.seed != o.seed)
+            std::fprintf(stderr, "rpf train: %s was trained with --seed %llu; continuing with its seed\n",
+                         last.c_str(), (unsigned long long)state.seed);
         cfg = m->cfg;
-        cfg.num_points = ts.value("num_points", cfg.num_points);
+        if (state.num_points > 0) cfg.num_points = state.num_points;
         resumed = true;
     } else if (!o.init_ckpt.empty()) {
         m = load_model(dev, o.init_ckpt);
@@ -144,6 +185,15 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
                   o.encoder, "'");
         m = create_model(dev, cfg, o.encoder_hidden, o.anchor_free, o.seed);
     }
+    // The objective's timestep sampling follows the command line (also on resume: the same
+    // command continues the same run); the mode is the model's.
+    {
+        const bool anchor_free = m->objective.anchor_free;
+        m->objective = o.objective;
+        m->objective.anchor_free = anchor_free;
+    }
+    state.num_points = cfg.num_points;
+    state.recipe = recipe_json(o);
     if (!resumed && !o.encoder_ckpt.empty()) {
         size_t n = load_pretrained_encoder(read_safetensors(o.encoder_ckpt), *m);
         std::fprintf(stderr, "rpf train: %zu encoder tensors from %s\n", n, o.encoder_ckpt.c_str());
@@ -163,19 +213,31 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
                      (long long)frozen);
     }
     ag::AdamW opt(m->params, ops::AdamWConfig{o.lr, 0.95f, 0.999f, 1e-8f, 1e-6f});
+    std::unique_ptr<ParamEma> ema;
+    if (o.ema_decay > 0) ema = std::make_unique<ParamEma>(m->params, o.ema_decay);
     if (resumed) {
-        SafeTensors st = read_safetensors(last);
-        std::set<std::string> buffers;  // BatchNorm statistics: loaded by load_model above
-        for (const auto& [name, t] : m->rf->encoder().buffers()) buffers.insert(name);
-        load_parameters(st, m->params, true, &opt, buffers);
+        std::set<std::string> known;  // BatchNorm statistics (loaded by load_model) and averages
+        for (const auto& [name, t] : m->rf->encoder().buffers()) known.insert(name);
+        for (const auto& name : ema_tensor_names(resume_st)) known.insert(name);
+        load_parameters(resume_st, m->params, true, &opt, known);
+        if (ema && state.ema_updates > 0) {
+            RPF_CHECK(state.ema_decay == o.ema_decay, last, " averages its weights with --ema ",
+                      state.ema_decay, "; resume with the same --ema");
+            ema->load(resume_st, state.ema_updates);
+        } else if (ema && state.step > 0) {
+            std::fprintf(stderr, "rpf train: %s has no weight average; --ema starts it at step %lld\n",
+                         last.c_str(), (long long)state.step);
+        } else if (!ema && state.ema_updates > 0) {
+            throw Error(last + " averages its weights (--ema " + std::to_string(state.ema_decay) +
+                        "); resume with the same --ema");
+        }
     }
-    std::vector<int64_t> ms = o.milestones;
-    if (ms.empty())
-        for (double f : {0.5, 0.6, 0.7, 0.8, 0.9}) ms.push_back(static_cast<int64_t>(f * o.steps));
+    resume_st = SafeTensors();
+    const LrScheduleConfig sched = schedule_of(o);
 
     data::LoaderOptions lo;
     lo.batch_size = o.batch_size;
-    lo.seed = o.seed;
+    lo.seed = state.seed;
     lo.num_workers = o.workers;
     lo.shuffle = true;
     lo.drop_last = true;
@@ -183,106 +245,102 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     lo.pipeline.num_points = cfg.num_points;
     lo.pipeline.train = true;
     lo.pipeline.anchor_free = m->objective.anchor_free;
-    auto train_ds = open_split(o, "train");
-    data::DataLoader train(train_ds, lo);
+    data::DataLoader train(open_split(o, "train"), lo);
     RPF_CHECK(train.num_batches() > 0, "train: the training split has ", train.size(),
               " objects, fewer than one batch of ", o.batch_size);
-    data::LoaderOptions vo = lo.for_validation();
-    std::unique_ptr<data::DataLoader> val;
-    try {
-        val = std::make_unique<data::DataLoader>(open_split(o, "val"), vo);
-    } catch (const Error& e) {
-        std::fprintf(stderr, "rpf train: no validation split (%s); validation skipped\n", e.what());
-    }
+    std::unique_ptr<data::DataLoader> val =
+        open_validation(o.data_root, o.datasets, o.on_bad, lo.for_validation(), "rpf train");
     MetricsConfig mc;
     mc.anchor_free = m->objective.anchor_free;
     SamplerConfig vs;
     vs.steps = o.val_steps;
-    vs.seed = o.seed + 12345;
+    vs.seed = state.seed + kValSeedOffset;
 
     BnRecalibrator recal(m->rf->encoder(), [&] { return open_split(o, "train"); }, lo,
                          o.freeze_encoder ? 0 : o.bn_recalibrate);  // frozen: keep its statistics
-    auto recalibrate = [&]() { recal.run(dev, m->rf->mutable_encoder(), step, "rpf train"); };
 
-    std::ofstream log(o.out_dir + "/log.jsonl", std::ios::app);
+    auto log = open_training_log(o.out_dir, resumed, "rpf train");
     std::fprintf(stderr, "rpf train: %s preset (%lld parameters), %zu training objects, batch %d, "
-                 "%d points, %s, device %s%s\n", o.preset.c_str(),
+                 "%d points, %s, lr %.3g %s%s, t %s%s, device %s%s\n", o.preset.c_str(),
                  (long long)m->params.num_parameters(), train.size(), o.batch_size, cfg.num_points,
-                 m->objective.anchor_free ? "anchor-free" : "anchor-fixed", dev.description().c_str(),
-                 resumed ? (", resuming at step " + std::to_string(step)).c_str() : "");
+                 m->objective.anchor_free ? "anchor-free" : "anchor-fixed", o.lr,
+                 o.lr_schedule.c_str(),
+                 o.warmup_steps ? (" after " + std::to_string(o.warmup_steps) + " warm-up steps").c_str() : "",
+                 time_sampling_name(m->objective.t_sampling).c_str(),
+                 ema ? (", EMA " + std::to_string(o.ema_decay)).c_str() : "",
+                 dev.description().c_str(),
+                 resumed ? (", resuming at step " + std::to_string(state.step)).c_str() : "");
 
     auto checkpoint = [&](const std::string& path) {
-        std::ostringstream rs;
-        rs << rng;
-        nlohmann::json ts = {{"step", step}, {"rng", rs.str()}, {"best_val_chamfer", best_chamfer},
-                             {"num_points", cfg.num_points}, {"preset", o.preset}, {"seed", o.seed}};
-        save_model(path, *m, &opt, ts.dump());
+        if (ema) {
+            state.ema_updates = ema->updates();
+            state.ema_decay = ema->decay();
+        }
+        save_model(path, *m, &opt, to_json(state), ema ? ema->tensors() : std::map<std::string, StTensor>{});
+    };
+    // Validation, BatchNorm recalibration and best.safetensors see the averaged weights.
+    auto with_served_weights = [&](const std::function<void()>& f) {
+        if (ema) ema->swap();
+        try {
+            f();
+        } catch (...) {
+            if (ema) ema->swap();
+            throw;
+        }
+        if (ema) ema->swap();
     };
     TrainSummary sum;
-    double last_val_pa = 0;
-    auto validate = [&]() {
-        if (!val) return;
-        EvalResult r = evaluate_flow(*m->rf, m->objective, *val, vs, mc, o.val_limit, false);
-        last_val_pa = r.mean.part_accuracy;
-        nlohmann::json j = {{"step", step}, {"val_part_accuracy", r.mean.part_accuracy},
-                            {"val_object_chamfer", r.mean.object_chamfer},
-                            {"val_rotation_error_deg", r.mean.rotation_error_deg},
-                            {"val_objects", r.objects}};
-        log << j.dump() << "\n";
-        log.flush();
-        std::fprintf(stderr, "\nrpf train: step %lld validation: part accuracy %.4f, object chamfer %.6f (%d objects)\n",
-                     (long long)step, r.mean.part_accuracy, r.mean.object_chamfer, r.objects);
-        if (r.mean.object_chamfer < best_chamfer) {
-            best_chamfer = r.mean.object_chamfer;
-            checkpoint(best_path);
-        }
-    };
-
-    StopOnSignal stop;
-    TrainingStream batches(train, step);
-    ProgressBar bar("train", o.steps, "step");
-    double loss_ema = 0;
-    int64_t start_step = step;
-    while (step < o.steps && !stop.requested()) {
-        data::Batch b;
-        batches.next(b);
+    LoopHooks hooks;
+    hooks.step = [&](const data::Batch& b, int64_t step) {
         DeviceBatch db = upload_batch(dev, b);
-        m->params.zero_grad();
-        // PTv3: this step's order shuffles and DropPath masks flow from the saved RNG, so a
-        // resumed run draws exactly what an uninterrupted one would (the MLP draws nothing).
-        if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) p->set_seed(rng());
-        double loss = m->rf->loss_and_backward(db, m->objective, rng);
-        RPF_CHECK(std::isfinite(loss), "train: loss became ", loss, " at step ", step,
-                  " (lower --lr); the last checkpoint is intact");
-        float lr = lr_at(o, ms, step);
-        double gnorm = opt.step(lr, o.clip);
-        ++step;
-        loss_ema = step == start_step + 1 ? loss : 0.95 * loss_ema + 0.05 * loss;
-        sum.final_loss = loss_ema;
-        if (step % o.log_every == 0 || step == o.steps) {
-            nlohmann::json j = {{"step", step}, {"epoch", batches.epoch()}, {"loss", loss}, {"loss_ema", loss_ema},
-                                {"lr", lr}, {"grad_norm", gnorm}, {"steps_per_s", bar.rate()}};
-            log << j.dump() << "\n";
-            log.flush();
-        }
-        char extra[128];
-        std::snprintf(extra, sizeof(extra), "loss %.4f lr %.2g", loss_ema, lr);
-        bar.update(step, extra);
-        const bool val_now = o.val_every > 0 && step % o.val_every == 0;
-        if (val_now) recalibrate();  // before the checkpoint, so a resume sees the same
-        if (o.ckpt_every > 0 && step % o.ckpt_every == 0) checkpoint(last);
-        if (val_now) validate();
-    }
-    if (!stop.requested()) recalibrate();
-    checkpoint(last);
-    if (!stop.requested()) validate();
-    sum.steps_done = step;
-    sum.best_val_chamfer = best_chamfer;
-    sum.last_val_part_accuracy = last_val_pa;
-    sum.seconds = bar.elapsed_s();
-    bar.finish(std::string(stop.requested() ? "interrupted, " : "") + "loss " + std::to_string(loss_ema) +
-               ", checkpoint " + last);
-    RPF_CHECK(!stop.requested(), "train: interrupted at step ", step, "; resume with the same command");
+        // PTv3: this step's order shuffles and DropPath masks, from (seed, step)
+        if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) p->set_seed(step_seed(state.seed, step));
+        ops::RngStream rng = step_stream(state.seed, step);
+        StepResult r;
+        r.loss = m->rf->loss_and_backward(db, m->objective, rng);
+        return r;
+    };
+    hooks.lr = [&](int64_t step) { return lr_at(sched, step); };
+    if (ema) hooks.after_update = [&] { ema->update(); };
+    hooks.before_validation = [&] {
+        with_served_weights([&] { recal.run(dev, m->rf->mutable_encoder(), state.step, "rpf train"); });
+    };
+    if (val)
+        hooks.validate = [&] {
+            EvalResult r;
+            with_served_weights([&] {
+                r = evaluate_flow(*m->rf, m->objective, *val, vs, mc, o.val_limit, false);
+            });
+            ++sum.validations;
+            sum.last_val_part_accuracy = r.mean.part_accuracy;
+            sum.last_val_chamfer = r.mean.object_chamfer;
+            nlohmann::json j = {{"step", state.step}, {"val_part_accuracy", r.mean.part_accuracy},
+                                {"val_object_chamfer", r.mean.object_chamfer},
+                                {"val_rotation_error_deg", r.mean.rotation_error_deg},
+                                {"val_objects", r.objects}, {"val_weights", ema ? "ema" : "raw"},
+                                {"wall_s", state.wall_seconds}, {"cpu_s", state.cpu_seconds}};
+            *log << j.dump() << "\n";
+            log->flush();
+            std::fprintf(stderr, "\nrpf train: step %lld validation%s: part accuracy %.4f, object chamfer %.6f (%d objects)\n",
+                         (long long)state.step, ema ? " (EMA weights)" : "", r.mean.part_accuracy,
+                         r.mean.object_chamfer, r.objects);
+            if (state.improve(r.mean.object_chamfer)) checkpoint(best_path);
+        };
+    hooks.save_checkpoint = [&] { checkpoint(last); };
+
+    LoopOptions lopt;
+    lopt.name = "rpf train";
+    lopt.steps = o.steps;
+    lopt.ckpt_every = o.ckpt_every;
+    lopt.val_every = o.val_every;
+    lopt.log_every = o.log_every;
+    lopt.clip = o.clip;
+    LoopResult lr = run_training_loop(lopt, train, m->params, opt, state, *log, hooks);
+    sum.steps_done = lr.steps_done;
+    sum.final_loss = lr.loss_ema;
+    sum.best_val_chamfer = std::isnan(state.best_val) ? 0 : state.best_val;
+    sum.seconds = lr.seconds;
+    sum.cpu_seconds = state.cpu_seconds;
     return sum;
 }
 

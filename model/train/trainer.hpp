@@ -1,8 +1,10 @@
 // `rpf train`: rectified-flow training with AdamW (official betas 0.95/0.999, weight decay
-// 1e-6), a multi-step LR schedule (gamma 0.5), gradient-norm clipping 0.5, periodic validation
-// (part accuracy, object Chamfer), JSON-lines logs, atomic resumable checkpoints
-// (DIR/last.safetensors: weights, optimizer moments, step, RNG state) and DIR/best.safetensors
-// (lowest validation object Chamfer, the official selection rule).
+// 1e-6), a multi-step LR schedule (gamma 0.5; or warm-up and cosine decay), gradient-norm
+// clipping 0.5, U-shaped timesteps (or logit-normal, uniform), an optional EMA of the weights,
+// periodic validation (part accuracy, object Chamfer; from the EMA weights when averaging),
+// JSON-lines logs, atomic resumable checkpoints (DIR/last.safetensors: weights, EMA, optimizer
+// moments, train state) and DIR/best.safetensors (lowest validation object Chamfer, the
+// official selection rule). The loop itself is model/train/loop.hpp, shared with rpf pretrain.
 #pragma once
 #include <cstdint>
 #include <memory>
@@ -14,6 +16,8 @@
 #include "model/flow/config.hpp"
 #include "model/eval/metrics.hpp"
 #include "model/flow/rectified_flow.hpp"
+#include "model/train/loop.hpp"
+#include "model/train/schedule.hpp"
 
 namespace rpf {
 
@@ -32,10 +36,16 @@ struct TrainOptions {
     int batch_size = 8;
     int num_points = 0;          // 0: the preset's num_points
     float lr = 1e-4f;
+    std::string lr_schedule = "multistep";  // official; or "cosine"
+    int64_t warmup_steps = 0;               // linear warm-up before either schedule
     std::vector<int64_t> milestones;  // steps; empty: 50/60/70/80/90 % of `steps` (the official
                                       // [1000,1200,1400,1600,1800] of 2000 epochs, scaled)
     float lr_gamma = 0.5f;
+    float min_lr = 0.0f;              // cosine: the floor
     double clip = 0.5;
+    double ema_decay = 0;             // EMA of the weights (model/train/ema.hpp); 0: off (official)
+    // Timestep sampling (official: u_shaped, a 4, clamp 0.01); anchor_free is taken from above.
+    FlowObjective objective;
     uint64_t seed = 0;
     int workers = 1;
     int64_t val_every = 0;       // 0: only at the end
@@ -58,16 +68,15 @@ struct TrainOptions {
 struct TrainSummary {
     int64_t steps_done = 0;
     double final_loss = 0, best_val_chamfer = 0, last_val_part_accuracy = 0;
+    double last_val_chamfer = 0;
+    int validations = 0;  // run by this call
     double seconds = 0;
+    double cpu_seconds = 0;  // over the whole run, resumed parts included
 };
 
+// Checks every option's range (a clear message naming the option), then trains.
 TrainSummary train_flow(Device& dev, const TrainOptions& opt);
-
-// The datasets of one split under `root` (names empty: all), with the --on-bad-object policy
-// ("skip" | "fail"); refuses a root that holds none. Shared by rpf train and rpf pretrain.
-std::vector<std::shared_ptr<data::Dataset>> open_training_split(
-    const std::string& root, const std::vector<std::string>& names, const std::string& on_bad,
-    const std::string& split);
+void check_train_options(const TrainOptions& opt);
 
 // Validation/evaluation over a loader: K generations per object, metrics averaged (and
 // best-of-K when K > 1). Returns per-object metrics (avg over generations) and fills best.
