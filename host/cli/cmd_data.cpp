@@ -100,7 +100,11 @@ void add_common(CLI::App* c, GenCommon& g, const std::string& default_name) {
     c->add_flag("--overwrite", g.overwrite, "replace an existing dataset of that name");
 }
 
-int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test) {
+// train_cuts "horizontal" (the paper's set) or "all" (training object j cut horizontally, axially
+// or by a random plane for j mod 3 = 0, 1, 2; the anchor-free model of `rpf assemble`).
+int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test, const std::string& train_cuts) {
+    if (train_cuts != "horizontal" && train_cuts != "all")
+        throw std::invalid_argument("--train-cuts must be horizontal or all, got '" + train_cuts + "'");
     ProgressBar bar("cylinders");
     const size_t total = n_train + 3 * n_test;
     size_t done = 0;
@@ -116,9 +120,12 @@ int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test) {
             double h, d;
             dims(rng, h, d);
             Rng cut_rng(derive_seed(g.seed, test ? 12 : 11, idx));
-            ObjectData o = make_cut_cylinder(h, d, CylinderCut::Horizontal, cut_rng);
+            static const CylinderCut kCuts[3] = {CylinderCut::Horizontal, CylinderCut::Axial, CylinderCut::Random};
+            static const char* const kCutNames[3] = {"horizontal", "axial", "random"};
+            const int kind = (!test && train_cuts == "all") ? int(idx % 3) : 0;
+            ObjectData o = make_cut_cylinder(h, d, kCuts[kind], cut_rng);
             std::snprintf(obj, sizeof(obj), "%s_%05zu", test ? "test" : "train", idx);
-            const std::string key = key_of(g.name, obj, "horizontal");
+            const std::string key = key_of(g.name, obj, kCutNames[kind]);
             w->add_object(key, o);
             (test ? va : tr).push_back(key);
             bar.update(++done, total);
@@ -144,8 +151,9 @@ int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test) {
         }
         w->finish({}, va);
     }
-    std::fprintf(stderr, "wrote %s (%zu train + %zu val, horizontal cuts), %s_axial and %s_random (%zu val each) "
-                 "to %s as %s in %.1fs\n", g.name.c_str(), n_train, n_test, g.name.c_str(), g.name.c_str(), n_test,
+    std::fprintf(stderr, "wrote %s (%zu train with %s cuts + %zu val with horizontal cuts), %s_axial and %s_random (%zu val each) "
+                 "to %s as %s in %.1fs\n", g.name.c_str(), n_train,
+                 train_cuts == "all" ? "horizontal/axial/random" : "horizontal", n_test, g.name.c_str(), g.name.c_str(), n_test,
                  g.out.c_str(), g.format.c_str(), bar.elapsed());
     return 0;
 }
@@ -284,6 +292,11 @@ int run_data(int argc, char** argv) {
     size_t n_train = 6000, n_test = 600;
     cyl->add_option("--train", n_train, "training objects");
     cyl->add_option("--test", n_test, "test objects (per cut scheme)");
+    std::string train_cuts = "horizontal";
+    cyl->add_option("--train-cuts", train_cuts,
+                    "horizontal (the paper's training set) | all (horizontal, axial and random-plane "
+                    "cuts in turn)")
+        ->check(CLI::IsMember({"horizontal", "all"}));
 
     auto* fr = gen->add_subcommand("fracture", "cut watertight meshes into closed parts by random planes");
     add_common(fr, gf, "fracture");
@@ -338,7 +351,7 @@ int run_data(int argc, char** argv) {
         return app.exit(e);
     }
     if (info->parsed()) return cmd_info(info_path, json, deep);
-    if (cyl->parsed()) return gen_cylinders(gc, n_train, n_test);
+    if (cyl->parsed()) return gen_cylinders(gc, n_train, n_test, train_cuts);
     if (fr->parsed()) return gen_fracture(gf, meshes, min_parts, max_parts, per_mesh);
     if (pr->parsed()) return gen_pairs(gp, pa);
     if (ex->parsed() || im->parsed()) {

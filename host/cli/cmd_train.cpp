@@ -63,6 +63,10 @@ int cmd_train(int argc, char** argv) {
     app.add_option("--val-limit", o.val_limit, "validation objects")->capture_default_str();
     app.add_option("--val-steps", o.val_steps, "Euler steps when validating")->capture_default_str();
     app.add_option("--ckpt-every", o.ckpt_every, "write DIR/last.safetensors every N steps")->capture_default_str();
+    app.add_option("--save-every", o.save_every,
+                   "also keep the weights of every N-th step as DIR/step-<N>.safetensors (learning curves; 0: never)")
+        ->capture_default_str();
+    app.add_option("--log-every", o.log_every, "a DIR/log.jsonl line every N steps")->capture_default_str();
     app.add_option("--init", o.init_ckpt, "start from these weights (fine-tuning)");
     app.add_option("--encoder-ckpt", o.encoder_ckpt, "pretrained encoder weights (rpf pretrain DIR/encoder.safetensors)");
     app.add_flag("--freeze-encoder", o.freeze_encoder,

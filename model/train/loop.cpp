@@ -49,6 +49,19 @@ std::vector<std::shared_ptr<data::Dataset>> open_training_split(
     return ds;
 }
 
+data::LoaderOptions training_loader_options(int batch_size, uint64_t seed, int workers, int num_points) {
+    data::LoaderOptions lo;
+    lo.batch_size = batch_size;
+    lo.seed = seed;
+    lo.num_workers = workers;
+    lo.shuffle = true;
+    lo.drop_last = true;
+    lo.keep_samples = false;
+    lo.pipeline.num_points = num_points;
+    lo.pipeline.train = true;
+    return lo;
+}
+
 std::unique_ptr<data::DataLoader> open_validation(const std::string& root,
                                                   const std::vector<std::string>& names,
                                                   const std::string& on_bad,
@@ -131,6 +144,10 @@ LoopResult run_training_loop(const LoopOptions& o, data::DataLoader& train,
             validate();
         }
         if (o.ckpt_every > 0 && state.step % o.ckpt_every == 0 && state.step < o.steps) save();
+        if (h.step_end) {
+            account();
+            h.step_end(state.step);
+        }
     }
     r.interrupted = stop.requested();
     if (!r.interrupted && h.before_validation) h.before_validation();

@@ -61,6 +61,8 @@ struct LoopHooks {
     std::function<void()> validate;           // may be empty (no validation split)
     std::function<void()> save_checkpoint;    // writes DIR/last.safetensors with `state`
     std::function<void()> finish;             // after the final validation; may be empty
+    // After each step's validation and checkpoint, with the steps done (snapshots); may be empty.
+    std::function<void(int64_t steps_done)> step_end;
 };
 
 struct LoopResult {
@@ -95,6 +97,10 @@ std::unique_ptr<data::DataLoader> open_validation(const std::string& root,
 std::vector<std::shared_ptr<data::Dataset>> open_training_split(
     const std::string& root, const std::vector<std::string>& names, const std::string& on_bad,
     const std::string& split);
+
+// The training stream's loader: shuffled by (seed, epoch), whole batches only, the training
+// pipeline (random scale, global and per-part rotations, as the official runs).
+data::LoaderOptions training_loader_options(int batch_size, uint64_t seed, int workers, int num_points);
 
 // Seconds of CPU time used by this process (user + system).
 double process_cpu_seconds();

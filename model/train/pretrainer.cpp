@@ -159,15 +159,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     if (resumed) load_parameters(resume_st, m->params, false, &opt);
     resume_st = SafeTensors();
 
-    data::LoaderOptions lo;
-    lo.batch_size = o.batch_size;
-    lo.seed = state.seed;
-    lo.num_workers = o.workers;
-    lo.shuffle = true;
-    lo.drop_last = true;
-    lo.keep_samples = false;
-    lo.pipeline.num_points = num_points;
-    lo.pipeline.train = true;  // random scale, global and per-part rotations, as the official run
+    data::LoaderOptions lo = training_loader_options(o.batch_size, state.seed, o.workers, num_points);
     lo.pipeline.compute_overlap = true;
     lo.pipeline.overlap_tau = tau;
     data::DataLoader train(open_split(o, "train"), lo);
@@ -246,14 +238,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
         sum.encoder_path = enc_path;
     };
 
-    LoopOptions lopt;
-    lopt.name = "rpf pretrain";
-    lopt.steps = o.steps;
-    lopt.ckpt_every = o.ckpt_every;
-    lopt.val_every = o.val_every;
-    lopt.log_every = o.log_every;
-    lopt.clip = o.clip;
-    lopt.progress = o.progress;
+    const LoopOptions lopt{"rpf pretrain", o.steps, o.ckpt_every, o.val_every, o.log_every, o.clip, o.progress};
     m->set_training(true);
     LoopResult lr = run_training_loop(lopt, train, m->params, opt, state, *log, hooks);
     sum.steps_done = lr.steps_done;

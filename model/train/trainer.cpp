@@ -74,8 +74,8 @@ void check_train_options(const TrainOptions& o) {
     RPF_CHECK(std::isfinite(o.clip) && o.clip >= 0, "train: --clip must be >= 0 (0: off), got ", o.clip);
     RPF_CHECK(o.ema_decay == 0 || (o.ema_decay > 0 && o.ema_decay < 1),
               "train: --ema must be in (0, 1) (e.g. 0.999), got ", o.ema_decay);
-    RPF_CHECK(o.val_every >= 0 && o.ckpt_every >= 0 && o.log_every >= 1,
-              "train: --val-every and --ckpt-every must be >= 0, --log-every >= 1");
+    RPF_CHECK(o.val_every >= 0 && o.ckpt_every >= 0 && o.save_every >= 0 && o.log_every >= 1,
+              "train: --val-every, --ckpt-every and --save-every must be >= 0, --log-every >= 1");
     RPF_CHECK(o.val_limit >= 1, "train: --val-limit must be >= 1, got ", o.val_limit);
     RPF_CHECK(o.val_steps >= 1 && o.val_steps <= 10000, "train: --val-steps must be in [1, 10000], got ",
               o.val_steps);
@@ -235,15 +235,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     resume_st = SafeTensors();
     const LrScheduleConfig sched = schedule_of(o);
 
-    data::LoaderOptions lo;
-    lo.batch_size = o.batch_size;
-    lo.seed = state.seed;
-    lo.num_workers = o.workers;
-    lo.shuffle = true;
-    lo.drop_last = true;
-    lo.keep_samples = false;
-    lo.pipeline.num_points = cfg.num_points;
-    lo.pipeline.train = true;
+    data::LoaderOptions lo = training_loader_options(o.batch_size, state.seed, o.workers, cfg.num_points);
     lo.pipeline.anchor_free = m->objective.anchor_free;
     data::DataLoader train(open_split(o, "train"), lo);
     RPF_CHECK(train.num_batches() > 0, "train: the training split has ", train.size(),
@@ -327,14 +319,16 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
             if (state.improve(r.mean.object_chamfer)) checkpoint(best_path);
         };
     hooks.save_checkpoint = [&] { checkpoint(last); };
+    if (o.save_every > 0)
+        hooks.step_end = [&](int64_t done) {
+            if (done % o.save_every != 0) return;
+            char name[64];
+            std::snprintf(name, sizeof(name), "/step-%07lld.safetensors", (long long)done);
+            save_model(o.out_dir + name, *m, nullptr, to_json(state),
+                       ema ? ema->tensors() : std::map<std::string, StTensor>{});
+        };
 
-    LoopOptions lopt;
-    lopt.name = "rpf train";
-    lopt.steps = o.steps;
-    lopt.ckpt_every = o.ckpt_every;
-    lopt.val_every = o.val_every;
-    lopt.log_every = o.log_every;
-    lopt.clip = o.clip;
+    const LoopOptions lopt{"rpf train", o.steps, o.ckpt_every, o.val_every, o.log_every, o.clip};
     LoopResult lr = run_training_loop(lopt, train, m->params, opt, state, *log, hooks);
     sum.steps_done = lr.steps_done;
     sum.final_loss = lr.loss_ema;

@@ -53,6 +53,7 @@ struct TrainOptions {
     int val_steps = 20;          // Euler steps for validation sampling
     int64_t ckpt_every = 100;
     int64_t log_every = 10;
+    int64_t save_every = 0;      // also keep DIR/step-<S>.safetensors every N steps (0: never)
     bool resume = true;          // continue from DIR/last.safetensors when it exists
     std::string init_ckpt;       // start from these weights (fine-tuning)
     std::string encoder_ckpt;    // pretrained encoder weights (`rpf pretrain` DIR/encoder.safetensors)
