@@ -420,7 +420,7 @@ ObjectData make_cut_cylinder(double h, double dia, CylinderCut cut, Rng& rng) {
 }
 
 ObjectData fracture_mesh(const PartMesh& mesh, int k, Rng& rng, const std::string& source) {
-    if (k < 2 || k > kMaxParts) throw std::invalid_argument("fracture: parts must be in [2, 64]");
+    if (k < 2 || k > kMaxParts) throw Error("fracture: parts must be in [2, 64]");
     PartMesh m = weld_vertices(mesh);
     const std::string problem = closed_mesh_problem(m);
     if (!problem.empty()) throw DataError(source, "", "cannot fracture this mesh: " + problem);

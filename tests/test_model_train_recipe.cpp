@@ -17,7 +17,7 @@
 #include "model/io/bundle.hpp"
 #include "model/train/ema.hpp"
 #include "model/train/loop.hpp"
-#include "model/train/run_support.hpp"
+#include "host/file_io.hpp"
 #include "model/train/pretrainer.hpp"
 #include "model/train/schedule.hpp"
 #include "model/train/train_state.hpp"
@@ -261,7 +261,7 @@ TEST_CASE("a data root without a validation split: rpf train and rpf pretrain sk
     PretrainSummary ps = pretrain_encoder(dev, p);
     CHECK(ps.steps_done == 2);
     CHECK(ps.last_val.objects == 0);
-    CHECK(file_exists(root + "/pre/encoder.safetensors"));
+    CHECK(path_exists(root + "/pre/encoder.safetensors"));
 }
 
 TEST_CASE("EMA + warm-up + cosine + logit-normal t: resume is exact, averages in the file, sampled from") {

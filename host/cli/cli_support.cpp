@@ -2,13 +2,13 @@
 #include "host/cli/cli_support.hpp"
 
 #include <unistd.h>
-#include <sys/stat.h>
 
 #include <cstdlib>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "host/error.hpp"
+#include "host/file_io.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 
 namespace rpf::cli {
@@ -28,11 +28,6 @@ std::string exe_dir() {
     if (n <= 0) return ".";
     std::string p(buf, n);
     return p.substr(0, p.find_last_of('/'));
-}
-
-bool path_exists(const std::string& p) {
-    struct stat s;
-    return stat(p.c_str(), &s) == 0;
 }
 
 std::string default_checkpoint() {
@@ -68,25 +63,6 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
             points_per_object = nlohmann::json::parse(it->second).value("num_points", points_per_object);
     }
     return m;
-}
-
-std::vector<int64_t> parse_int_list(const std::string& s, const std::string& option) {
-    std::vector<int64_t> out;
-    std::stringstream ss(s);
-    std::string tok;
-    while (std::getline(ss, tok, ',')) {
-        if (tok.empty()) continue;
-        size_t used = 0;
-        long long v = 0;
-        try {
-            v = std::stoll(tok, &used);
-        } catch (const std::exception&) {
-            used = 0;
-        }
-        RPF_CHECK(used == tok.size(), option, ": '", tok, "' is not an integer (expected e.g. 100,200)");
-        out.push_back(v);
-    }
-    return out;
 }
 
 }  // namespace rpf::cli

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <nlohmann/json.hpp>
 
+#include "host/file_io.hpp"
 #include "host/progress.hpp"
 #include "model/flow/config.hpp"
 #include "model/io/checkpoint.hpp"
@@ -114,7 +115,7 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     RPF_CHECK(o.batch_size >= 1, "pretrain: --batch must be >= 1");
     RPF_CHECK(o.log_every >= 1, "pretrain: --log-every must be >= 1");
     mkdir(o.out_dir.c_str(), 0755);
-    RPF_CHECK(file_exists(o.out_dir), "pretrain: cannot create output folder ", o.out_dir);
+    RPF_CHECK(path_exists(o.out_dir), "pretrain: cannot create output folder ", o.out_dir);
     const std::string last = o.out_dir + "/last.safetensors",
                       best_path = o.out_dir + "/best.safetensors",
                       enc_path = o.out_dir + "/encoder.safetensors";
@@ -126,10 +127,10 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     state.num_points = o.num_points;
     state.best_metric = "f1";
     bool resumed = false;
-    RPF_CHECK(!o.require_resume || file_exists(last), "pretrain: --resume given but ", last,
+    RPF_CHECK(!o.require_resume || path_exists(last), "pretrain: --resume given but ", last,
               " does not exist");
     SafeTensors resume_st;
-    if ((o.resume || o.require_resume) && file_exists(last)) {
+    if ((o.resume || o.require_resume) && path_exists(last)) {
         m = load_overlap_model(dev, last, &resume_st);
         auto it = resume_st.metadata.find("train_state");
         RPF_CHECK(it != resume_st.metadata.end(), last, ": not a training checkpoint (no train_state)");

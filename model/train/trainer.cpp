@@ -11,6 +11,7 @@
 #include <set>
 #include <functional>
 
+#include "host/file_io.hpp"
 #include "host/progress.hpp"
 #include "model/train/bn_recalibration.hpp"
 #include "model/io/bundle.hpp"
@@ -127,7 +128,7 @@ EvalResult evaluate_flow(RectifiedFlow& rf, const FlowObjective& obj, data::Data
 TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     check_train_options(o);
     mkdir(o.out_dir.c_str(), 0755);
-    RPF_CHECK(file_exists(o.out_dir), "train: cannot create output folder ", o.out_dir);
+    RPF_CHECK(path_exists(o.out_dir), "train: cannot create output folder ", o.out_dir);
     const std::string last = o.out_dir + "/last.safetensors", best_path = o.out_dir + "/best.safetensors";
 
     FlowConfig cfg = flow_preset(o.preset);
@@ -139,7 +140,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     state.best_metric = "object_chamfer";
     bool resumed = false;
     SafeTensors resume_st;
-    if (o.resume && file_exists(last)) {
+    if (o.resume && path_exists(last)) {
         m = load_model(dev, last, &resume_st, /*ema_weights=*/false);
         auto it = resume_st.metadata.find("train_state");
         RPF_CHECK(it != resume_st.metadata.end(), last, ": not a training checkpoint (no train_state)");
