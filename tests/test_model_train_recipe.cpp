@@ -225,6 +225,7 @@ TEST_CASE("rpf train: out-of-range recipe options are refused by name before any
     refused([](TrainOptions& x) { x.objective.u_shape_a = 0; }, "--t-ushape-a");
     refused([](TrainOptions& x) { x.clip = -1; }, "--clip");
     refused([](TrainOptions& x) { x.val_steps = 0; }, "--val-steps");
+    refused([](TrainOptions& x) { x.task = "pairs"; }, "--task must be assembly or registration");
 }
 
 TEST_CASE("a data root without a validation split: rpf train and rpf pretrain skip validation") {
@@ -315,6 +316,7 @@ TEST_CASE("EMA + warm-up + cosine + logit-normal t: resume is exact, averages in
         CHECK(w_inf[i] == w_ema[i]);
         CHECK(w_raw[i] == w_file[i]);
     }
+    CHECK(sa.metadata.at("task") == "assembly");  // every rpf train checkpoint says its task
     TrainState st = train_state_from_json(sa.metadata.at("train_state"), "straight");
     CHECK(st.ema_updates == 5);
     CHECK(st.recipe.at("lr_schedule") == "cosine");

@@ -78,6 +78,10 @@ int cmd_train(int argc, char** argv) {
                    "batches before each validation and at the end (0: off, the official behaviour)")
         ->capture_default_str();
     app.add_option("--on-bad-object", o.on_bad, "skip | fail")->capture_default_str();
+    app.add_option("--task", o.task,
+                   "assembly | registration: what the model is for, written into every checkpoint "
+                   "(__metadata__ task; rpf register / assemble warn on a model of the other task)")
+        ->capture_default_str();
     app.add_flag("--anchor-fixed", anchor_fixed, "anchor-fixed mode (default: anchor-free, as v1.1)");
     app.add_flag("--no-resume", no_resume, "ignore an existing DIR/last.safetensors");
     app.add_option("--device", device, "OpenCL device index (see rpf devices)");

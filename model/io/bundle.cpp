@@ -118,6 +118,7 @@ std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, Sa
         load_parameters(st, m->params, /*strict=*/true, nullptr, buffers);
         apply_ema(st, m->params, ema_weights);
         m->rf->mutable_encoder().load_buffers(st);
+        if (auto t = st.metadata.find("task"); t != st.metadata.end()) m->task = t->second;
         if (keep) *keep = std::move(st);
         return m;
     }
@@ -127,6 +128,7 @@ std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path, Sa
     auto m = create_model(dev, cfg, hidden, anchor_free, 0);
     load_parameters(st, m->params, /*strict=*/true, nullptr, apply_ema(st, m->params, false));
     apply_ema(st, m->params, ema_weights);
+    if (auto t = st.metadata.find("task"); t != st.metadata.end()) m->task = t->second;
     if (keep) *keep = std::move(st);
     return m;
 }
@@ -139,6 +141,7 @@ void save_model(const std::string& path, ModelBundle& m, ag::AdamW* opt,
     ex.train_state_json = train_state_json;
     ex.optimizer = opt;
     ex.objective_json = objective_json(m.objective);
+    ex.task = m.task;
     ex.buffers = m.rf->encoder().buffers();
     for (const auto& [name, t] : extra) ex.buffers[name] = t;
     save_checkpoint(path, m.params, m.cfg, ex);

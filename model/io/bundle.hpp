@@ -13,6 +13,7 @@ struct ModelBundle {
     FlowConfig cfg;
     std::string encoder_json;  // {"kind":"mlp","out_dim":..,"hidden":..}
     FlowObjective objective;
+    std::string task;  // __metadata__ "task" ("assembly" | "registration"; "" when absent)
     ag::ParamStore params;
     std::unique_ptr<RectifiedFlow> rf;
 };

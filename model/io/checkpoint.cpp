@@ -96,6 +96,7 @@ void save_checkpoint(const std::string& path, const ag::ParamStore& params, cons
     if (!ex.encoder_json.empty()) meta["encoder"] = ex.encoder_json;
     if (!ex.train_state_json.empty()) meta["train_state"] = ex.train_state_json;
     if (!ex.objective_json.empty()) meta["objective"] = ex.objective_json;
+    if (!ex.task.empty()) meta["task"] = ex.task;
     if (ex.optimizer) meta["optimizer_step"] = std::to_string(ex.optimizer->step_count());
     write_safetensors(path, tensors, meta);
 }

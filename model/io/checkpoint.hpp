@@ -25,6 +25,7 @@ struct CheckpointExtras {
     std::string encoder_json;  // "" for weights-only files
     std::string train_state_json;
     std::string objective_json;  // {"anchor_free":..}
+    std::string task;            // __metadata__ "task": "assembly" | "registration" ("" : none)
     ag::AdamW* optimizer = nullptr;  // moments saved when non-null
     // Non-parameter state saved as is (the PTv3 encoder's BatchNorm running statistics).
     std::map<std::string, StTensor> buffers;

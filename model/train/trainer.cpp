@@ -83,6 +83,8 @@ void check_train_options(const TrainOptions& o) {
     RPF_CHECK(o.workers >= 0 && o.workers <= 64, "train: --workers must be in [0, 64], got ", o.workers);
     RPF_CHECK(o.encoder_hidden >= 1, "train: --encoder-hidden must be >= 1, got ", o.encoder_hidden);
     RPF_CHECK(o.bn_recalibrate >= 0, "train: --bn-recalibrate must be >= 0, got ", o.bn_recalibrate);
+    RPF_CHECK(o.task == "assembly" || o.task == "registration",
+              "train: --task must be assembly or registration, got '", o.task, "'");
     check_lr_schedule(schedule_of(o));
     check_objective(o.objective);
 }
@@ -195,6 +197,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     }
     state.num_points = cfg.num_points;
     state.recipe = recipe_json(o);
+    m->task = o.task;
     if (!resumed && !o.encoder_ckpt.empty()) {
         size_t n = load_pretrained_encoder(read_safetensors(o.encoder_ckpt), *m);
         std::fprintf(stderr, "rpf train: %zu encoder tensors from %s\n", n, o.encoder_ckpt.c_str());

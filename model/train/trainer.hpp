@@ -61,6 +61,9 @@ struct TrainOptions {
     // and it runs in eval mode (v1.0's frozen encoder; v1.1, the default here, fine-tunes it).
     bool freeze_encoder = false;
     std::string on_bad = "fail";
+    // What the model is for, written as __metadata__ "task" in every checkpoint ("assembly":
+    // multi-part shape assembly, "registration": pairwise registration, the target as part 0).
+    std::string task = "assembly";
     // PTv3 encoder: training batches over which its BatchNorm running statistics are recomputed
     // before each validation and at the end (model/train/bn_recalibration.hpp); 0: off (official).
     int bn_recalibrate = 32;
