@@ -199,7 +199,8 @@ def run_baseline(scans, ps, prm):
 
 def cmd_tune(a):
     """Coordinate search on training pairs, by recall at 5 degrees (ties: median RE): first the
-    voxel size and the FPFH radius, then the ICP kernel and distance, then the RANSAC budget."""
+    voxel size and the FPFH radius (RANSAC 1e5 iterations), then the ICP kernel and distance,
+    then the RANSAC budget (1e6 iterations at confidence 0.999, 4e6 at 0.9999)."""
     pairs = select(load_index(a.scans), "train", a.limit)
     tried = []
 
@@ -227,8 +228,9 @@ def cmd_tune(a):
             continue
         s = trial(prm)
         best = s if better(s, best) else best
-    s = trial(dict(best["params"], ransac_iterations=4 * a.iterations, ransac_confidence=0.9999))
-    best = s if better(s, best) else best
+    for mult, conf in [(10, 0.999), (40, 0.9999)]:  # a larger RANSAC budget for the chosen setting
+        s = trial(dict(best["params"], ransac_iterations=mult * a.iterations, ransac_confidence=conf))
+        best = s if better(s, best) else best
     out = {"chosen_on": f"{len(pairs)} train pairs (round-robin over the training meshes)",
            "summary": {k: v for k, v in best.items() if k != "params"}, "params": best["params"],
            "tried": [{k: v for k, v in t.items()} for t in tried]}
@@ -292,7 +294,7 @@ def main():
     t = sub.add_parser("tune")
     t.add_argument("--scans", required=True)
     t.add_argument("--limit", type=int, default=40)
-    t.add_argument("--iterations", type=int, default=1000000)
+    t.add_argument("--iterations", type=int, default=100000, help="RANSAC iterations of the grid (then x10, x40)")
     t.add_argument("--out")
     e = sub.add_parser("eval")
     e.add_argument("--scans", required=True)
