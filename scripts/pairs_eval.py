@@ -16,10 +16,12 @@ A method that fails on a pair (no output) counts as a miss with RE 180 and TE 1.
   pairs_eval.py tune  --scans DIR [--limit N]          grid search of the baseline on TRAIN pairs
   pairs_eval.py eval  --scans DIR [--params JSON] [--ours register|assemble|none] [--rpf BIN]
                       [--ckpt FILE] [--generations K] [--steps S] [--predictions FILE ...]
-                      [--limit N] [--out FILE]
-For our model two rows: its pose as the command returns it, and "+icp": each of its K
+                      [--refine off|on|both] [--no-baseline] [--limit N] [--out FILE]
+For our model two rows: its pose as the command returns it, and "+o3d_icp": each of its K
 hypotheses refined by the baseline's own point-to-plane ICP (same parameters), the one with the
-highest ICP fitness kept, so that the two methods differ only in how they find the initial pose.
+highest ICP fitness kept, so that the two methods differ only in how they find the initial pose;
+with --refine on|both also "rpf_register_refine": `rpf register --refine` (our own ICP, the
+user's path).
 Run with Debian's /usr/bin/python3 (python3-open3d, python3-numpy, python3-scipy).
 """
 import argparse
@@ -105,12 +107,14 @@ def baseline(src, tgt, prm, seed):
     return T[:3, :3].copy(), T[:3, 3].copy()
 
 
-def ours(kind, rpf, ckpt, tgt_path, src_path, seed, generations=1, steps=None):
+def ours(kind, rpf, ckpt, tgt_path, src_path, seed, generations=1, steps=None, refine=False):
     """Our model through the user's path: a list of hypotheses (R, t), best first, each moving
     the source onto the target's frame (y = R x + t); None if the command failed."""
     with tempfile.TemporaryDirectory() as d:
         if kind == "register":
             cmd = [rpf, "register", src_path, tgt_path, "--out", d, "--seed", str(seed), "--no-preview"]
+            if refine:
+                cmd.append("--refine")
         else:  # assemble: the target first, so that it is the anchor (equal point counts)
             cmd = [rpf, "assemble", tgt_path, src_path, "--out", d, "--seed", str(seed)]
         cmd += ["--generations", str(generations)]
@@ -246,13 +250,17 @@ def cmd_eval(a):
     if a.params:
         prm.update(json.load(open(a.params))["params"])
     report = {"split": a.split, "pairs": len(ps), "units": "object bounding-box diagonal = 1", "methods": {}}
-    rows, secs = run_baseline(a.scans, ps, prm)
+    rows, secs = run_baseline(a.scans, ps, prm) if a.baseline else ([(180.0, 1.0)], 1.0)
     report["methods"]["fpfh_ransac_icp"] = summarize(rows) | {"seconds_per_pair": secs / len(ps), "params": prm}
-    if a.ours != "none":
+    if not a.baseline:
+        del report["methods"]["fpfh_ransac_icp"]
+    modes = {"off": [False], "on": [True], "both": [False, True]}[a.refine] if a.ours == "register" else [False]
+    for with_refine in modes if a.ours != "none" else []:
         raw, refined, t0 = [], [], time.time()
         for i, p in enumerate(ps):
             tp, sp = os.path.join(a.scans, p["target"]), os.path.join(a.scans, p["source"])
-            hyps = ours(a.ours, a.rpf, a.ckpt, tp, sp, seed=i, generations=a.generations, steps=a.steps)
+            hyps = ours(a.ours, a.rpf, a.ckpt, tp, sp, seed=i, generations=a.generations, steps=a.steps,
+                        refine=with_refine)
             if not hyps:
                 raw.append((180.0, 1.0))
                 refined.append((180.0, 1.0))
@@ -260,14 +268,17 @@ def cmd_eval(a):
             src, tgt = read_cloud(sp), read_cloud(tp)
             c = np.asarray(src.points).mean(0)
             raw.append(errors(hyps[0][0], hyps[0][1], p, c))
+            if with_refine:
+                continue
             # every hypothesis refined by the baseline's ICP; the one with the highest ICP
             # fitness (share of source points matched) wins: no ground truth involved
             best = max((refine(src, tgt, R, t, prm) for R, t in hyps), key=lambda r: r[2])
             refined.append(errors(best[0], best[1], p, c))
         secs = (time.time() - t0) / len(ps)
-        name = f"rpf_{a.ours}" + (f"_k{a.generations}" if a.generations > 1 else "")
+        name = f"rpf_{a.ours}" + ("_refine" if with_refine else "") + (f"_k{a.generations}" if a.generations > 1 else "")
         report["methods"][name] = summarize(raw) | {"seconds_per_pair": secs, "ckpt": a.ckpt or "(default)"}
-        report["methods"][name + "+icp"] = summarize(refined) | {"ckpt": a.ckpt or "(default)"}
+        if not with_refine:
+            report["methods"][name + "+o3d_icp"] = summarize(refined) | {"ckpt": a.ckpt or "(default)"}
     for path in a.predictions or []:
         pred = {q["key"]: q for q in json.load(open(path))["pairs"]}
         rows = []
@@ -305,6 +316,10 @@ def main():
     e.add_argument("--ckpt")
     e.add_argument("--generations", type=int, default=1, help="hypotheses of our model (ranked; refined by ICP, best fitness kept)")
     e.add_argument("--steps", type=int, help="ODE steps of our model (default: the command's)")
+    e.add_argument("--refine", choices=["off", "on", "both"], default="off",
+                   help="register: our pose as returned (off), with rpf register --refine (on), or both rows")
+    e.add_argument("--no-baseline", dest="baseline", action="store_false",
+                   help="skip the classical baseline (learning curves of our model only)")
     e.add_argument("--predictions", nargs="*")
     e.add_argument("--limit", type=int, default=0)
     e.add_argument("--out")
