@@ -36,13 +36,13 @@ const char* const kDeterministicHelp =
 
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
                                                       int& points_per_object, bool deterministic,
-                                                      uint64_t seed) {
+                                                      uint64_t seed, bool raw_weights) {
     SafeTensors st;
     if (is_torch_checkpoint(ckpt))
         std::fprintf(stderr, "rpf: %s is a PyTorch checkpoint: converting it in memory (official "
                              "PTv3 config, anchor-free objective; for RPF_base_full_ep2000.ckpt "
                              "run `rpf convert --anchor-fixed` once)\n", ckpt.c_str());
-    auto m = load_model(dev, ckpt, &st);
+    auto m = load_model(dev, ckpt, &st, !raw_weights);
     // PTv3: no order shuffle at inference (the official encoder shuffles in eval mode too)
     if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) {
         p->set_deterministic(deterministic);

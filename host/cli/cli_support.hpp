@@ -24,10 +24,11 @@ extern const char* const kDeterministicHelp;
 
 // Loads a checkpoint for sampling; when points_per_object <= 0 it becomes the value the model
 // was trained with (train_state.num_points), else the preset's. PTv3: order shuffle per
-// `deterministic`, seeded from `seed`.
+// `deterministic`, seeded from `seed`. A file with an EMA of the weights ("ema.*") gives the
+// averages unless `raw_weights`.
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
                                                       int& points_per_object, bool deterministic,
-                                                      uint64_t seed);
+                                                      uint64_t seed, bool raw_weights = false);
 // The contents of a text file (throws naming it).
 std::string read_text_file(const std::string& path);
 // Conversion options of --encoder-config FILE (read here) and --anchor-fixed.

@@ -13,6 +13,7 @@ struct ModelBundle {
     FlowConfig cfg;
     std::string encoder_json;  // {"kind":"mlp","out_dim":..,"hidden":..}
     FlowObjective objective;
+    std::string task;  // __metadata__ "task" ("assembly" | "registration"; "" when absent)
     ag::ParamStore params;
     std::unique_ptr<RectifiedFlow> rf;
 };
@@ -35,14 +36,18 @@ std::unique_ptr<ModelBundle> create_model_with_encoder(Device& dev, const FlowCo
 // Loads a checkpoint written by save_model (or any file with an "encoder" entry), or an
 // official torch .ckpt (recognised by content, converted in memory with the defaults of
 // model/io/convert.hpp: official PTv3 config, anchor-free). Throws naming the file and the
-// tensor on any mismatch.
+// tensor on any mismatch. A file of a run with an EMA of the weights holds the averages as
+// "ema.<name>" (model/train/ema.hpp): with `ema_weights` (inference) they replace the weights
+// they average; without (resuming), the raw weights load.
 std::unique_ptr<ModelBundle> load_model(Device& dev, const std::string& path,
-                                        SafeTensors* keep = nullptr);
+                                        SafeTensors* keep = nullptr, bool ema_weights = true);
 // The same from a file already read (st.source names it in errors).
 std::unique_ptr<ModelBundle> load_model_from(Device& dev, SafeTensors st,
-                                             SafeTensors* keep = nullptr);
+                                             SafeTensors* keep = nullptr, bool ema_weights = true);
 std::string objective_json(const FlowObjective& o);
+// `extra` (e.g. the EMA tensors) is written beside the weights as is.
 void save_model(const std::string& path, ModelBundle& m, ag::AdamW* opt,
-                const std::string& train_state_json);
+                const std::string& train_state_json,
+                const std::map<std::string, StTensor>& extra = {});
 
 }  // namespace rpf
