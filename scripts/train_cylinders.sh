@@ -15,8 +15,13 @@
 #          on part files that each arrive under their own random rigid motion, part accuracy after
 #          removing the one free global motion, object Chamfer; and with `rpf sample`.
 # Both runs are resumable: the same command again (same RPF_CYL_STEPS: the learning-rate
-# schedule depends on it) continues from WORKDIR/run-<which>/last.safetensors. Time: see
-# model/README.md (CPU seconds per step and the wall time of the shipped runs).
+# schedule depends on it) continues from WORKDIR/run-<which>/last.safetensors.
+# Time (measured 2026-12-21 on a 2-core Xeon @ 2.0 GHz with AVX-512, PoCL, this recipe): 0.81 CPU s
+# per step, 1.25 s wall per step with ~65 % of the two cores (0.8 step/s); so the default 20,000
+# steps take ~4.5 CPU hours, ~5.5-7 hours of wall time on an otherwise idle 2-core machine,
+# proportionally more on a shared one (at load ~8, at nice 19, it ran at 0.07 step/s). Data
+# generation and the evaluations (rpf sample and eval_assemble.py, 100 objects per split) take
+# minutes, not timed here; the script prints the wall time of each stage.
 # Usage: scripts/train_cylinders.sh fixed|free [WORKDIR]
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -38,8 +43,10 @@ case "$WHICH" in
     OUT=$ROOT/model/weights/cylinders-small.safetensors ;;
   *) echo "usage: train_cylinders.sh fixed|free [WORKDIR]" >&2; exit 2 ;;
 esac
+t0=$(date +%s)
 if [ ! -f "$DATA/cylinders.hdf5" ]; then
   "$RPF" data gen cylinders --out "$DATA" --seed 0 --train-cuts "$CUTS"
+  echo "data generated in $(( $(date +%s) - t0 )) s"
 fi
 RUN=$WORK/run-$WHICH
 start=$(date +%s)
@@ -57,3 +64,4 @@ for ds in cylinders cylinders_axial cylinders_random; do
   /usr/bin/python3 "$ROOT/scripts/eval_assemble.py" --rpf "$RPF" --ckpt "$OUT" --data "$DATA" \
     --dataset "$ds" --limit "$EVAL_LIMIT" "${extra[@]}" | tee "$WORK/assemble_${WHICH}_$ds.json"
 done
+echo "total wall time of this invocation: $(( $(date +%s) - t0 )) s"

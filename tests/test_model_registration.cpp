@@ -1,7 +1,8 @@
 // Registration helpers (model/infer/registration.hpp): the overlap score against a brute-force
 // count, and point-to-plane ICP recovering the ground truth of a generated depth-scan pair
 // (noise, outliers) from a start that is off by rotations and translations of several degrees
-// and per cent of the object.
+// and per cent of the object. And the task a model file says it was trained for, as `rpf
+// register` (register_pair) treats it.
 #include <doctest/doctest.h>
 
 #include <Eigen/Dense>
@@ -10,7 +11,12 @@
 
 #include "datasets/pairs.hpp"
 #include "host/error.hpp"
+#include "model/flow/config.hpp"
+#include "model/infer/pipeline.hpp"
 #include "model/infer/registration.hpp"
+#include "model/io/bundle.hpp"
+#include "tests/model_support.hpp"
+#include "tests/ref_support.hpp"
 
 using namespace rpf;
 
@@ -127,7 +133,7 @@ TEST_CASE("registration: point-to-plane ICP recovers the ground truth of a noisy
     for (auto [deg, dt] : {std::pair{5.0, 0.02}, std::pair{12.0, 0.05}}) {
         const data::RigidPose start = perturbed(gt, src, deg, dt);
         CHECK(rot_err_deg(start, gt) == doctest::Approx(deg).epsilon(1e-6));
-        const IcpResult r = refine_icp(src, tgt, pr.target.camera_frame.normals, start);
+        const RefineResult r = refine_icp(src, tgt, pr.target.camera_frame.normals, start);
         CHECK(rot_err_deg(r.pose, gt) < 1.0);
         CHECK(centroid_err(r.pose, gt, src) < 0.005);  // half a per cent of the diagonal
         CHECK(r.fitness > 0.3);
@@ -135,7 +141,42 @@ TEST_CASE("registration: point-to-plane ICP recovers the ground truth of a noisy
         CHECK(overlap_score(src, tgt, r.pose, default_overlap_tau(tgt)) == doctest::Approx(at_gt).epsilon(0.1));
     }
     // normals estimated when not given: the same answer to within a fraction of a degree
-    const IcpResult r2 = refine_icp(src, tgt, {}, perturbed(gt, src, 5.0, 0.02));
+    const RefineResult r2 = refine_icp(src, tgt, {}, perturbed(gt, src, 5.0, 0.02));
     CHECK(rot_err_deg(r2.pose, gt) < 1.0);
     CHECK_THROWS_AS(refine_icp(src, tgt, {1, 2, 3}, gt), Error);
+}
+
+TEST_CASE("rpf register: a model trained for assembly is refused, an unknown task warns") {
+    test::TempDir tmp("rpf-task");
+    Device& dev = test::device();
+    const data::PartMesh target = blob();
+    data::PartMesh source = blob();
+    for (size_t i = 0; i < source.vertices.size(); i += 3) source.vertices[i] += 0.3f;
+    AssembleOptions o;
+    o.steps = 2;
+    o.num_points = 64;
+    auto model_with_task = [&](const std::string& task) {
+        auto m = create_model(dev, flow_preset("tiny"), 16, /*anchor_free=*/true, 4);
+        m->task = task;
+        const std::string path = tmp.path + "/model-" + (task.empty() ? "none" : task) + ".safetensors";
+        save_model(path, *m, nullptr, "{}");
+        return load_inference_model(dev, path);
+    };
+    InferenceModel assembly = model_with_task("assembly");
+    CHECK(assembly.task == "assembly");
+    CHECK_THROWS_WITH_AS(register_pair(assembly, source, target, o),
+                         doctest::Contains("model-assembly.safetensors was trained for multi-part assembly"),
+                         Error);
+    InferenceModel registration = model_with_task("registration");
+    CHECK(registration.task == "registration");
+    AssemblyResult r = register_pair(registration, source, target, o);
+    CHECK(r.hypotheses.size() == 1);
+    CHECK(r.warnings.empty());
+    InferenceModel untold = model_with_task("");  // older files and official checkpoints
+    CHECK(untold.task.empty());
+    CHECK(register_pair(untold, source, target, o).warnings.empty());
+    InferenceModel odd = model_with_task("segmentation");
+    AssemblyResult w = register_pair(odd, source, target, o);
+    REQUIRE(!w.warnings.empty());
+    CHECK(w.warnings.back().find("unknown task 'segmentation'") != std::string::npos);
 }

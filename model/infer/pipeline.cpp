@@ -269,6 +269,12 @@ double part_extent(const data::PartMesh& m) {
 
 AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
                              const data::PartMesh& target, const AssembleOptions& o) {
+    // (issue 15) a model trained for multi-part assembly is refused; one that does not say its
+    // task (older files, the official checkpoints, trained on both kinds of data) is used as is
+    RPF_CHECK(m.task != "assembly", m.path,
+              " was trained for multi-part assembly (__metadata__ task 'assembly'), not pairwise "
+              "registration: give a registration model (the default, model/weights/",
+              kDefaultRegistrationModel, ", or one trained with rpf train --task registration)");
     data::ObjectData obj;
     obj.dataset = obj.key = "register";
     obj.source = "pair";
@@ -310,7 +316,7 @@ AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
         const std::vector<float>& src = obj.parts[1].vertices;
         const std::vector<float>& tgt = obj.parts[0].vertices;
         if (o.refine) {
-            IcpResult icp = refine_icp(src, tgt, obj.parts[0].normals, rel);
+            RefineResult icp = refine_icp(src, tgt, obj.parts[0].normals, rel);
             h.poses[0] = icp.pose;
         }
         h.overlap = overlap_score(src, tgt, h.poses[0], default_overlap_tau(tgt));

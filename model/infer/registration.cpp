@@ -50,8 +50,8 @@ double overlap_score(const std::vector<float>& source, const std::vector<float>&
     return double(hit) / double(n);
 }
 
-IcpResult refine_icp(const std::vector<float>& source, const std::vector<float>& target,
-                     const std::vector<float>& target_normals, const data::RigidPose& init, const IcpOptions& opt) {
+RefineResult refine_icp(const std::vector<float>& source, const std::vector<float>& target,
+                     const std::vector<float>& target_normals, const data::RigidPose& init, const RefineOptions& opt) {
     check_part(source, "source");
     check_part(target, "target");
     RPF_CHECK(target_normals.empty() || target_normals.size() == target.size(),
@@ -66,7 +66,7 @@ IcpResult refine_icp(const std::vector<float>& source, const std::vector<float>&
     Eigen::Matrix3d R = rot(init);
     Eigen::Vector3d t(init.t[0], init.t[1], init.t[2]);
     const size_t n = source.size() / 3;
-    IcpResult res;
+    RefineResult res;
     for (double s : opt.scales) {
         const double dist = base * s;
         for (int it = 0; it < opt.iterations; ++it) {

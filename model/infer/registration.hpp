@@ -19,7 +19,7 @@ double overlap_score(const std::vector<float>& source, const std::vector<float>&
 // training scans is 1 % of the object's diagonal).
 double default_overlap_tau(const std::vector<float>& target);
 
-struct IcpOptions {
+struct RefineOptions {
     double max_distance = 0;           // correspondence distance at the finest scale; <= 0: 2 % of
                                        // the target's bounding-box diagonal
     std::vector<double> scales{4, 2, 1};  // coarse to fine multiples of max_distance
@@ -29,7 +29,7 @@ struct IcpOptions {
                                        // this fraction of the distance)
 };
 
-struct IcpResult {
+struct RefineResult {
     data::RigidPose pose;
     double fitness = 0;   // share of source points with a target point within max_distance
     double rmse = 0;      // RMS point-to-point distance of those matches
@@ -40,8 +40,8 @@ struct IcpResult {
 // n.(R p + t - q), Gauss-Newton on the 6 pose parameters (left-multiplied small rotation),
 // robust weights. target_normals: (N, 3), or empty to estimate them (PCA, 16 neighbours).
 // Throws rpf::Error for an empty part or normals of the wrong size.
-IcpResult refine_icp(const std::vector<float>& source, const std::vector<float>& target,
+RefineResult refine_icp(const std::vector<float>& source, const std::vector<float>& target,
                      const std::vector<float>& target_normals, const data::RigidPose& init,
-                     const IcpOptions& opt = {});
+                     const RefineOptions& opt = {});
 
 }  // namespace rpf
