@@ -1,5 +1,7 @@
 // GEMM benchmark: ops::linear_fwd (B packed per call, included in the time) vs OpenBLAS sgemm
-// and BLIS sgemm (row-major, B transposed: the same operation) in the same process. Rounds
+// and BLIS sgemm (row-major, B transposed: the same operation) in the same process. The forward
+// lines also time W as a parameter (cached_ms: marked in host/derived_cache.hpp, as ParamStore
+// marks every weight, so B is packed once and reused until it is written) in the same rounds. Rounds
 // alternate the three with short sleeps (OpenBLAS worker threads spin after a call); the minimum
 // over the rounds is reported (the machine is shared), the median too, and the first call
 // separately. best_ratio = the faster library's time / ours.
@@ -23,6 +25,7 @@
 #include "bench/bench_peak.hpp"
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
+#include "host/derived_cache.hpp"
 #include "host/ops/kernel_params.hpp"
 #include "host/ops/matmul.hpp"
 
@@ -277,6 +280,8 @@ int bench_gemm(int argc, char** argv) {
         for (auto& v : hx) v = u(rng);
         for (auto& v : hw) v = u(rng);
         Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw);
+        Tensor wc = Tensor::from_host(dev, {n, k}, hw);  // the same weight as a parameter
+        derived_cache::mark(wc.buffer());
         dev.finish();
         const double flop = 2.0 * m * k * n;
         if (bwd) rc |= bench_bwd(dev, x, w, hx, hw, reps, env_unset, peak);
@@ -287,7 +292,7 @@ int bench_gemm(int argc, char** argv) {
         dev.finish();
         double first = now_s() - t0;
         y = Tensor();
-        std::vector<double> ours, blas, blis;
+        std::vector<double> ours, blas, blis, cached;
         for (int r = 0; r < reps + 1; ++r) {  // round 0 warms OpenBLAS and the pool
             t0 = now_s();
             cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, (int)m, (int)n, (int)k, 1.0f,
@@ -307,9 +312,19 @@ int bench_gemm(int argc, char** argv) {
             dev.finish();
             double to = now_s() - t0;
             pause_ms(50);
+            t0 = now_s();
+            Tensor yc = ops::linear_fwd(x, wc, Tensor());
+            dev.finish();
+            double tc = now_s() - t0;
+            if (r == reps) {
+                auto a = yc.to_host(), b = y.to_host();
+                RPF_CHECK(a == b, "gemm bench: the cached-B result differs from the packed one");
+            }
+            pause_ms(50);
             if (r > 0) {
                 blas.push_back(tb);
                 ours.push_back(to);
+                cached.push_back(tc);
                 if (tl > 0) blis.push_back(tl);
             }
         }
@@ -325,7 +340,14 @@ int bench_gemm(int argc, char** argv) {
         if (!ok) rc = 1;
         double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
         double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
-        const std::string blis_f = blis_fields(blis, ms, bms, flop);
+        const double cms = *std::min_element(cached.begin(), cached.end()) * 1e3;
+        double best_lib = bms;
+        if (!blis.empty()) best_lib = std::min(bms, *std::min_element(blis.begin(), blis.end()) * 1e3);
+        char cf[160];
+        std::snprintf(cf, sizeof cf,
+                      ",\"cached_ms\":%.3f,\"cached_gflops\":%.1f,\"cached_best_ratio\":%.3f", cms,
+                      flop / cms * 1e-6, best_lib / cms);
+        const std::string blis_f = blis_fields(blis, ms, bms, flop) + cf;
         std::printf("{\"bench\":\"gemm\",\"case\":\"%lldx%lldx%lld\",\"op\":\"x@W^T\","
                     "\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,"
                     "\"first_ms\":%.3f,\"baseline\":\"openblas\",\"baseline_ms\":%.3f,"

@@ -3,6 +3,7 @@
 
 #include <cmath>
 
+#include "host/derived_cache.hpp"
 #include "host/ops/elementwise.hpp"
 
 namespace rpf::ag {
@@ -63,6 +64,7 @@ Var ParamStore::add(const std::string& name, const Tensor& init) {
     RPF_CHECK(!has(name), "ParamStore: duplicate parameter '", name, "'");
     Var v = leaf(init, name);
     v->is_param = true;
+    if (init.defined() && init.numel() > 0) derived_cache::mark(init.buffer());  // packed GEMM B
     index_[name] = params_.size();
     params_.push_back(v);
     return v;

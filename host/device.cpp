@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "host/cl_sources.hpp"
+#include "host/derived_cache.hpp"
 #include "host/program_cache.hpp"
 
 namespace rpf {
@@ -105,7 +106,10 @@ int default_device_index() {
 
 // ---------------------------------------------------------------- buffer pool
 
-Buffer::~Buffer() { pool_->release(mem_, bytes_); }
+Buffer::~Buffer() {
+    derived_cache::released(mem_);  // the pool hands this cl_mem out again
+    pool_->release(mem_, bytes_);
+}
 
 BufferPool::BufferPool(cl_context ctx, uint64_t max_alloc, std::string device_name)
     : ctx_(ctx), max_alloc_(max_alloc), device_name_(std::move(device_name)) {}
@@ -372,6 +376,7 @@ void Device::launch1d(cl_kernel k, size_t n, size_t local) {
 
 void Device::write(cl_mem dst, size_t off, size_t bytes, const void* src) {
     if (bytes == 0) return;
+    derived_cache::written(dst);
     RPF_CL_CHECK(clEnqueueWriteBuffer(queue_.get(), dst, CL_TRUE, off, bytes, src, 0, nullptr, nullptr));
 }
 void Device::read(cl_mem src, size_t off, size_t bytes, void* dst) {
@@ -380,10 +385,12 @@ void Device::read(cl_mem src, size_t off, size_t bytes, void* dst) {
 }
 void Device::copy(cl_mem src, size_t so, cl_mem dst, size_t d_off, size_t bytes) {
     if (bytes == 0) return;
+    derived_cache::written(dst);
     RPF_CL_CHECK(clEnqueueCopyBuffer(queue_.get(), src, dst, so, d_off, bytes, 0, nullptr, nullptr));
 }
 void Device::fill_zero(cl_mem dst, size_t off, size_t bytes) {
     if (bytes == 0) return;
+    derived_cache::written(dst);
     if (off % 4 == 0 && bytes % 4 == 0) {
         cl_uint zero = 0;
         RPF_CL_CHECK(clEnqueueFillBuffer(queue_.get(), dst, &zero, 4, off, bytes, 0, nullptr, nullptr));

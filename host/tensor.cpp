@@ -2,6 +2,8 @@
 // host transfers.
 #include "host/tensor.hpp"
 
+#include "host/derived_cache.hpp"
+
 #include <numeric>
 #include <sstream>
 
@@ -198,6 +200,7 @@ void Tensor::copy_from(const Tensor& src) {
     RPF_CHECK(dtype_ == src.dtype_, "copy_from: dtype ", src.describe(), " into ", describe());
     if (numel() == 0) return;
     Device& dev = device();
+    derived_cache::written(buffer());  // copies derived from the old contents (packed weights)
     size_t es = dtype_size(dtype_);
     // 2-D fast path: destination rows with unit column stride (e.g. column blocks).
     if (ndim() == 2 && strides_[1] == 1 && src.strides_[0] >= 0) {

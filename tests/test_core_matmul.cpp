@@ -2,14 +2,18 @@
 // 5000) with both transposes, general strides, batches, alpha/beta, bias and activations, K
 // split over launches, guard bands and untouched row padding; both kernel variants (CPU and,
 // forced, GPU); Tensor-level matmul; linear forward and backward (reference backward checked
-// by finite differences first, then the device backward against it); bad-input errors.
+// by finite differences first, then the device backward against it); the packed-weight cache
+// (a parameter is packed once per write: every write path invalidates it); bad-input errors.
 #include <doctest/doctest.h>
 
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
 
+#include "host/autograd.hpp"
+#include "host/derived_cache.hpp"
 #include "host/ops/matmul.hpp"
+#include "host/ops/optim.hpp"
 #include "tests/ref/matmul.hpp"
 #include "tests/ref_support.hpp"
 
@@ -383,6 +387,68 @@ TEST_CASE("linear backward: reference by finite differences, device against refe
                              4, 3);
     RPF_CHECK_CLOSE(dw.to_host(), g.dw, (Tol{1e-5, 1e-4}), "dw overwrite");
     RPF_CHECK_CLOSE(db.to_host(), g.db, (Tol{1e-5, 1e-4}), "db overwrite");
+}
+
+TEST_CASE("linear: a parameter's packed B is reused until the weight is written") {
+    Device& dev = device();
+    const bool cpu = ops::gemm_default_variant(dev) == ops::GemmVariant::kCpu &&
+                     derived_cache::enabled();
+    const int64_t m = 93, k = 37, n = 45;  // tails in every dim of both register blocks
+    auto hx = randn(m * k, 900), hdy = randn(m * n, 901);
+    Tensor x = Tensor::from_host(dev, {m, k}, hx), dy = Tensor::from_host(dev, {m, n}, hdy);
+    const size_t base = derived_cache::entries();
+    // y = x w^T and dx = dy w against the double reference of the weights now on the device.
+    auto check = [&](const Tensor& w, const char* what) {
+        auto hw = to_double(w.to_host());
+        RPF_CHECK_CLOSE(ops::linear_fwd(x, w, Tensor()).to_host(),
+                        ref::linear_fwd(to_double(hx), hw, {}, m, k, n, 0), (Tol{1e-5, 1e-4}),
+                        "linear fwd, " << what);
+        auto g = ref::linear_bwd(to_double(hx), hw, to_double(hdy), m, k, n);
+        RPF_CHECK_CLOSE(ops::linear_bwd(x, w, dy, nullptr, nullptr).to_host(), g.dx,
+                        (Tol{1e-5, 1e-4}), "linear dx, " << what);
+    };
+    {
+        ag::ParamStore ps;
+        Tensor& w = ps.add("w", Tensor::from_host(dev, {n, k}, randn(n * k, 902)))->value;
+        CHECK(derived_cache::marked(w.buffer()) == derived_cache::enabled());
+        check(w, "first call");
+        if (cpu) CHECK(derived_cache::entries() == base + 2);  // x w^T and dy w layouts
+        const uint64_t v0 = derived_cache::version(w.buffer());
+        check(w, "cached");
+        if (cpu) CHECK(derived_cache::entries() == base + 2);
+        CHECK(derived_cache::version(w.buffer()) == v0);
+        w.write_host(randn(n * k, 903));
+        if (cpu) CHECK(derived_cache::entries() == base);
+        CHECK(derived_cache::version(w.buffer()) == v0 + (cpu ? 1 : 0));
+        check(w, "after write_host");
+        // an optimizer step (large lr, so the weights move)
+        Tensor g = Tensor::from_host(dev, {n, k}, randn(n * k, 904));
+        Tensor m1 = Tensor::zeros(dev, {n, k}), m2 = Tensor::zeros(dev, {n, k});
+        auto before = w.to_host();
+        ops::adamw_step(w, g, m1, m2, ops::AdamWConfig{}, 0.5f, 1);
+        CHECK(w.to_host() != before);
+        if (cpu) CHECK(derived_cache::entries() == base);
+        check(w, "after adamw_step");
+        w.copy_from(Tensor::from_host(dev, {n, k}, randn(n * k, 905)));
+        check(w, "after copy_from");
+        Tensor wt = Tensor::from_host(dev, {k, n}, randn(n * k, 906)).transpose(0, 1);
+        w.copy_from(wt);  // strided source: the other copy kernel
+        check(w, "after a strided copy_from");
+        dev.fill_zero(w.buffer(), 0, 4 * 5);  // first five weights
+        check(w, "after fill_zero");
+    }
+    // released: the entries go; a fresh weight that gets the same pooled cl_mem is repacked.
+    CHECK(derived_cache::entries() == base);
+    {
+        ag::ParamStore ps;
+        Tensor& w = ps.add("w", Tensor::from_host(dev, {n, k}, randn(n * k, 907)))->value;
+        check(w, "a new parameter in a reused buffer");
+    }
+    // a tensor that is not a parameter is never cached
+    Tensor plain = Tensor::from_host(dev, {n, k}, randn(n * k, 908));
+    check(plain, "not a parameter");
+    CHECK(derived_cache::entries() == base);
+    CHECK_FALSE(derived_cache::marked(plain.buffer()));
 }
 
 TEST_CASE("gemm and linear reject bad input with messages naming the op and shapes") {

@@ -1,8 +1,9 @@
 // Host wrappers of cl_kernels/matmul.cl: argument checks, the CPU/GPU variant choice, B
-// packing into a pooled scratch buffer, K chunking for the CPU kernel, and the Tensor-level
+// packing into a pooled scratch buffer (kept per weight until it is written), K chunking for the CPU kernel, and the Tensor-level
 // matmul / linear forward and backward built on gemm().
 #include "host/ops/matmul.hpp"
 
+#include "host/derived_cache.hpp"
 #include "host/ops/kernel_params.hpp"
 
 #include <algorithm>
@@ -124,20 +125,34 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
         a_ks = 1;
         a_bs = ap_bs;
     }
-    // Pack B once for the call (shared across the batch when b_bs == 0).
+    // Pack B (shared across the batch when b_bs == 0). A weight's packed panels (B marked in
+    // host/derived_cache.hpp, as every ParamStore parameter is) are kept until the weight is
+    // written: packed once per optimizer step, not on every call.
     int64_t panels = (g.n + nr - 1) / nr;
     int64_t ps = g.k * nr;
     int64_t nb = g.b_bs == 0 ? 1 : g.batch;
     int64_t bp_bs = g.b_bs == 0 ? 0 : panels * ps;
-    auto packed = dev.pool().alloc(static_cast<size_t>(nb * panels * ps) * sizeof(float));
-    cl_kernel kp = dev.kernel("matmul", "gemm_pack_b", opts);
-    set_kernel_args(kp, g.b, (cl_long)g.b_off, as_int("b_ks", g.b_ks), as_int("b_ns", g.b_ns),
-                    (cl_long)g.b_bs, as_int("k", g.k), as_int("n", g.n), packed->mem(),
-                    as_int("panel size", ps), (cl_long)bp_bs);
-    size_t pg[3] = {static_cast<size_t>(g.k), static_cast<size_t>(panels),
-                    static_cast<size_t>(nb)};
-    size_t pl[3] = {64, 1, 1};
-    dev.launch(kp, 3, pg, pl);
+    std::string pack_key;
+    std::shared_ptr<Buffer> packed;
+    const bool cacheable = g.b_bs == 0 && derived_cache::marked(g.b);
+    if (cacheable) {
+        pack_key = detail::concat_message("gemm_pack_b ", opts, " off=", g.b_off, " ks=", g.b_ks,
+                                          " ns=", g.b_ns, " k=", g.k, " n=", g.n);
+        packed = derived_cache::find(g.b, pack_key);
+    }
+    if (!packed) {
+        packed = dev.pool().alloc(static_cast<size_t>(nb * panels * ps) * sizeof(float));
+        cl_kernel kp = dev.kernel("matmul", "gemm_pack_b", opts);
+        set_kernel_args(kp, g.b, (cl_long)g.b_off, as_int("b_ks", g.b_ks),
+                        as_int("b_ns", g.b_ns), (cl_long)g.b_bs, as_int("k", g.k),
+                        as_int("n", g.n), packed->mem(), as_int("panel size", ps),
+                        (cl_long)bp_bs);
+        size_t pg[3] = {static_cast<size_t>(g.k), static_cast<size_t>(panels),
+                        static_cast<size_t>(nb)};
+        size_t pl[3] = {64, 1, 1};
+        dev.launch(kp, 3, pg, pl);
+        if (cacheable) derived_cache::store(g.b, pack_key, packed);
+    }
 
     cl_kernel kr = dev.kernel("matmul", "gemm_cpu", opts);
     cl_mem bias = g.bias ? g.bias : g.c, pre = g.pre ? g.pre : g.c;

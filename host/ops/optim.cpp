@@ -3,6 +3,8 @@
 
 #include <cmath>
 
+#include "host/derived_cache.hpp"
+
 namespace rpf::ops {
 
 void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWConfig& cfg,
@@ -24,6 +26,7 @@ void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWCon
                     (cl_int)m.offset(), v.buffer(), (cl_int)v.offset(), n, lr, cfg.beta1,
                     cfg.beta2, cfg.eps, cfg.weight_decay, bc1, bc2);
     dev.launch1d(k, vec8_items(n));
+    derived_cache::written(p.buffer());  // the packed copies of this weight are stale now
 }
 
 double sum_of_squares(const Tensor& x) {
