@@ -10,8 +10,11 @@
 // round, for quick A/B runs of kernel changes (RPF_CL_SOURCE_DIR).
 // FLOP convention: forward 4*sum(len^2)*D*H, backward 10*sum(len^2)*D*H.
 // Every line also carries the machine's peak and ceiling measured at the start of the run
-// (bench_peak.hpp), our GEMM's rate on a DiT shape in the same run (gemm_gflops, the target the
-// attention kernels are held to) and, with --torch, the PyTorch CPU attention of the same case
+// (bench_peak.hpp), our GEMM's rate on a DiT shape (5000x512x1536) measured just before each
+// case and pass (gemm_gflops: the target the attention kernels are held to; the start-of-run
+// rate is gemm_gflops_run_start), the same two in GFLOP per process CPU-second
+// (gflops_per_cpu_s, gemm_gflops_per_cpu_s, gemm_share_cpu: on a shared machine the steadier
+// comparison, as neither counts time spent descheduled) and, with --torch, the PyTorch CPU attention of the same case
 // (bench/attention_torch.py: scaled_dot_product_attention in PyTorch 2, matmul-softmax-matmul in
 // 1.x; --torch-python or RPF_BENCH_TORCH_PYTHON picks the interpreter, default python3 on
 // PATH), run without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE just before our rounds of the case.
@@ -219,18 +222,26 @@ TorchResult run_torch(const std::string& python, const AttnCase& c, const std::s
 }
 
 // Our GEMM's best GFLOP/s on x (M, K) @ W (N, K)^T, min time of `reps` calls.
-double gemm_rate(Device& dev, int64_t m, int64_t k, int64_t n, int reps) {
+// Our GEMM on a DiT shape: GFLOP/s of the fastest of `reps` calls (wall) and GFLOP per
+// process CPU-second of the least-CPU call (steadier on a shared machine: time spent
+// descheduled is not counted).
+struct GemmRate {
+    double wall = 0, cpu = 0;
+};
+GemmRate gemm_rate(Device& dev, int64_t m, int64_t k, int64_t n, int reps) {
     Tensor x = Tensor::full(dev, {m, k}, 0.5f), w = Tensor::full(dev, {n, k}, 0.25f);
     ops::linear_fwd(x, w, Tensor());
     dev.finish();
-    double best = 1e30;
+    double best = 1e30, best_cpu = 1e30;
     for (int r = 0; r < reps; ++r) {
-        const double t0 = now_s();
+        const double t0 = now_s(), c0 = cpu_s();
         ops::linear_fwd(x, w, Tensor());
         dev.finish();
         best = std::min(best, now_s() - t0);
+        best_cpu = std::min(best_cpu, cpu_s() - c0);
     }
-    return 2.0 * m * k * n / best * 1e-9;
+    const double flop = 2.0 * m * k * n;
+    return {flop / best * 1e-9, flop / best_cpu * 1e-9};
 }
 
 // --tune: for the head dim of each case, the forward's (qv, nqb) and then the backward's nkb
@@ -389,7 +400,7 @@ int bench_attention(int argc, char** argv) {
         return tune_attention(dev, cases, reps);
     }
     const Peak peak = measure_peak(dev);
-    const double gemm_gflops = gemm_rate(dev, 5000, 512, 1536, 3);
+    const GemmRate gemm_start = gemm_rate(dev, 5000, 512, 1536, 3);
     int rc = 0;
     std::mt19937 rng(7);
     std::normal_distribution<float> nd(0.0f, 1.0f);
@@ -435,6 +446,9 @@ int bench_attention(int argc, char** argv) {
                 have_base_fwd = true;
             }
             const TorchResult tr = torch ? run_torch(torch_python, c, pass, reps) : TorchResult{};
+            // our GEMM in the same minute as this case (the start-of-run rate is in gemm_start)
+            const GemmRate gr = gemm_rate(dev, 5000, 512, 1536, 2);
+            const double gemm_gflops = gr.wall;
             const int built0 = dev.programs_compiled();
             double t0 = now_s();
             run_ours();
@@ -472,6 +486,7 @@ int bench_attention(int argc, char** argv) {
             if (!ok) rc = 1;
             const double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
             const double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
+            const double cpu_rate = flop / *std::min_element(cpu.begin(), cpu.end()) * 1e-9;
             std::printf(
                 "{\"bench\":\"attention\",\"case\":\"%s-%s\",\"pass\":\"%s\",\"shape\":\"%s\","
                 "\"T\":%d,\"heads\":%d,\"head_dim\":%d,\"device\":\"%s\",\"variant\":\"%s\","
@@ -482,6 +497,8 @@ int bench_attention(int argc, char** argv) {
                 "\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,\"ratio\":%.3f,"
                 "\"flops\":\"%s\",\"stat\":\"min of %d rounds%s\",\"openblas_env_unset\":%s,"
                 "\"max_abs_err\":%.3g,\"ok\":%s,\"gemm_gflops\":%.1f,\"gemm_share\":%.3f,"
+                "\"gflops_per_cpu_s\":%.1f,\"gemm_gflops_per_cpu_s\":%.1f,\"gemm_share_cpu\":%.3f,"
+                "\"gemm_gflops_run_start\":%.1f,"
                 "\"torch_impl\":\"%s\",\"torch_version\":\"%s\",\"torch_ms\":%.3f,"
                 "\"torch_ratio\":%.3f%s}\n",
                 c.name.c_str(), pass.c_str(), pass.c_str(), shape.c_str(), T, H, D,
@@ -491,7 +508,8 @@ int bench_attention(int argc, char** argv) {
                 bwd ? "10*sum(len^2)*D*H" : "4*sum(len^2)*D*H", reps,
                 quick ? ", baseline once" : "",
                 env_unset ? "true" : "false", err, ok ? "true" : "false", gemm_gflops,
-                flop / ms * 1e-6 / gemm_gflops, tr.impl.c_str(), tr.version.c_str(), tr.ms,
+                flop / ms * 1e-6 / gemm_gflops, cpu_rate, gr.cpu, cpu_rate / gr.cpu,
+                gemm_start.wall, tr.impl.c_str(), tr.version.c_str(), tr.ms,
                 tr.ms > 0 ? tr.ms / ms : -1.0, peak_fields(peak, flop / ms * 1e-6).c_str());
             std::fflush(stdout);
         }
