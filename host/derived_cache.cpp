@@ -83,29 +83,25 @@ void store(cl_mem mem, const std::string& key, std::shared_ptr<Buffer> copy) {
     }
 }
 
-void written(cl_mem mem) {
-    std::vector<std::shared_ptr<Buffer>> drop;
+namespace {
+// Drops every copy of mem (dropped after unlocking) and counts a write, or forgets mem.
+void drop(cl_mem mem, bool forget) {
+    std::vector<std::shared_ptr<Buffer>> copies;
     {
         Registry& r = registry();
         std::lock_guard<std::mutex> lock(r.mu);
         auto it = r.entries.find(mem);
         if (it == r.entries.end()) return;
         ++it->second.version;
-        drop = take_copies(it->second);
+        copies = take_copies(it->second);
+        if (forget) r.entries.erase(it);
     }
 }
+}  // namespace
 
-void released(cl_mem mem) {
-    std::vector<std::shared_ptr<Buffer>> drop;
-    {
-        Registry& r = registry();
-        std::lock_guard<std::mutex> lock(r.mu);
-        auto it = r.entries.find(mem);
-        if (it == r.entries.end()) return;
-        drop = take_copies(it->second);
-        r.entries.erase(it);
-    }
-}
+void written(cl_mem mem) { drop(mem, false); }
+
+void released(cl_mem mem) { drop(mem, true); }
 
 uint64_t version(cl_mem mem) {
     Registry& r = registry();
