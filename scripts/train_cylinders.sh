@@ -1,33 +1,59 @@
 #!/usr/bin/env bash
-# Reproduces model/weights/cylinders-small.safetensors: the paper's cylinder toy set (section
-# "Shape Prior Learning": heights and diameters U[0.2, 1.0] m, two capped parts from a horizontal
-# cut; 6,000 train / 600 test objects), the `small` preset with the MLP encoder, ANCHOR-FIXED
-# (the mode of the paper's v1 results; in anchor-free mode a horizontally cut cylinder's moving
-# part is ambiguous above/below the anchor), 256 points per object, batch 8, 6,500 AdamW steps at
-# lr 1e-3 halved at 50/60/70/80/90 % (the official 1e-4 is tuned for 2,000 epochs on 8 GPUs),
-# then evaluation on the horizontal, axial and random-cut test splits.
-# Measured (2-core AVX2 EPYC): 6,500 steps in 67 min at 1.62 step/s (1.5-2.3 step/s; part of
-# the time other work shared the cores). Validation PA (32 objects) 0.56 / 0.59 / 0.63 / 0.67 /
-# 0.63 / 0.72 at steps 1000 / 2000 / 3000 / 4000 / 5000 / 6000; best (lowest object Chamfer) is
-# step 6000. On 100 test objects per split (50 Euler steps) the shipped weights give PA 73.5 %
-# horizontal, 67.0 % axial, 68.0 % random (paper: 100.0 / 97.0 / 97.8 %, after thousands of
-# epochs; this is 8.7 epochs). Usage: scripts/train_cylinders.sh [WORKDIR]
+# Reproduces the two cylinder models from scratch (issue 15, part 3), each trained with the
+# recipe of the study in model/README.md ("Recipe study"):
+#   fixed  model/weights/cylinders-anchorfixed-small.safetensors: the paper's protocol. The
+#          paper's cylinder set (heights and diameters U[0.2, 1.0] m, two capped parts, 6,000
+#          training objects cut horizontally), ANCHOR-FIXED: the anchor (largest part) keeps its
+#          given pose and the model reads where the other part goes from the anchor's offset to
+#          the centroid of all points, so it is a reproduction that relies on the anchor's given
+#          pose (meaningful in `rpf sample`, where the input is the assembled object; not for a
+#          user's unposed parts). Evaluated with `rpf sample` on the horizontal, axial and random
+#          test splits (100 objects each).
+#   free   model/weights/cylinders-small.safetensors, the default of `rpf assemble`: ANCHOR-FREE
+#          (nothing of the input placement leaks), trained on horizontal, axial and random-plane
+#          cuts in turn; evaluated as a user meets it by scripts/eval_assemble.py: `rpf assemble`
+#          on part files that each arrive under their own random rigid motion, part accuracy after
+#          removing the one free global motion, object Chamfer; and with `rpf sample`.
+# Both runs are resumable: the same command again (same RPF_CYL_STEPS: the learning-rate
+# schedule depends on it) continues from WORKDIR/run-<which>/last.safetensors. Time: see
+# model/README.md (CPU seconds per step and the wall time of the shipped runs).
+# Usage: scripts/train_cylinders.sh fixed|free [WORKDIR]
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
-WORK=${1:-${TMPDIR:-/tmp}/rpf-cylinders}
-RPF=$ROOT/build/rpf
-STEPS=${RPF_CYL_STEPS:-6500}
-EVAL_LIMIT=${RPF_CYL_EVAL_LIMIT:-100}   # objects per test split (600 take ~25 min each on 2 cores)
+WHICH=${1:?usage: train_cylinders.sh fixed|free [WORKDIR]}
+WORK=${2:-${TMPDIR:-/tmp}/rpf-cylinders}
+RPF=${RPF:-$ROOT/build/rpf}
+EVAL_LIMIT=${RPF_CYL_EVAL_LIMIT:-100}
+# The recipe (model/README.md, "Recipe study"); RPF_CYL_STEPS changes the length (a new run).
+STEPS=${RPF_CYL_STEPS:-20000}
+RECIPE=(--preset small --num-points 256 --batch-size 8 --lr 1e-3 --lr-schedule cosine
+        --warmup-steps 200 --min-lr 1e-5 --ema 0.999 --seed 0 --workers 1)
 mkdir -p "$WORK"
-if [ ! -f "$WORK/data/cylinders.hdf5" ]; then
-  "$RPF" data gen cylinders --out "$WORK/data" --seed 0
+case "$WHICH" in
+  fixed)
+    DATA=$WORK/data-horizontal; MODE=(--anchor-fixed); CUTS=horizontal
+    OUT=$ROOT/model/weights/cylinders-anchorfixed-small.safetensors ;;
+  free)
+    DATA=$WORK/data-all; MODE=(); CUTS=all
+    OUT=$ROOT/model/weights/cylinders-small.safetensors ;;
+  *) echo "usage: train_cylinders.sh fixed|free [WORKDIR]" >&2; exit 2 ;;
+esac
+if [ ! -f "$DATA/cylinders.hdf5" ]; then
+  "$RPF" data gen cylinders --out "$DATA" --seed 0 --train-cuts "$CUTS"
 fi
-"$RPF" train --data "$WORK/data" --datasets cylinders --out "$WORK/run" --preset small \
-  --num-points 256 --batch-size 8 --steps "$STEPS" --lr 1e-3 --seed 0 --workers 1 --anchor-fixed \
-  --val-every 500 --val-limit 32 --val-steps 20 --ckpt-every 50
-"$RPF" export --ckpt "$WORK/run/best.safetensors" --out "$ROOT/model/weights/cylinders-small.safetensors" --dtype f16
+RUN=$WORK/run-$WHICH
+start=$(date +%s)
+"$RPF" train --data "$DATA" --datasets cylinders --out "$RUN" "${RECIPE[@]}" "${MODE[@]}" \
+  --steps "$STEPS" --val-every 1000 --val-limit 32 --val-steps 20 --ckpt-every 50 --save-every 1000
+echo "trained in $(( $(date +%s) - start )) s (wall, this invocation)"
+"$RPF" export --ckpt "$RUN/best.safetensors" --out "$OUT" --dtype f16 --task assembly
 for ds in cylinders cylinders_axial cylinders_random; do
-  echo "== $ds (val split, first $EVAL_LIMIT objects, 50 Euler steps)"
-  "$RPF" sample --ckpt "$ROOT/model/weights/cylinders-small.safetensors" --data "$WORK/data" \
-    --datasets "$ds" --split val --limit "$EVAL_LIMIT" --json | tee "$WORK/eval_$ds.json"
+  echo "== rpf sample: $ds (val split, first $EVAL_LIMIT objects, 50 Euler steps)"
+  "$RPF" sample --ckpt "$OUT" --data "$DATA" --datasets "$ds" --split val --limit "$EVAL_LIMIT" --json \
+    | tee "$WORK/sample_${WHICH}_$ds.json"
+  echo "== rpf assemble on parts under random rigid motions: $ds"
+  extra=()
+  [ "$WHICH" = fixed ] && extra=(--anchor-in-place)
+  /usr/bin/python3 "$ROOT/scripts/eval_assemble.py" --rpf "$RPF" --ckpt "$OUT" --data "$DATA" \
+    --dataset "$ds" --limit "$EVAL_LIMIT" "${extra[@]}" | tee "$WORK/assemble_${WHICH}_$ds.json"
 done
