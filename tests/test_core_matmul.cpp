@@ -12,8 +12,10 @@
 
 #include "host/autograd.hpp"
 #include "host/derived_cache.hpp"
+#include "host/ops/elementwise.hpp"
 #include "host/ops/matmul.hpp"
 #include "host/ops/optim.hpp"
+#include "host/ops/random.hpp"
 #include "tests/ref/matmul.hpp"
 #include "tests/ref_support.hpp"
 
@@ -436,6 +438,10 @@ TEST_CASE("linear: a parameter's packed B is reused until the weight is written"
         check(w, "after a strided copy_from");
         dev.fill_zero(w.buffer(), 0, 4 * 5);  // first five weights
         check(w, "after fill_zero");
+        ops::axpy_(w, 0.5f, Tensor::from_host(dev, {n, k}, randn(n * k, 909)));  // EMA update
+        check(w, "after axpy_");
+        ops::rand_normal_(w, 7, 0, 0.0f, 1.0f);  // re-initialization
+        check(w, "after rand_normal_");
     }
     // released: the entries go; a fresh weight that gets the same pooled cl_mem is repacked.
     CHECK(derived_cache::entries() == base);

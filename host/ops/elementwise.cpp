@@ -1,6 +1,8 @@
 // Host wrappers of cl_kernels/elementwise.cl.
 #include "host/ops/elementwise.hpp"
 
+#include "host/derived_cache.hpp"
+
 namespace rpf::ops {
 
 namespace {
@@ -132,6 +134,7 @@ void axpy_(Tensor& y, float alpha, const Tensor& x) {
     cl_int n = as_int(y.numel());
     set_kernel_args(k, y.buffer(), as_int(y.offset()), xc.buffer(), as_int(xc.offset()), n, alpha);
     dev.launch1d(k, vec8_items(n));
+    derived_cache::written(y.buffer());  // y may be a weight (EMA average swapped in)
 }
 
 Tensor scale(const Tensor& x, float alpha, float beta) {

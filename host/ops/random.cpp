@@ -2,6 +2,8 @@
 // 64-bit seeds and offsets are passed to the kernels as pairs of 32-bit words.
 #include "host/ops/random.hpp"
 
+#include "host/derived_cache.hpp"
+
 namespace rpf::ops {
 
 namespace {
@@ -21,6 +23,7 @@ void draw(const char* op, const char* kname, Tensor& out, uint64_t seed, uint64_
     set_kernel_args(k, out.buffer(), static_cast<cl_int>(out.offset()), n, lo32(seed), hi32(seed),
                     lo32(offset), hi32(offset), a, b);
     dev.launch1d(k, philox_blocks(n));
+    derived_cache::written(out.buffer());  // out may be a weight being (re)initialized
 }
 }  // namespace
 
