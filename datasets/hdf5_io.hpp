@@ -38,7 +38,7 @@ private:
 
 class Hdf5Writer {
 public:
-    // Creates "<path>.tmp.<pid>"; finish() writes the split lists and renames it to path.
+    // Creates a temporary beside path (rpf::temp_path_beside); finish() writes the split lists and renames it to path.
     Hdf5Writer(const std::string& path, const std::string& dataset_name);
     ~Hdf5Writer();  // without finish(): removes the temp file
     // Writes the object's parts under its key as part_000, part_001, ... (faces as int32).

@@ -5,7 +5,6 @@
 
 #include <flann/flann.hpp>
 #include <nlohmann/json.hpp>
-#include <unistd.h>
 
 #include <Eigen/Dense>
 #include <algorithm>
@@ -17,6 +16,7 @@
 #include <stdexcept>
 
 #include "datasets/mesh_io.hpp"
+#include "host/file_io.hpp"
 
 namespace rpf::data {
 
@@ -73,7 +73,7 @@ double plane_hit(const PartMesh& m, size_t f, const Camera& cam, const V3& d) {
 }
 
 void check(bool ok, const std::string& msg) {
-    if (!ok) throw std::invalid_argument(msg);
+    if (!ok) throw Error(msg);
 }
 
 }  // namespace
@@ -155,7 +155,7 @@ struct MeshDistance::Impl {
 };
 
 MeshDistance::MeshDistance(const PartMesh& mesh) : impl_(std::make_unique<Impl>()) {
-    if (!mesh.has_faces()) throw std::invalid_argument("MeshDistance: the mesh has no faces");
+    if (!mesh.has_faces()) throw Error("MeshDistance: the mesh has no faces");
     const size_t F = mesh.num_faces();
     impl_->tri.resize(9 * F);
     impl_->centroid.resize(3 * F);
@@ -285,7 +285,7 @@ SurfaceSamples sample_surface(const PartMesh& mesh, int count, Rng& rng) {
         total += 0.5 * norm3(n.data());
         cdf[f] = total;
     }
-    if (!(total > 0)) throw std::invalid_argument("sample_surface: the mesh has zero area");
+    if (!(total > 0)) throw Error("sample_surface: the mesh has zero area");
     SurfaceSamples s;
     s.points.resize(3 * size_t(count));
     s.face.resize(size_t(count));
@@ -396,12 +396,12 @@ Range parse_range(const std::string& text, const std::string& what) {
             used = 0;
         }
         if (used == 0 || used != s.size() || !std::isfinite(v))
-            throw std::invalid_argument(what + ": '" + text + "' is not a number or a range 'MIN,MAX'");
+            throw Error(what + ": '" + text + "' is not a number or a range 'MIN,MAX'");
         return v;
     };
     r.lo = num(a);
     r.hi = b.empty() && comma == std::string::npos ? r.lo : num(b);
-    if (r.lo > r.hi) throw std::invalid_argument(what + ": MIN > MAX in '" + text + "'");
+    if (r.lo > r.hi) throw Error(what + ": MIN > MAX in '" + text + "'");
     return r;
 }
 
@@ -646,8 +646,7 @@ namespace fs = std::filesystem;
 
 ScanFolderWriter::ScanFolderWriter(std::string dir, bool overwrite) : final_(std::move(dir)), overwrite_(overwrite) {
     if (fs::exists(final_) && !overwrite_) throw DataError(final_, "", "already exists (use --overwrite)");
-    tmp_ = final_ + ".tmp." + std::to_string(::getpid());
-    fs::remove_all(tmp_);
+    tmp_ = temp_path_beside(final_);
     fs::create_directories(tmp_);
 }
 
@@ -694,7 +693,7 @@ void ScanFolderWriter::finish() {
         if (!overwrite_) throw DataError(final_, "", "already exists (use --overwrite)");
         fs::remove_all(final_);
     }
-    fs::rename(tmp_, final_);
+    if (auto problem = try_rename_into_place(tmp_, final_)) throw DataError(final_, "", *problem);
     finished_ = true;
 }
 

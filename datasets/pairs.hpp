@@ -80,14 +80,14 @@ std::vector<uint8_t> visible_samples(const PartMesh& mesh, const Camera& cam, co
                                      const SurfaceSamples& s);
 
 // PCA normals over the k nearest neighbours (the point itself included), each oriented toward
-// `viewpoint`. Throws std::invalid_argument for fewer than 3 points or k < 3.
+// `viewpoint`. Throws rpf::Error for fewer than 3 points or k < 3.
 std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]);
 
 // Inclusive range of a per-scan or per-pair draw.
 struct Range {
     double lo = 0, hi = 0;
 };
-// "a" or "a,b" -> Range; throws std::invalid_argument naming `what` if malformed or a > b.
+// "a" or "a,b" -> Range; throws rpf::Error naming `what` if malformed or a > b.
 Range parse_range(const std::string& text, const std::string& what);
 
 struct ScanOptions {
@@ -103,7 +103,7 @@ struct ScanOptions {
     int normal_k = 16;                 // neighbours of the normal estimate
     int visibility_samples = 8000;     // surface samples that measure coverage and overlap
     int max_attempts = 60;             // view draws before a mesh is given up
-    // Throws std::invalid_argument naming the option when a value is out of its range.
+    // Throws rpf::Error naming the option when a value is out of its range.
     void validate() const;
 };
 
@@ -141,7 +141,7 @@ ScanPair make_scan_pair(const PartMesh& mesh, const ScanOptions& opt, Rng& rng, 
 
 // The split BY MESH of `rpf data gen pairs`: which of n meshes give validation pairs.
 // round(fraction * n) of them, at least 1 and at most n - 1 when fraction > 0 and n > 1, chosen
-// by a shuffle seeded from `seed`; throws std::invalid_argument if fraction is outside [0, 1].
+// by a shuffle seeded from `seed`; throws rpf::Error if fraction is outside [0, 1].
 std::vector<uint8_t> choose_val_meshes(size_t n, double fraction, uint64_t seed);
 
 // The unposed scans as `rpf register` and the classical baseline read them:

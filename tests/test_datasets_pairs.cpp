@@ -272,7 +272,7 @@ TEST_CASE("pairs: PCA normals are the plane normal, turned toward the viewpoint"
         const double c = (-0.3 * n[3 * i] + 0.2 * n[3 * i + 1] + n[3 * i + 2]) / len;
         CHECK(c == doctest::Approx(-1.0).epsilon(1e-5));  // the plane faces away from the origin
     }
-    CHECK_THROWS_AS(estimate_normals({0, 0, 0, 1, 1, 1}, 16, origin), std::invalid_argument);
+    CHECK_THROWS_AS(estimate_normals({0, 0, 0, 1, 1, 1}, 16, origin), rpf::Error);
 }
 
 TEST_CASE("pairs: the split is by mesh, seeded") {
@@ -288,7 +288,7 @@ TEST_CASE("pairs: the split is by mesh, seeded") {
     CHECK(std::count(all.begin(), all.end(), 1) == 2);
     const auto none = choose_val_meshes(5, 0.0, 1);
     CHECK(std::count(none.begin(), none.end(), 1) == 0);
-    CHECK_THROWS_AS(choose_val_meshes(5, 1.5, 1), std::invalid_argument);
+    CHECK_THROWS_AS(choose_val_meshes(5, 1.5, 1), rpf::Error);
 }
 
 TEST_CASE("pairs: every draw comes from the seed") {
@@ -307,7 +307,7 @@ TEST_CASE("pairs: options out of range, unusable meshes and the scan folder") {
     auto bad = [](auto mutate, const char* name) {
         ScanOptions o;
         mutate(o);
-        CHECK_THROWS_WITH_AS(o.validate(), doctest::Contains(name), std::invalid_argument);
+        CHECK_THROWS_WITH_AS(o.validate(), doctest::Contains(name), rpf::Error);
     };
     bad([](ScanOptions& o) { o.points = 10; }, "--points");
     bad([](ScanOptions& o) { o.noise = -0.01; }, "--noise");
@@ -320,9 +320,9 @@ TEST_CASE("pairs: options out of range, unusable meshes and the scan folder") {
     bad([](ScanOptions& o) { o.normal_k = 2; }, "--normal-k");
     CHECK(parse_range("0.1,0.4", "--x").hi == doctest::Approx(0.4));
     CHECK(parse_range("0.3", "--x").lo == doctest::Approx(0.3));
-    CHECK_THROWS_WITH_AS(parse_range("0.5,0.2", "--overlap"), doctest::Contains("MIN > MAX"), std::invalid_argument);
-    CHECK_THROWS_WITH_AS(parse_range("a,0.2", "--overlap"), doctest::Contains("--overlap"), std::invalid_argument);
-    CHECK_THROWS_AS(parse_range("0.1,", "--overlap"), std::invalid_argument);
+    CHECK_THROWS_WITH_AS(parse_range("0.5,0.2", "--overlap"), doctest::Contains("MIN > MAX"), rpf::Error);
+    CHECK_THROWS_WITH_AS(parse_range("a,0.2", "--overlap"), doctest::Contains("--overlap"), rpf::Error);
+    CHECK_THROWS_AS(parse_range("0.1,", "--overlap"), rpf::Error);
     // no faces; a flat square (two-sided: a view sees all of it, never 20-55 %)
     PartMesh cloud;
     cloud.vertices = {0, 0, 0, 1, 0, 0, 0, 1, 0};

@@ -208,7 +208,7 @@ int gen_pairs(const GenCommon& g, PairsArgs a) {
     a.scan.coverage = parse_range(a.coverage, "--coverage");
     a.scan.overlap = parse_range(a.overlap, "--overlap");
     a.scan.validate();
-    if (a.per_input < 0) throw std::invalid_argument("--per-input must be >= 0");
+    if (a.per_input < 0) throw rpf::Error("--per-input must be >= 0");
     if (a.val_per_input < 0) a.val_per_input = a.per_input;
     // which meshes are validation meshes: the listed ones, else a seeded share of the inputs
     std::vector<std::pair<std::string, bool>> meshes;  // (path, is_val)
@@ -218,7 +218,7 @@ int gen_pairs(const GenCommon& g, PairsArgs a) {
     std::set<std::string> stems;
     for (const auto& [p, v] : meshes)
         if (!stems.insert(fs::path(p).stem().string()).second)
-            throw std::invalid_argument("two inputs share the name '" + fs::path(p).stem().string() + "' (the object key)");
+            throw rpf::Error("two inputs share the name '" + fs::path(p).stem().string() + "' (the object key)");
     auto w = make_dataset_writer(g.out, g.name, g.format, g.overwrite);
     ScanFolderWriter scans((fs::path(g.out) / (g.name + "_scans")).string(), g.overwrite);
     std::vector<std::string> tr, va, tr_meshes, va_meshes;
