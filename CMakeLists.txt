@@ -62,9 +62,10 @@ add_custom_command(
   DEPENDS ${RPF_CL_FILES} ${CMAKE_SOURCE_DIR}/cmake/embed_cl.cmake
   COMMENT "Embedding OpenCL kernels")
 
-# ---- rpf_base: what every layer shares without OpenCL (rpf::Error in host/error.hpp, atomic
-# file writes, list parsing, the progress bar, safetensors); rpf_datasets links it ----
-set(RPF_BASE_FILES host/file_io.cpp host/progress.cpp host/safetensors.cpp host/strings.cpp)
+# ---- rpf_base: what every layer shares without OpenCL (rpf::Error in host/error.hpp, the RPF_*
+# knobs, atomic file writes, list parsing, the progress bar, safetensors); rpf_datasets links it ----
+set(RPF_BASE_FILES host/env.cpp host/file_io.cpp host/progress.cpp host/safetensors.cpp
+                   host/strings.cpp)
 list(TRANSFORM RPF_BASE_FILES PREPEND ${CMAKE_SOURCE_DIR}/ OUTPUT_VARIABLE RPF_BASE_SRC)
 add_library(rpf_base STATIC ${RPF_BASE_SRC})
 target_include_directories(rpf_base PUBLIC ${CMAKE_SOURCE_DIR})

@@ -202,7 +202,7 @@ int bench_attention(int argc, char** argv) {
     if (cases.empty()) cases.assign(std::begin(kAllCases), std::end(kAllCases));
     if (passes.empty()) passes = {"fwd", "bwd"};
     Device dev(device_index);
-    const bool env_unset = std::getenv("RPF_BENCH_UNSET_OPENBLAS_ENV") != nullptr;
+    const bool env_unset = openblas_env_unset();
     const ops::AttnVariant var = ops::attention_default_variant(dev);
     const char* variant = var == ops::AttnVariant::kGpu ? "gpu"
                           : var == ops::AttnVariant::kCpu ? "cpu"

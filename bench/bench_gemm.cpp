@@ -138,7 +138,7 @@ int bench_gemm(int argc, char** argv) {
         cases = {{5000, 512, 1536}, {5000, 512, 4096}, {5000, 2048, 512},
                  {5000, 512, 512},  {20000, 512, 1536}, {2048, 2048, 2048}};
     Device dev(device_index);
-    const bool env_unset = std::getenv("RPF_BENCH_UNSET_OPENBLAS_ENV") != nullptr;
+    const bool env_unset = openblas_env_unset();
     int rc = 0;
     std::mt19937 rng(7);
     std::uniform_real_distribution<float> u(-1.0f, 1.0f);

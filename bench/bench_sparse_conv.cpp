@@ -170,7 +170,7 @@ int bench_sparse_conv(int argc, char** argv) {
         }
     }
     Device dev(device_index);
-    const bool env_unset = std::getenv("RPF_BENCH_UNSET_OPENBLAS_ENV") != nullptr;
+    const bool env_unset = openblas_env_unset();
     int rc = 0;
     std::mt19937 rng(3);
     std::uniform_real_distribution<float> u(-1.0f, 1.0f);

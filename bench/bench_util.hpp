@@ -6,6 +6,7 @@
 #include <thread>
 #include <vector>
 
+#include "host/env.hpp"
 #include "host/strings.hpp"  // split_list: the benches' comma-separated options
 
 namespace rpf::bench {
@@ -19,6 +20,11 @@ inline double median(std::vector<double> v) {
     size_t n = v.size();
     return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
+// True in the process rpf-bench re-executed without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE (main.cpp).
+inline bool openblas_env_unset() {
+    return env::integer_or(env::Knob::kBenchUnsetOpenblasEnv, 0) > 0;
+}
+
 inline void pause_ms(int ms) { std::this_thread::sleep_for(std::chrono::milliseconds(ms)); }
 
 }  // namespace rpf::bench

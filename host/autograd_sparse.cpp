@@ -2,10 +2,9 @@
 // that accumulate into the inputs' grads (parameter grads in place with grad_beta 1).
 #include "host/autograd_sparse.hpp"
 
-#include <cstdlib>
-#include <cstring>
 
 #include "host/autograd_ops.hpp"
+#include "host/env.hpp"
 #include "host/ops/elementwise.hpp"
 #include "host/ops/ptv3_fused.hpp"
 #include "host/ops/random.hpp"
@@ -34,13 +33,7 @@ const ops::SparseConvCsr& NbrTable::transpose(int64_t n_src) const {
 const Tensor& NbrTable::row_order(int64_t n_src) const {
     RPF_CHECK(nbr.defined(), "NbrTable: no neighbour table set");
     RPF_CHECK(cache_, "NbrTable: cache missing (moved-from table?)");
-    static const bool off = [] {
-        const char* s = std::getenv("RPF_SPCONV_ROWS");
-        if (!s || !*s) return false;
-        RPF_CHECK(!std::strcmp(s, "mask") || !std::strcmp(s, "none"),
-                  "RPF_SPCONV_ROWS must be 'mask' or 'none', got '", s, "'");
-        return !std::strcmp(s, "none");
-    }();
+    const bool off = env::is(env::Knob::kSpconvRows, "none");
     if (off || nbr.ndim() != 2 || nbr.size(1) > 62) return cache_->row_order;  // undefined
     if (!cache_->row_order.defined() || cache_->row_order_src != n_src) {
         cache_->row_order = ops::sparse_conv_row_order(nbr, n_src);

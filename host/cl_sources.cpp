@@ -6,12 +6,13 @@
 #include <sstream>
 
 #include "host/error.hpp"
+#include "host/env.hpp"
 
 namespace rpf {
 
 std::string cl_source(const std::string& name) {
-    if (const char* dir = std::getenv("RPF_CL_SOURCE_DIR"); dir && *dir) {
-        std::string path = std::string(dir) + "/" + name;
+    if (const auto dir = env::text(env::Knob::kClSourceDir)) {
+        std::string path = *dir + "/" + name;
         std::ifstream in(path, std::ios::binary);
         if (!in) throw Error("RPF_CL_SOURCE_DIR: cannot read kernel source " + path);
         std::ostringstream ss;

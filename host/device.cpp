@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "host/cl_sources.hpp"
+#include "host/env.hpp"
 #include "host/program_cache.hpp"
 
 namespace rpf {
@@ -36,14 +37,6 @@ T device_val(cl_device_id d, cl_device_info what) {
     T v{};
     clGetDeviceInfo(d, what, sizeof(T), &v, nullptr);
     return v;
-}
-int env_int(const char* name, int fallback) {
-    const char* v = std::getenv(name);
-    if (!v || !*v) return fallback;
-    char* end = nullptr;
-    long x = std::strtol(v, &end, 10);
-    if (*end != '\0') throw Error(std::string(name) + "='" + v + "' is not an integer");
-    return static_cast<int>(x);
 }
 }  // namespace
 
@@ -87,8 +80,8 @@ std::vector<DeviceInfo> list_devices() {
 int default_device_index() {
     auto devs = list_devices();
     if (devs.empty()) throw Error("no OpenCL device found (is an ICD such as pocl-opencl-icd installed?)");
-    int env = env_int("RPF_DEVICE", -1);
-    if (env >= 0) {
+    if (const auto chosen = env::integer(env::Knob::kDevice)) {
+        const int env = static_cast<int>(*chosen);
         if (env >= static_cast<int>(devs.size()))
             throw Error("RPF_DEVICE=" + std::to_string(env) + " but only " +
                         std::to_string(devs.size()) + " OpenCL device(s) exist (see `rpf devices`)");
@@ -181,8 +174,8 @@ Device::Device(int index) {
         throw Error("unknown OpenCL device index " + std::to_string(index) + ": " +
                     std::to_string(devs.size()) + " device(s) exist (see `rpf devices`)");
     info_ = devs[index];
-    debug_ = env_int("RPF_DEBUG", 0);
-    profile_ = env_int("RPF_PROFILE", 0) > 0;
+    debug_ = static_cast<int>(env::integer_or(env::Knob::kDebug, 0));
+    profile_ = env::integer_or(env::Knob::kProfile, 0) > 0;
     cl_int st = CL_SUCCESS;
     cl_context_properties props[] = {CL_CONTEXT_PLATFORM,
                                      reinterpret_cast<cl_context_properties>(info_.platform_id), 0};

@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "host/file_io.hpp"
+#include "host/env.hpp"
 
 namespace rpf {
 
@@ -72,11 +73,7 @@ std::string sha256_hex(const std::string& data) {
 }
 
 static std::string default_cache_dir() {
-    if (const char* env = std::getenv("RPF_CL_CACHE_DIR")) {
-        std::string v = env;
-        if (v == "off" || v.empty()) return "";
-        return v;
-    }
+    if (const auto dir = env::text(env::Knob::kClCacheDir)) return *dir == "off" ? "" : *dir;
     if (const char* xdg = std::getenv("XDG_CACHE_HOME"); xdg && *xdg)
         return std::string(xdg) + "/rpf-cl";
     if (const char* home = std::getenv("HOME"); home && *home)

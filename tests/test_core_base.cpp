@@ -1,14 +1,18 @@
 // rpf_base, the layer without OpenCL: the error hierarchy, whole-or-nothing file writes (a
-// failed write leaves the old file and no temporary) and the list parsing of the commands.
+// failed write leaves the old file and no temporary), the list parsing of the commands and the
+// RPF_* knob table.
 #include <doctest/doctest.h>
 
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <set>
 #include <string>
 #include <type_traits>
+#include <vector>
 
 #include "host/cl_check.hpp"
+#include "host/env.hpp"
 #include "host/error.hpp"
 #include "host/file_io.hpp"
 #include "host/strings.hpp"
@@ -77,4 +81,63 @@ TEST_CASE("comma lists: empty items dropped, integers checked") {
                          "--milestones: 'x2' is not an integer", rpf::Error);
     CHECK_THROWS_AS(rpf::parse_int_list("1.5", "--m"), rpf::Error);
     CHECK_THROWS_AS(rpf::parse_int_list("99999999999999999999", "--m"), rpf::Error);
+}
+
+TEST_CASE("env: one table, one parser; host/README.md lists exactly the table") {
+    namespace env = rpf::env;
+    const auto& t = env::table();
+    REQUIRE(t.size() == static_cast<size_t>(env::Knob::kCount));
+    std::set<std::string> names;
+    for (size_t i = 0; i < t.size(); ++i) {
+        CHECK(static_cast<size_t>(t[i].knob) == i);
+        CHECK(std::string(t[i].name).rfind("RPF_", 0) == 0);
+        names.insert(t[i].name);
+    }
+    CHECK(names.size() == t.size());
+    // The README's table, one row per knob: "| `RPF_NAME=..." in the table's order.
+    std::ifstream readme(RPF_SOURCE_DIR "/host/README.md");
+    REQUIRE(readme.good());
+    std::vector<std::string> listed;
+    for (std::string line; std::getline(readme, line);)
+        if (line.rfind("| `RPF_", 0) == 0) listed.push_back(line.substr(3, line.find_first_of("=`", 3) - 3));
+    std::vector<std::string> want;
+    for (const auto& k : t) want.push_back(k.name);
+    CHECK(listed == want);
+}
+
+TEST_CASE("env: typed reads, bad values name the variable, changes are seen") {
+    namespace env = rpf::env;
+    struct Restore {
+        ~Restore() {
+            unsetenv("RPF_SPCONV_NT_ROWS");
+            unsetenv("RPF_SPCONV_DX");
+        }
+    } restore;
+    unsetenv("RPF_SPCONV_NT_ROWS");
+    CHECK(!env::integer(env::Knob::kSpconvNtRows));
+    CHECK(env::integer_or(env::Knob::kSpconvNtRows, 512) == 512);
+    setenv("RPF_SPCONV_NT_ROWS", "", 1);  // empty = unset
+    CHECK(!env::integer(env::Knob::kSpconvNtRows));
+    setenv("RPF_SPCONV_NT_ROWS", "0", 1);
+    CHECK(env::integer_or(env::Knob::kSpconvNtRows, 512) == 0);
+    setenv("RPF_SPCONV_NT_ROWS", "77", 1);  // a new value is parsed again
+    CHECK(*env::integer(env::Knob::kSpconvNtRows) == 77);
+    for (const char* bad : {"-1", "12x", "x", "99999999999"}) {
+        setenv("RPF_SPCONV_NT_ROWS", bad, 1);
+        CHECK_THROWS_WITH_AS(env::integer(env::Knob::kSpconvNtRows),
+                             doctest::Contains("RPF_SPCONV_NT_ROWS must be an integer >= 0"),
+                             rpf::Error);
+    }
+    unsetenv("RPF_SPCONV_DX");
+    CHECK(!env::is(env::Knob::kSpconvDx, "gemm"));
+    setenv("RPF_SPCONV_DX", "gemm", 1);
+    CHECK(env::is(env::Knob::kSpconvDx, "gemm"));
+    CHECK(!env::is(env::Knob::kSpconvDx, "direct"));
+    CHECK(*env::text(env::Knob::kSpconvDx) == "gemm");
+    setenv("RPF_SPCONV_DX", "fast", 1);
+    CHECK_THROWS_WITH_AS(env::text(env::Knob::kSpconvDx),
+                         "RPF_SPCONV_DX must be 'direct' or 'gemm', got 'fast'", rpf::Error);
+    // Asking a knob for what it is not is a programming error, caught too.
+    CHECK_THROWS_AS(env::integer(env::Knob::kSpconvDx), rpf::Error);
+    CHECK_THROWS_AS(env::is(env::Knob::kSpconvDx, "sometimes"), rpf::Error);
 }

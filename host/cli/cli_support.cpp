@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "host/error.hpp"
+#include "host/env.hpp"
 #include "host/file_io.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 
@@ -33,7 +34,7 @@ std::string exe_dir() {
 std::string default_checkpoint() {
     const std::string file = "cylinders-small.safetensors";
     std::vector<std::string> dirs;
-    if (const char* e = std::getenv("RPF_WEIGHTS_DIR")) dirs.push_back(e);
+    if (const auto d = env::text(env::Knob::kWeightsDir)) dirs.push_back(*d);
     dirs.push_back(exe_dir() + "/../model/weights");
     dirs.push_back(exe_dir() + "/../share/rpf-cl/weights");
     for (const auto& d : dirs)

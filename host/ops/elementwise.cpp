@@ -1,6 +1,8 @@
 // Host wrappers of cl_kernels/elementwise.cl.
 #include "host/ops/elementwise.hpp"
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 namespace {
@@ -21,13 +23,8 @@ Shape bcast_strides(const Tensor& t, const Shape& out) {
         st[off + i] = t.shape()[i] == 1 && out[off + i] != 1 ? 0 : t.strides()[i];
     return st;
 }
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
 // Build option of the activation kernels: one program per activation (see elementwise.cl).
 std::string act_option(Act act) { return "-DACT=" + std::to_string(static_cast<int>(act)); }
-void check_f32_nonempty(const char* op, const char* arg, const Tensor& t) {
-    check_dtype(op, arg, t, DType::F32);
-    check_nonempty(op, arg, t);
-}
 }  // namespace
 
 Shape broadcast_shape(const char* op, const Shape& a, const Shape& b) {
@@ -47,8 +44,8 @@ Shape broadcast_shape(const char* op, const Shape& a, const Shape& b) {
 Tensor binary(Binary op, const Tensor& a, const Tensor& b) {
     static const char* names[] = {"add", "sub", "mul", "div"};
     const char* name = names[static_cast<int>(op)];
-    check_f32_nonempty(name, "a", a);
-    check_f32_nonempty(name, "b", b);
+    check_in(name, "a", a);
+    check_in(name, "b", b);
     check_same_device(name, a, b);
     Shape out_shape = broadcast_shape(name, a.shape(), b.shape());
     Device& dev = a.device();
@@ -84,7 +81,7 @@ Tensor binary(Binary op, const Tensor& a, const Tensor& b) {
 }
 
 void sum_to_shape_into(const Tensor& grad, Tensor& out, float beta) {
-    check_f32_nonempty("sum_to_shape", "grad", grad);
+    check_in("sum_to_shape", "grad", grad);
     check_dtype("sum_to_shape", "out", out, DType::F32);
     RPF_CHECK(out.is_contiguous(), "sum_to_shape: out must be contiguous, got ", out.describe());
     const Shape& gs = grad.shape();
@@ -121,8 +118,8 @@ Tensor sum_to_shape(const Tensor& grad, const Shape& shape) {
 }
 
 void axpy_(Tensor& y, float alpha, const Tensor& x) {
-    check_f32_nonempty("axpy_", "y", y);
-    check_f32_nonempty("axpy_", "x", x);
+    check_in("axpy_", "y", y);
+    check_in("axpy_", "x", x);
     RPF_CHECK(y.numel() == x.numel(), "axpy_: y ", y.describe(), " and x ", x.describe(),
               " differ in size");
     RPF_CHECK(y.is_contiguous(), "axpy_: y must be contiguous, got ", y.describe());
@@ -135,7 +132,7 @@ void axpy_(Tensor& y, float alpha, const Tensor& x) {
 }
 
 Tensor scale(const Tensor& x, float alpha, float beta) {
-    check_f32_nonempty("scale", "x", x);
+    check_in("scale", "x", x);
     Tensor xc = x.contiguous();
     Device& dev = x.device();
     Tensor y = Tensor::empty(dev, x.shape());
@@ -147,7 +144,7 @@ Tensor scale(const Tensor& x, float alpha, float beta) {
 }
 
 Tensor activation_fwd(Act act, const Tensor& x) {
-    check_f32_nonempty("activation_fwd", "x", x);
+    check_in("activation_fwd", "x", x);
     Tensor xc = x.contiguous();
     Device& dev = x.device();
     Tensor y = Tensor::empty(dev, x.shape());
@@ -159,7 +156,7 @@ Tensor activation_fwd(Act act, const Tensor& x) {
 }
 
 Tensor activation_bwd(Act act, const Tensor& x, const Tensor& dy) {
-    check_f32_nonempty("activation_bwd", "x", x);
+    check_in("activation_bwd", "x", x);
     check_shape("activation_bwd", "dy", dy, x.shape());
     Tensor xc = x.contiguous(), dyc = dy.contiguous();
     Device& dev = x.device();
@@ -173,7 +170,7 @@ Tensor activation_bwd(Act act, const Tensor& x, const Tensor& dy) {
 }
 
 Tensor geglu_fwd(const Tensor& x) {
-    check_f32_nonempty("geglu_fwd", "x", x);
+    check_in("geglu_fwd", "x", x);
     int64_t c = x.size(-1);
     RPF_CHECK(c % 2 == 0, "geglu_fwd: last dimension of ", x.describe(), " must be even");
     Tensor xc = x.contiguous();
@@ -190,7 +187,7 @@ Tensor geglu_fwd(const Tensor& x) {
 }
 
 Tensor geglu_bwd(const Tensor& x, const Tensor& dy) {
-    check_f32_nonempty("geglu_bwd", "x", x);
+    check_in("geglu_bwd", "x", x);
     int64_t c = x.size(-1);
     Shape ys = x.shape();
     ys.back() = c / 2;

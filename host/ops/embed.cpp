@@ -4,14 +4,11 @@
 
 #include <cmath>
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 namespace {
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
-void check_in(const char* op, const char* arg, const Tensor& t) {
-    check_dtype(op, arg, t, DType::F32);
-    check_nonempty(op, arg, t);
-}
 // (rows, width) view with unit column stride: returns its row stride.
 cl_int block_ld(const char* op, const char* arg, const Tensor& t, int64_t rows, int64_t width) {
     check_dtype(op, arg, t, DType::F32);

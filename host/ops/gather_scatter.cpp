@@ -2,10 +2,11 @@
 // Validation happens before any enqueue; errors name the op and the shapes.
 #include "host/ops/gather_scatter.hpp"
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 namespace {
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
 void check_rows(const char* op, const char* arg, const Tensor& t) {
     check_dtype(op, arg, t, DType::F32);
     check_nonempty(op, arg, t);
@@ -20,11 +21,6 @@ Shape with_rows(const Tensor& t, int64_t rows) {
 void check_index(const char* op, const char* arg, const Tensor& t) {
     check_dtype(op, arg, t, DType::I32);
     RPF_CHECK(t.ndim() == 1, op, ": ", arg, " must be 1-D, got ", t.describe());
-}
-void check_out(const char* op, const char* arg, const Tensor& t, const Shape& shape, DType dt) {
-    check_dtype(op, arg, t, dt);
-    check_shape(op, arg, t, shape);
-    RPF_CHECK(t.is_contiguous(), op, ": ", arg, " must be contiguous, got ", t.describe());
 }
 }  // namespace
 

@@ -2,22 +2,14 @@
 // BCE-with-logits losses.
 #include "host/ops/loss.hpp"
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 namespace {
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
-void check_in(const char* op, const char* arg, const Tensor& t) {
-    check_dtype(op, arg, t, DType::F32);
-    check_nonempty(op, arg, t);
-}
 void check_scalar_out(const char* op, const Tensor& out) {
     check_dtype(op, "out", out, DType::F32);
     RPF_CHECK(out.numel() == 1, op, ": out must hold one element, got ", out.describe());
-}
-void check_grad_out(const char* op, const char* arg, const Tensor& t, const Shape& shape) {
-    check_dtype(op, arg, t, DType::F32);
-    check_shape(op, arg, t, shape);
-    RPF_CHECK(t.is_contiguous(), op, ": ", arg, " must be contiguous, got ", t.describe());
 }
 // out = alpha * sum_i term(a_i, b_i) (mode as in loss.cl).
 void reduce(const Tensor& a, const Tensor* b, int mode, float alpha, Tensor& out) {
@@ -85,7 +77,7 @@ void mse_loss_bwd_into(const Tensor& pred, const Tensor& target, const Tensor& d
     const char* op = "mse_loss_bwd";
     check_pair(op, "pred", pred, "target", target);
     check_dloss(op, dloss);
-    check_grad_out(op, "dpred", dpred, pred.shape());
+    check_out(op, "dpred", dpred, pred.shape());
     Device& dev = pred.device();
     Tensor pc = pred.contiguous(), tc = target.contiguous();
     cl_kernel k = dev.kernel("loss", "mse_bwd");
@@ -120,7 +112,7 @@ void bce_with_logits_bwd_into(const Tensor& logits, const Tensor& targets, const
     const char* op = "bce_with_logits_bwd";
     check_pair(op, "logits", logits, "targets", targets);
     check_dloss(op, dloss);
-    check_grad_out(op, "dlogits", dlogits, logits.shape());
+    check_out(op, "dlogits", dlogits, logits.shape());
     Device& dev = logits.device();
     Tensor xc = logits.contiguous(), yc = targets.contiguous();
     cl_kernel k = dev.kernel("loss", "bce_logits_bwd");

@@ -5,16 +5,13 @@
 
 #include <cmath>
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 namespace {
 constexpr int64_t kChunk = 64;  // RPF_NORM_CHUNK in norm.cl
 
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
-void check_f32_nonempty(const char* op, const char* arg, const Tensor& t) {
-    check_dtype(op, arg, t, DType::F32);
-    check_nonempty(op, arg, t);
-}
 int64_t nchunks(int64_t rows) { return (rows + kChunk - 1) / kChunk; }
 // A 2-D operand with unit column stride: (buffer, offset, row stride).
 struct RowBlock {
@@ -73,18 +70,11 @@ void accumulate(Device& dev, const Tensor& in, Tensor& out, float beta) {
 
 // ---------------------------------------------------------------- LayerNorm
 
-namespace {
-void check_out(const char* op, const char* arg, const Tensor& t, const Shape& shape) {
-    check_dtype(op, arg, t, DType::F32);
-    check_shape(op, arg, t, shape);
-    RPF_CHECK(t.is_contiguous(), op, ": ", arg, " must be contiguous, got ", t.describe());
-}
-}  // namespace
 
 void layer_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& beta, float eps,
                          LayerNormOut& out) {
     const char* op = "layer_norm_fwd";
-    check_f32_nonempty(op, "x", x);
+    check_in(op, "x", x);
     int64_t c = x.size(-1), rows = x.numel() / c;
     RPF_CHECK(gamma.defined() == beta.defined(), op,
               ": gamma and beta must both be given or both be omitted");
@@ -111,7 +101,7 @@ void layer_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
 }
 
 LayerNormOut layer_norm_fwd(const Tensor& x, const Tensor& gamma, const Tensor& beta, float eps) {
-    check_f32_nonempty("layer_norm_fwd", "x", x);
+    check_in("layer_norm_fwd", "x", x);
     Device& dev = x.device();
     int64_t rows = x.numel() / x.size(-1);
     LayerNormOut out{Tensor::empty(dev, x.shape()), Tensor::empty(dev, {rows}),
@@ -124,7 +114,7 @@ void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
                          const Tensor& rstd, const Tensor& gamma, Tensor& dx, Tensor* dgamma,
                          Tensor* dbeta, float beta_acc) {
     const char* op = "layer_norm_bwd";
-    check_f32_nonempty(op, "x", x);
+    check_in(op, "x", x);
     check_shape(op, "dy", dy, x.shape());
     check_dtype(op, "dy", dy, DType::F32);
     int64_t c = x.size(-1), rows = x.numel() / c;
@@ -162,7 +152,7 @@ void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
 
 Tensor layer_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
                       const Tensor& gamma, Tensor* dgamma, Tensor* dbeta, float beta_acc) {
-    check_f32_nonempty("layer_norm_bwd", "x", x);
+    check_in("layer_norm_bwd", "x", x);
     Tensor dx = Tensor::empty(x.device(), x.shape());
     layer_norm_bwd_into(x, dy, mean, rstd, gamma, dx, dgamma, dbeta, beta_acc);
     return dx;
@@ -172,7 +162,7 @@ Tensor layer_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, con
 
 namespace {
 void check_adaln(const char* op, const Tensor& xhat, const Tensor& t, const char* arg) {
-    check_f32_nonempty(op, arg, t);
+    check_in(op, arg, t);
     int64_t b = xhat.size(0), c = xhat.size(2);
     check_shape(op, arg, t, {b, c});
     (void)row_block(op, arg, t);
@@ -182,7 +172,7 @@ void check_adaln(const char* op, const Tensor& xhat, const Tensor& t, const char
 void adaln_modulate_fwd_into(const Tensor& xhat, const Tensor& scale, const Tensor& shift,
                              Tensor& y) {
     const char* op = "adaln_modulate_fwd";
-    check_f32_nonempty(op, "xhat", xhat);
+    check_in(op, "xhat", xhat);
     RPF_CHECK(xhat.ndim() == 3, op, ": xhat must be (B, N, C), got ", xhat.describe());
     check_adaln(op, xhat, scale, "scale");
     check_adaln(op, xhat, shift, "shift");
@@ -199,7 +189,7 @@ void adaln_modulate_fwd_into(const Tensor& xhat, const Tensor& scale, const Tens
 }
 
 Tensor adaln_modulate_fwd(const Tensor& xhat, const Tensor& scale, const Tensor& shift) {
-    check_f32_nonempty("adaln_modulate_fwd", "xhat", xhat);
+    check_in("adaln_modulate_fwd", "xhat", xhat);
     Tensor y = Tensor::empty(xhat.device(), xhat.shape());
     adaln_modulate_fwd_into(xhat, scale, shift, y);
     return y;
@@ -208,7 +198,7 @@ Tensor adaln_modulate_fwd(const Tensor& xhat, const Tensor& scale, const Tensor&
 void adaln_modulate_bwd_into(const Tensor& xhat, const Tensor& scale, const Tensor& dy,
                              Tensor& dxhat, Tensor& dscale, Tensor& dshift, float beta_acc) {
     const char* op = "adaln_modulate_bwd";
-    check_f32_nonempty(op, "xhat", xhat);
+    check_in(op, "xhat", xhat);
     RPF_CHECK(xhat.ndim() == 3, op, ": xhat must be (B, N, C), got ", xhat.describe());
     check_adaln(op, xhat, scale, "scale");
     check_shape(op, "dy", dy, xhat.shape());
@@ -248,8 +238,8 @@ AdaLnGrads adaln_modulate_bwd(const Tensor& xhat, const Tensor& scale, const Ten
 
 namespace {
 void check_qk(const char* op, const Tensor& x, const Tensor& gamma) {
-    check_f32_nonempty(op, "x", x);
-    check_f32_nonempty(op, "gamma", gamma);
+    check_in(op, "x", x);
+    check_in(op, "gamma", gamma);
     RPF_CHECK(gamma.ndim() == 2, op, ": gamma must be (H, D), got ", gamma.describe());
     RPF_CHECK(x.ndim() == 2 && x.size(1) == gamma.size(0) * gamma.size(1), op, ": x ",
               x.describe(), " must be (T, H*D) for gamma ", gamma.describe());
@@ -321,7 +311,7 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
                          Tensor& running_mean, Tensor& running_var, bool training,
                          float momentum, float eps, BatchNormOut& out) {
     const char* op = "batch_norm_fwd";
-    check_f32_nonempty(op, "x", x);
+    check_in(op, "x", x);
     RPF_CHECK(x.ndim() == 2, op, ": x must be (N, C), got ", x.describe());
     int64_t n = x.size(0), c = x.size(1);
     for (auto [arg, t] : {std::pair<const char*, const Tensor*>{"gamma", &gamma},
@@ -381,7 +371,7 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
 BatchNormOut batch_norm_fwd(const Tensor& x, const Tensor& gamma, const Tensor& beta,
                             Tensor& running_mean, Tensor& running_var, bool training,
                             float momentum, float eps) {
-    check_f32_nonempty("batch_norm_fwd", "x", x);
+    check_in("batch_norm_fwd", "x", x);
     RPF_CHECK(x.ndim() == 2, "batch_norm_fwd: x must be (N, C), got ", x.describe());
     Device& dev = x.device();
     int64_t c = x.size(1);
@@ -395,7 +385,7 @@ void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
                          const Tensor& rstd, const Tensor& gamma, bool training, Tensor& dx,
                          Tensor* dgamma, Tensor* dbeta, float beta_acc) {
     const char* op = "batch_norm_bwd";
-    check_f32_nonempty(op, "x", x);
+    check_in(op, "x", x);
     RPF_CHECK(x.ndim() == 2, op, ": x must be (N, C), got ", x.describe());
     int64_t n = x.size(0), c = x.size(1);
     check_shape(op, "dy", dy, x.shape());
@@ -432,7 +422,7 @@ void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
 Tensor batch_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
                       const Tensor& gamma, bool training, Tensor* dgamma, Tensor* dbeta,
                       float beta_acc) {
-    check_f32_nonempty("batch_norm_bwd", "x", x);
+    check_in("batch_norm_bwd", "x", x);
     Tensor dx = Tensor::empty(x.device(), x.shape());
     batch_norm_bwd_into(x, dy, mean, rstd, gamma, training, dx, dgamma, dbeta, beta_acc);
     return dx;

@@ -3,6 +3,8 @@
 
 #include <cmath>
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWConfig& cfg,
@@ -19,9 +21,9 @@ void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWCon
     cl_kernel k = dev.kernel("optim", "adamw_step");
     float bc1 = static_cast<float>(1.0 - std::pow(static_cast<double>(cfg.beta1), static_cast<double>(step)));
     float bc2 = static_cast<float>(1.0 - std::pow(static_cast<double>(cfg.beta2), static_cast<double>(step)));
-    cl_int n = static_cast<cl_int>(p.numel());
-    set_kernel_args(k, p.buffer(), (cl_int)p.offset(), g.buffer(), (cl_int)g.offset(), m.buffer(),
-                    (cl_int)m.offset(), v.buffer(), (cl_int)v.offset(), n, lr, cfg.beta1,
+    cl_int n = as_int(p.numel());
+    set_kernel_args(k, p.buffer(), as_int(p.offset()), g.buffer(), as_int(g.offset()), m.buffer(),
+                    as_int(m.offset()), v.buffer(), as_int(v.offset()), n, lr, cfg.beta1,
                     cfg.beta2, cfg.eps, cfg.weight_decay, bc1, bc2);
     dev.launch1d(k, vec8_items(n));
 }
@@ -32,12 +34,12 @@ double sum_of_squares(const Tensor& x) {
     Tensor xc = x.contiguous();
     Device& dev = x.device();
     const cl_int chunk = 4096;
-    cl_int n = static_cast<cl_int>(x.numel());
+    cl_int n = as_int(x.numel());
     cl_int parts = (n + chunk - 1) / chunk;
     Tensor partial = Tensor::empty(dev, {parts});
     cl_kernel k = dev.kernel("optim", "sumsq_partial");
-    set_kernel_args(k, xc.buffer(), (cl_int)xc.offset(), n, chunk, partial.buffer(),
-                    (cl_int)partial.offset());
+    set_kernel_args(k, xc.buffer(), as_int(xc.offset()), n, chunk, partial.buffer(),
+                    as_int(partial.offset()));
     dev.launch1d(k, parts);
     double s = 0.0;
     for (float f : partial.to_host()) s += f;
@@ -56,8 +58,8 @@ double clip_grad_norm(std::vector<Tensor*>& grads, double max_norm) {
             RPF_CHECK(g->is_contiguous(), "clip_grad_norm: gradient ", g->describe(), " must be contiguous");
             Device& dev = g->device();
             cl_kernel k = dev.kernel("optim", "scale_inplace");
-            cl_int n = static_cast<cl_int>(g->numel());
-            set_kernel_args(k, g->buffer(), (cl_int)g->offset(), n, static_cast<float>(coef));
+            cl_int n = as_int(g->numel());
+            set_kernel_args(k, g->buffer(), as_int(g->offset()), n, static_cast<float>(coef));
             dev.launch1d(k, n);
         }
     }

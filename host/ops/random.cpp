@@ -2,6 +2,8 @@
 // 64-bit seeds and offsets are passed to the kernels as pairs of 32-bit words.
 #include "host/ops/random.hpp"
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 namespace {
@@ -17,8 +19,8 @@ void draw(const char* op, const char* kname, Tensor& out, uint64_t seed, uint64_
     if (out.numel() == 0) return;
     Device& dev = out.device();
     cl_kernel k = dev.kernel("random", kname);
-    cl_int n = static_cast<cl_int>(out.numel());
-    set_kernel_args(k, out.buffer(), static_cast<cl_int>(out.offset()), n, lo32(seed), hi32(seed),
+    cl_int n = as_int(out.numel());
+    set_kernel_args(k, out.buffer(), as_int(out.offset()), n, lo32(seed), hi32(seed),
                     lo32(offset), hi32(offset), a, b);
     dev.launch1d(k, philox_blocks(n));
 }

@@ -7,6 +7,8 @@
 #include <cmath>
 #include <numeric>
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 namespace {
@@ -14,8 +16,6 @@ namespace {
 constexpr const char* kFamily = "serialize";
 // Correctly rounded fp32 division, so grid coordinates match PyTorch's true division.
 constexpr const char* kOptions = "-cl-fp32-correctly-rounded-divide-sqrt";
-
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
 
 cl_kernel kern(Device& dev, const char* name) { return dev.kernel(kFamily, name, kOptions); }
 

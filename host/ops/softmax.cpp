@@ -2,19 +2,11 @@
 // Validation (dtype, shape, non-empty) happens before any enqueue; one work-item per row.
 #include "host/ops/softmax.hpp"
 
+#include "host/ops/detail.hpp"
+
 namespace rpf::ops {
 
 namespace {
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
-void check_in(const char* op, const char* arg, const Tensor& t) {
-    check_dtype(op, arg, t, DType::F32);
-    check_nonempty(op, arg, t);
-}
-void check_out(const char* op, const char* arg, const Tensor& t, const Shape& shape) {
-    check_dtype(op, arg, t, DType::F32);
-    check_shape(op, arg, t, shape);
-    RPF_CHECK(t.is_contiguous(), op, ": ", arg, " must be contiguous, got ", t.describe());
-}
 }  // namespace
 
 void softmax_fwd_into(const Tensor& x, Tensor& y) {

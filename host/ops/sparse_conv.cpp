@@ -5,11 +5,10 @@
 #include "host/ops/sparse_conv.hpp"
 
 #include <algorithm>
-#include <climits>
-#include <cstdlib>
-#include <cstring>
 #include <vector>
 
+#include "host/env.hpp"
+#include "host/ops/detail.hpp"
 #include "host/ops/elementwise.hpp"
 #include "host/ops/matmul.hpp"
 #include "host/ops/serialize.hpp"
@@ -17,12 +16,6 @@
 namespace rpf::ops {
 
 namespace {
-
-cl_int as_int(const char* op, const char* what, int64_t v) {
-    RPF_CHECK(v >= INT_MIN && v <= INT_MAX, op, ": ", what, " = ", v,
-              " does not fit the kernels' 32-bit index");
-    return static_cast<cl_int>(v);
-}
 
 struct ConvDims {
     int64_t n_src, n_dst, koff, cin, cout;
@@ -67,8 +60,8 @@ Tensor weight_kc_cout(const Tensor& wc, int64_t cout, int64_t kc, int64_t cpad) 
     Device& dev = wc.device();
     Tensor wk = Tensor::empty(dev, {kc, cpad});
     cl_kernel k = dev.kernel("sparse_conv", "spconv_pad_w");
-    set_kernel_args(k, wc.buffer(), static_cast<cl_int>(wc.offset()), static_cast<cl_int>(cout),
-                    static_cast<cl_int>(kc), static_cast<cl_int>(cpad), wk.buffer());
+    set_kernel_args(k, wc.buffer(), as_int(wc.offset()), as_int(cout),
+                    as_int(kc), as_int(cpad), wk.buffer());
     dev.launch1d(k, static_cast<size_t>(kc));
     return wk;
 }
@@ -78,8 +71,8 @@ Tensor weight_k_cout_cin(const Tensor& wc, int64_t cout, int64_t koff, int64_t c
     Device& dev = wc.device();
     Tensor wt = Tensor::empty(dev, {koff * cout, cin});
     cl_kernel k = dev.kernel("sparse_conv", "spconv_relayout_w");
-    set_kernel_args(k, wc.buffer(), static_cast<cl_int>(wc.offset()), static_cast<cl_int>(cout),
-                    static_cast<cl_int>(koff), static_cast<cl_int>(cin), wt.buffer());
+    set_kernel_args(k, wc.buffer(), as_int(wc.offset()), as_int(cout),
+                    as_int(koff), as_int(cin), wt.buffer());
     dev.launch1d(k, static_cast<size_t>(koff * cout));
     return wt;
 }
@@ -87,11 +80,11 @@ Tensor weight_k_cout_cin(const Tensor& wc, int64_t cout, int64_t koff, int64_t c
 void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDims& d,
                   int64_t row0, int64_t rows, cl_mem col) {
     cl_kernel k = dev.kernel("sparse_conv", "spconv_im2col");
-    set_kernel_args(k, xc.buffer(), static_cast<cl_int>(xc.offset()),
-                    static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
-                    static_cast<cl_int>(nc.offset()), static_cast<cl_int>(d.koff),
-                    static_cast<cl_int>(row0), static_cast<cl_int>(rows), col,
-                    static_cast<cl_int>(0));
+    set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
+                    as_int(d.n_src), as_int(d.cin), nc.buffer(),
+                    as_int(nc.offset()), as_int(d.koff),
+                    as_int(row0), as_int(rows), col,
+                    cl_int{0});
     dev.launch1d(k, static_cast<size_t>(rows * d.koff));
 }
 
@@ -103,11 +96,8 @@ constexpr int64_t kNtMr = 1, kNtNr = 8;
 // Forward variant: the direct kernel, except for Cin < 16 (the stem's Cin = 6 makes its inner
 // loop too short; im2col + GEMM measured faster there). RPF_SPCONV_FWD=direct|gemm forces one.
 bool fwd_direct(int64_t cin) {
-    const char* s = std::getenv("RPF_SPCONV_FWD");
-    if (!s || !*s) return cin >= 16;
-    RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
-              "RPF_SPCONV_FWD must be 'direct' or 'gemm', got '", s, "'");
-    return !std::strcmp(s, "direct");
+    if (!env::text(env::Knob::kSpconvFwd)) return cin >= 16;
+    return env::is(env::Knob::kSpconvFwd, "direct");
 }
 
 // Direct forward kernel for cin % 8 == 0: "nt" (spconv_fwd_nt, reads w unpacked; few rows)
@@ -117,19 +107,10 @@ bool fwd_direct(int64_t cin) {
 // best of 5 alternating): nt 2-3x faster at 24 rows x 512 channels and 128 x 256; on par at
 // 550 x 128; the panel kernel with mask-ordered rows 1.3-2x faster at 1995 x 64 and 5000 x 32/64
 // (its 6-row blocks reuse each weight panel 6 times).
-int64_t nt_max_rows() {
-    const char* s = std::getenv("RPF_SPCONV_NT_ROWS");
-    return s && *s ? std::atoll(s) : int64_t(512);
-}
+int64_t nt_max_rows() { return env::integer_or(env::Knob::kSpconvNtRows, 512); }
 
 // RPF_SPCONV_DX=gemm computes dX as transpose gathers + GEMM instead of the direct kernel.
-bool dx_via_gemm() {
-    const char* s = std::getenv("RPF_SPCONV_DX");
-    if (!s || !*s) return false;
-    RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
-              "RPF_SPCONV_DX must be 'direct' or 'gemm', got '", s, "'");
-    return !std::strcmp(s, "gemm");
-}
+bool dx_via_gemm() { return env::is(env::Knob::kSpconvDx, "gemm"); }
 
 // Rows of dW's register block in spconv_dw_partial (DW_MR there).
 constexpr int64_t kDwMr = 6;
@@ -138,11 +119,8 @@ constexpr int64_t kDwMr = 6;
 // 16-channel block, else chunked dy^T @ im2col GEMMs (the stem's Cin = 6 would waste most of
 // a block). RPF_SPCONV_DW=direct|gemm forces one.
 bool dw_via_gemm(int64_t cin) {
-    const char* s = std::getenv("RPF_SPCONV_DW");
-    if (!s || !*s) return cin % 16 != 0;
-    RPF_CHECK(!std::strcmp(s, "gemm") || !std::strcmp(s, "direct"),
-              "RPF_SPCONV_DW must be 'direct' or 'gemm', got '", s, "'");
-    return !std::strcmp(s, "gemm");
+    if (!env::text(env::Knob::kSpconvDw)) return cin % 16 != 0;
+    return env::is(env::Knob::kSpconvDw, "gemm");
 }
 
 // N splits of the direct dW kernel: enough work-items to fill the device (about 4096), but at
@@ -155,9 +133,8 @@ int64_t dw_splits(int64_t work_items, int64_t n) {
 }  // namespace
 
 int64_t sparse_conv_chunk_rows(int64_t width, int64_t rows) {
-    int64_t r = 0;
-    if (const char* s = std::getenv("RPF_SPCONV_CHUNK_ROWS")) r = std::atol(s);
-    if (r <= 0) r = std::max<int64_t>(256, (int64_t(8) << 20) / std::max<int64_t>(width, 1));
+    const int64_t r = env::integer_or(
+        env::Knob::kSpconvChunkRows, std::max<int64_t>(256, (int64_t(8) << 20) / std::max<int64_t>(width, 1)));
     return std::max<int64_t>(1, std::min(r, rows));
 }
 
@@ -215,7 +192,7 @@ Tensor sparse_conv_row_order(const Tensor& nbr, int64_t n_src) {
         Tensor nc = nbr.contiguous();
         cl_kernel k = dev.kernel("sparse_conv", "spconv_row_mask");
         set_kernel_args(k, nc.buffer(), as_int(op, "offset", nc.offset()), as_int(op, "N", n),
-                        static_cast<cl_int>(koff), as_int(op, "N_src", n_src), keys.buffer());
+                        as_int(koff), as_int(op, "N_src", n_src), keys.buffer());
         dev.launch1d(k, static_cast<size_t>(n));
     }
     return radix_sort_stable(keys, static_cast<int>(koff)).order;
@@ -242,18 +219,18 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
         Tensor zrow = Tensor::zeros(dev, {d.cin});
         Tensor ro = row_order.defined() ? row_order.contiguous() : Tensor();
         cl_kernel k = dev.kernel("sparse_conv", "spconv_fwd_nt");
-        set_kernel_args(k, xc.buffer(), static_cast<cl_int>(xc.offset()),
-                        static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
-                        static_cast<cl_int>(nc.offset()), static_cast<cl_int>(d.koff),
-                        wc.buffer(), static_cast<cl_int>(wc.offset()),
+        set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
+                        as_int(d.n_src), as_int(d.cin), nc.buffer(),
+                        as_int(nc.offset()), as_int(d.koff),
+                        wc.buffer(), as_int(wc.offset()),
                         bc.defined() ? bc.buffer() : wc.buffer(),
-                        static_cast<cl_int>(bc.defined() ? bc.offset() : 0),
-                        static_cast<cl_int>(bc.defined()), y.buffer(),
-                        static_cast<cl_int>(y.offset()), static_cast<cl_int>(d.cout),
-                        static_cast<cl_int>(d.n_dst), zrow.buffer(),
+                        as_int(bc.defined() ? bc.offset() : 0),
+                        as_int(bc.defined()), y.buffer(),
+                        as_int(y.offset()), as_int(d.cout),
+                        as_int(d.n_dst), zrow.buffer(),
                         ro.defined() ? ro.buffer() : zrow.buffer(),
-                        static_cast<cl_int>(ro.defined() ? ro.offset() : 0),
-                        static_cast<cl_int>(ro.defined() ? 1 : 0));
+                        as_int(ro.defined() ? ro.offset() : 0),
+                        as_int(ro.defined() ? 1 : 0));
         size_t g[2] = {static_cast<size_t>((d.n_dst + kNtMr - 1) / kNtMr),
                        static_cast<size_t>((d.cout + kNtNr - 1) / kNtNr)};
         dev.launch(k, 2, g, nullptr);
@@ -263,24 +240,24 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
         const int64_t cpad = (d.cout + 15) / 16 * 16;
         Tensor wp = Tensor::empty(dev, {cpad * kc});  // panels, once per call
         cl_kernel kw = dev.kernel("sparse_conv", "spconv_pack_w");
-        set_kernel_args(kw, wc.buffer(), static_cast<cl_int>(wc.offset()),
-                        static_cast<cl_int>(d.cout), static_cast<cl_int>(kc), wp.buffer());
+        set_kernel_args(kw, wc.buffer(), as_int(wc.offset()),
+                        as_int(d.cout), as_int(kc), wp.buffer());
         dev.launch1d(kw, static_cast<size_t>(cpad / 16 * kc));
         Tensor zrow = Tensor::zeros(dev, {d.cin});
         Tensor ro = row_order.defined() ? row_order.contiguous() : Tensor();
         cl_kernel k = dev.kernel("sparse_conv", "spconv_fwd_direct");
-        set_kernel_args(k, xc.buffer(), static_cast<cl_int>(xc.offset()),
-                        static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
-                        static_cast<cl_int>(nc.offset()), static_cast<cl_int>(d.koff),
+        set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
+                        as_int(d.n_src), as_int(d.cin), nc.buffer(),
+                        as_int(nc.offset()), as_int(d.koff),
                         wp.buffer(),
                         bc.defined() ? bc.buffer() : wp.buffer(),
-                        static_cast<cl_int>(bc.defined() ? bc.offset() : 0),
-                        static_cast<cl_int>(bc.defined()), y.buffer(),
-                        static_cast<cl_int>(y.offset()), static_cast<cl_int>(d.cout),
-                        static_cast<cl_int>(d.n_dst), zrow.buffer(),
+                        as_int(bc.defined() ? bc.offset() : 0),
+                        as_int(bc.defined()), y.buffer(),
+                        as_int(y.offset()), as_int(d.cout),
+                        as_int(d.n_dst), zrow.buffer(),
                         ro.defined() ? ro.buffer() : zrow.buffer(),
-                        static_cast<cl_int>(ro.defined() ? ro.offset() : 0),
-                        static_cast<cl_int>(ro.defined() ? 1 : 0));
+                        as_int(ro.defined() ? ro.offset() : 0),
+                        as_int(ro.defined() ? 1 : 0));
         size_t g[2] = {static_cast<size_t>(cpad / 16),
                        static_cast<size_t>((d.n_dst + kFwMr - 1) / kFwMr)};
         size_t l[2] = {1, 16};
@@ -293,24 +270,10 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
     for (int64_t r0 = 0; r0 < d.n_dst; r0 += chunk) {
         const int64_t rows = std::min(chunk, d.n_dst - r0);
         im2col_chunk(dev, xc, nc, d, r0, rows, col->mem());
-        GemmArgs g;  // y[r0:r0+rows] = col (rows, KC) @ wk (KC, Cout) + bias
-        g.m = rows;
-        g.n = d.cout;
-        g.k = kc;
-        g.a = col->mem();
-        g.a_rs = kc;
-        g.a_ks = 1;
-        g.b = wk.buffer();
-        g.b_off = wk.offset();
-        g.b_ks = d.cout;
-        g.b_ns = 1;
-        g.c = y.buffer();
-        g.c_off = y.offset() + r0 * d.cout;
-        g.c_rs = d.cout;
-        if (bc.defined()) {
-            g.bias = bc.buffer();
-            g.bias_off = bc.offset();
-        }
+        // y[r0:r0+rows] = col (rows, KC) @ wk (KC, Cout) + bias
+        GemmArgs g = gemm_args(rows, d.cout, kc, gemm_rows(col->mem(), 0, kc), gemm_operand(wk),
+                               gemm_operand(y.narrow(0, r0, rows)));
+        set_bias(g, bc);
         gemm(dev, g);
     }
 }
@@ -371,22 +334,10 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         for (int64_t r0 = 0; r0 < d.n_dst; r0 += chunk) {
             const int64_t rows = std::min(chunk, d.n_dst - r0);
             im2col_chunk(dev, xc, nc, d, r0, rows, col->mem());
-            GemmArgs g;
-            g.m = d.cout;
-            g.n = kc;
-            g.k = rows;
-            g.a = dyc.buffer();
-            g.a_off = dyc.offset() + r0 * d.cout;
-            g.a_rs = 1;
-            g.a_ks = d.cout;
-            g.b = col->mem();
-            g.b_ks = kc;
-            g.b_ns = 1;
-            g.c = dw->buffer();
-            g.c_off = dw->offset();
-            g.c_rs = kc;
-            g.beta = r0 == 0 ? grad_beta : 1.0f;
-            gemm(dev, g);
+            // dw (Cout, KC) (+)= dy[r0:r0+rows]^T (Cout, rows) @ col (rows, KC)
+            gemm(dev, gemm_args(d.cout, kc, rows, transposed(gemm_operand(dyc.narrow(0, r0, rows))),
+                                gemm_rows(col->mem(), 0, kc), gemm_rows(dw->buffer(), dw->offset(), kc),
+                                r0 == 0 ? grad_beta : 1.0f));
         }
     } else if (dw) {  // direct: present neighbours only, split-N partials, fixed-order reduce
         const int64_t tiles = (d.cout + kDwMr - 1) / kDwMr * ((d.cin + 15) / 16);
@@ -395,19 +346,19 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         const int64_t numel = d.cout * kc;
         auto partial = dev.pool().alloc(static_cast<size_t>(splits * numel) * sizeof(float));
         cl_kernel kp = dev.kernel("sparse_conv", "spconv_dw_partial");
-        set_kernel_args(kp, xc.buffer(), static_cast<cl_int>(xc.offset()),
-                        static_cast<cl_int>(d.n_src), static_cast<cl_int>(d.cin), nc.buffer(),
-                        static_cast<cl_int>(nc.offset()), static_cast<cl_int>(d.koff),
-                        dyc.buffer(), static_cast<cl_int>(dyc.offset()),
-                        static_cast<cl_int>(d.cout), static_cast<cl_int>(d.n_dst),
-                        static_cast<cl_int>(rps), partial->mem());
+        set_kernel_args(kp, xc.buffer(), as_int(xc.offset()),
+                        as_int(d.n_src), as_int(d.cin), nc.buffer(),
+                        as_int(nc.offset()), as_int(d.koff),
+                        dyc.buffer(), as_int(dyc.offset()),
+                        as_int(d.cout), as_int(d.n_dst),
+                        as_int(rps), partial->mem());
         size_t g[3] = {static_cast<size_t>(tiles), static_cast<size_t>(d.koff),
                        static_cast<size_t>(splits)};
         size_t l[3] = {16, 1, 1};
         dev.launch(kp, 3, g, l);
         cl_kernel kr = dev.kernel("sparse_conv", "spconv_dw_reduce");
-        set_kernel_args(kr, partial->mem(), static_cast<cl_int>(splits),
-                        static_cast<cl_int>(numel), dw->buffer(), static_cast<cl_int>(dw->offset()),
+        set_kernel_args(kr, partial->mem(), as_int(splits),
+                        as_int(numel), dw->buffer(), as_int(dw->offset()),
                         grad_beta);
         dev.launch1d(kr, static_cast<size_t>(numel));
     }
@@ -420,18 +371,18 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         const int64_t cpad = (d.cin + 15) / 16 * 16;
         Tensor wq = Tensor::empty(dev, {cpad * d.koff * d.cout});
         cl_kernel kw = dev.kernel("sparse_conv", "spconv_pack_wt");
-        set_kernel_args(kw, wc.buffer(), static_cast<cl_int>(wc.offset()),
-                        static_cast<cl_int>(d.cout), static_cast<cl_int>(d.koff),
-                        static_cast<cl_int>(d.cin), wq.buffer());
+        set_kernel_args(kw, wc.buffer(), as_int(wc.offset()),
+                        as_int(d.cout), as_int(d.koff),
+                        as_int(d.cin), wq.buffer());
         dev.launch1d(kw, static_cast<size_t>(cpad / 16 * d.koff * d.cout));
         Tensor zrow = Tensor::zeros(dev, {d.cout});
         cl_kernel k = dev.kernel("sparse_conv", "spconv_dx_direct");
-        set_kernel_args(k, dyc.buffer(), static_cast<cl_int>(dyc.offset()),
-                        static_cast<cl_int>(d.cout), csr->offsets.buffer(),
-                        static_cast<cl_int>(csr->offsets.offset()), ridx.buffer(),
-                        static_cast<cl_int>(ridx.offset()), static_cast<cl_int>(d.koff),
-                        wq.buffer(), dx.buffer(), static_cast<cl_int>(dx.offset()),
-                        static_cast<cl_int>(d.cin), static_cast<cl_int>(d.n_src), zrow.buffer());
+        set_kernel_args(k, dyc.buffer(), as_int(dyc.offset()),
+                        as_int(d.cout), csr->offsets.buffer(),
+                        as_int(csr->offsets.offset()), ridx.buffer(),
+                        as_int(ridx.offset()), as_int(d.koff),
+                        wq.buffer(), dx.buffer(), as_int(dx.offset()),
+                        as_int(d.cin), as_int(d.n_src), zrow.buffer());
         size_t g[2] = {static_cast<size_t>(cpad / 16),
                        static_cast<size_t>((d.n_src + kFwMr - 1) / kFwMr)};
         size_t l[2] = {1, 16};
@@ -444,28 +395,16 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         cl_kernel kg = dev.kernel("sparse_conv", "spconv_gather_t");
         for (int64_t r0 = 0; r0 < d.n_src; r0 += chunk) {
             const int64_t rows = std::min(chunk, d.n_src - r0);
-            set_kernel_args(kg, dyc.buffer(), static_cast<cl_int>(dyc.offset()),
-                            static_cast<cl_int>(d.cout), csr->offsets.buffer(),
-                            static_cast<cl_int>(csr->offsets.offset()), ridx.buffer(),
-                            static_cast<cl_int>(ridx.offset()), static_cast<cl_int>(d.koff),
-                            static_cast<cl_int>(r0), static_cast<cl_int>(rows), s->mem(),
-                            static_cast<cl_int>(0));
+            set_kernel_args(kg, dyc.buffer(), as_int(dyc.offset()),
+                            as_int(d.cout), csr->offsets.buffer(),
+                            as_int(csr->offsets.offset()), ridx.buffer(),
+                            as_int(ridx.offset()), as_int(d.koff),
+                            as_int(r0), as_int(rows), s->mem(),
+                            cl_int{0});
             dev.launch1d(kg, static_cast<size_t>(rows * d.koff));
-            GemmArgs g;  // dx[r0:r0+rows] = S (rows, K*Cout) @ wt (K*Cout, Cin)
-            g.m = rows;
-            g.n = d.cin;
-            g.k = width;
-            g.a = s->mem();
-            g.a_rs = width;
-            g.a_ks = 1;
-            g.b = wt.buffer();
-            g.b_off = wt.offset();
-            g.b_ks = d.cin;
-            g.b_ns = 1;
-            g.c = dx.buffer();
-            g.c_off = dx.offset() + r0 * d.cin;
-            g.c_rs = d.cin;
-            gemm(dev, g);
+            // dx[r0:r0+rows] = S (rows, K*Cout) @ wt (K*Cout, Cin)
+            gemm(dev, gemm_args(rows, d.cin, width, gemm_rows(s->mem(), 0, width), gemm_operand(wt),
+                                gemm_operand(dx.narrow(0, r0, rows))));
         }
     }
     return dx;

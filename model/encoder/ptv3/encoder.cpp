@@ -14,6 +14,7 @@
 
 #include "host/autograd_ops.hpp"
 #include "host/autograd_sparse.hpp"
+#include "host/env.hpp"
 #include "host/ops/serialize.hpp"
 
 namespace rpf {
@@ -210,7 +211,7 @@ ag::Var Ptv3Encoder::bn(ag::Tape& t, const ag::Var& x, const std::string& name) 
 namespace {
 // RPF_PTV3_PROFILE=1: wall time per op kind inside the blocks (device drained at each mark).
 struct OpProfile {
-    bool on = std::getenv("RPF_PTV3_PROFILE") != nullptr;
+    bool on = env::integer_or(env::Knob::kPtv3Profile, 0) > 0;
     std::map<std::string, double> ms, ms_stage;
     std::string stage;  // current stage tag ("enc3"), for the per-stage split
     std::chrono::steady_clock::time_point t = std::chrono::steady_clock::now();
@@ -334,7 +335,7 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
     const uint64_t dp_seed = rng();
 
     // RPF_PTV3_PROFILE=1: per-section wall times on stderr (device drained at each mark).
-    static const bool profile = std::getenv("RPF_PTV3_PROFILE") != nullptr;
+    const bool profile = env::integer_or(env::Knob::kPtv3Profile, 0) > 0;
     auto t_last = std::chrono::steady_clock::now();
     std::string prof;
     auto mark = [&](const std::string& what) {
