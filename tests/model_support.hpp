@@ -1,4 +1,4 @@
-// Fixtures shared by the model tests: a temporary folder removed at the end, a small generated
+// Fixtures shared by the model tests (the temporary folder is tests/temp_dir.hpp): a small generated
 // cylinder dataset ("cyl", HDF5, keys cyl/obj<i>/0, horizontal cuts), the settings of a tiny
 // CPU training run on it, and a two-stage PTv3 small enough for a test.
 #pragma once
@@ -12,22 +12,9 @@
 #include "datasets/generators.hpp"
 #include "datasets/tools.hpp"
 #include "model/train/trainer.hpp"
+#include "tests/temp_dir.hpp"
 
 namespace rpf::test {
-
-struct TempDir {
-    std::string path;
-    explicit TempDir(const char* stem = "rpf-model-test") {
-        std::string t = std::string("/tmp/") + stem + "-XXXXXX";
-        std::vector<char> buf(t.begin(), t.end());
-        buf.push_back('\0');
-        REQUIRE(mkdtemp(buf.data()) != nullptr);
-        path = buf.data();
-    }
-    ~TempDir() { std::system(("rm -rf '" + path + "'").c_str()); }
-    TempDir(const TempDir&) = delete;
-    TempDir& operator=(const TempDir&) = delete;
-};
 
 // n_train + n_val cylinders cut horizontally, radius and height drawn in [lo, 1) from `seed`;
 // the first n_train are the train split, the rest val.

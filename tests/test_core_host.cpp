@@ -6,6 +6,7 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <numeric>
 
@@ -13,6 +14,7 @@
 #include "host/program_cache.hpp"
 #include "host/tensor.hpp"
 #include "tests/ref_support.hpp"
+#include "tests/temp_dir.hpp"
 
 using namespace rpf;
 
@@ -105,10 +107,8 @@ TEST_CASE("allocation beyond the device limit is a clear OutOfMemory") {
 }
 
 TEST_CASE("program cache: atomic store, load, corrupt entry falls back") {
-    char tmpl[] = "/tmp/rpf-cache-test-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    std::string dir = tmpl;
-    ProgramCache cache(dir);
+    test::TempDir tmp("rpf-cache-test");
+    ProgramCache cache(tmp.path);
     std::string key = ProgramCache::key("src", "-DX=1", "dev", "drv", "plat");
     CHECK(key != ProgramCache::key("src", "-DX=2", "dev", "drv", "plat"));
     CHECK(key != ProgramCache::key("src", "-DX=1", "dev", "drv2", "plat"));
@@ -129,14 +129,11 @@ TEST_CASE("program cache: atomic store, load, corrupt entry falls back") {
         f << "RPFCL";
     }
     CHECK_FALSE(cache.load(key).has_value());
-    std::remove(cache.path_for(key).c_str());
-    rmdir(dir.c_str());
 }
 
 TEST_CASE("kernel programs are cached on disk and rebuilt when the entry is broken") {
-    char tmpl[] = "/tmp/rpf-cache-dev-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    setenv("RPF_CL_CACHE_DIR", tmpl, 1);
+    test::TempDir tmp("rpf-cache-dev");
+    setenv("RPF_CL_CACHE_DIR", tmp.path.c_str(), 1);
     {
         Device d1;
         d1.kernel("tensor", "strided_copy_u32", "-DRPF_TEST_CACHE=1");
@@ -149,15 +146,19 @@ TEST_CASE("kernel programs are cached on disk and rebuilt when the entry is brok
         CHECK(d2.programs_compiled() == 0);
     }
     // Break every entry: the next device must rebuild from source and still work.
-    std::string cmd = std::string("for f in ") + tmpl + "/*.bin; do printf 'RPFCLBN1garbage' > $f; done";
-    REQUIRE(std::system(cmd.c_str()) == 0);
+    int broken = 0;
+    for (const auto& e : std::filesystem::directory_iterator(tmp.path))
+        if (e.path().extension() == ".bin") {
+            std::ofstream(e.path(), std::ios::binary | std::ios::trunc) << "RPFCLBN1garbage";
+            ++broken;
+        }
+    REQUIRE(broken >= 1);
     {
         Device d3;
         d3.kernel("tensor", "strided_copy_u32", "-DRPF_TEST_CACHE=1");
         CHECK(d3.programs_compiled() == 1);
     }
     unsetenv("RPF_CL_CACHE_DIR");
-    std::system((std::string("rm -rf ") + tmpl).c_str());
 }
 
 TEST_CASE("a kernel that fails to build raises ClBuildError with the log") {

@@ -16,27 +16,14 @@
 
 #include "host/error.hpp"
 #include "host/safetensors.hpp"
+#include "tests/temp_dir.hpp"
 
 namespace fs = std::filesystem;
 using rpf::SafeTensors;
 using rpf::StTensor;
+using rpf::test::TempDir;
 
 namespace {
-
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        static int counter = 0;
-        path = fs::temp_directory_path() /
-               ("rpf_st_test_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
-        fs::create_directories(path);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-    std::string file(const std::string& name) const { return (path / name).string(); }
-};
 
 void write_bytes(const std::string& path, const std::vector<uint8_t>& b) {
     std::ofstream out(path, std::ios::binary);
@@ -93,7 +80,7 @@ TEST_CASE("safetensors: round trip of every dtype, shape and metadata") {
     const std::map<std::string, std::string> meta = {
         {"config", R"({"in_dim":64,"embed_dim":512,"num_layers":6,"num_heads":8})"},
         {"format", "pt"}};
-    const std::string path = dir.file("rt.safetensors");
+    const std::string path = dir / ("rt.safetensors");
     rpf::write_safetensors(path, tensors, meta);
 
     // Nothing but the file itself is left in the directory (the temp file was renamed).
@@ -302,7 +289,7 @@ TEST_CASE("safetensors: every corruption is rejected with the file and tensor na
 
 TEST_CASE("safetensors: reading names the file on disk; unreadable paths fail cleanly") {
     TempDir dir;
-    const std::string path = dir.file("broken.safetensors");
+    const std::string path = dir / ("broken.safetensors");
     std::vector<uint8_t> good = rpf::serialize_safetensors(sample_tensors());
     good.resize(good.size() - 1);
     write_bytes(path, good);
@@ -312,18 +299,18 @@ TEST_CASE("safetensors: reading names the file on disk; unreadable paths fail cl
     } catch (const rpf::Error& e) {
         CHECK(has(e.what(), path));
     }
-    CHECK_THROWS_AS(rpf::read_safetensors(dir.file("does-not-exist.safetensors")), rpf::Error);
-    CHECK_THROWS_AS(rpf::read_safetensors(dir.path.string()), rpf::Error);  // a directory
+    CHECK_THROWS_AS(rpf::read_safetensors(dir / ("does-not-exist.safetensors")), rpf::Error);
+    CHECK_THROWS_AS(rpf::read_safetensors(dir.path), rpf::Error);  // a directory
     // Writing into a directory that does not exist fails and leaves nothing behind.
-    CHECK_THROWS_AS(rpf::write_safetensors(dir.file("no/such/dir/x.safetensors"),
+    CHECK_THROWS_AS(rpf::write_safetensors(dir / ("no/such/dir/x.safetensors"),
                                            sample_tensors()),
                     rpf::Error);
     // Inconsistent tensors are refused before anything is written.
     std::map<std::string, StTensor> bad;
     bad["w"] = rpf::st_from_f32({2}, {1.f, 2.f});
     bad["w"].shape = {3};
-    CHECK_THROWS_AS(rpf::write_safetensors(dir.file("bad.safetensors"), bad), rpf::Error);
-    CHECK(!fs::exists(dir.file("bad.safetensors")));
+    CHECK_THROWS_AS(rpf::write_safetensors(dir / ("bad.safetensors"), bad), rpf::Error);
+    CHECK(!fs::exists(dir / ("bad.safetensors")));
 }
 
 TEST_CASE("safetensors: reads the fixture written by numpy / torch") {

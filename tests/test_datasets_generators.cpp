@@ -251,5 +251,5 @@ TEST_CASE("writers, export/import round trip and the info summary") {
     // an aborted writer leaves nothing behind
     { auto w = make_dataset_writer(t / "root2", "gone", "ply"); w->add_object("gone/a/0", objs[0]); }
     { auto w = make_dataset_writer(t / "root2", "gone", "hdf5"); w->add_object("gone/a/0", objs[0]); }
-    CHECK(td::fs::is_empty(t.path / "root2"));
+    CHECK(td::fs::is_empty(t / "root2"));
 }

@@ -367,17 +367,17 @@ TEST_CASE("a data root without a val split: the loader's error is an rpf::Error 
     // validation; a std::invalid_argument here used to abort them instead.
     ToyFolder a(2, "toy");
     a.write_split("train");
-    auto val = open_data_root(a.dir.path.string(), {"toy"}, {"val"});
+    auto val = open_data_root(a.dir.path, {"toy"}, {"val"});
     REQUIRE(val.size() == 1);
     CHECK(val[0]->size() == 0);
     LoaderOptions lo;
     lo.pipeline.num_points = 64;
     CHECK_THROWS_WITH_AS(DataLoader(val, lo), doctest::Contains("toy val"), rpf::Error);
-    CHECK_NOTHROW(DataLoader(open_data_root(a.dir.path.string(), {"toy"}, {"train"}), lo));
+    CHECK_NOTHROW(DataLoader(open_data_root(a.dir.path, {"toy"}, {"train"}), lo));
     // Bad options are rpf::Errors too (never std::invalid_argument).
     lo.batch_size = 0;
     CHECK_THROWS_AS(DataLoader(val, lo), rpf::Error);
     CHECK_THROWS_AS(parse_on_bad("sometimes"), rpf::Error);
     // A data problem is a DataError and an rpf::Error at once.
-    CHECK_THROWS_AS(open_data_root(a.dir.path.string(), {"nope"}, {"val"}), rpf::Error);
+    CHECK_THROWS_AS(open_data_root(a.dir.path, {"nope"}, {"val"}), rpf::Error);
 }

@@ -407,7 +407,7 @@ TEST_CASE("assemble input: part files of any type/placement/units, centred only,
                              "vertex -50 -50 5\nvertex -50 -10 5\nvertex -10 -50 5\nendloop\nendfacet\nendsolid c\n");
     ObjectData o = load_part_files({t / "a.ply", t / "b.obj", t / "c.stl"});
     REQUIRE(o.parts.size() == 3);
-    ObjectData from_folder = load_part_files({t.path.string()});  // the folder, sorted
+    ObjectData from_folder = load_part_files({t.path});  // the folder, sorted
     REQUIRE(from_folder.parts.size() == 3);
     CHECK(from_folder.parts[1].name == "b.obj");
     CHECK(from_folder.parts[1].vertices == o.parts[1].vertices);

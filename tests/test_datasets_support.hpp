@@ -13,25 +13,14 @@
 #include <string>
 
 #include "datasets/common.hpp"
+#include "host/env.hpp"
+#include "tests/temp_dir.hpp"
 
 namespace rpf::test_data {
 
 namespace fs = std::filesystem;
 
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        std::string tmpl = (fs::temp_directory_path() / "rpf_data_test_XXXXXX").string();
-        char* p = ::mkdtemp(tmpl.data());
-        REQUIRE(p != nullptr);
-        path = p;
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-    std::string operator/(const std::string& s) const { return (path / s).string(); }
-};
+using rpf::test::TempDir;  // tests/temp_dir.hpp
 
 inline void write_bytes(const std::string& path, const std::string& bytes) {
     fs::create_directories(fs::path(path).parent_path());
@@ -41,7 +30,7 @@ inline void write_bytes(const std::string& path, const std::string& bytes) {
 
 // The real official samples. Missing data is a test failure (never a silent skip).
 inline std::string demo_root() {
-    if (const char* e = std::getenv("RPF_DEMO_DATA")) return e;
+    if (const auto e = env::text(env::Knob::kDemoData)) return *e;
     for (const char* rel : {"/../shared/data/rpf-demo", "/shared/data/rpf-demo"}) {
         const std::string p = std::string(RPF_SOURCE_DIR) + rel;
         if (fs::is_directory(p)) return fs::canonical(p).string();
