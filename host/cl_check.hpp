@@ -1,7 +1,10 @@
 // OpenCL errors: ClError carries the status, the failing call and its location; ClBuildError
 // the family, the device and the full build log; RPF_CL_CHECK(call) throws ClError when a call
-// fails. Both derive from rpf::Error (host/error.hpp), which needs no OpenCL headers.
+// fails. Both derive from rpf::Error (host/error.hpp), which needs no OpenCL headers. as_int:
+// the one checked conversion of a size, offset or stride to a kernel's 32-bit cl_int.
 #pragma once
+#include <climits>
+#include <cstdint>
 #include <string>
 
 #include <CL/cl.h>
@@ -23,6 +26,17 @@ struct ClBuildError : Error {
     ClBuildError(const std::string& family, const std::string& device, const std::string& log);
     std::string family, log;
 };
+
+// v (a size, an offset, a stride, a count) as a kernel's int argument; throws rpf::Error
+// "<op>: <what> = v does not fit the kernels' 32-bit index" beyond the int range (the kernels
+// index with int). The one-argument form is for the many launch arguments whose op has already
+// checked its sizes: it still refuses to truncate.
+inline cl_int as_int(const char* op, const char* what, int64_t v) {
+    RPF_CHECK(v >= INT_MIN && v <= INT_MAX, op, ": ", what, " = ", v,
+              " does not fit the kernels' 32-bit index");
+    return static_cast<cl_int>(v);
+}
+inline cl_int as_int(int64_t v) { return as_int("kernel launch", "an argument", v); }
 
 }  // namespace rpf
 

@@ -202,10 +202,10 @@ void Tensor::copy_from(const Tensor& src) {
     // 2-D fast path: destination rows with unit column stride (e.g. column blocks).
     if (ndim() == 2 && strides_[1] == 1 && src.strides_[0] >= 0) {
         cl_kernel k = dev.kernel("tensor", es == 8 ? "copy2d_u64" : "copy2d_u32");
-        cl_int rows = static_cast<cl_int>(shape_[0]), cols = static_cast<cl_int>(shape_[1]);
-        set_kernel_args(k, src.buffer(), static_cast<cl_int>(src.offset_),
-                        static_cast<cl_int>(src.strides_[0]), static_cast<cl_int>(src.strides_[1]),
-                        buffer(), static_cast<cl_int>(offset_), static_cast<cl_int>(strides_[0]),
+        cl_int rows = as_int(shape_[0]), cols = as_int(shape_[1]);
+        set_kernel_args(k, src.buffer(), as_int(src.offset_),
+                        as_int(src.strides_[0]), as_int(src.strides_[1]),
+                        buffer(), as_int(offset_), as_int(strides_[0]),
                         rows, cols);
         size_t g[2] = {vec8_items(cols), static_cast<size_t>(rows)};
         dev.launch(k, 2, g);
@@ -216,14 +216,14 @@ void Tensor::copy_from(const Tensor& src) {
         cl_int8 sz{}, ss{}, ds{};
         for (int i = 0; i < 8; ++i) {
             int j = i - (8 - ndim());
-            sz.s[i] = j >= 0 ? static_cast<cl_int>(shape_[j]) : 1;
-            ss.s[i] = j >= 0 ? static_cast<cl_int>(src.strides_[j]) : 0;
-            ds.s[i] = j >= 0 ? static_cast<cl_int>(strides_[j]) : 0;
+            sz.s[i] = j >= 0 ? as_int(shape_[j]) : 1;
+            ss.s[i] = j >= 0 ? as_int(src.strides_[j]) : 0;
+            ds.s[i] = j >= 0 ? as_int(strides_[j]) : 0;
         }
         cl_kernel k = dev.kernel("tensor", es == 8 ? "strided_copy2_u64" : "strided_copy2_u32");
-        cl_int n = static_cast<cl_int>(numel());
-        set_kernel_args(k, src.buffer(), static_cast<cl_int>(src.offset_), buffer(),
-                        static_cast<cl_int>(offset_), n, sz, ss, ds);
+        cl_int n = as_int(numel());
+        set_kernel_args(k, src.buffer(), as_int(src.offset_), buffer(),
+                        as_int(offset_), n, sz, ss, ds);
         dev.launch1d(k, static_cast<size_t>(n));
         return;
     }
@@ -235,13 +235,13 @@ void Tensor::copy_from(const Tensor& src) {
     cl_int8 sz{}, st{};
     for (int i = 0; i < 8; ++i) {
         int j = i - (8 - src.ndim());  // right-align dims
-        sz.s[i] = j >= 0 ? static_cast<cl_int>(src.shape_[j]) : 1;
-        st.s[i] = j >= 0 ? static_cast<cl_int>(src.strides_[j]) : 0;
+        sz.s[i] = j >= 0 ? as_int(src.shape_[j]) : 1;
+        st.s[i] = j >= 0 ? as_int(src.strides_[j]) : 0;
     }
     const char* kname = es == 8 ? "strided_copy_u64" : "strided_copy_u32";
     cl_kernel k = dev.kernel("tensor", kname);
-    cl_int n = static_cast<cl_int>(numel());
-    cl_int so = static_cast<cl_int>(src.offset_), d_o = static_cast<cl_int>(offset_);
+    cl_int n = as_int(numel());
+    cl_int so = as_int(src.offset_), d_o = as_int(offset_);
     set_kernel_args(k, src.buffer(), so, buffer(), d_o, n, sz, st);
     dev.launch1d(k, static_cast<size_t>(n));
 }

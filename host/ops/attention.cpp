@@ -5,11 +5,11 @@
 #include "host/ops/attention.hpp"
 
 #include <algorithm>
-#include <cstdlib>
-#include <cstring>
 #include <initializer_list>
-#include <limits>
 #include <string>
+
+#include "host/env.hpp"
+#include "host/ops/detail.hpp"
 
 namespace rpf::ops {
 
@@ -43,12 +43,6 @@ AttnParams attn_params(int64_t D) {
     return p;
 }
 
-cl_int as_int(const char* op, const char* what, int64_t v) {
-    RPF_CHECK(v >= 0 && v <= std::numeric_limits<cl_int>::max(), op, ": ", what, " = ", v,
-              " does not fit the kernels' 32-bit indexing");
-    return static_cast<cl_int>(v);
-}
-
 // A (T, H*D) operand with unit column stride: (buffer, element offset, row stride).
 struct Rows {
     cl_mem buf;
@@ -64,7 +58,7 @@ Rows rows_of(const char* op, const char* arg, const Tensor& t, int64_t T, int64_
     RPF_CHECK(rs >= width, op, ": ", arg, " rows overlap (row stride ", rs, " < ", width, ")");
     // the largest element index the kernels form
     as_int(op, (std::string(arg) + " extent").c_str(), t.offset() + (T - 1) * rs + width);
-    return {t.buffer(), as_int(op, arg, t.offset()), static_cast<cl_int>(rs)};
+    return {t.buffer(), as_int(op, arg, t.offset()), as_int(rs)};
 }
 
 struct Geometry {
@@ -162,12 +156,9 @@ AttnSegments validate_segments(Device& dev, const std::vector<int32_t>& cu, cons
 }  // namespace
 
 AttnVariant attention_default_variant(const Device& dev) {
-    if (const char* s = std::getenv("RPF_ATTN_VARIANT")) {
-        if (!std::strcmp(s, "cpu")) return AttnVariant::kCpu;
-        if (!std::strcmp(s, "cpu-fused")) return AttnVariant::kCpuFused;
-        if (!std::strcmp(s, "gpu")) return AttnVariant::kGpu;
-        RPF_CHECK(!*s, "RPF_ATTN_VARIANT must be 'cpu', 'cpu-fused' or 'gpu', got '", s, "'");
-    }
+    if (env::is(env::Knob::kAttnVariant, "cpu")) return AttnVariant::kCpu;
+    if (env::is(env::Knob::kAttnVariant, "cpu-fused")) return AttnVariant::kCpuFused;
+    if (env::is(env::Knob::kAttnVariant, "gpu")) return AttnVariant::kGpu;
     return dev.is_cpu() ? AttnVariant::kCpuFused : AttnVariant::kGpu;
 }
 
@@ -208,7 +199,7 @@ void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v,
     if (var == AttnVariant::kCpu) kr = dev.kernel("attention", "attention_fwd_cpu", opt);
     set_kernel_args(kr, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
                     seg.cu.buffer(), ro.buf, ro.off, ro.rs, lse.buffer(),
-                    as_int(op, "lse offset", lse.offset()), static_cast<cl_int>(g.H), scale);
+                    as_int(op, "lse offset", lse.offset()), as_int(g.H), scale);
     size_t global[3], local[3];
     grid(seg, g, var, prm.vw * prm.nqb, prm.wg, global, local);
     dev.launch(kr, 3, global, local);
@@ -250,14 +241,14 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
         !(gpu_fits(dev, dev.kernel("attention", "attention_bwd_dq_gpu", opt), prm) &&
           gpu_fits(dev, dev.kernel("attention", "attention_bwd_dkv_gpu", opt), prm)))
         var = AttnVariant::kCpu;
-    const cl_int H = static_cast<cl_int>(g.H);
+    const cl_int H = as_int(g.H);
     const cl_int lse_off = as_int(op, "lse offset", lse.offset());
 
     // D_i = rowsum(dO * O), (T, H)
     Tensor dd = Tensor::empty(dev, {g.T, g.H});
     cl_kernel kd = dev.kernel("attention", "attention_bwd_dot", opt);
     set_kernel_args(kd, rdo.buf, rdo.off, rdo.rs, ro.buf, ro.off, ro.rs,
-                    static_cast<cl_int>(g.T), H, dd.buffer());
+                    as_int(g.T), H, dd.buffer());
     const size_t gd[2] = {static_cast<size_t>(g.T), static_cast<size_t>(g.H)};
     dev.launch(kd, 2, gd, nullptr);
 
@@ -270,15 +261,15 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
         set_kernel_args(kf, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
                         rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(),
                         seg.cu.buffer(), rdk.buf, rdk.off, rdk.rs, rdv.buf, rdv.off, rdv.rs,
-                        dqp.buffer(), static_cast<cl_int>(g.T), H, static_cast<cl_int>(G), scale,
+                        dqp.buffer(), as_int(g.T), H, as_int(G), scale,
                         beta_acc);
         const size_t gf[3] = {static_cast<size_t>(G), static_cast<size_t>(seg.count),
                               static_cast<size_t>(g.H)};
         const size_t lf[3] = {1, 1, 1};
         dev.launch(kf, 3, gf, lf);
         cl_kernel ks = dev.kernel("attention", "attention_bwd_dq_sum", opt);
-        set_kernel_args(ks, dqp.buffer(), static_cast<cl_int>(g.T), static_cast<cl_int>(W),
-                        static_cast<cl_int>(G), rdq.buf, rdq.off, rdq.rs, scale, beta_acc);
+        set_kernel_args(ks, dqp.buffer(), as_int(g.T), as_int(W),
+                        as_int(G), rdq.buf, rdq.off, rdq.rs, scale, beta_acc);
         const size_t gs[2] = {static_cast<size_t>(g.T), static_cast<size_t>(W)};
         dev.launch(ks, 2, gs, nullptr);
         return;

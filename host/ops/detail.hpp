@@ -1,27 +1,15 @@
 // What every host/ops wrapper shares (include only from host/ops/*.cpp and host/autograd*):
-// the checked conversion of sizes, offsets and strides to the kernels' 32-bit cl_int, the
-// argument checks that open each wrapper, and the builders of GemmArgs from tensors and strided
-// views, so that no caller fills its fields one by one. (In rpf::ops itself, not a nested
+// the argument checks that open each wrapper and the builders of GemmArgs from tensors and
+// strided views, so that no caller fills its fields one by one. (The checked conversion of
+// sizes, offsets and strides to the kernels' 32-bit cl_int, rpf::as_int, is in cl_check.hpp.) (In rpf::ops itself, not a nested
 // `detail`, which would hide rpf::detail::concat_message from the ops files.)
 #pragma once
-#include <climits>
 #include <cstdint>
 
 #include "host/ops/matmul.hpp"
 #include "host/tensor.hpp"
 
 namespace rpf::ops {
-
-// v (a size, an offset, a stride, a count) as a kernel's int argument; throws rpf::Error
-// "<op>: <what> = v does not fit the kernels' 32-bit index" beyond the int range (the kernels
-// index with int). The one-argument form is for the many launch arguments whose op has already
-// checked its sizes: it still refuses to truncate.
-inline cl_int as_int(const char* op, const char* what, int64_t v) {
-    RPF_CHECK(v >= INT_MIN && v <= INT_MAX, op, ": ", what, " = ", v,
-              " does not fit the kernels' 32-bit index");
-    return static_cast<cl_int>(v);
-}
-inline cl_int as_int(int64_t v) { return as_int("kernel launch", "an argument", v); }
 
 // The checks that open a wrapper; each throws rpf::Error naming the op and the argument.
 // An f32 input with at least one element.
@@ -57,8 +45,9 @@ inline GemmOperand transposed(GemmOperand v) {
     return v;
 }
 
-// C (m, n) = A (m, k) @ B (k, n) + beta * C: the GemmArgs of one (unbatched) product, without
-// bias or activation (set those fields on the result). C needs a unit column stride.
+// C (m, n) = A (m, k) @ B (k, n) + beta * C: the GemmArgs of one product, without bias or
+// activation (set those fields on the result; for a batch, set `batch`: the operands carry
+// their batch strides). C needs a unit column stride.
 inline GemmArgs gemm_args(int64_t m, int64_t n, int64_t k, const GemmOperand& a,
                           const GemmOperand& b, const GemmOperand& c, float beta = 0.0f) {
     RPF_CHECK(c.cs == 1, "gemm: C needs a unit column stride, got ", c.cs);

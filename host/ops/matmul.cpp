@@ -4,11 +4,11 @@
 #include "host/ops/matmul.hpp"
 
 #include <algorithm>
-#include <climits>
-#include <cstdlib>
-#include <cstring>
 #include <map>
 #include <string>
+
+#include "host/env.hpp"
+#include "host/ops/detail.hpp"  // gemm_args and its operands
 
 namespace rpf::ops {
 
@@ -32,21 +32,14 @@ CpuConfig cpu_config(const Device& dev) {
         it = widths.emplace(dev.info().device_id, w).first;
     }
     cl_uint w = it->second;
-    if (const char* s = std::getenv("RPF_GEMM_VW")) {
-        RPF_CHECK(!std::strcmp(s, "8") || !std::strcmp(s, "16"),
-                  "RPF_GEMM_VW must be 8 or 16, got '", s, "'");
-        w = static_cast<cl_uint>(std::atoi(s));
-    }
+    if (env::text(env::Knob::kGemmVw)) w = env::is(env::Knob::kGemmVw, "16") ? 16 : 8;
     return w >= 16 ? CpuConfig{16, 12, 2} : CpuConfig{8, 6, 2};
 }
 
 // K per launch of the CPU kernel: one launch up to 768, else near-equal chunks of <= 512
 // (keeps the A (M x kc) and B (kc x N) slices in L2/L3). RPF_GEMM_KC overrides (tuning).
 int64_t cpu_k_chunk(int64_t k) {
-    if (const char* s = std::getenv("RPF_GEMM_KC")) {
-        long v = std::atol(s);
-        if (v > 0) return std::min<int64_t>(v, k);
-    }
+    if (const auto v = env::integer(env::Knob::kGemmKc)) return std::min<int64_t>(*v, k);
     if (k <= 768) return k;
     int64_t n = (k + 511) / 512;
     return (k + n - 1) / n;
@@ -55,19 +48,15 @@ int64_t cpu_k_chunk(int64_t k) {
 // Panels (of nr columns) per launch: the B slice of a launch, kc x panels*nr floats, kept near
 // 2 MiB so that it stays in the L3 while every row tile sweeps it. RPF_GEMM_NC overrides.
 int64_t cpu_panel_chunk(int64_t kc, int nr, int64_t panels) {
-    int64_t p = 0;
-    if (const char* s = std::getenv("RPF_GEMM_NC")) p = std::atol(s) / nr;
+    int64_t p = env::integer_or(env::Knob::kGemmNc, 0) / nr;
     if (p <= 0) p = std::max<int64_t>(16, ((int64_t(1) << 19) / kc / nr) / 16 * 16);
     if (p >= panels) return panels;
     int64_t n = (panels + p - 1) / p;                  // launches
     return ((panels + n - 1) / n + 15) / 16 * 16;       // near-equal, multiple of the local size
 }
 
-cl_int as_int(const char* what, int64_t v) {
-    RPF_CHECK(v >= INT_MIN && v <= INT_MAX, "gemm: ", what, " = ", v,
-              " does not fit the kernels' 32-bit index");
-    return static_cast<cl_int>(v);
-}
+// A size or stride of the call as the kernels' int (checked; rpf::as_int).
+cl_int gemm_int(const char* what, int64_t v) { return as_int("gemm", what, v); }
 
 std::string gemm_desc(const GemmArgs& g) {
     return detail::concat_message("batch=", g.batch, " m=", g.m, " n=", g.n, " k=", g.k);
@@ -76,13 +65,13 @@ std::string gemm_desc(const GemmArgs& g) {
 void gemm_gpu(Device& dev, const GemmArgs& g) {
     cl_kernel kr = dev.kernel("matmul", "gemm_gpu");
     cl_mem bias = g.bias ? g.bias : g.c, pre = g.pre ? g.pre : g.c;
-    set_kernel_args(kr, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs), as_int("a_ks", g.a_ks),
-                    (cl_long)g.a_bs, g.b, (cl_long)g.b_off, as_int("b_ks", g.b_ks),
-                    as_int("b_ns", g.b_ns), (cl_long)g.b_bs, g.c, (cl_long)g.c_off,
-                    as_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
+    set_kernel_args(kr, g.a, (cl_long)g.a_off, gemm_int("a_rs", g.a_rs), gemm_int("a_ks", g.a_ks),
+                    (cl_long)g.a_bs, g.b, (cl_long)g.b_off, gemm_int("b_ks", g.b_ks),
+                    gemm_int("b_ns", g.b_ns), (cl_long)g.b_bs, g.c, (cl_long)g.c_off,
+                    gemm_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
                     (cl_int)(g.bias != nullptr), pre, (cl_long)g.pre_off,
-                    (cl_int)(g.pre != nullptr), as_int("m", g.m), as_int("n", g.n),
-                    as_int("k", g.k), g.alpha, g.beta, (cl_int)g.act);
+                    (cl_int)(g.pre != nullptr), gemm_int("m", g.m), gemm_int("n", g.n),
+                    gemm_int("k", g.k), g.alpha, g.beta, (cl_int)g.act);
     size_t global[3] = {static_cast<size_t>((g.n + 63) / 64 * 16),
                         static_cast<size_t>((g.m + 63) / 64 * 16), static_cast<size_t>(g.batch)};
     size_t local[3] = {16, 16, 1};
@@ -97,11 +86,8 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
     // (A_MODE 3): in place, every k step of a transposed A would touch a new page.
     // RPF_GEMM_A=direct reads any A in place (modes 1, 2), RPF_GEMM_A=pack packs any A.
     int a_mode = g.a_ks == 1 ? 0 : 3;
-    if (const char* s = std::getenv("RPF_GEMM_A")) {
-        if (!std::strcmp(s, "direct")) a_mode = g.a_ks == 1 ? 0 : g.a_rs == 1 ? 1 : 2;
-        else if (!std::strcmp(s, "pack")) a_mode = 3;
-        else RPF_CHECK(!*s, "RPF_GEMM_A must be 'direct' or 'pack', got '", s, "'");
-    }
+    if (env::is(env::Knob::kGemmA, "direct")) a_mode = g.a_ks == 1 ? 0 : g.a_rs == 1 ? 1 : 2;
+    else if (env::is(env::Knob::kGemmA, "pack")) a_mode = 3;
     std::string opts = detail::concat_message("-DVW=", cfg.vw, " -DMR=", cfg.mr, " -DNV=", cfg.nv,
                                               " -DA_MODE=", a_mode);
     cl_mem a_mem = g.a;
@@ -114,9 +100,9 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
         packed_a = dev.pool().alloc(static_cast<size_t>(na * tiles * ts) * sizeof(float));
         cl_kernel kpa = dev.kernel("matmul", "gemm_pack_a", opts);
         int64_t ap_bs = g.a_bs == 0 ? 0 : tiles * ts;
-        set_kernel_args(kpa, g.a, (cl_long)g.a_off, as_int("a_rs", g.a_rs),
-                        as_int("a_ks", g.a_ks), (cl_long)g.a_bs, as_int("m", g.m),
-                        as_int("k", g.k), packed_a->mem(), as_int("tile size", ts),
+        set_kernel_args(kpa, g.a, (cl_long)g.a_off, gemm_int("a_rs", g.a_rs),
+                        gemm_int("a_ks", g.a_ks), (cl_long)g.a_bs, gemm_int("m", g.m),
+                        gemm_int("k", g.k), packed_a->mem(), gemm_int("tile size", ts),
                         (cl_long)ap_bs);
         size_t pg[3] = {static_cast<size_t>(tiles), static_cast<size_t>((g.k + 15) / 16),
                         static_cast<size_t>(na)};
@@ -135,9 +121,9 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
     int64_t bp_bs = g.b_bs == 0 ? 0 : panels * ps;
     auto packed = dev.pool().alloc(static_cast<size_t>(nb * panels * ps) * sizeof(float));
     cl_kernel kp = dev.kernel("matmul", "gemm_pack_b", opts);
-    set_kernel_args(kp, g.b, (cl_long)g.b_off, as_int("b_ks", g.b_ks), as_int("b_ns", g.b_ns),
-                    (cl_long)g.b_bs, as_int("k", g.k), as_int("n", g.n), packed->mem(),
-                    as_int("panel size", ps), (cl_long)bp_bs);
+    set_kernel_args(kp, g.b, (cl_long)g.b_off, gemm_int("b_ks", g.b_ks), gemm_int("b_ns", g.b_ns),
+                    (cl_long)g.b_bs, gemm_int("k", g.k), gemm_int("n", g.n), packed->mem(),
+                    gemm_int("panel size", ps), (cl_long)bp_bs);
     size_t pg[3] = {static_cast<size_t>(g.k), static_cast<size_t>(panels),
                     static_cast<size_t>(nb)};
     size_t pl[3] = {64, 1, 1};
@@ -154,13 +140,13 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
                             static_cast<size_t>(g.batch)};
         for (int64_t k0 = 0; k0 < g.k; k0 += kc) {
             int64_t k1 = std::min(g.k, k0 + kc);
-            set_kernel_args(kr, a_mem, (cl_long)a_off, as_int("a_rs", a_rs),
-                            as_int("a_ks", a_ks), (cl_long)a_bs, packed->mem(), (cl_int)ps,
-                            (cl_long)bp_bs, g.c, (cl_long)g.c_off, as_int("c_rs", g.c_rs),
+            set_kernel_args(kr, a_mem, (cl_long)a_off, gemm_int("a_rs", a_rs),
+                            gemm_int("a_ks", a_ks), (cl_long)a_bs, packed->mem(), gemm_int("panel size", ps),
+                            (cl_long)bp_bs, g.c, (cl_long)g.c_off, gemm_int("c_rs", g.c_rs),
                             (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
                             (cl_int)(g.bias != nullptr), pre, (cl_long)g.pre_off,
-                            (cl_int)(g.pre != nullptr), (cl_int)g.m, (cl_int)g.n, (cl_int)p0,
-                            (cl_int)k0, (cl_int)k1, g.alpha, g.beta, (cl_int)(k0 == 0),
+                            (cl_int)(g.pre != nullptr), gemm_int("m", g.m), gemm_int("n", g.n), gemm_int("p0", p0),
+                            gemm_int("k0", k0), gemm_int("k1", k1), g.alpha, g.beta, (cl_int)(k0 == 0),
                             (cl_int)(k1 == g.k), (cl_int)g.act);
             dev.launch(kr, 3, global, local);
         }
@@ -170,11 +156,8 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
 }  // namespace
 
 GemmVariant gemm_default_variant(const Device& dev) {
-    if (const char* s = std::getenv("RPF_GEMM_VARIANT")) {
-        if (!std::strcmp(s, "cpu")) return GemmVariant::kCpu;
-        if (!std::strcmp(s, "gpu")) return GemmVariant::kGpu;
-        RPF_CHECK(!*s, "RPF_GEMM_VARIANT must be 'cpu' or 'gpu', got '", s, "'");
-    }
+    if (env::is(env::Knob::kGemmVariant, "cpu")) return GemmVariant::kCpu;
+    if (env::is(env::Knob::kGemmVariant, "gpu")) return GemmVariant::kGpu;
     return dev.is_cpu() ? GemmVariant::kCpu : GemmVariant::kGpu;
 }
 
@@ -187,7 +170,7 @@ void gemm(Device& dev, const GemmArgs& g) {
               " makes the batch outputs overlap for ", gemm_desc(g));
     RPF_CHECK(g.a_off >= 0 && g.b_off >= 0 && g.c_off >= 0 && g.bias_off >= 0,
               "gemm: negative offset for ", gemm_desc(g));
-    for (int64_t v : {g.m, g.n, g.k, g.a_rs, g.a_ks, g.b_ks, g.b_ns, g.c_rs}) as_int("size", v);
+    for (int64_t v : {g.m, g.n, g.k, g.a_rs, g.a_ks, g.b_ks, g.b_ns, g.c_rs}) gemm_int("size", v);
     GemmVariant v = g.variant == GemmVariant::kAuto ? gemm_default_variant(dev) : g.variant;
     if (v == GemmVariant::kGpu) gemm_gpu(dev, g);
     else gemm_cpu(dev, g);
@@ -231,25 +214,11 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool trans_a, bool trans_b) {
     Device& dev = a.device();
     Shape os = a.ndim() == 3 ? Shape{va.batch, va.rows, vb.cols} : Shape{va.rows, vb.cols};
     Tensor out = Tensor::empty(dev, os);
-    GemmArgs g;
+    GemmArgs g = gemm_args(va.rows, vb.cols, va.cols,
+                           {a.buffer(), a.offset(), va.rs, va.cs, va.bs},
+                           {b.buffer(), b.offset(), vb.rs, vb.cs, vb.bs},
+                           {out.buffer(), out.offset(), vb.cols, 1, va.rows * vb.cols});
     g.batch = va.batch;
-    g.m = va.rows;
-    g.n = vb.cols;
-    g.k = va.cols;
-    g.a = a.buffer();
-    g.a_off = a.offset();
-    g.a_rs = va.rs;
-    g.a_ks = va.cs;
-    g.a_bs = va.bs;
-    g.b = b.buffer();
-    g.b_off = b.offset();
-    g.b_ks = vb.rs;
-    g.b_ns = vb.cs;
-    g.b_bs = vb.bs;
-    g.c = out.buffer();
-    g.c_off = out.offset();
-    g.c_rs = vb.cols;
-    g.c_bs = va.rows * vb.cols;
     gemm(dev, g);
     return out;
 }
@@ -289,25 +258,10 @@ Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct 
     }
     Device& dev = x.device();
     Tensor out = Tensor::empty(dev, {x2.size(0), n});
-    GemmArgs g;
-    g.m = x2.size(0);
-    g.n = n;
-    g.k = k;
-    g.a = x2.buffer();
-    g.a_off = x2.offset();
-    g.a_rs = k;
-    g.a_ks = 1;
-    g.b = w.buffer();
-    g.b_off = w.offset();
-    g.b_ks = w.strides()[1];  // B(k, n) = w(n, k)
-    g.b_ns = w.strides()[0];
-    g.c = out.buffer();
-    g.c_off = out.offset();
-    g.c_rs = n;
-    if (bc.defined()) {
-        g.bias = bc.buffer();
-        g.bias_off = bc.offset();
-    }
+    // out (M, N) = x (M, K) @ w^T (K, N) + bias
+    GemmArgs g = gemm_args(x2.size(0), n, k, gemm_rows(x2.buffer(), x2.offset(), k),
+                           transposed(gemm_operand(w)), gemm_rows(out.buffer(), out.offset(), n));
+    set_bias(g, bc);
     g.act = act;
     Tensor pre;
     if (pre_act) {
@@ -330,8 +284,8 @@ void sum_rows_into(const Tensor& x, Tensor& out, float beta) {
     check_same_device("sum_rows", x, out);
     Device& dev = x.device();
     cl_kernel k = dev.kernel("matmul", "gemm_colsum");
-    set_kernel_args(k, x.buffer(), (cl_long)x.offset(), as_int("ldx", x.strides()[0]),
-                    as_int("m", x.size(0)), as_int("n", x.size(1)), out.buffer(),
+    set_kernel_args(k, x.buffer(), (cl_long)x.offset(), gemm_int("ldx", x.strides()[0]),
+                    gemm_int("m", x.size(0)), gemm_int("n", x.size(1)), out.buffer(),
                     (cl_long)out.offset(), beta);
     dev.launch1d(k, vec8_items(x.size(1)));
 }
@@ -352,22 +306,9 @@ Tensor linear_bwd(const Tensor& x, const Tensor& w, const Tensor& dy, Tensor* dw
     Tensor dx;
     if (want_dx) {
         dx = Tensor::empty(dev, {m, k});
-        GemmArgs g;  // dx (M, K) = dy (M, N) @ w (N, K)
-        g.m = m;
-        g.n = k;
-        g.k = n;
-        g.a = dy2.buffer();
-        g.a_off = dy2.offset();
-        g.a_rs = n;
-        g.a_ks = 1;
-        g.b = w.buffer();
-        g.b_off = w.offset();
-        g.b_ks = w.strides()[0];
-        g.b_ns = w.strides()[1];
-        g.c = dx.buffer();
-        g.c_off = dx.offset();
-        g.c_rs = k;
-        gemm(dev, g);
+        // dx (M, K) = dy (M, N) @ w (N, K)
+        gemm(dev, gemm_args(m, k, n, gemm_rows(dy2.buffer(), dy2.offset(), n), gemm_operand(w),
+                            gemm_rows(dx.buffer(), dx.offset(), k)));
         dx = dx.view(with_last(x.shape(), k));
     }
     if (dw) {
@@ -376,23 +317,10 @@ Tensor linear_bwd(const Tensor& x, const Tensor& w, const Tensor& dy, Tensor* dw
                       dw->strides()[1] == 1,
                   "linear_bwd: dw must be (", n, ", ", k, ") with unit column stride, got ",
                   dw->describe());
-        GemmArgs g;  // dw (N, K) = grad_beta * dw + dy^T (N, M) @ x (M, K)
-        g.m = n;
-        g.n = k;
-        g.k = m;
-        g.a = dy2.buffer();
-        g.a_off = dy2.offset();
-        g.a_rs = 1;
-        g.a_ks = n;
-        g.b = x2.buffer();
-        g.b_off = x2.offset();
-        g.b_ks = k;
-        g.b_ns = 1;
-        g.c = dw->buffer();
-        g.c_off = dw->offset();
-        g.c_rs = dw->strides()[0];
-        g.beta = grad_beta;
-        gemm(dev, g);
+        // dw (N, K) = grad_beta * dw + dy^T (N, M) @ x (M, K)
+        gemm(dev, gemm_args(n, k, m, transposed(gemm_rows(dy2.buffer(), dy2.offset(), n)),
+                            gemm_rows(x2.buffer(), x2.offset(), k),
+                            gemm_rows(dw->buffer(), dw->offset(), dw->strides()[0]), grad_beta));
     }
     if (db) sum_rows_into(dy2, *db, grad_beta);
     return dx;
