@@ -68,8 +68,9 @@ constexpr std::array<KnobInfo, static_cast<size_t>(Knob::kCount)> kTable = {{
      "first folder searched for the shipped weights (then `<exe>/../model/weights`, "
      "`<exe>/../share/rpf-cl/weights`)"},
     {Knob::kDemoData, "RPF_DEMO_DATA", Kind::kText, "DIR", 0, 0,
-     "tests only: the official-layout demo samples the dataset tests read (default "
-     "`../shared/data/rpf-demo` beside the checkout)"},
+     "tests only: run the dataset tests' demo cases on the official demo folder (its 9 PartNet, "
+     "2 IKEA, 2 ModelNet val objects) instead of the committed `tests/data/rpf-mini`; the ctest "
+     "`datasets_demo` sets it"},
     {Knob::kBenchUnsetOpenblasEnv, "RPF_BENCH_UNSET_OPENBLAS_ENV", Kind::kInt, "", 0, 1,
      "set by `rpf-bench` itself when it re-executed without `OPENBLAS_CORETYPE` and "
      "`OPENBLAS_L2_SIZE` (reported in its JSON); not for users"},

@@ -26,6 +26,15 @@ foreach(area core datasets model encoder)
   endif()
 endforeach()
 
+# The dataset tests read the committed tests/data/rpf-mini; the official demo folder beside the
+# checkout (../shared/data/rpf-demo), when present, is an extra: the same demo cases run on it.
+get_filename_component(RPF_DEMO_DIR ${CMAKE_SOURCE_DIR}/../shared/data/rpf-demo ABSOLUTE)
+if(TARGET test_datasets AND IS_DIRECTORY ${RPF_DEMO_DIR})
+  add_test(NAME datasets_demo COMMAND test_datasets -tc=*demo*)
+  set_tests_properties(datasets_demo PROPERTIES ENVIRONMENT RPF_DEMO_DATA=${RPF_DEMO_DIR} TIMEOUT 1200)
+  message(STATUS "ctest datasets_demo: the demo cases also run on ${RPF_DEMO_DIR}")
+endif()
+
 # No OpenCL object may outlive its owner: the core suite under PoCL's refcount tracing.
 if(TARGET test_core)
   add_test(NAME core_leaks COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_leaks.sh $<TARGET_FILE:test_core>)

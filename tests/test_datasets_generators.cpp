@@ -213,18 +213,16 @@ TEST_CASE("writers, export/import round trip and the info summary") {
         CHECK(d["meshes"] == true);
     }
     auto demo = summarize(td::demo_root(), true);
-    REQUIRE(demo.size() == 3);
-    CHECK(demo[0].name == "ikea");
-    CHECK(demo[0].objects == 2);
-    CHECK(demo[0].parts_min == 4);
-    CHECK(demo[0].parts_max == 8);
-    CHECK(demo[1].name == "modelnet");
-    CHECK(!demo[1].meshes);
-    CHECK(demo[2].name == "partnet");
-    CHECK(demo[2].objects == 9);
-    CHECK(demo[2].parts_min == 2);
-    CHECK(demo[2].parts_max == 11);
-    CHECK(demo[2].meshes);
+    const auto& want = td::demo_set().datasets;
+    REQUIRE(demo.size() == want.size());
+    for (size_t i = 0; i < want.size(); ++i) {
+        CAPTURE(want[i].name);
+        CHECK(demo[i].name == want[i].name);
+        CHECK(demo[i].objects == want[i].objects);
+        CHECK(demo[i].parts_min == want[i].parts_min);
+        CHECK(demo[i].parts_max == want[i].parts_max);
+        CHECK(demo[i].meshes == want[i].meshes);
+    }
     // problems are reported, not fatal: a missing key, a 1-part object, a corrupt part header
     {
         auto w = make_dataset_writer(t / "root3", "msg", "ply");

@@ -233,30 +233,34 @@ TEST_CASE("HDF5 writer round trip and truncated / corrupt files") {
 }
 
 TEST_CASE("demo data: PLY folders discovered, every part readable, values match the raw bytes") {
-    const std::string root = demo_root();
+    const DemoSet& set = demo_set();
+    const std::string root = set.root;
     auto all = open_data_root(root, {}, {"val", OnBad::Fail});
-    std::set<std::string> names;
+    std::set<std::string> names, want;
     for (auto& d : all) names.insert(d->name());
-    CHECK(names == std::set<std::string>{"ikea", "modelnet", "partnet"});
+    for (auto& d : set.datasets) want.insert(d.name);
+    CHECK(names == want);
     size_t objects = 0;
     for (auto& d : all) {
         CHECK(d->format() == Format::PlyFolder);
         CHECK(d->up_axis() == UpAxis::Y);
+        CHECK(d->size() == set.get(d->name()).objects);
         for (size_t i = 0; i < d->size(); ++i) {
             ObjectData o = d->load(i);
             ++objects;
             CHECK(o.parts.size() >= 2);
-            CHECK(o.is_mesh() == (d->name() != "modelnet"));
+            CHECK(o.is_mesh() == (d->name() != set.points));
             CHECK(d->object_is_mesh(i) == o.is_mesh());
-            if (d->name() == "modelnet") {
+            if (d->name() == set.points) {
                 for (auto& p : o.parts) CHECK(p.normals.size() == p.vertices.size());
             }
         }
     }
-    CHECK(objects == 9 + 2 + 2);
-    // raw check: first vertex of an ASCII modelnet part parsed independently
-    const std::string f = root + "/modelnet/modelnet/plant/11812/fracture_0/part_000.ply";
+    CHECK(objects == set.objects());
+    // raw check: first vertex of an ASCII point-cloud part parsed independently
+    const std::string f = root + "/" + set.ascii_part;
     std::ifstream in(f);
+    REQUIRE(in.good());
     std::string line;
     while (std::getline(in, line) && line != "end_header") {}
     std::getline(in, line);
@@ -268,8 +272,8 @@ TEST_CASE("demo data: PLY folders discovered, every part readable, values match 
     CHECK(m.vertices[2] == float(z));
     CHECK(m.normals[0] == float(nx));
     CHECK(m.num_vertices() == read_ply_header(f).vertices);
-    // raw check: binary ikea part, first vertex float right after the header
-    const std::string g = root + "/ikea/ikea/Table_falholmen/original/part_000.ply";
+// raw check: binary ikea part, first vertex float right after the header
+    const std::string g = root + "/" + set.binary_part;
     const std::string bytes = read_file_bytes(g);
     const size_t off = bytes.find("end_header\n") + 11;
     float v0[3];

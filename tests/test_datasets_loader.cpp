@@ -52,12 +52,13 @@ struct ToyFolder {
 
 TEST_CASE("batch contract on the demo data: shapes, padding, anchors") {
     auto ds = open_data_root(demo_root(), {"partnet"}, {"val"});
+    const size_t objects = demo_set().get("partnet").objects;
     LoaderOptions lo;
     lo.batch_size = 4;
     lo.seed = 3;
     DataLoader loader(ds, lo);
-    CHECK(loader.size() == 9);
-    CHECK(loader.num_batches() == 3);
+    CHECK(loader.size() == objects);
+    CHECK(loader.num_batches() == (objects + 3) / 4);
     Batch b;
     size_t seen = 0;
     while (loader.next(b)) {
@@ -94,7 +95,7 @@ TEST_CASE("batch contract on the demo data: shapes, padding, anchors") {
         }
         seen += B;
     }
-    CHECK(seen == 9);
+    CHECK(seen == objects);
 }
 
 TEST_CASE("loader results do not depend on the worker count; seeds, shuffle and epochs") {

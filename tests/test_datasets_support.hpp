@@ -1,5 +1,5 @@
-// Helpers shared by the test_datasets_* suites: temporary folders, the real demo data
-// (../shared/data/rpf-demo or $RPF_DEMO_DATA), small analytic meshes, raw file writing.
+// Helpers shared by the test_datasets_* suites: temporary folders, the real official-layout
+// samples (tests/data/rpf-mini, or $RPF_DEMO_DATA), small analytic meshes, raw file writing.
 #pragma once
 #include <doctest/doctest.h>
 
@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <vector>
 
 #include "datasets/common.hpp"
 #include "host/env.hpp"
@@ -28,16 +29,57 @@ inline void write_bytes(const std::string& path, const std::string& bytes) {
     out.write(bytes.data(), std::streamsize(bytes.size()));
 }
 
-// The real official samples. Missing data is a test failure (never a silent skip).
-inline std::string demo_root() {
-    if (const auto e = env::text(env::Knob::kDemoData)) return *e;
-    for (const char* rel : {"/../shared/data/rpf-demo", "/shared/data/rpf-demo"}) {
-        const std::string p = std::string(RPF_SOURCE_DIR) + rel;
-        if (fs::is_directory(p)) return fs::canonical(p).string();
+// Real official-layout samples with what the tests know about them. By default the committed
+// fixtures tests/data/rpf-mini (2 PartNet objects, 1 IKEA object, 2 synthetic point-cloud pairs;
+// see its README), so that a clone alone passes; with RPF_DEMO_DATA=DIR the official demo folder
+// (9 PartNet, 2 IKEA, 2 ModelNet pairs in val.txt), which the ctest datasets_demo passes when
+// ../shared/data/rpf-demo exists at configure time.
+struct DemoSet {
+    struct Dataset {
+        std::string name;
+        size_t objects;
+        int parts_min, parts_max;
+        bool meshes;
+    };
+    std::string root;
+    std::vector<Dataset> datasets;  // by name, as summarize() lists them
+    std::string points;             // the dataset of point clouds with normals (no faces)
+    std::string ascii_part;         // an ASCII x y z nx ny nz part, relative to root
+    std::string binary_part;        // a binary little-endian mesh part, relative to root
+    size_t objects() const {
+        size_t n = 0;
+        for (const auto& d : datasets) n += d.objects;
+        return n;
     }
-    FAIL("demo data not found: set RPF_DEMO_DATA or provide ../shared/data/rpf-demo");
-    return "";
+    const Dataset& get(const std::string& name) const {
+        for (const auto& d : datasets)
+            if (d.name == name) return d;
+        FAIL("no dataset " << name << " in the demo set " << root);
+        return datasets.front();
+    }
+};
+
+inline const DemoSet& demo_set() {
+    static const DemoSet set = [] {
+        if (const auto e = env::text(env::Knob::kDemoData)) {
+            REQUIRE_MESSAGE(fs::is_directory(*e), "RPF_DEMO_DATA=" << *e << " is not a folder");
+            return DemoSet{fs::canonical(*e).string(),
+                           {{"ikea", 2, 4, 8, true},
+                            {"modelnet", 2, 2, 2, false},
+                            {"partnet", 9, 2, 11, true}},
+                           "modelnet",
+                           "modelnet/modelnet/plant/11812/fracture_0/part_000.ply",
+                           "ikea/ikea/Table_falholmen/original/part_000.ply"};
+        }
+        return DemoSet{std::string(RPF_TEST_DATA_DIR) + "/rpf-mini",
+                       {{"ikea", 1, 4, 4, true}, {"partnet", 2, 8, 11, true}, {"scans", 2, 2, 2, false}},
+                       "scans",
+                       "scans/scans/sphere/0/fracture_0/part_000.ply",
+                       "ikea/ikea/Table_falholmen/original/part_000.ply"};
+    }();
+    return set;
 }
+inline std::string demo_root() { return demo_set().root; }
 
 // Axis-aligned closed box [lo, hi], 12 outward-facing triangles.
 inline data::PartMesh box_mesh(std::array<double, 3> lo, std::array<double, 3> hi,
