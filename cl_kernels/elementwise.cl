@@ -1,6 +1,7 @@
 // Element-wise ops: broadcasting binary ops (add/sub/mul over right-aligned 8-d index spaces),
 // axpy for gradient accumulation, scale, activations (GELU erf, SiLU, ReLU) and GEGLU, each
-// with its backward, and sum-to-shape (the backward of broadcasting).
+// with its backward, sum-to-shape (the backward of broadcasting), and the row-scaled add of
+// DropPath residuals.
 
 // Decomposes flat index i over `size` (8 right-aligned dims) and dots with `stride`.
 inline int rpf_bcast_offset(int i, int8 size, int8 stride) {
@@ -119,6 +120,19 @@ __kernel void activation_bwd(__global const float* x, int x_off, __global const 
     rpf_store8(rpf_load8(dy, m) * RPF_ACT_GRAD8(v), dx, m);
 }
 #endif  // ACT
+
+// out[r, c] = y[r, c] + h[r, c] * m[r] (has_y) or h[r, c] * m[r] (!has_y); rows of `cols`
+// contiguous floats (the DropPath residual: one pass instead of a broadcast multiply and an add).
+// 2-D range (cols, rows).
+__kernel void row_scale_add(__global const float* y, int y_off, int has_y,
+                            __global const float* h, int h_off, __global const float* m,
+                            int m_off, __global float* out, int o_off, int rows, int cols) {
+    int c = (int)get_global_id(0), r = (int)get_global_id(1);
+    if (c >= cols || r >= rows) return;
+    int e = r * cols + c;
+    float v = h[h_off + e] * m[m_off + r];
+    out[o_off + e] = has_y ? y[y_off + e] + v : v;
+}
 
 // GEGLU as diffusers computes it: x (rows, 2H) -> [a, g] halves; y = a * gelu(g), (rows, H).
 // 2-D range (ceil(h / 8), rows), 8 columns per work-item.

@@ -1,17 +1,27 @@
-// Row gather by int32 index, deterministic scatter-add through a CSR of sources per
+// Row gather by int32 index (float4 rows where the width allows), deterministic scatter-add through a CSR of sources per
 // destination (no float atomics), and segment reductions (sum, mean, max with argmax) over
 // segments given by int32 offsets, optionally through a permutation of the rows, with their
 // backward passes (gather form: one work-item per input position, binary search for its
 // segment). One work-item per (row, channel) throughout.
 
-// out[r, j] = src[idx[r], j]; an index outside [0, n_src) gives a zero row.
+// out[r, :] = src[idx[r], :] (a zero row when idx[r] is outside [0, n_src)), rows of c floats.
+// Work-item (q, r) copies the 4 floats [4q, 4q + 4) of row r when vec4 (c % 4 == 0 and aligned
+// offsets), else one float: no division per element. 2-D range (c / 4 or c, m).
 __kernel void gather_rows(__global const float* src, int s_off, __global const int* idx,
-                          int i_off, __global float* out, int o_off, int m, int c, int n_src) {
-    int i = RPF_GID0;
-    if (i >= m * c) return;
-    int r = i / c, j = i % c;
+                          int i_off, __global float* out, int o_off, int m, int c, int n_src,
+                          int vec4) {
+    int q = (int)get_global_id(0), r = (int)get_global_id(1);
+    if (r >= m) return;
     int s = idx[i_off + r];
-    out[o_off + i] = (s >= 0 && s < n_src) ? src[s_off + (long)s * c + j] : 0.0f;
+    bool ok = s >= 0 && s < n_src;
+    if (vec4) {
+        if (q * 4 >= c) return;
+        float4 v = ok ? vload4(0, src + s_off + (long)s * c + q * 4) : (float4)(0.0f);
+        vstore4(v, 0, out + o_off + (long)r * c + q * 4);
+    } else {
+        if (q >= c) return;
+        out[o_off + (long)r * c + q] = ok ? src[s_off + (long)s * c + q] : 0.0f;
+    }
 }
 
 // Segment s covers positions [off[s], off[s+1]) (clamped to [0, n_pos)); position p reads row

@@ -16,6 +16,7 @@ Var sub(Tape& tape, const Var& a, const Var& b);
 Var mul(Tape& tape, const Var& a, const Var& b);
 Var scale(Tape& tape, const Var& x, float alpha, float beta = 0);
 Var activation(Tape& tape, ops::Act act, const Var& x);
+inline Var gelu(Tape& tape, const Var& x) { return activation(tape, ops::Act::kGelu, x); }  // erf
 Var geglu(Tape& tape, const Var& x);
 Var view(Tape& tape, const Var& x, const Shape& shape);
 

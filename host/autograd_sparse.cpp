@@ -6,7 +6,7 @@
 #include "host/autograd_ops.hpp"
 #include "host/env.hpp"
 #include "host/ops/elementwise.hpp"
-#include "host/ops/ptv3_fused.hpp"
+#include "host/ops/gather_scatter.hpp"
 #include "host/ops/random.hpp"
 
 namespace rpf::ag {
@@ -79,7 +79,7 @@ Var batch_norm(Tape& tape, const Var& x, const Var& gamma, const Var& beta, Tens
 }
 
 Var gather_rows(Tape& tape, const Var& src, const Tensor& idx) {
-    Var out = constant(ops::ptv3_gather_rows(src->value, idx));
+    Var out = constant(ops::gather_rows(src->value, idx));
     if (tape.needs({&src}))
         tape.record(out, [src, idx](const Tensor& g) {
             accumulate(*src, ops::scatter_add_rows(g, ops::index_csr(idx, src->value.size(0))));
@@ -92,7 +92,7 @@ Var gather_rows(Tape& tape, const Var& src, const Tensor& idx, const ops::IndexC
                   csr.perm.numel() == idx.numel(),
               "gather_rows: CSR (", csr.n_out, " destinations, perm ", csr.perm.describe(),
               ") does not fit src ", src->value.describe(), " and idx ", idx.describe());
-    Var out = constant(ops::ptv3_gather_rows(src->value, idx));
+    Var out = constant(ops::gather_rows(src->value, idx));
     if (tape.needs({&src}))
         tape.record(out, [src, csr](const Tensor& g) {
             accumulate(*src, ops::scatter_add_rows(g, csr));
@@ -147,20 +147,14 @@ Var drop_path_add(Tape& tape, const Var& y, const Var& h, float p, bool training
     RPF_CHECK(hv.ndim() >= 1, "drop_path: h must have a row dimension, got ", hv.describe());
     check_shape("drop_path_add", "y", y->value, hv.shape());
     Tensor mask = drop_path_mask(hv.device(), hv.size(0), p, seed, stream);
-    Var out = constant(ops::ptv3_row_scale_add(y->value, hv, mask));
+    Var out = constant(ops::row_scale_add(y->value, hv, mask));
     if (tape.needs({&y, &h}))
         tape.record(out, [y, h, mask](const Tensor& g) {
-            if (h->requires_grad) accumulate(*h, ops::ptv3_row_scale_add(Tensor(), g, mask));
+            if (h->requires_grad) accumulate(*h, ops::row_scale_add(Tensor(), g, mask));
             if (y->requires_grad) accumulate(*y, g);
         });
     return out;
 }
 
-Var gelu(Tape& tape, const Var& x) {
-    Var out = constant(ops::ptv3_gelu_fwd(x->value));
-    if (tape.needs({&x}))
-        tape.record(out, [x](const Tensor& g) { accumulate(*x, ops::ptv3_gelu_bwd(x->value, g)); });
-    return out;
-}
 
 }  // namespace rpf::ag

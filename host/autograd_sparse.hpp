@@ -73,9 +73,6 @@ Var drop_path(Tape& tape, const Var& x, float p, bool training, uint64_t seed, u
 // dy * mask[row] to h.
 Var drop_path_add(Tape& tape, const Var& y, const Var& h, float p, bool training, uint64_t seed,
                   uint64_t stream);
-// GELU (exact erf form) through ops::ptv3_gelu_fwd/bwd (same values as
-// activation(kGelu, x), ~10x faster on PoCL).
-Var gelu(Tape& tape, const Var& x);
 // The mask drop_path applies: (n, 1) f32 holding 1/(1-p) for kept rows and 0 for dropped ones.
 Tensor drop_path_mask(Device& dev, int64_t n, float p, uint64_t seed, uint64_t stream);
 

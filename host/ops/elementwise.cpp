@@ -169,6 +169,36 @@ Tensor activation_bwd(Act act, const Tensor& x, const Tensor& dy) {
     return dx;
 }
 
+Tensor row_scale_add(const Tensor& y, const Tensor& h, const Tensor& m) {
+    const char* op = "row_scale_add";
+    check_dtype(op, "h", h, DType::F32);
+    check_dtype(op, "m", m, DType::F32);
+    RPF_CHECK(h.ndim() >= 1, op, ": h must have a row dimension, got ", h.describe());
+    const int64_t rows = h.size(0);
+    RPF_CHECK(m.numel() == rows && (m.ndim() == 1 || (m.ndim() == 2 && m.size(1) == 1)), op,
+              ": m must be (N) or (N, 1) with N = ", rows, " rows of h, got ", m.describe());
+    check_same_device(op, h, m);
+    if (y.defined()) {
+        check_dtype(op, "y", y, DType::F32);
+        check_shape(op, "y", y, h.shape());
+        check_same_device(op, h, y);
+    }
+    Device& dev = h.device();
+    Tensor out = Tensor::empty(dev, h.shape());
+    if (h.numel() == 0) return out;
+    const int64_t cols = h.numel() / rows;
+    as_int(op, "size", h.numel());
+    Tensor hc = h.contiguous(), mc = m.contiguous();
+    Tensor yc = y.defined() ? y.contiguous() : hc;
+    cl_kernel k = dev.kernel("elementwise", "row_scale_add");
+    set_kernel_args(k, yc.buffer(), as_int(yc.offset()), cl_int{y.defined() ? 1 : 0},
+                    hc.buffer(), as_int(hc.offset()), mc.buffer(), as_int(mc.offset()),
+                    out.buffer(), as_int(out.offset()), as_int(rows), as_int(cols));
+    size_t g[2] = {static_cast<size_t>(cols), static_cast<size_t>(rows)};
+    dev.launch(k, 2, g, nullptr);
+    return out;
+}
+
 Tensor geglu_fwd(const Tensor& x) {
     check_in("geglu_fwd", "x", x);
     int64_t c = x.size(-1);

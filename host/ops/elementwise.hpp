@@ -29,6 +29,10 @@ Tensor scale(const Tensor& x, float alpha, float beta = 0);  // alpha * x + beta
 Tensor activation_fwd(Act act, const Tensor& x);
 Tensor activation_bwd(Act act, const Tensor& x, const Tensor& dy);  // dL/dx
 
+// out = y + h * m[:, None] for h, y (N, C...) (y undefined: out = h * m[:, None]), m (N) or
+// (N, 1) f32 (the DropPath residual and its backward). Returns a fresh contiguous (N, C...).
+Tensor row_scale_add(const Tensor& y, const Tensor& h, const Tensor& m);
+
 // GEGLU (diffusers): x (..., 2H) -> a * GELU(g) with [a, g] the two halves; (..., H).
 Tensor geglu_fwd(const Tensor& x);
 Tensor geglu_bwd(const Tensor& x, const Tensor& dy);  // (..., 2H)

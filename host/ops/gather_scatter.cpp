@@ -26,23 +26,41 @@ void check_index(const char* op, const char* arg, const Tensor& t) {
 
 // ---------------------------------------------------------------- gather
 
+namespace {
+// src may have no rows (every index is then out of range: zero rows).
+void check_gather_src(const char* op, const Tensor& src) {
+    check_dtype(op, "src", src, DType::F32);
+    RPF_CHECK(src.ndim() >= 1, op, ": src must have a row dimension, got ", src.describe());
+}
+}  // namespace
+
 void gather_rows_into(const Tensor& src, const Tensor& idx, Tensor& out) {
     const char* op = "gather_rows";
-    check_rows(op, "src", src);
+    check_gather_src(op, src);
     check_index(op, "idx", idx);
+    check_same_device(op, src, idx);
     check_out(op, "out", out, with_rows(src, idx.size(0)), DType::F32);
-    if (idx.numel() == 0) return;
+    if (out.numel() == 0) return;
+    as_int(op, "src size", src.numel());
+    as_int(op, "out size", out.numel());
+    if (src.numel() == 0) {  // no source rows: every index is out of range
+        out.zero_();
+        return;
+    }
     Device& dev = src.device();
     Tensor sc = src.contiguous(), ic = idx.contiguous();
-    int64_t c = row_width(src), m = idx.size(0);
+    const int64_t c = row_width(src), m = idx.size(0);
+    const bool vec4 = c % 4 == 0 && sc.offset() % 4 == 0 && out.offset() % 4 == 0;
     cl_kernel k = dev.kernel("gather_scatter", "gather_rows");
     set_kernel_args(k, sc.buffer(), as_int(sc.offset()), ic.buffer(), as_int(ic.offset()),
-                    out.buffer(), as_int(out.offset()), as_int(m), as_int(c), as_int(src.size(0)));
-    dev.launch1d(k, static_cast<size_t>(m * c));
+                    out.buffer(), as_int(out.offset()), as_int(m), as_int(c), as_int(src.size(0)),
+                    cl_int{vec4 ? 1 : 0});
+    size_t g[2] = {static_cast<size_t>(vec4 ? c / 4 : c), static_cast<size_t>(m)};
+    dev.launch(k, 2, g, nullptr);
 }
 
 Tensor gather_rows(const Tensor& src, const Tensor& idx) {
-    check_rows("gather_rows", "src", src);
+    check_gather_src("gather_rows", src);
     check_index("gather_rows", "idx", idx);
     Tensor out = Tensor::empty(src.device(), with_rows(src, idx.size(0)));
     gather_rows_into(src, idx, out);

@@ -10,7 +10,7 @@ namespace rpf::ops {
 // ---- gather: out[r] = src[idx[r]]; src (N, C...) contiguous rows, idx (M,) i32.
 // An index outside [0, N) gives a zero row (the device cannot throw; use index_csr to
 // validate indices on the host).
-Tensor gather_rows(const Tensor& src, const Tensor& idx);      // (M, C...)
+Tensor gather_rows(const Tensor& src, const Tensor& idx);      // (M, C...); src may have 0 rows
 void gather_rows_into(const Tensor& src, const Tensor& idx, Tensor& out);
 
 // ---- CSR of the sources of every destination: for destination d, perm[offsets[d] ..

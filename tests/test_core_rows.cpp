@@ -1,8 +1,10 @@
-// The PTv3 fused element-wise ops (host/ops/ptv3_fused.hpp) and their autograd wrappers
-// (ag::gelu, ag::drop_path_add in host/autograd_sparse.hpp): forwards against double
-// references (erf GELU, y + h * mask with the mask from the host Philox), device backwards
-// against the analytic double derivative and against central finite differences of the double
-// forward, non-zero buffer offsets, identity cases and bad arguments.
+// The row-wise ops the PTv3 encoder leans on (they were PTv3-only copies until folded into the
+// generic ops): the erf GELU of ops::activation_fwd/bwd at its tails, ops::row_scale_add (the
+// DropPath residual), the float4 path of ops::gather_rows, and their autograd wrappers (ag::gelu,
+// ag::drop_path_add): forwards against double references (erf GELU, y + h * mask with the mask
+// from the host Philox), device backwards against the analytic double derivative and against
+// central finite differences of the double forward, non-zero buffer offsets, identity cases
+// and bad arguments.
 #include <doctest/doctest.h>
 
 #include <cmath>
@@ -11,7 +13,7 @@
 #include "host/autograd_ops.hpp"
 #include "host/autograd_sparse.hpp"
 #include "host/ops/elementwise.hpp"
-#include "host/ops/ptv3_fused.hpp"
+#include "host/ops/gather_scatter.hpp"
 #include "tests/grad_support.hpp"
 #include "tests/ref/random.hpp"
 #include "tests/ref_support.hpp"
@@ -37,7 +39,7 @@ void check_grad(const std::function<Vec(const Vec&)>& f, const Vec& x, const Vec
 
 }  // namespace
 
-TEST_CASE("ptv3_gelu_fwd/bwd: erf GELU and its derivative vs double, tails, offsets") {
+TEST_CASE("activation_fwd/bwd(kGelu): erf GELU and its derivative vs double, tails, offsets") {
     Device& dev = test::device();
     const int rows = 37, cols = 29;  // odd sizes: partial work-groups
     auto x = test::randn(size_t(rows) * cols, 3, 3.0f);
@@ -51,21 +53,19 @@ TEST_CASE("ptv3_gelu_fwd/bwd: erf GELU and its derivative vs double, tails, offs
         want[i] = gelu_ref(x[i]);
         want_dx[i] = dy[i] * gelu_grad_ref(x[i]);
     }
-    RPF_CHECK_CLOSE(ops::ptv3_gelu_fwd(xt).to_host(), want, (Tol{1e-6, 2e-6}), "gelu forward");
-    RPF_CHECK_CLOSE(ops::ptv3_gelu_bwd(xt, dyt).to_host(), want_dx, (Tol{1e-6, 2e-6}),
+    const auto gelu = ops::Act::kGelu;
+    RPF_CHECK_CLOSE(ops::activation_fwd(gelu, xt).to_host(), want, (Tol{1e-6, 2e-6}),
+                    "gelu forward");
+    RPF_CHECK_CLOSE(ops::activation_bwd(gelu, xt, dyt).to_host(), want_dx, (Tol{1e-6, 2e-6}),
                     "gelu backward");
-    // same formula as the generic activation kernel
-    auto generic = ops::activation_fwd(ops::Act::kGelu, xt).to_host();
-    RPF_CHECK_CLOSE(ops::ptv3_gelu_fwd(xt).to_host(), test::to_double(generic), (Tol{1e-7, 3e-7}),
-                    "gelu vs activation_fwd");
     // strided input goes through contiguous()
     Tensor xs = xt.transpose(0, 1);
-    auto ys = ops::ptv3_gelu_fwd(xs).to_host();
+    auto ys = ops::activation_fwd(gelu, xs).to_host();
     Vec want_s(x.size());
     for (int c = 0; c < cols; ++c)
         for (int r = 0; r < rows; ++r) want_s[size_t(c) * rows + r] = want[size_t(r) * cols + c];
     RPF_CHECK_CLOSE(ys, want_s, (Tol{1e-6, 2e-6}), "gelu transposed input");
-    CHECK_THROWS_AS(ops::ptv3_gelu_bwd(xt, Tensor::zeros(dev, {rows, cols + 1})), Error);
+    CHECK_THROWS_AS(ops::activation_bwd(gelu, xt, Tensor::zeros(dev, {rows, cols + 1})), Error);
 }
 
 TEST_CASE("ag::gelu: gradient vs finite differences of the double GELU") {
@@ -87,7 +87,7 @@ TEST_CASE("ag::gelu: gradient vs finite differences of the double GELU") {
     check_grad(f, xd, test::to_double(g), vx->grad.to_host(), "dx");
 }
 
-TEST_CASE("ptv3_row_scale_add: y + h * m[row], without y, (N, 1) mask, bad shapes") {
+TEST_CASE("row_scale_add: y + h * m[row], without y, (N, 1) mask, bad shapes") {
     Device& dev = test::device();
     const int rows = 53, cols = 19;
     auto y = test::randn(size_t(rows) * cols, 11), h = test::randn(size_t(rows) * cols, 12);
@@ -102,12 +102,12 @@ TEST_CASE("ptv3_row_scale_add: y + h * m[row], without y, (N, 1) mask, bad shape
             want_h[e] = double(h[e]) * m[r];
             want[e] = y[e] + want_h[e];
         }
-    RPF_CHECK_CLOSE(ops::ptv3_row_scale_add(yt, ht, mt).to_host(), want, (Tol{1e-6, 1e-6}),
+    RPF_CHECK_CLOSE(ops::row_scale_add(yt, ht, mt).to_host(), want, (Tol{1e-6, 1e-6}),
                     "with y");
-    RPF_CHECK_CLOSE(ops::ptv3_row_scale_add(Tensor(), ht, mt.view({rows, 1})).to_host(), want_h,
+    RPF_CHECK_CLOSE(ops::row_scale_add(Tensor(), ht, mt.view({rows, 1})).to_host(), want_h,
                     (Tol{1e-6, 1e-6}), "without y");
-    CHECK_THROWS_AS(ops::ptv3_row_scale_add(yt, ht, Tensor::zeros(dev, {rows + 1})), Error);
-    CHECK_THROWS_AS(ops::ptv3_row_scale_add(Tensor::zeros(dev, {rows, cols + 1}), ht, mt), Error);
+    CHECK_THROWS_AS(ops::row_scale_add(yt, ht, Tensor::zeros(dev, {rows + 1})), Error);
+    CHECK_THROWS_AS(ops::row_scale_add(Tensor::zeros(dev, {rows, cols + 1}), ht, mt), Error);
 }
 
 TEST_CASE("ag::drop_path_add: y + DropPath(h) with the Philox mask; grads; identity cases") {
@@ -176,7 +176,7 @@ TEST_CASE("ag::drop_path_add: y + DropPath(h) with the Philox mask; grads; ident
                     Error);
 }
 
-TEST_CASE("ptv3_gather_rows: rows by index, zero rows out of range, vec4 and scalar widths") {
+TEST_CASE("gather_rows: float4 and scalar rows, zero rows out of range, no source rows") {
     Device& dev = test::device();
     const int n = 31, m = 45;
     std::vector<int32_t> idx(m);
@@ -194,17 +194,20 @@ TEST_CASE("ptv3_gather_rows: rows by index, zero rows out of range, vec4 and sca
             if (idx[r] >= 0 && idx[r] < n)
                 for (int j = 0; j < c; ++j) want[size_t(r) * c + j] = src[size_t(idx[r]) * c + j];
         INFO("c = " << c);
-        RPF_CHECK_CLOSE(ops::ptv3_gather_rows(st, it).to_host(), want, (Tol{0, 0}), "offset src");
-        RPF_CHECK_CLOSE(ops::ptv3_gather_rows(sa, it).to_host(), want, (Tol{0, 0}), "aligned src");
+        RPF_CHECK_CLOSE(ops::gather_rows(st, it).to_host(), want, (Tol{0, 0}), "offset src");
+        RPF_CHECK_CLOSE(ops::gather_rows(sa, it).to_host(), want, (Tol{0, 0}), "aligned src");
     }
     // (N, A, B) rows, and an empty index list
     auto src3 = test::randn(size_t(n) * 8, 40);
     Tensor s3 = Tensor::from_host(dev, {n, 2, 4}, src3);
-    Tensor g3 = ops::ptv3_gather_rows(s3, it);
+    Tensor g3 = ops::gather_rows(s3, it);
     CHECK(g3.shape() == Shape{m, 2, 4});
     auto g3h = g3.to_host();
     CHECK(g3h[size_t(12) * 8 + 5] == src3[size_t(idx[12]) * 8 + 5]);
-    CHECK(ops::ptv3_gather_rows(s3, Tensor::from_host_i32(dev, {0}, {})).numel() == 0);
-    CHECK_THROWS_AS(ops::ptv3_gather_rows(s3, Tensor::from_host(dev, {m}, std::vector<float>(m))),
+    CHECK(ops::gather_rows(s3, Tensor::from_host_i32(dev, {0}, {})).numel() == 0);
+    CHECK_THROWS_AS(ops::gather_rows(s3, Tensor::from_host(dev, {m}, std::vector<float>(m))),
                     Error);
+    // a source without rows: every index is out of range, zero rows
+    auto z = ops::gather_rows(Tensor::zeros(dev, {0, 3}), it).to_host();
+    CHECK(z == std::vector<float>(size_t(m) * 3, 0.0f));
 }
