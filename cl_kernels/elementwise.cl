@@ -16,7 +16,7 @@ inline int rpf_bcast_offset(int i, int8 size, int8 stride) {
     return off;
 }
 
-// op: 0 add, 1 sub, 2 mul, 3 div
+// op: 0 add, 1 sub, 2 mul (ops::Binary)
 __kernel void binary_bcast_fwd(__global const float* a, int a_off, int8 a_stride,
                                __global const float* b, int b_off, int8 b_stride,
                                __global float* out, int out_off, int n, int8 size, int op) {
@@ -24,7 +24,7 @@ __kernel void binary_bcast_fwd(__global const float* a, int a_off, int8 a_stride
     if (i >= n) return;
     float x = a[a_off + rpf_bcast_offset(i, size, a_stride)];
     float y = b[b_off + rpf_bcast_offset(i, size, b_stride)];
-    float r = op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y;
+    float r = op == 0 ? x + y : op == 1 ? x - y : x * y;
     out[out_off + i] = r;
 }
 
@@ -33,7 +33,7 @@ __kernel void binary_bcast_fwd(__global const float* a, int a_off, int8 a_stride
 inline void rpf_binary_chunk(__global const float* a, __global const float* b,
                              __global float* out, int m, int op) {
     float8 x = rpf_load8(a, m), y = rpf_load8(b, m);
-    rpf_store8(op == 0 ? x + y : op == 1 ? x - y : op == 2 ? x * y : x / y, out, m);
+    rpf_store8(op == 0 ? x + y : op == 1 ? x - y : x * y, out, m);
 }
 
 __kernel void binary_same_fwd(__global const float* a, int a_off, __global const float* b,

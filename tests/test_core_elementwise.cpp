@@ -46,7 +46,7 @@ TEST_CASE("binary ops broadcast like NumPy") {
                                {{513, 3}, {513, 1}}, {{2, 1, 7}, {4, 1}}, {{5000, 3}, {1, 3}},
                                {{93, 13}, {93, 13}}, {{37, 40}, {40}}, {{11, 21}, {21}}};
     for (auto& c : cases)
-        for (int op = 0; op < 4; ++op) {
+        for (int op = 0; op < 3; ++op) {
             auto ha = randn(shape_numel(c.a), 1 + op);
             auto hb = randu(shape_numel(c.b), 2 + op, 0.5f, 2.0f);
             Tensor a = Tensor::from_host(dev, c.a, ha), b = Tensor::from_host(dev, c.b, hb);

@@ -42,7 +42,7 @@ Shape broadcast_shape(const char* op, const Shape& a, const Shape& b) {
 }
 
 Tensor binary(Binary op, const Tensor& a, const Tensor& b) {
-    static const char* names[] = {"add", "sub", "mul", "div"};
+    static const char* names[] = {"add", "sub", "mul"};
     const char* name = names[static_cast<int>(op)];
     check_in(name, "a", a);
     check_in(name, "b", b);

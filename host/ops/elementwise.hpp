@@ -7,7 +7,7 @@
 
 namespace rpf::ops {
 
-enum class Binary { kAdd = 0, kSub = 1, kMul = 2, kDiv = 3 };
+enum class Binary { kAdd = 0, kSub = 1, kMul = 2 };
 enum class Act { kGelu = 0, kSilu = 1, kRelu = 2 };  // GELU is the exact erf form
 
 Shape broadcast_shape(const char* op, const Shape& a, const Shape& b);
@@ -16,7 +16,6 @@ Tensor binary(Binary op, const Tensor& a, const Tensor& b);  // any strides, bro
 inline Tensor add(const Tensor& a, const Tensor& b) { return binary(Binary::kAdd, a, b); }
 inline Tensor sub(const Tensor& a, const Tensor& b) { return binary(Binary::kSub, a, b); }
 inline Tensor mul(const Tensor& a, const Tensor& b) { return binary(Binary::kMul, a, b); }
-inline Tensor div(const Tensor& a, const Tensor& b) { return binary(Binary::kDiv, a, b); }
 
 // Backward of broadcasting: sums `grad` (the broadcast shape) down to `shape`.
 // out = beta * out + reduced (out must have `shape`, contiguous).
