@@ -15,7 +15,7 @@ inline float rpf_loss_term(float a, float b, int mode) {
     return fmax(a, 0.0f) - a * b + log1p(exp(-fabs(a)));
 }
 
-__kernel void reduce_partials(__global const float* a, int a_off, __global const float* b,
+__kernel void loss_reduce_partials(__global const float* a, int a_off, __global const float* b,
                               int b_off, int n, int mode, __global float* partials) {
     int g = RPF_GID0;
     if (g >= RPF_RED_PARTIALS) return;
@@ -30,7 +30,7 @@ __kernel void reduce_partials(__global const float* a, int a_off, __global const
 }
 
 // Single work-item: pairwise tree over the partials (in place), out[out_off] = alpha * total.
-__kernel void reduce_finish(__global float* partials, __global float* out, int out_off,
+__kernel void loss_reduce_finish(__global float* partials, __global float* out, int out_off,
                             float alpha) {
     if (RPF_GID0 != 0) return;
     for (int s = RPF_RED_PARTIALS / 2; s > 0; s >>= 1)

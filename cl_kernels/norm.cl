@@ -105,7 +105,7 @@ __kernel void layer_norm_bwd_dx(__global const float* x, int x_off, __global con
 //   0: xhat = x;  1: (x - a[row]) * b[row];  2: (x - a[col]) * b[col];
 //   3: x * b[row * heads + col / head_dim]   (QK-norm: b holds sqrt(D) / max(|x|, eps))
 // writes p_xdy[(g, k, col)] = sum dy * xhat and, when want_dy, p_dy[(g, k, col)] = sum dy.
-__kernel void grad_partials(__global const float* x, int x_off, int ldx,
+__kernel void norm_grad_partials(__global const float* x, int x_off, int ldx,
                             __global const float* dy, int dy_off, int lddy,
                             __global const float* a, int a_off, __global const float* b,
                             int b_off, int stats_mode, int head_dim, int heads,
@@ -133,7 +133,7 @@ __kernel void grad_partials(__global const float* x, int x_off, int ldx,
 }
 
 // out[g * out_ld + col] = beta * out[...] + alpha * sum_k partial[(g, k, col)], k in order.
-__kernel void partials_finish(__global const float* partial, int nchunk, int c, int groups,
+__kernel void norm_partials_finish(__global const float* partial, int nchunk, int c, int groups,
                               __global float* out, int out_off, int out_ld, float alpha,
                               float beta) {
     int i = RPF_GID0;
@@ -146,7 +146,7 @@ __kernel void partials_finish(__global const float* partial, int nchunk, int c, 
 }
 
 // out = beta * out + in (n elements).
-__kernel void accumulate(__global const float* in, __global float* out, int out_off, int n,
+__kernel void norm_accumulate(__global const float* in, __global float* out, int out_off, int n,
                          float beta) {
     int i = RPF_GID0;
     if (i >= n) return;
@@ -257,7 +257,7 @@ __kernel void qk_norm_bwd_dx(__global const float* x, int x_off, int ldx,
 // ---------------------------------------------------------------- BatchNorm1d
 
 // Partial column sums of x (mode 0) or (x - mean[col])^2 (mode 1) over chunks of rows.
-__kernel void bn_stat_partials(__global const float* x, int x_off, __global const float* mean,
+__kernel void batch_norm_stat_partials(__global const float* x, int x_off, __global const float* mean,
                                int m_off, int mode, __global float* partial, int rows, int c,
                                int nchunk) {
     int i = RPF_GID0;
@@ -278,7 +278,7 @@ __kernel void bn_stat_partials(__global const float* x, int x_off, __global cons
 }
 
 // Train: rstd from the biased batch variance; running stats updated with the unbiased one.
-__kernel void bn_finalize_train(__global const float* var, __global float* rstd, int r_off,
+__kernel void batch_norm_finalize_train(__global const float* var, __global float* rstd, int r_off,
                                 __global const float* mean, int m_off, __global float* run_mean,
                                 int rm_off, __global float* run_var, int rv_off, int c, int rows,
                                 float eps, float momentum) {
@@ -293,7 +293,7 @@ __kernel void bn_finalize_train(__global const float* var, __global float* rstd,
 }
 
 // Eval: mean and rstd from the running statistics.
-__kernel void bn_finalize_eval(__global const float* run_mean, int rm_off,
+__kernel void batch_norm_finalize_eval(__global const float* run_mean, int rm_off,
                                __global const float* run_var, int rv_off, __global float* mean,
                                int m_off, __global float* rstd, int r_off, int c, float eps) {
     int j = RPF_GID0;
@@ -302,7 +302,7 @@ __kernel void bn_finalize_eval(__global const float* run_mean, int rm_off,
     rstd[r_off + j] = 1.0f / sqrt(run_var[rv_off + j] + eps);
 }
 
-__kernel void bn_apply(__global const float* x, int x_off, __global const float* mean,
+__kernel void batch_norm_apply(__global const float* x, int x_off, __global const float* mean,
                        int m_off, __global const float* rstd, int r_off,
                        __global const float* gamma, int g_off,
                        __global const float* beta, int b_off, __global float* y, int y_off,
@@ -318,7 +318,7 @@ __kernel void bn_apply(__global const float* x, int x_off, __global const float*
 }
 
 // dx = gamma * rstd * (dy - [train] (sum_dy + xhat * sum_dyxhat) / N).
-__kernel void bn_bwd_dx(__global const float* x, int x_off, __global const float* dy, int dy_off,
+__kernel void batch_norm_bwd_dx(__global const float* x, int x_off, __global const float* dy, int dy_off,
                         __global const float* mean, int m_off, __global const float* rstd,
                         int r_off, __global const float* gamma, int g_off,
                         __global const float* sum_dy,

@@ -21,7 +21,7 @@ __kernel void adamw_step(__global float* p, int p_off, __global const float* g, 
 
 // partial[c] = sum of x[c*chunk .. min(n,(c+1)*chunk))^2, accumulated in float with Kahan
 // compensation.
-__kernel void sumsq_partial(__global const float* x, int x_off, int n, int chunk,
+__kernel void sum_of_squares_partial(__global const float* x, int x_off, int n, int chunk,
                             __global float* partial, int part_off) {
     int c = RPF_GID0;
     int start = c * chunk;
@@ -38,7 +38,7 @@ __kernel void sumsq_partial(__global const float* x, int x_off, int n, int chunk
     partial[part_off + c] = s;
 }
 
-__kernel void scale_inplace(__global float* x, int x_off, int n, float alpha) {
+__kernel void clip_grad_norm_scale(__global float* x, int x_off, int n, float alpha) {
     int i = RPF_GID0;
     if (i >= n) return;
     x[x_off + i] *= alpha;

@@ -11,7 +11,7 @@
 
 // Work-item g reduces points [g*chunk, min(n, (g+1)*chunk)) of coord (n, 3):
 // part[g*7 + 0..2] = min, 3..5 = max, 6 = 1 when a coordinate is not finite.
-__kernel void minmax_partial(__global const float* coord, int c_off, int n, int chunk,
+__kernel void grid_minmax_partial(__global const float* coord, int c_off, int n, int chunk,
                              __global float* part) {
     int g = get_global_id(0);
     int p0 = g * chunk, p1 = min(n, p0 + chunk);
@@ -31,7 +31,7 @@ __kernel void minmax_partial(__global const float* coord, int c_off, int n, int 
 
 // One work-item: out[0..2] = min, out[3..5] = max, out[6] = max over axes of
 // (max - min) / grid_size (the largest grid value before trunc), out[7] = non-finite flag.
-__kernel void minmax_final(__global const float* part, int nparts, float grid_size,
+__kernel void grid_minmax_final(__global const float* part, int nparts, float grid_size,
                            __global float* out) {
     if (get_global_id(0) != 0) return;
     float mn[3] = {INFINITY, INFINITY, INFINITY}, mx[3] = {-INFINITY, -INFINITY, -INFINITY};
@@ -117,7 +117,7 @@ inline ulong curve_code(int kind, uint x, uint y, uint z, int depth) {
 
 // Work-item (p, r): code[r, p] = object[p] << 3*depth | curve(kinds[r], grid[p]). The row is
 // the second dimension, so the order kind is uniform within a work-group.
-__kernel void encode_rows(__global const int* grid, int g_off, __global const int* object,
+__kernel void encode_curve_rows(__global const int* grid, int g_off, __global const int* object,
                           int o_off, int n, int depth, __global const int* kinds, int nrows,
                           __global long* code) {
     int p = get_global_id(0), r = get_global_id(1);

@@ -1,14 +1,14 @@
 // Submanifold sparse convolution (host/ops/sparse_conv.hpp). Direct kernels (the defaults):
-// spconv_fwd_direct (implicit GEMM, x rows read through nbr), spconv_dx_direct (through the
-// transpose CSR, ascending destination order), spconv_dw_partial + spconv_dw_reduce (present
+// sparse_conv_fwd_direct (implicit GEMM, x rows read through nbr), sparse_conv_dx_direct (through the
+// transpose CSR, ascending destination order), sparse_conv_dw_partial + sparse_conv_dw_reduce (present
 // neighbours only, split-N partials summed in fixed order), with the weight packers. GEMM
-// variants: spconv_im2col (rows of [x[nbr[i,0]], ..., x[nbr[i,K-1]]], zero when absent) and
-// spconv_gather_t ([sum_{i: nbr[i,k]=j} dy[i]]_k), fed to ops::gemm. No atomics anywhere: every
+// variants: sparse_conv_im2col (rows of [x[nbr[i,0]], ..., x[nbr[i,K-1]]], zero when absent) and
+// sparse_conv_gather_t ([sum_{i: nbr[i,k]=j} dy[i]]_k), fed to ops::gemm. No atomics anywhere: every
 // result is bitwise reproducible run to run. CPU-style: no barriers, no local memory.
 
 // out[r, k*cin + c] = x[nbr[row0 + r, k], c], zero when the entry is outside [0, n_src).
 // Grid: rows * koff.
-__kernel void spconv_im2col(__global const float* x, int x_off, int n_src, int cin,
+__kernel void sparse_conv_im2col(__global const float* x, int x_off, int n_src, int cin,
                             __global const int* nbr, int nbr_off, int koff, int row0, int rows,
                             __global float* out, int o_off) {
     int g = RPF_GID0;
@@ -31,7 +31,7 @@ __kernel void spconv_im2col(__global const float* x, int x_off, int n_src, int c
 // out[r, k*cout + o] = sum over p in [off[(row0+r)*koff + k], off[(row0+r)*koff + k + 1]) of
 // dy[rows_idx[p], o], in ascending p (the CSR lists destinations in ascending order).
 // Grid: rows * koff.
-__kernel void spconv_gather_t(__global const float* dy, int dy_off, int cout,
+__kernel void sparse_conv_gather_t(__global const float* dy, int dy_off, int cout,
                               __global const int* off, int off_off, __global const int* ridx,
                               int r_off, int koff, int row0, int rows, __global float* out,
                               int o_off) {
@@ -55,7 +55,7 @@ __kernel void spconv_gather_t(__global const float* dy, int dy_off, int cout,
 }
 
 // wt[k, o, c] = w[o, k, c]. Grid: koff * cout (one row of cin floats each).
-__kernel void spconv_relayout_w(__global const float* w, int w_off, int cout, int koff, int cin,
+__kernel void sparse_conv_relayout_w(__global const float* w, int w_off, int cout, int koff, int cin,
                                 __global float* wt) {
     int g = RPF_GID0;
     if (g >= koff * cout) return;
@@ -70,7 +70,7 @@ __kernel void spconv_relayout_w(__global const float* w, int w_off, int cout, in
 // dy[i, o] * x[j, c], ascending i. One work-item holds a DW_MR (o) x 16 (c) block of one
 // offset k in registers (two float8). Grid: (o tiles * c tiles, koff, splits), local (16,1,1).
 #define DW_MR 6
-__kernel void spconv_dw_partial(__global const float* x, int x_off, int n_src, int cin,
+__kernel void sparse_conv_dw_partial(__global const float* x, int x_off, int n_src, int cin,
                                 __global const int* nbr, int nbr_off, int koff,
                                 __global const float* dy, int dy_off, int cout, int n,
                                 int rps, __global float* partial) {
@@ -128,7 +128,7 @@ __kernel void spconv_dw_partial(__global const float* x, int x_off, int n_src, i
 }
 
 // dw[e] = beta * dw[e] + sum_{s < splits} partial[s, e], s ascending (beta 0 never reads dw).
-__kernel void spconv_dw_reduce(__global const float* partial, int splits, int numel,
+__kernel void sparse_conv_dw_reduce(__global const float* partial, int splits, int numel,
                                __global float* dw, int dw_off, float beta) {
     int e = RPF_GID0;
     if (e >= numel) return;
@@ -142,12 +142,12 @@ __kernel void spconv_dw_reduce(__global const float* partial, int splits, int nu
 // loops over the offsets k and input channels c, reading x rows through nbr (absent rows point
 // at zrow, a row of cin zeros; an offset absent for all FW_MR rows is skipped). wp is the
 // weight packed in panels of 16 outputs, (cpad / 16, K*Cin, 16), zero padded beyond Cout
-// (spconv_pack_w), so that the inner loop reads it contiguously. With has_rows, block b
+// (sparse_conv_pack_w), so that the inner loop reads it contiguously. With has_rows, block b
 // computes rows rows[b*FW_MR ..] (a permutation of [0, n), e.g. rows grouped by neighbour
-// mask, spconv_row_mask) instead of b*FW_MR ..; each row's sum runs in the same order either
+// mask, sparse_conv_row_mask) instead of b*FW_MR ..; each row's sum runs in the same order either
 // way, so the result is bitwise the same. Grid: (cpad / 16, ceil(n / FW_MR)), local (1, 16).
 #define FW_MR 6
-__kernel void spconv_fwd_direct(__global const float* x, int x_off, int n_src, int cin,
+__kernel void sparse_conv_fwd_direct(__global const float* x, int x_off, int n_src, int cin,
                                 __global const int* nbr, int nbr_off, int koff,
                                 __global const float* wp,
                                 __global const float* bias, int bias_off, int has_bias,
@@ -219,9 +219,9 @@ __kernel void spconv_fwd_direct(__global const float* x, int x_off, int n_src, i
 // t = 0, 1, ... (ascending destination order; rows with a shorter list read zrow, Cout zeros)
 // and accumulates dy[i] . W[:, k, c]. Offsets with empty lists for all DX_MR rows are
 // skipped. wq: the weight packed as (ceil(Cin/16), K*Cout, 16), wq[p, k*cout + o, q] =
-// w[o, k, 16 p + q] (spconv_pack_wt). Grid: (ceil(Cin/16), ceil(n_src / DX_MR)), local (1, 16).
+// w[o, k, 16 p + q] (sparse_conv_pack_wt). Grid: (ceil(Cin/16), ceil(n_src / DX_MR)), local (1, 16).
 #define DX_MR 6
-__kernel void spconv_dx_direct(__global const float* dy, int dy_off, int cout,
+__kernel void sparse_conv_dx_direct(__global const float* dy, int dy_off, int cout,
                                __global const int* off, int off_off, __global const int* ridx,
                                int r_off, int koff, __global const float* wq,
                                __global float* dx, int dx_off, int cin, int n_src,
@@ -280,7 +280,7 @@ __kernel void spconv_dx_direct(__global const float* dy, int dy_off, int cout,
 
 // wp[kk, o] = w[o, kk] for o < cout, 0 for cout <= o < cpad: (KC, cpad). One work-item per
 // destination row kk. Grid: kc.
-__kernel void spconv_pad_w(__global const float* w, int w_off, int cout, int kc, int cpad,
+__kernel void sparse_conv_pad_w(__global const float* w, int w_off, int cout, int kc, int cpad,
                            __global float* wp) {
     int kk = RPF_GID0;
     if (kk >= kc) return;
@@ -290,7 +290,7 @@ __kernel void spconv_pad_w(__global const float* w, int w_off, int cout, int kc,
 
 // wp[p, kk, q] = w[16 p + q, kk] (0 beyond cout): the direct forward's panels, (P, KC, 16).
 // One work-item per panel row (p, kk). Grid: P * kc.
-__kernel void spconv_pack_w(__global const float* w, int w_off, int cout, int kc,
+__kernel void sparse_conv_pack_w(__global const float* w, int w_off, int cout, int kc,
                             __global float* wp) {
     int g = RPF_GID0;
     int np = (cout + 15) / 16;
@@ -305,7 +305,7 @@ __kernel void spconv_pack_w(__global const float* w, int w_off, int cout, int kc
 
 // wq[p, k*cout + o, q] = w[o, k, 16 p + q] (0 beyond cin): dX's panels. One work-item per
 // panel row (p, k*cout + o). Grid: P * koff * cout.
-__kernel void spconv_pack_wt(__global const float* w, int w_off, int cout, int koff, int cin,
+__kernel void sparse_conv_pack_wt(__global const float* w, int w_off, int cout, int koff, int cin,
                              __global float* wq) {
     int g = RPF_GID0;
     int np = (cin + 15) / 16, rows = koff * cout;
@@ -322,7 +322,7 @@ __kernel void spconv_pack_wt(__global const float* w, int w_off, int cout, int k
 
 // key[i] = bit k set iff nbr[i, k] is in [0, n_src) (koff <= 63): the presence mask that
 // sparse_conv_row_order sorts rows by. Grid: n.
-__kernel void spconv_row_mask(__global const int* nbr, int nbr_off, int n, int koff, int n_src,
+__kernel void sparse_conv_row_mask(__global const int* nbr, int nbr_off, int n, int koff, int n_src,
                               __global long* key) {
     int i = RPF_GID0;
     if (i >= n) return;
@@ -340,11 +340,11 @@ __kernel void spconv_row_mask(__global const int* nbr, int nbr_off, int n, int k
 // across lanes at the end); offsets absent for all its rows are skipped (with NT_MR 1: exactly
 // the absent offsets of its row). Consecutive
 // work-items (dimension 0) take consecutive row blocks of the same outputs, so each weight
-// row is streamed from memory about once. Rows as spconv_fwd_direct (rows[] when has_rows).
+// row is streamed from memory about once. Rows as sparse_conv_fwd_direct (rows[] when has_rows).
 // Needs cin % 8 == 0. Grid: (ceil(n / NT_MR), ceil(cout / NT_NR)).
 #define NT_MR 1
 #define NT_NR 8
-__kernel void spconv_fwd_nt(__global const float* x, int x_off, int n_src, int cin,
+__kernel void sparse_conv_fwd_nt(__global const float* x, int x_off, int n_src, int cin,
                             __global const int* nbr, int nbr_off, int koff,
                             __global const float* w, int w_off,
                             __global const float* bias, int bias_off, int has_bias,

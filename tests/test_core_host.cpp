@@ -8,7 +8,13 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
+#include <map>
 #include <numeric>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include "host/cl_sources.hpp"
 #include "host/program_cache.hpp"
@@ -206,4 +212,55 @@ TEST_CASE("copy into a strided destination view (column blocks)") {
                                              : 0.0f;
             CHECK(o[r * 50 + c] == want);
         }
+}
+
+TEST_CASE("kernel names: each starts with its family or with the op that launches it") {
+    // The naming convention of cl_kernels/: <family>_... or <op>_..., the op being the host
+    // wrapper of the family's header that launches it (ops::gemm -> gemm_*, ops::batch_norm_fwd
+    // -> batch_norm_*). A kernel added with a generic name ("accumulate") fails here.
+    const std::map<std::string, std::vector<std::string>> prefixes = {
+        {"attention", {"attention_"}},
+        {"elementwise",
+         {"binary_", "sum_to_shape", "axpy", "scale_", "activation_", "row_scale_add", "geglu_"}},
+        {"embed", {"timestep_embed_", "nerf_embed_"}},
+        {"gather_scatter", {"gather_rows", "segment_reduce"}},
+        {"loss", {"loss_", "mse_", "bce_"}},
+        {"matmul", {"gemm_"}},
+        {"norm", {"norm_", "layer_norm_", "adaln_modulate_", "qk_norm_", "batch_norm_"}},
+        {"optim", {"adamw_", "sum_of_squares_", "clip_grad_norm_"}},
+        {"random", {"philox_"}},
+        {"serialize",
+         {"grid_", "encode_curve_", "radix_", "inverse_perm", "patch_", "compose_index",
+          "neighbour_", "pool_"}},
+        {"sparse_conv", {"sparse_conv_"}},
+        {"tensor", {"strided_copy", "copy2d_"}},
+    };
+    const std::regex kernel(R"((?:__)?kernel\s+(?:__attribute__\(\([^)]*\)\)\s*)?void\s+(\w+)\s*\()");
+    const std::regex macro(R"(^(?:STRIDED_COPY2?|COPY2D)\((\w+),)");
+    size_t families = 0;
+    for (const auto& e : std::filesystem::directory_iterator(RPF_SOURCE_DIR "/cl_kernels")) {
+        if (e.path().extension() != ".cl") continue;
+        const std::string family = e.path().stem().string();
+        CAPTURE(family);
+        auto it = prefixes.find(family);
+        REQUIRE_MESSAGE(it != prefixes.end(), "a new kernel family: add its prefixes here");
+        ++families;
+        std::ifstream in(e.path());
+        std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+        std::vector<std::string> names;
+        for (std::sregex_iterator m(text.begin(), text.end(), kernel), end; m != end; ++m)
+            if ((*m)[1] != "NAME") names.push_back((*m)[1]);
+        std::istringstream lines(text);
+        for (std::string line; std::getline(lines, line);) {
+            std::smatch m;
+            if (std::regex_search(line, m, macro)) names.push_back(m[1]);
+        }
+        CHECK(!names.empty());
+        for (const auto& n : names) {
+            bool ok = false;
+            for (const auto& p : it->second) ok = ok || n.rfind(p, 0) == 0;
+            CHECK_MESSAGE(ok, "kernel ", n);
+        }
+    }
+    CHECK(families == prefixes.size());
 }

@@ -17,11 +17,11 @@ void reduce(const Tensor& a, const Tensor* b, int mode, float alpha, Tensor& out
     Tensor ac = a.contiguous();
     Tensor bc = b ? b->contiguous() : ac;
     Tensor partials = Tensor::empty(dev, {kReducePartials});
-    cl_kernel k1 = dev.kernel("loss", "reduce_partials");
+    cl_kernel k1 = dev.kernel("loss", "loss_reduce_partials");
     set_kernel_args(k1, ac.buffer(), as_int(ac.offset()), bc.buffer(), as_int(bc.offset()),
                     as_int(a.numel()), static_cast<cl_int>(mode), partials.buffer());
     dev.launch1d(k1, kReducePartials);
-    cl_kernel k2 = dev.kernel("loss", "reduce_finish");
+    cl_kernel k2 = dev.kernel("loss", "loss_reduce_finish");
     set_kernel_args(k2, partials.buffer(), out.buffer(), as_int(out.offset()), alpha);
     dev.launch1d(k2, 1);
 }

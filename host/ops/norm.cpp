@@ -1,6 +1,6 @@
 // Host wrappers of cl_kernels/norm.cl: LayerNorm, AdaLN modulation, QK-norm, BatchNorm1d.
-// Column reductions run as grad_partials/bn_stat_partials (fixed 64-row chunks) followed by
-// partials_finish, so results do not depend on the device or its work-group size.
+// Column reductions run as norm_grad_partials/batch_norm_stat_partials (fixed 64-row chunks) followed by
+// norm_partials_finish, so results do not depend on the device or its work-group size.
 #include "host/ops/norm.hpp"
 
 #include <cmath>
@@ -37,7 +37,7 @@ Partials grad_partials(Device& dev, RowBlock x, RowBlock dy, cl_mem a, cl_int a_
     p.nchunk = nchunks(group_rows);
     p.xdy = Tensor::empty(dev, {groups, p.nchunk, c});
     if (want_dy) p.dy = Tensor::empty(dev, {groups, p.nchunk, c});
-    cl_kernel k = dev.kernel("norm", "grad_partials");
+    cl_kernel k = dev.kernel("norm", "norm_grad_partials");
     cl_mem pdy = want_dy ? p.dy.buffer() : p.xdy.buffer();
     set_kernel_args(k, x.buf, x.off, x.ld, dy.buf, dy.off, dy.ld, a, a_off, b, b_off,
                     static_cast<cl_int>(mode), static_cast<cl_int>(head_dim),
@@ -50,7 +50,7 @@ Partials grad_partials(Device& dev, RowBlock x, RowBlock dy, cl_mem a, cl_int a_
 // out[g * out_ld + col] = beta * out + alpha * sum_k partial[g, k, col].
 void finish(Device& dev, const Tensor& partial, int64_t nchunk, int64_t c, int64_t groups,
             cl_mem out, int64_t out_off, int64_t out_ld, float alpha, float beta) {
-    cl_kernel k = dev.kernel("norm", "partials_finish");
+    cl_kernel k = dev.kernel("norm", "norm_partials_finish");
     set_kernel_args(k, partial.buffer(), as_int(nchunk), as_int(c), as_int(groups), out,
                     as_int(out_off), as_int(out_ld), alpha, beta);
     dev.launch1d(k, static_cast<size_t>(groups * c));
@@ -62,7 +62,7 @@ void check_param_grad(const char* op, const char* arg, const Tensor* g, const Sh
     RPF_CHECK(g->is_contiguous(), op, ": ", arg, " must be contiguous, got ", g->describe());
 }
 void accumulate(Device& dev, const Tensor& in, Tensor& out, float beta) {
-    cl_kernel k = dev.kernel("norm", "accumulate");
+    cl_kernel k = dev.kernel("norm", "norm_accumulate");
     set_kernel_args(k, in.buffer(), out.buffer(), as_int(out.offset()), as_int(in.numel()), beta);
     dev.launch1d(k, static_cast<size_t>(in.numel()));
 }
@@ -334,7 +334,7 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
         int64_t nch = nchunks(n);
         Tensor partial = Tensor::empty(dev, {nch, c});
         Tensor var = Tensor::empty(dev, {c});
-        cl_kernel kp = dev.kernel("norm", "bn_stat_partials");
+        cl_kernel kp = dev.kernel("norm", "batch_norm_stat_partials");
         for (int mode = 0; mode < 2; ++mode) {
             set_kernel_args(kp, xc.buffer(), as_int(xc.offset()), out.mean.buffer(), m_off,
                             static_cast<cl_int>(mode), partial.buffer(), as_int(n), as_int(c),
@@ -347,19 +347,19 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
                 finish(dev, partial, nch, c, 1, var.buffer(), 0, c, 1.0f / static_cast<float>(n),
                        0.0f);
         }
-        cl_kernel kf = dev.kernel("norm", "bn_finalize_train");
+        cl_kernel kf = dev.kernel("norm", "batch_norm_finalize_train");
         set_kernel_args(kf, var.buffer(), out.rstd.buffer(), r_off, out.mean.buffer(), m_off,
                         running_mean.buffer(), as_int(running_mean.offset()), running_var.buffer(),
                         as_int(running_var.offset()), as_int(c), as_int(n), eps, momentum);
         dev.launch1d(kf, static_cast<size_t>(c));
     } else {
-        cl_kernel kf = dev.kernel("norm", "bn_finalize_eval");
+        cl_kernel kf = dev.kernel("norm", "batch_norm_finalize_eval");
         set_kernel_args(kf, running_mean.buffer(), as_int(running_mean.offset()),
                         running_var.buffer(), as_int(running_var.offset()), out.mean.buffer(),
                         m_off, out.rstd.buffer(), r_off, as_int(c), eps);
         dev.launch1d(kf, static_cast<size_t>(c));
     }
-    cl_kernel ka = dev.kernel("norm", "bn_apply");
+    cl_kernel ka = dev.kernel("norm", "batch_norm_apply");
     set_kernel_args(ka, xc.buffer(), as_int(xc.offset()), out.mean.buffer(), m_off,
                     out.rstd.buffer(), r_off, gc.buffer(), as_int(gc.offset()), bc.buffer(),
                     as_int(bc.offset()), out.y.buffer(), as_int(out.y.offset()), as_int(c),
@@ -410,7 +410,7 @@ void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
         if (dgamma) accumulate(dev, sum_dyxh, *dgamma, beta_acc);
         if (dbeta) accumulate(dev, sum_dy, *dbeta, beta_acc);
     }
-    cl_kernel k = dev.kernel("norm", "bn_bwd_dx");
+    cl_kernel k = dev.kernel("norm", "batch_norm_bwd_dx");
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), dyc.buffer(), as_int(dyc.offset()),
                     mc.buffer(), m_off, rc.buffer(), r_off, gc.buffer(), as_int(gc.offset()),
                     sum_dy.buffer(), sum_dyxh.buffer(), dx.buffer(), as_int(dx.offset()),

@@ -37,7 +37,7 @@ double sum_of_squares(const Tensor& x) {
     cl_int n = as_int(x.numel());
     cl_int parts = (n + chunk - 1) / chunk;
     Tensor partial = Tensor::empty(dev, {parts});
-    cl_kernel k = dev.kernel("optim", "sumsq_partial");
+    cl_kernel k = dev.kernel("optim", "sum_of_squares_partial");
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), n, chunk, partial.buffer(),
                     as_int(partial.offset()));
     dev.launch1d(k, parts);
@@ -57,7 +57,7 @@ double clip_grad_norm(std::vector<Tensor*>& grads, double max_norm) {
             if (!g || !g->defined() || g->numel() == 0) continue;
             RPF_CHECK(g->is_contiguous(), "clip_grad_norm: gradient ", g->describe(), " must be contiguous");
             Device& dev = g->device();
-            cl_kernel k = dev.kernel("optim", "scale_inplace");
+            cl_kernel k = dev.kernel("optim", "clip_grad_norm_scale");
             cl_int n = as_int(g->numel());
             set_kernel_args(k, g->buffer(), as_int(g->offset()), n, static_cast<float>(coef));
             dev.launch1d(k, n);

@@ -116,11 +116,11 @@ GridCoords grid_coords(const Tensor& coord, float grid_size) {
     Chunks ch = chunks_for(dev, n);
     Tensor part = Tensor::empty(dev, {ch.count, 7});
     Tensor stats = Tensor::empty(dev, {8});
-    cl_kernel k1 = kern(dev, "minmax_partial");
+    cl_kernel k1 = kern(dev, "grid_minmax_partial");
     set_kernel_args(k1, c.buffer(), as_int(c.offset()), as_int(n), as_int(ch.size),
                     part.buffer());
     dev.launch1d(k1, static_cast<size_t>(ch.count), 1);
-    cl_kernel k2 = kern(dev, "minmax_final");
+    cl_kernel k2 = kern(dev, "grid_minmax_final");
     set_kernel_args(k2, part.buffer(), as_int(ch.count), grid_size, stats.buffer());
     dev.launch1d(k2, 1, 1);
     std::vector<float> s = stats.to_host();
@@ -164,7 +164,7 @@ Tensor encode_curves(const Tensor& grid, const Tensor& object, int depth,
     RPF_CHECK(n * r < (int64_t(1) << 31), op, ": too many codes ", n * r);
     Tensor gc = grid.contiguous(), oc = object.contiguous();
     Tensor kinds = Tensor::from_host_i32(dev, {r}, kinds_of(rows));
-    cl_kernel k = kern(dev, "encode_rows");
+    cl_kernel k = kern(dev, "encode_curve_rows");
     set_kernel_args(k, gc.buffer(), as_int(gc.offset()), oc.buffer(), as_int(oc.offset()),
                     as_int(n), as_int(depth), kinds.buffer(), as_int(r), out.buffer());
     launch2d(dev, k, static_cast<size_t>(n), static_cast<size_t>(r), 0);

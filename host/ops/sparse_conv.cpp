@@ -59,7 +59,7 @@ ConvDims check_conv(const char* op, const Tensor& x, const Tensor& nbr, const Te
 Tensor weight_kc_cout(const Tensor& wc, int64_t cout, int64_t kc, int64_t cpad) {
     Device& dev = wc.device();
     Tensor wk = Tensor::empty(dev, {kc, cpad});
-    cl_kernel k = dev.kernel("sparse_conv", "spconv_pad_w");
+    cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_pad_w");
     set_kernel_args(k, wc.buffer(), as_int(wc.offset()), as_int(cout),
                     as_int(kc), as_int(cpad), wk.buffer());
     dev.launch1d(k, static_cast<size_t>(kc));
@@ -70,7 +70,7 @@ Tensor weight_kc_cout(const Tensor& wc, int64_t cout, int64_t kc, int64_t cpad) 
 Tensor weight_k_cout_cin(const Tensor& wc, int64_t cout, int64_t koff, int64_t cin) {
     Device& dev = wc.device();
     Tensor wt = Tensor::empty(dev, {koff * cout, cin});
-    cl_kernel k = dev.kernel("sparse_conv", "spconv_relayout_w");
+    cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_relayout_w");
     set_kernel_args(k, wc.buffer(), as_int(wc.offset()), as_int(cout),
                     as_int(koff), as_int(cin), wt.buffer());
     dev.launch1d(k, static_cast<size_t>(koff * cout));
@@ -79,7 +79,7 @@ Tensor weight_k_cout_cin(const Tensor& wc, int64_t cout, int64_t koff, int64_t c
 
 void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDims& d,
                   int64_t row0, int64_t rows, cl_mem col) {
-    cl_kernel k = dev.kernel("sparse_conv", "spconv_im2col");
+    cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_im2col");
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
                     as_int(d.n_src), as_int(d.cin), nc.buffer(),
                     as_int(nc.offset()), as_int(d.koff),
@@ -90,7 +90,7 @@ void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDim
 
 // Rows of the direct forward's and dX's register blocks (FW_MR, DX_MR in sparse_conv.cl).
 constexpr int64_t kFwMr = 6;
-// Rows x outputs of spconv_fwd_nt's block (NT_MR, NT_NR in sparse_conv.cl).
+// Rows x outputs of sparse_conv_fwd_nt's block (NT_MR, NT_NR in sparse_conv.cl).
 constexpr int64_t kNtMr = 1, kNtNr = 8;
 
 // Forward variant: the direct kernel, except for Cin < 16 (the stem's Cin = 6 makes its inner
@@ -100,8 +100,8 @@ bool fwd_direct(int64_t cin) {
     return env::is(env::Knob::kSpconvFwd, "direct");
 }
 
-// Direct forward kernel for cin % 8 == 0: "nt" (spconv_fwd_nt, reads w unpacked; few rows)
-// when n_dst <= nt_max_rows(), else the panel kernel (spconv_fwd_direct, packed weight).
+// Direct forward kernel for cin % 8 == 0: "nt" (sparse_conv_fwd_nt, reads w unpacked; few rows)
+// when n_dst <= nt_max_rows(), else the panel kernel (sparse_conv_fwd_direct, packed weight).
 // RPF_SPCONV_NT_ROWS overrides the bound (0: always the panel kernel).
 // Measured on the official encoder's own neighbour tables (batch 1, 2-core PoCL, load ~4.5,
 // best of 5 alternating): nt 2-3x faster at 24 rows x 512 channels and 128 x 256; on par at
@@ -112,7 +112,7 @@ int64_t nt_max_rows() { return env::integer_or(env::Knob::kSpconvNtRows, 512); }
 // RPF_SPCONV_DX=gemm computes dX as transpose gathers + GEMM instead of the direct kernel.
 bool dx_via_gemm() { return env::is(env::Knob::kSpconvDx, "gemm"); }
 
-// Rows of dW's register block in spconv_dw_partial (DW_MR there).
+// Rows of dW's register block in sparse_conv_dw_partial (DW_MR there).
 constexpr int64_t kDwMr = 6;
 
 // dW variant: the direct kernel (present neighbours only) when Cin is a multiple of its
@@ -190,7 +190,7 @@ Tensor sparse_conv_row_order(const Tensor& nbr, int64_t n_src) {
     Tensor keys = Tensor::empty(dev, {n}, DType::I64);
     if (n > 0) {
         Tensor nc = nbr.contiguous();
-        cl_kernel k = dev.kernel("sparse_conv", "spconv_row_mask");
+        cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_row_mask");
         set_kernel_args(k, nc.buffer(), as_int(op, "offset", nc.offset()), as_int(op, "N", n),
                         as_int(koff), as_int(op, "N_src", n_src), keys.buffer());
         dev.launch1d(k, static_cast<size_t>(n));
@@ -218,7 +218,7 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
     if (fwd_direct(d.cin) && d.cin % 8 == 0 && d.n_dst <= nt_max_rows()) {
         Tensor zrow = Tensor::zeros(dev, {d.cin});
         Tensor ro = row_order.defined() ? row_order.contiguous() : Tensor();
-        cl_kernel k = dev.kernel("sparse_conv", "spconv_fwd_nt");
+        cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_fwd_nt");
         set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
                         as_int(d.n_src), as_int(d.cin), nc.buffer(),
                         as_int(nc.offset()), as_int(d.koff),
@@ -239,13 +239,13 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
     if (fwd_direct(d.cin)) {
         const int64_t cpad = (d.cout + 15) / 16 * 16;
         Tensor wp = Tensor::empty(dev, {cpad * kc});  // panels, once per call
-        cl_kernel kw = dev.kernel("sparse_conv", "spconv_pack_w");
+        cl_kernel kw = dev.kernel("sparse_conv", "sparse_conv_pack_w");
         set_kernel_args(kw, wc.buffer(), as_int(wc.offset()),
                         as_int(d.cout), as_int(kc), wp.buffer());
         dev.launch1d(kw, static_cast<size_t>(cpad / 16 * kc));
         Tensor zrow = Tensor::zeros(dev, {d.cin});
         Tensor ro = row_order.defined() ? row_order.contiguous() : Tensor();
-        cl_kernel k = dev.kernel("sparse_conv", "spconv_fwd_direct");
+        cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_fwd_direct");
         set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
                         as_int(d.n_src), as_int(d.cin), nc.buffer(),
                         as_int(nc.offset()), as_int(d.koff),
@@ -345,7 +345,7 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         const int64_t rps = (d.n_dst + splits - 1) / splits;
         const int64_t numel = d.cout * kc;
         auto partial = dev.pool().alloc(static_cast<size_t>(splits * numel) * sizeof(float));
-        cl_kernel kp = dev.kernel("sparse_conv", "spconv_dw_partial");
+        cl_kernel kp = dev.kernel("sparse_conv", "sparse_conv_dw_partial");
         set_kernel_args(kp, xc.buffer(), as_int(xc.offset()),
                         as_int(d.n_src), as_int(d.cin), nc.buffer(),
                         as_int(nc.offset()), as_int(d.koff),
@@ -356,7 +356,7 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
                        static_cast<size_t>(splits)};
         size_t l[3] = {16, 1, 1};
         dev.launch(kp, 3, g, l);
-        cl_kernel kr = dev.kernel("sparse_conv", "spconv_dw_reduce");
+        cl_kernel kr = dev.kernel("sparse_conv", "sparse_conv_dw_reduce");
         set_kernel_args(kr, partial->mem(), as_int(splits),
                         as_int(numel), dw->buffer(), as_int(dw->offset()),
                         grad_beta);
@@ -370,13 +370,13 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
     if (want_dx && d.n_src > 0 && !dx_via_gemm()) {  // direct, present pairs only
         const int64_t cpad = (d.cin + 15) / 16 * 16;
         Tensor wq = Tensor::empty(dev, {cpad * d.koff * d.cout});
-        cl_kernel kw = dev.kernel("sparse_conv", "spconv_pack_wt");
+        cl_kernel kw = dev.kernel("sparse_conv", "sparse_conv_pack_wt");
         set_kernel_args(kw, wc.buffer(), as_int(wc.offset()),
                         as_int(d.cout), as_int(d.koff),
                         as_int(d.cin), wq.buffer());
         dev.launch1d(kw, static_cast<size_t>(cpad / 16 * d.koff * d.cout));
         Tensor zrow = Tensor::zeros(dev, {d.cout});
-        cl_kernel k = dev.kernel("sparse_conv", "spconv_dx_direct");
+        cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_dx_direct");
         set_kernel_args(k, dyc.buffer(), as_int(dyc.offset()),
                         as_int(d.cout), csr->offsets.buffer(),
                         as_int(csr->offsets.offset()), ridx.buffer(),
@@ -392,7 +392,7 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         const int64_t width = d.koff * d.cout;
         const int64_t chunk = sparse_conv_chunk_rows(width, d.n_src);
         auto s = dev.pool().alloc(static_cast<size_t>(chunk * width) * sizeof(float));
-        cl_kernel kg = dev.kernel("sparse_conv", "spconv_gather_t");
+        cl_kernel kg = dev.kernel("sparse_conv", "sparse_conv_gather_t");
         for (int64_t r0 = 0; r0 < d.n_src; r0 += chunk) {
             const int64_t rows = std::min(chunk, d.n_src - r0);
             set_kernel_args(kg, dyc.buffer(), as_int(dyc.offset()),
