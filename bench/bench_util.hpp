@@ -2,6 +2,7 @@
 #pragma once
 #include <algorithm>
 #include <chrono>
+#include <fstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -23,6 +24,14 @@ inline double median(std::vector<double> v) {
 // True in the process rpf-bench re-executed without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE (main.cpp).
 inline bool openblas_env_unset() {
     return env::integer_or(env::Knob::kBenchUnsetOpenblasEnv, 0) > 0;
+}
+// 1-minute load average (/proc/loadavg), -1 where unknown: printed with every figure, since
+// the machines are shared.
+inline double load_average() {
+    std::ifstream f("/proc/loadavg");
+    double l = -1;
+    f >> l;
+    return f ? l : -1;
 }
 
 inline void pause_ms(int ms) { std::this_thread::sleep_for(std::chrono::milliseconds(ms)); }

@@ -35,18 +35,22 @@ constexpr std::array<KnobInfo, static_cast<size_t>(Knob::kCount)> kTable = {{
      "force a GEMM kernel variant (default: `cpu` on CPU devices, else `gpu`)"},
     {Knob::kGemmVw, "RPF_GEMM_VW", Kind::kChoice, "8|16", 0, 0,
      "float vector width of the CPU GEMM's register block (8: 6 x 16, 16: 12 x 32; default: the "
-     "device's native width)"},
+     "kernel-parameter table's, by the device's native width)"},
     {Knob::kGemmKc, "RPF_GEMM_KC", Kind::kInt, "", 1, kIntMax,
-     "K per launch of the CPU GEMM (default: all of K up to 768, else near-equal chunks <= 512)"},
+     "K per launch of the CPU GEMM (default from the kernel-parameter table: all of K up to "
+     "768, else near-equal chunks <= 512)"},
     {Knob::kGemmNc, "RPF_GEMM_NC", Kind::kInt, "", 1, kIntMax,
-     "B columns per launch of the CPU GEMM (default: a B slice of about 2 MiB)"},
+     "B columns per launch of the CPU GEMM (default: the table's B slice, about 2 MiB)"},
     {Knob::kGemmA, "RPF_GEMM_A", Kind::kChoice, "direct|pack", 0, 0,
      "CPU GEMM: read any A in place, or pack any A into row tiles (default: pack unless A's rows "
      "are contiguous)"},
+    {Knob::kAttnQv, "RPF_ATTN_QV", Kind::kChoice, "1|2", 0, 0,
+     "CPU attention: lane blocks sharing each broadcast (default from the kernel-parameter "
+     "table: 2 where the native float width is 16)"},
     {Knob::kAttnVariant, "RPF_ATTN_VARIANT", Kind::kChoice, "cpu|cpu-fused|gpu", 0, 0,
      "force an attention kernel variant (cpu: SIMD-lane kernels, backward as separate dQ and "
-     "dK/dV passes; cpu-fused: the same with the one-pass backward, the CPU default; gpu: "
-     "local-memory tiles)"},
+     "dK/dV passes; cpu-fused: the same with the one-pass backward, the CPU default for head "
+     "dims >= 64; gpu: local-memory tiles)"},
     {Knob::kSpconvFwd, "RPF_SPCONV_FWD", Kind::kChoice, "direct|gemm", 0, 0,
      "sparse conv forward: the direct kernel or im2col + GEMM (default: direct for Cin >= 16)"},
     {Knob::kSpconvNtRows, "RPF_SPCONV_NT_ROWS", Kind::kInt, "", 0, kIntMax,
@@ -65,8 +69,11 @@ constexpr std::array<KnobInfo, static_cast<size_t>(Knob::kCount)> kTable = {{
      "`1`: wall time per section and op kind of the PTv3 encoder on stderr (drains the device at "
      "each mark)"},
     {Knob::kWeightsDir, "RPF_WEIGHTS_DIR", Kind::kText, "DIR", 0, 0,
-     "first folder searched for the shipped weights (then `<exe>/../model/weights`, "
-     "`<exe>/../share/rpf-cl/weights`)"},
+     "where librpf and the CLI look first for the shipped models (then `<librpf's "
+     "folder>/../share/rpf`)"},
+    {Knob::kLibrary, "RPF_LIBRARY", Kind::kText, "FILE", 0, 0,
+     "the librpf that the Python package `rpfcl` loads (default: the one installed beside it; "
+     "read by `host/capi/python/rpfcl/_lib.py`, listed here so that every knob is in one place)"},
     {Knob::kDemoData, "RPF_DEMO_DATA", Kind::kText, "DIR", 0, 0,
      "tests only: run the dataset tests' demo cases on the official demo folder (its 9 PartNet, "
      "2 IKEA, 2 ModelNet val objects) instead of the committed `tests/data/rpf-mini`; the ctest "
@@ -74,6 +81,9 @@ constexpr std::array<KnobInfo, static_cast<size_t>(Knob::kCount)> kTable = {{
     {Knob::kBenchUnsetOpenblasEnv, "RPF_BENCH_UNSET_OPENBLAS_ENV", Kind::kInt, "", 0, 1,
      "set by `rpf-bench` itself when it re-executed without `OPENBLAS_CORETYPE` and "
      "`OPENBLAS_L2_SIZE` (reported in its JSON); not for users"},
+    {Knob::kBenchTorchPython, "RPF_BENCH_TORCH_PYTHON", Kind::kText, "FILE", 0, 0,
+     "the Python that `rpf-bench attention --torch` runs the PyTorch baseline with (default "
+     "`python3`)"},
 }};
 
 // Every Knob has its entry, in Knob order (a missing entry would be a zero-filled one).

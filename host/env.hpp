@@ -22,6 +22,7 @@ enum class Knob : int {
     kGemmKc,
     kGemmNc,
     kGemmA,
+    kAttnQv,
     kAttnVariant,
     kSpconvFwd,
     kSpconvNtRows,
@@ -31,8 +32,10 @@ enum class Knob : int {
     kSpconvRows,
     kPtv3Profile,
     kWeightsDir,
+    kLibrary,
     kDemoData,
     kBenchUnsetOpenblasEnv,
+    kBenchTorchPython,
     kCount
 };
 

@@ -16,10 +16,12 @@ A method that fails on a pair (no output) counts as a miss with RE 180 and TE 1.
   pairs_eval.py tune  --scans DIR [--limit N]          grid search of the baseline on TRAIN pairs
   pairs_eval.py eval  --scans DIR [--params JSON] [--ours register|assemble|none] [--rpf BIN]
                       [--ckpt FILE] [--generations K] [--steps S] [--predictions FILE ...]
-                      [--limit N] [--out FILE]
-For our model two rows: its pose as the command returns it, and "+icp": each of its K
+                      [--refine off|on|both] [--no-baseline] [--limit N] [--out FILE]
+For our model two rows: its pose as the command returns it, and "+o3d_icp": each of its K
 hypotheses refined by the baseline's own point-to-plane ICP (same parameters), the one with the
-highest ICP fitness kept, so that the two methods differ only in how they find the initial pose.
+highest ICP fitness kept, so that the two methods differ only in how they find the initial pose;
+with --refine on|both also "rpf_register_refine": `rpf register --refine` (our own ICP, the
+user's path).
 Run with Debian's /usr/bin/python3 (python3-open3d, python3-numpy, python3-scipy).
 """
 import argparse
@@ -105,12 +107,14 @@ def baseline(src, tgt, prm, seed):
     return T[:3, :3].copy(), T[:3, 3].copy()
 
 
-def ours(kind, rpf, ckpt, tgt_path, src_path, seed, generations=1, steps=None):
+def ours(kind, rpf, ckpt, tgt_path, src_path, seed, generations=1, steps=None, refine=False):
     """Our model through the user's path: a list of hypotheses (R, t), best first, each moving
     the source onto the target's frame (y = R x + t); None if the command failed."""
     with tempfile.TemporaryDirectory() as d:
         if kind == "register":
             cmd = [rpf, "register", src_path, tgt_path, "--out", d, "--seed", str(seed), "--no-preview"]
+            if refine:
+                cmd.append("--refine")
         else:  # assemble: the target first, so that it is the anchor (equal point counts)
             cmd = [rpf, "assemble", tgt_path, src_path, "--out", d, "--seed", str(seed)]
         cmd += ["--generations", str(generations)]
@@ -198,35 +202,43 @@ def run_baseline(scans, ps, prm):
 
 
 def cmd_tune(a):
+    """Coordinate search on training pairs, by recall at 5 degrees (ties: median RE): first the
+    voxel size and the FPFH radius (RANSAC 1e5 iterations), then the ICP kernel and distance,
+    then the RANSAC budget (1e6 iterations at confidence 0.999, 4e6 at 0.9999)."""
     pairs = select(load_index(a.scans), "train", a.limit)
-    grid = {"voxel": [0.01, 0.015, 0.02, 0.03], "fpfh_radius": [3.0, 5.0, 8.0], "icp_kernel": ["none", "tukey"],
-            "icp_distance": [1.0, 2.0]}
-    results = []
-    keys = list(grid)
-    for vals in itertools.product(*(grid[k] for k in keys)):
-        prm = dict(DEFAULT_PARAMS, **dict(zip(keys, vals)))
-        prm["ransac_iterations"] = a.iterations
-        rows, secs = run_baseline(a.scans, pairs, prm)
-        s = summarize(rows)
-        s["params"] = prm
-        s["seconds_per_pair"] = secs / len(rows)
-        results.append(s)
-        print(json.dumps({k: prm[k] for k in keys} | {"recall_5deg": s["recall_5deg"], "re_median": s["re_median"],
-                                                       "s_per_pair": round(s["seconds_per_pair"], 3)}), flush=True)
-    best = max(results, key=lambda s: (s["recall_5deg"], -s["re_median"]))
-    # then the RANSAC budget of the best setting: more iterations, higher confidence
-    for it, conf in [(4000000, 0.9999)]:
-        prm = dict(best["params"], ransac_iterations=it, ransac_confidence=conf)
+    tried = []
+
+    def trial(prm):
         rows, secs = run_baseline(a.scans, pairs, prm)
         s = summarize(rows)
         s["params"], s["seconds_per_pair"] = prm, secs / len(rows)
-        print(json.dumps({"ransac_iterations": it, "ransac_confidence": conf, "recall_5deg": s["recall_5deg"],
-                          "re_median": s["re_median"], "s_per_pair": round(s["seconds_per_pair"], 3)}), flush=True)
-        if (s["recall_5deg"], -s["re_median"]) > (best["recall_5deg"], -best["re_median"]):
-            best = s
-    out = {"chosen_on": f"{len(pairs)} train pairs", "summary": {k: v for k, v in best.items() if k != "params"},
-           "params": best["params"]}
-    print(json.dumps(out, indent=1))
+        tried.append(s)
+        print(json.dumps({k: prm[k] for k in ("voxel", "fpfh_radius", "icp_kernel", "icp_distance", "ransac_iterations",
+                                              "ransac_confidence")} |
+                         {"recall_5deg": s["recall_5deg"], "re_median": round(s["re_median"], 2),
+                          "s_per_pair": round(s["seconds_per_pair"], 3)}), flush=True)
+        return s
+
+    def better(x, y):
+        return (x["recall_5deg"], -x["re_median"]) > (y["recall_5deg"], -y["re_median"])
+
+    best = None
+    for v, f in itertools.product([0.01, 0.015, 0.02, 0.03], [3.0, 5.0]):
+        s = trial(dict(DEFAULT_PARAMS, voxel=v, fpfh_radius=f, ransac_iterations=a.iterations))
+        best = s if best is None or better(s, best) else best
+    for kernel, d in itertools.product(["none", "tukey"], [1.0, 2.0]):
+        prm = dict(best["params"], icp_kernel=kernel, icp_distance=d)
+        if prm == best["params"]:
+            continue
+        s = trial(prm)
+        best = s if better(s, best) else best
+    for mult, conf in [(10, 0.999), (40, 0.9999)]:  # a larger RANSAC budget for the chosen setting
+        s = trial(dict(best["params"], ransac_iterations=mult * a.iterations, ransac_confidence=conf))
+        best = s if better(s, best) else best
+    out = {"chosen_on": f"{len(pairs)} train pairs (round-robin over the training meshes)",
+           "summary": {k: v for k, v in best.items() if k != "params"}, "params": best["params"],
+           "tried": [{k: v for k, v in t.items()} for t in tried]}
+    print(json.dumps({"params": best["params"], "recall_5deg": best["recall_5deg"]}, indent=1))
     if a.out:
         with open(a.out, "w") as f:
             json.dump(out, f, indent=1)
@@ -238,13 +250,17 @@ def cmd_eval(a):
     if a.params:
         prm.update(json.load(open(a.params))["params"])
     report = {"split": a.split, "pairs": len(ps), "units": "object bounding-box diagonal = 1", "methods": {}}
-    rows, secs = run_baseline(a.scans, ps, prm)
+    rows, secs = run_baseline(a.scans, ps, prm) if a.baseline else ([(180.0, 1.0)], 1.0)
     report["methods"]["fpfh_ransac_icp"] = summarize(rows) | {"seconds_per_pair": secs / len(ps), "params": prm}
-    if a.ours != "none":
+    if not a.baseline:
+        del report["methods"]["fpfh_ransac_icp"]
+    modes = {"off": [False], "on": [True], "both": [False, True]}[a.refine] if a.ours == "register" else [False]
+    for with_refine in modes if a.ours != "none" else []:
         raw, refined, t0 = [], [], time.time()
         for i, p in enumerate(ps):
             tp, sp = os.path.join(a.scans, p["target"]), os.path.join(a.scans, p["source"])
-            hyps = ours(a.ours, a.rpf, a.ckpt, tp, sp, seed=i, generations=a.generations, steps=a.steps)
+            hyps = ours(a.ours, a.rpf, a.ckpt, tp, sp, seed=i, generations=a.generations, steps=a.steps,
+                        refine=with_refine)
             if not hyps:
                 raw.append((180.0, 1.0))
                 refined.append((180.0, 1.0))
@@ -252,14 +268,17 @@ def cmd_eval(a):
             src, tgt = read_cloud(sp), read_cloud(tp)
             c = np.asarray(src.points).mean(0)
             raw.append(errors(hyps[0][0], hyps[0][1], p, c))
+            if with_refine:
+                continue
             # every hypothesis refined by the baseline's ICP; the one with the highest ICP
             # fitness (share of source points matched) wins: no ground truth involved
             best = max((refine(src, tgt, R, t, prm) for R, t in hyps), key=lambda r: r[2])
             refined.append(errors(best[0], best[1], p, c))
         secs = (time.time() - t0) / len(ps)
-        name = f"rpf_{a.ours}" + (f"_k{a.generations}" if a.generations > 1 else "")
+        name = f"rpf_{a.ours}" + ("_refine" if with_refine else "") + (f"_k{a.generations}" if a.generations > 1 else "")
         report["methods"][name] = summarize(raw) | {"seconds_per_pair": secs, "ckpt": a.ckpt or "(default)"}
-        report["methods"][name + "+icp"] = summarize(refined) | {"ckpt": a.ckpt or "(default)"}
+        if not with_refine:
+            report["methods"][name + "+o3d_icp"] = summarize(refined) | {"ckpt": a.ckpt or "(default)"}
     for path in a.predictions or []:
         pred = {q["key"]: q for q in json.load(open(path))["pairs"]}
         rows = []
@@ -286,7 +305,7 @@ def main():
     t = sub.add_parser("tune")
     t.add_argument("--scans", required=True)
     t.add_argument("--limit", type=int, default=40)
-    t.add_argument("--iterations", type=int, default=1000000)
+    t.add_argument("--iterations", type=int, default=100000, help="RANSAC iterations of the grid (then x10, x40)")
     t.add_argument("--out")
     e = sub.add_parser("eval")
     e.add_argument("--scans", required=True)
@@ -297,6 +316,10 @@ def main():
     e.add_argument("--ckpt")
     e.add_argument("--generations", type=int, default=1, help="hypotheses of our model (ranked; refined by ICP, best fitness kept)")
     e.add_argument("--steps", type=int, help="ODE steps of our model (default: the command's)")
+    e.add_argument("--refine", choices=["off", "on", "both"], default="off",
+                   help="register: our pose as returned (off), with rpf register --refine (on), or both rows")
+    e.add_argument("--no-baseline", dest="baseline", action="store_false",
+                   help="skip the classical baseline (learning curves of our model only)")
     e.add_argument("--predictions", nargs="*")
     e.add_argument("--limit", type=int, default=0)
     e.add_argument("--out")

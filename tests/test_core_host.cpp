@@ -228,6 +228,7 @@ TEST_CASE("kernel names: each starts with its family or with the op that launche
         {"matmul", {"gemm_"}},
         {"norm", {"norm_", "layer_norm_", "adaln_modulate_", "qk_norm_", "batch_norm_"}},
         {"optim", {"adamw_", "sum_of_squares_", "clip_grad_norm_"}},
+        {"peak", {"peak_"}},
         {"random", {"philox_"}},
         {"serialize",
          {"grid_", "encode_curve_", "radix_", "inverse_perm", "patch_", "compose_index",

@@ -1,16 +1,15 @@
 // Helpers shared by the `rpf` commands (cli_support.hpp).
 #include "host/cli/cli_support.hpp"
 
-#include <unistd.h>
-
-#include <cstdlib>
+#include <cstdio>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "host/error.hpp"
-#include "host/env.hpp"
-#include "host/file_io.hpp"
+#include "rpf/rpf.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
+#include "model/io/convert.hpp"
 
 namespace rpf::cli {
 
@@ -23,25 +22,12 @@ int parse_or_exit(CLI::App& app, int argc, char** argv) {
     return 0;
 }
 
-std::string exe_dir() {
-    char buf[4096];
-    ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
-    if (n <= 0) return ".";
-    std::string p(buf, n);
-    return p.substr(0, p.find_last_of('/'));
-}
+std::string default_checkpoint() { return shipped_model(RPF_TASK_ASSEMBLY); }
 
-std::string default_checkpoint() {
-    const std::string file = "cylinders-small.safetensors";
-    std::vector<std::string> dirs;
-    if (const auto d = env::text(env::Knob::kWeightsDir)) dirs.push_back(*d);
-    dirs.push_back(exe_dir() + "/../model/weights");
-    dirs.push_back(exe_dir() + "/../share/rpf-cl/weights");
-    for (const auto& d : dirs)
-        if (path_exists(d + "/" + file)) return d + "/" + file;
-    throw Error("no --ckpt given and the default weights " + file +
-                " were not found (looked in $RPF_WEIGHTS_DIR, <exe>/../model/weights, "
-                "<exe>/../share/rpf-cl/weights)");
+std::string shipped_model(int32_t task) {
+    char buf[4096];
+    rpf::api::check(rpf_default_model_path(task, buf, sizeof buf));
+    return buf;
 }
 
 const char* const kDeterministicHelp =
@@ -50,9 +36,13 @@ const char* const kDeterministicHelp =
 
 std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::string& ckpt,
                                                       int& points_per_object, bool deterministic,
-                                                      uint64_t seed) {
+                                                      uint64_t seed, bool raw_weights) {
     SafeTensors st;
-    auto m = load_model(dev, ckpt, &st);
+    if (is_torch_checkpoint(ckpt))
+        std::fprintf(stderr, "rpf: %s is a PyTorch checkpoint: converting it in memory (official "
+                             "PTv3 config, anchor-free objective; for RPF_base_full_ep2000.ckpt "
+                             "run `rpf convert --anchor-fixed` once)\n", ckpt.c_str());
+    auto m = load_model(dev, ckpt, &st, !raw_weights);
     // PTv3: no order shuffle at inference (the official encoder shuffles in eval mode too)
     if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) {
         p->set_deterministic(deterministic);
@@ -64,6 +54,47 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
             points_per_object = nlohmann::json::parse(it->second).value("num_points", points_per_object);
     }
     return m;
+}
+
+std::string read_text_file(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    RPF_CHECK(f.good(), path, ": cannot open");
+    std::ostringstream s;
+    s << f.rdbuf();
+    RPF_CHECK(!f.bad(), path, ": cannot read");
+    return s.str();
+}
+
+ConvertOptions convert_options(const std::string& encoder_config, bool anchor_fixed) {
+    ConvertOptions o;
+    if (!encoder_config.empty()) {
+        o.encoder_config_json = read_text_file(encoder_config);
+        o.encoder_config_source = encoder_config;
+    }
+    o.anchor_fixed = anchor_fixed;
+    return o;
+}
+
+std::string plan_summary(const CheckpointPlan& p) {
+    std::ostringstream s;
+    const CheckpointListing& L = p.listing;
+    s << (p.kind == CheckpointKind::kFullModel ? "full model" : "pretrained encoder");
+    if (L.epoch >= 0) s << ", epoch " << L.epoch;
+    if (L.global_step >= 0) s << ", step " << L.global_step;
+    if (!L.lightning_version.empty()) s << ", Lightning " << L.lightning_version;
+    if (p.kind == CheckpointKind::kFullModel)
+        s << "\n  DiT: in_dim " << p.flow.in_dim << ", embed_dim " << p.flow.embed_dim
+          << ", num_layers " << p.flow.num_layers << ", num_heads " << p.flow.num_heads
+          << " (from the shapes); objective " << (p.anchor_free ? "anchor-free" : "anchor-fixed");
+    s << "\n  PTv3: " << ptv3_config_to_json(p.ptv3) << "\n        (" << p.ptv3_origin << ")";
+    if (!p.dropped.empty())
+        s << "\n  not carried over: " << p.dropped.size()
+          << " tensors of feature_extractor.norm / .overlap_head (unused by the flow model)";
+    if (!L.foreign_globals.empty()) {
+        s << "\n  foreign globals in the pickle (recorded, never run):";
+        for (const auto& [g, n] : L.foreign_globals) s << " " << g;
+    }
+    return s.str();
 }
 
 }  // namespace rpf::cli

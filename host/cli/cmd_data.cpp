@@ -100,7 +100,11 @@ void add_common(CLI::App* c, GenCommon& g, const std::string& default_name) {
     c->add_flag("--overwrite", g.overwrite, "replace an existing dataset of that name");
 }
 
-int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test) {
+// train_cuts "horizontal" (the paper's set) or "all" (training object j cut horizontally, axially
+// or by a random plane for j mod 3 = 0, 1, 2; the anchor-free model of `rpf assemble`).
+int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test, const std::string& train_cuts) {
+    if (train_cuts != "horizontal" && train_cuts != "all")
+        throw std::invalid_argument("--train-cuts must be horizontal or all, got '" + train_cuts + "'");
     ProgressBar bar("cylinders");
     const size_t total = n_train + 3 * n_test;
     size_t done = 0;
@@ -116,9 +120,12 @@ int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test) {
             double h, d;
             dims(rng, h, d);
             Rng cut_rng(derive_seed(g.seed, test ? 12 : 11, idx));
-            ObjectData o = make_cut_cylinder(h, d, CylinderCut::Horizontal, cut_rng);
+            static const CylinderCut kCuts[3] = {CylinderCut::Horizontal, CylinderCut::Axial, CylinderCut::Random};
+            static const char* const kCutNames[3] = {"horizontal", "axial", "random"};
+            const int kind = (!test && train_cuts == "all") ? int(idx % 3) : 0;
+            ObjectData o = make_cut_cylinder(h, d, kCuts[kind], cut_rng);
             std::snprintf(obj, sizeof(obj), "%s_%05zu", test ? "test" : "train", idx);
-            const std::string key = key_of(g.name, obj, "horizontal");
+            const std::string key = key_of(g.name, obj, kCutNames[kind]);
             w->add_object(key, o);
             (test ? va : tr).push_back(key);
             bar.update(++done, total);
@@ -144,8 +151,9 @@ int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test) {
         }
         w->finish({}, va);
     }
-    std::fprintf(stderr, "wrote %s (%zu train + %zu val, horizontal cuts), %s_axial and %s_random (%zu val each) "
-                 "to %s as %s in %.1fs\n", g.name.c_str(), n_train, n_test, g.name.c_str(), g.name.c_str(), n_test,
+    std::fprintf(stderr, "wrote %s (%zu train with %s cuts + %zu val with horizontal cuts), %s_axial and %s_random (%zu val each) "
+                 "to %s as %s in %.1fs\n", g.name.c_str(), n_train,
+                 train_cuts == "all" ? "horizontal/axial/random" : "horizontal", n_test, g.name.c_str(), g.name.c_str(), n_test,
                  g.out.c_str(), g.format.c_str(), bar.elapsed());
     return 0;
 }
@@ -223,7 +231,7 @@ int gen_pairs(const GenCommon& g, PairsArgs a) {
     ScanFolderWriter scans((fs::path(g.out) / (g.name + "_scans")).string(), g.overwrite);
     std::vector<std::string> tr, va, tr_meshes, va_meshes;
     ProgressBar bar("pairs");
-    size_t total = 0, done = 0, skipped = 0;
+    size_t total = 0, done = 0, skipped = 0, skipped_pairs = 0;
     for (const auto& [p, v] : meshes) total += size_t(v ? a.val_per_input : a.per_input);
     for (size_t m = 0; m < meshes.size(); ++m) {
         const auto& [path, is_val] = meshes[m];
@@ -233,16 +241,26 @@ int gen_pairs(const GenCommon& g, PairsArgs a) {
         std::vector<ScanPair> pairs;
         try {
             mesh = normalize_to_unit_diagonal(read_part_file(path), path);
-            for (int j = 0; j < count; ++j) {
-                Rng rng(derive_seed(g.seed, 1000 + m, uint64_t(j)));
-                pairs.push_back(make_scan_pair(mesh, a.scan, rng, path));
-                bar.update(++done, total);
-            }
         } catch (const DataError& e) {
             if (on_bad == OnBad::Fail) throw;
             warn(std::string(e.what()) + " (mesh skipped)");
             ++skipped;
-            done += size_t(count) - pairs.size();
+            done += size_t(count);
+            continue;
+        }
+        for (int j = 0; j < count; ++j) {
+            Rng rng(derive_seed(g.seed, 1000 + m, uint64_t(j)));
+            try {
+                pairs.push_back(make_scan_pair(mesh, a.scan, rng, path));
+            } catch (const DataError& e) {
+                if (on_bad == OnBad::Fail) throw;
+                warn(std::string(e.what()) + " (pair " + std::to_string(j) + " skipped)");
+                ++skipped_pairs;
+            }
+            bar.update(++done, total);
+        }
+        if (pairs.empty()) {
+            ++skipped;
             continue;
         }
         (is_val ? va_meshes : tr_meshes).push_back(stem);
@@ -259,8 +277,8 @@ int gen_pairs(const GenCommon& g, PairsArgs a) {
     std::string vm;
     for (const auto& s : va_meshes) vm += (vm.empty() ? "" : " ") + s;
     std::fprintf(stderr, "wrote %s: %zu train pairs from %zu meshes + %zu val pairs from %zu other meshes (%s), "
-                 "%zu meshes skipped, unposed scans in %s_scans/, in %.1fs\n", g.name.c_str(), tr.size(), tr_meshes.size(),
-                 va.size(), va_meshes.size(), vm.c_str(), skipped, g.name.c_str(), bar.elapsed());
+                 "%zu meshes and %zu pairs skipped, unposed scans in %s_scans/, in %.1fs\n", g.name.c_str(), tr.size(),
+                 tr_meshes.size(), va.size(), va_meshes.size(), vm.c_str(), skipped, skipped_pairs, g.name.c_str(), bar.elapsed());
     return 0;
 }
 
@@ -284,6 +302,11 @@ int run_data(int argc, char** argv) {
     size_t n_train = 6000, n_test = 600;
     cyl->add_option("--train", n_train, "training objects");
     cyl->add_option("--test", n_test, "test objects (per cut scheme)");
+    std::string train_cuts = "horizontal";
+    cyl->add_option("--train-cuts", train_cuts,
+                    "horizontal (the paper's training set) | all (horizontal, axial and random-plane "
+                    "cuts in turn)")
+        ->check(CLI::IsMember({"horizontal", "all"}));
 
     auto* fr = gen->add_subcommand("fracture", "cut watertight meshes into closed parts by random planes");
     add_common(fr, gf, "fracture");
@@ -318,7 +341,7 @@ int run_data(int argc, char** argv) {
         ->capture_default_str();
     pr->add_option("--image", pa.scan.image, "depth image side in pixels")->capture_default_str();
     pr->add_option("--normal-k", pa.scan.normal_k, "neighbours of the PCA normal estimate")->capture_default_str();
-    pr->add_option("--on-bad-object", gp.on_bad, "a mesh without usable views: skip or fail")->check(CLI::IsMember({"skip", "fail"}));
+    pr->add_option("--on-bad-object", gp.on_bad, "an unreadable mesh or a pair without usable views: skip or fail")->check(CLI::IsMember({"skip", "fail"}));
 
     std::string conv_in, conv_out, conv_bad = "fail";
     bool conv_over = false;
@@ -338,7 +361,7 @@ int run_data(int argc, char** argv) {
         return app.exit(e);
     }
     if (info->parsed()) return cmd_info(info_path, json, deep);
-    if (cyl->parsed()) return gen_cylinders(gc, n_train, n_test);
+    if (cyl->parsed()) return gen_cylinders(gc, n_train, n_test, train_cuts);
     if (fr->parsed()) return gen_fracture(gf, meshes, min_parts, max_parts, per_mesh);
     if (pr->parsed()) return gen_pairs(gp, pa);
     if (ex->parsed() || im->parsed()) {
