@@ -33,6 +33,7 @@
 #include "bench/bench_peak.hpp"
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
+#include "tests/op_cases.hpp"
 #include "host/ops/attention.hpp"
 #include "host/ops/kernel_params.hpp"
 #include "host/ops/matmul.hpp"
@@ -47,15 +48,13 @@ struct AttnCase {
     std::vector<int32_t> lens;
     int H, D;
 };
+// The cases of tests/op_cases.hpp (also tested, test_core_attention).
+std::vector<AttnCase> all_cases() {
+    std::vector<AttnCase> v;
+    for (const auto& c : cases::attention()) v.push_back({c.name, c.lens, c.heads, c.head_dim});
+    return v;
+}
 
-const AttnCase kAllCases[] = {
-    {"global", {5000}, 8, 64},
-    {"global-h2", {2000}, 2, 64},  // small preset's global attention, shorter: a quick probe
-    {"global-h8", {2000}, 8, 64},  // official preset's global attention, shorter
-    {"part", std::vector<int32_t>(10, 500), 8, 64},
-    {"ptv3-h2", std::vector<int32_t>(5, 1024), 2, 16},
-    {"ptv3-h32", std::vector<int32_t>(5, 1024), 32, 16},
-};
 
 // User + system CPU seconds of this process, all threads.
 double cpu_s() {
@@ -361,7 +360,7 @@ int bench_attention(int argc, char** argv) {
         } else if (a == "--case" && i + 1 < argc) {
             std::string c = argv[++i];
             bool found = false;
-            for (const auto& k : kAllCases)
+            for (const auto& k : all_cases())
                 if (k.name == c) cases.push_back(k), found = true;
             RPF_CHECK(found, "attention bench: unknown case '", c,
                       "' (cases: global, global-h2, global-h8, part, ptv3-h2, ptv3-h32)");
@@ -371,7 +370,7 @@ int bench_attention(int argc, char** argv) {
                       "--torch-python PATH, --tune, --cold)");
         }
     }
-    if (cases.empty()) cases.assign(std::begin(kAllCases), std::end(kAllCases));
+    if (cases.empty()) cases = all_cases();
     if (passes.empty()) passes = {"fwd", "bwd"};
     if (cold) {  // first calls from source: no rpf-cl binary cache, no PoCL kernel cache
         setenv("RPF_CL_CACHE_DIR", "off", 1);

@@ -25,6 +25,7 @@
 #include "bench/registry.hpp"
 #include "host/ops/kernel_params.hpp"
 #include "host/ops/matmul.hpp"
+#include "tests/op_cases.hpp"  // the default cases, also tested (test_core_matmul)
 
 namespace rpf::bench {
 
@@ -262,8 +263,7 @@ int bench_gemm(int argc, char** argv) {
         }
     }
     if (cases.empty())
-        cases = {{5000, 512, 1536}, {5000, 512, 4096}, {5000, 2048, 512},
-                 {5000, 512, 512},  {20000, 512, 1536}, {2048, 2048, 2048}};
+        for (const auto& c : cases::gemm()) cases.push_back({c.m, c.k, c.n});
     Device dev(device_index);
     if (tune) return tune_gemm(dev, std::min(reps, 3));
     const bool env_unset = openblas_env_unset();

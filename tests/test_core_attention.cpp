@@ -15,6 +15,7 @@
 
 #include "host/ops/attention.hpp"
 #include "host/ops/kernel_params.hpp"
+#include "tests/op_cases.hpp"
 #include "tests/ref/attention.hpp"
 #include "tests/ref_support.hpp"
 
@@ -52,7 +53,6 @@ std::vector<int32_t> offsets(const std::vector<int32_t>& lens) {
     return cu;
 }
 
-// A device tensor holding `v` at element offset 5 of a larger buffer (exercises offsets).
 // Column block [c0, c0 + w) of a row-major (T, width) host matrix, as doubles.
 Vec columns(const std::vector<float>& m, int T, int width, int c0, int w) {
     Vec out(size_t(T) * w);
@@ -439,4 +439,35 @@ TEST_CASE("attention rejects bad input with clear errors") {
     auto ok = ops::attention_segments(Tensor::from_host_i32(dev, {3}, {0, 3, 8}));
     CHECK(ok.max_len == 5);
     CHECK(ok.count == 2);
+}
+
+TEST_CASE("attention at the benchmarked shapes (tests/op_cases.hpp): forward and backward") {
+    // rpf-bench attention runs these segment counts, heads and head dims at the bench's
+    // segment lengths; the test at test_len tokens per segment, with the default variant.
+    Device& dev = test::device();
+    for (const auto& c : cases::attention()) {
+        CAPTURE(c.name);
+        const auto cu = offsets(std::vector<int32_t>(c.lens.size(), c.test_len));
+        const int T = cu.back(), H = c.heads, D = c.head_dim, W = H * D;
+        const float scale = 1.0f / std::sqrt(float(D));
+        auto qkv = make_qkv(T, H, D, 700 + T);
+        auto dout = test::randn(size_t(T) * W, 800 + T);
+        Tensor tqkv = at_offset(dev, {T, 3 * W}, qkv), tdo = at_offset(dev, {T, W}, dout);
+        auto seg = ops::attention_segments(dev, cu);
+        const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
+                  v = columns(qkv, T, 3 * W, 2 * W, W);
+        Vec ro, rl, rdq, rdk, rdv;
+        ref::attention_fwd(q, k, v, cu, H, D, scale, &ro, &rl);
+        ref::attention_bwd(q, k, v, test::to_double(dout), cu, H, D, scale, &rdq, &rdk, &rdv);
+        auto fwd = ops::attention_qkv_fwd(tqkv, seg, H, scale);
+        const auto to = c.tol_out(), tg = c.tol_grad();
+        INFO(to.why);
+        RPF_CHECK_CLOSE(fwd.o.to_host(), ro, (Tol{to.atol, to.rtol}), "o");
+        INFO(tg.why);
+        auto hg = ops::attention_qkv_bwd(tqkv, fwd.o, fwd.lse, tdo, seg, H, scale).to_host();
+        const Tol tol{tg.atol, tg.rtol};
+        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, 0, W)), rdq, tol, "dq");
+        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, W, W)), rdk, tol, "dk");
+        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, 2 * W, W)), rdv, tol, "dv");
+    }
 }

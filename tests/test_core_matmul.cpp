@@ -10,6 +10,7 @@
 #include <cstring>
 
 #include "host/ops/matmul.hpp"
+#include "tests/op_cases.hpp"
 #include "tests/ref/matmul.hpp"
 #include "tests/ref_support.hpp"
 
@@ -413,4 +414,28 @@ TEST_CASE("gemm and linear reject bad input with messages naming the op and shap
     Tensor dy = Tensor::zeros(dev, {5, 3});
     CHECK_THROWS_WITH_AS(ops::linear_bwd(a, w2, dy, nullptr, nullptr),
                          doctest::Contains("different row counts"), Error);
+}
+
+TEST_CASE("gemm at the benchmarked shapes (tests/op_cases.hpp): linear forward and backward") {
+    // rpf-bench gemm runs these (K, N) at the bench's M; the test at test_m rows.
+    Device& dev = device();
+    uint64_t seed = 900;
+    for (const auto& c : cases::gemm()) {
+        const int64_t m = c.test_m, k = c.k, n = c.n;
+        CAPTURE(c.name);
+        auto hx = randu(m * k, seed++, -1.0f, 1.0f), hw = randu(n * k, seed++, -1.0f, 1.0f),
+             hdy = randu(m * n, seed++, -1.0f, 1.0f);
+        Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw),
+               dy = Tensor::from_host(dev, {m, n}, hdy);
+        const auto ty = cases::Gemm::tol(k), tdx = cases::Gemm::tol(n), tdw = cases::Gemm::tol(m);
+        INFO(ty.why);
+        RPF_CHECK_CLOSE(ops::linear_fwd(x, w, Tensor()).to_host(),
+                        ref::linear_fwd(to_double(hx), to_double(hw), {}, m, k, n, 0),
+                        (Tol{ty.atol, ty.rtol}), c.name << " y = x w^T");
+        Tensor dw = Tensor::zeros(dev, {n, k});
+        Tensor dx = ops::linear_bwd(x, w, dy, &dw, nullptr);
+        auto rg = ref::linear_bwd(to_double(hx), to_double(hw), to_double(hdy), m, k, n);
+        RPF_CHECK_CLOSE(dx.to_host(), rg.dx, (Tol{tdx.atol, tdx.rtol}), c.name << " dx = dy w");
+        RPF_CHECK_CLOSE(dw.to_host(), rg.dw, (Tol{tdw.atol, tdw.rtol}), c.name << " dw = dy^T x");
+    }
 }
