@@ -19,7 +19,6 @@ using Vec = std::vector<double>;
 
 namespace {
 
-// A device tensor holding `v` at element offset 5 of a larger buffer (exercises offsets).
 // Finite differences of L(x) = sum w * fwd(x) at sampled coordinates against `analytic`.
 void check_fd(const std::function<Vec(const Vec&)>& fwd, const Vec& x, const Vec& w,
               const Vec& analytic, const char* what, Tol tol = {1e-6, 1e-5}) {
