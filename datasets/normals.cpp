@@ -5,12 +5,13 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <stdexcept>
+
+#include "host/error.hpp"
 
 namespace rpf::data {
 
 PointGrid::PointGrid(const std::vector<float>& xyz, double cell) : pts_(xyz), n_(xyz.size() / 3) {
-    if (n_ == 0) throw std::invalid_argument("PointGrid: no points");
+    if (n_ == 0) throw Error("PointGrid: no points");
     double hi[3];
     bbox(xyz, lo_, hi);
     if (!(cell > 0)) {
@@ -130,8 +131,8 @@ double bbox_diagonal(const std::vector<float>& xyz) {
 
 std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]) {
     const size_t n = xyz.size() / 3;
-    if (n < 3) throw std::invalid_argument("estimate_normals: needs at least 3 points");
-    if (k < 3) throw std::invalid_argument("estimate_normals: k must be at least 3");
+    if (n < 3) throw Error("estimate_normals: needs at least 3 points");
+    if (k < 3) throw Error("estimate_normals: k must be at least 3");
     const PointGrid grid(xyz);
     std::vector<float> out(3 * n);
     std::vector<size_t> idx;

@@ -36,7 +36,7 @@ void bbox(const std::vector<float>& xyz, double lo[3], double hi[3]);
 double bbox_diagonal(const std::vector<float>& xyz);
 
 // PCA normals over the k nearest neighbours (the point itself included), each oriented toward
-// `viewpoint` (the sensor; the origin of a scan's camera frame). Throws std::invalid_argument
+// `viewpoint` (the sensor; the origin of a scan's camera frame). Throws rpf::Error
 // for fewer than 3 points or k < 3.
 std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]);
 

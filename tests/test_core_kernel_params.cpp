@@ -10,6 +10,7 @@
 
 #include "host/ops/kernel_params.hpp"
 #include "tests/ref_support.hpp"
+#include "tests/temp_dir.hpp"
 
 using namespace rpf;
 
@@ -47,16 +48,16 @@ TEST_CASE("kernel parameter table rows follow what the device reports") {
 }
 
 TEST_CASE("tuned parameters are stored beside the program cache, only where they differ") {
-    char tmpl[] = "/tmp/rpf-tuned-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    setenv("RPF_CL_CACHE_DIR", tmpl, 1);
+    test::TempDir tmp("rpf-tuned");
+    const std::string tmpl = tmp.path;
+    setenv("RPF_CL_CACHE_DIR", tmpl.c_str(), 1);
     Device& dev = test::device();
     ops::KernelParams p = ops::table_params(ops::device_traits(dev));
     p.gemm_kc = p.gemm_kc == 384 ? 256 : 384;
     p.attn_nqb[64] = 4;
     const std::string path = ops::store_tuned_params(dev, p);
     REQUIRE(!path.empty());
-    CHECK(path.rfind(std::string(tmpl) + "/tuned-", 0) == 0);
+    CHECK(path.rfind(tmpl + "/tuned-", 0) == 0);
     std::ifstream in(path);
     std::stringstream ss;
     ss << in.rdbuf();
@@ -65,13 +66,12 @@ TEST_CASE("tuned parameters are stored beside the program cache, only where they
     CHECK(text.find("attn.nqb.64 4\n") != std::string::npos);
     CHECK(text.find("gemm.slice_bytes") == std::string::npos);  // same as the table row
     unsetenv("RPF_CL_CACHE_DIR");
-    std::system((std::string("rm -rf ") + tmpl).c_str());
 }
 
 TEST_CASE("prebuild builds programs in parallel once, and the manifest lists them") {
-    char tmpl[] = "/tmp/rpf-prebuild-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    setenv("RPF_CL_CACHE_DIR", tmpl, 1);
+    test::TempDir tmp("rpf-prebuild");
+    const std::string tmpl = tmp.path;
+    setenv("RPF_CL_CACHE_DIR", tmpl.c_str(), 1);
     const std::vector<ProgramSpec> specs = {{"tensor", "-DRPF_TEST_PREBUILD=1"},
                                             {"tensor", "-DRPF_TEST_PREBUILD=2"},
                                             {"tensor", "-DRPF_TEST_PREBUILD=1"}};  // duplicate
@@ -101,5 +101,4 @@ TEST_CASE("prebuild builds programs in parallel once, and the manifest lists the
                              doctest::Contains("no_such_family"), Error);
     }
     unsetenv("RPF_CL_CACHE_DIR");
-    std::system((std::string("rm -rf ") + tmpl).c_str());
 }
