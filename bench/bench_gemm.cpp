@@ -28,6 +28,7 @@
 #include "host/derived_cache.hpp"
 #include "host/ops/kernel_params.hpp"
 #include "host/ops/matmul.hpp"
+#include "tests/op_cases.hpp"  // the default cases, also tested (test_core_matmul)
 
 namespace rpf::bench {
 
@@ -265,11 +266,10 @@ int bench_gemm(int argc, char** argv) {
         }
     }
     if (cases.empty())
-        cases = {{5000, 512, 1536}, {5000, 512, 4096}, {5000, 2048, 512},
-                 {5000, 512, 512},  {20000, 512, 1536}, {2048, 2048, 2048}};
+        for (const auto& c : cases::gemm()) cases.push_back({c.m, c.k, c.n});
     Device dev(device_index);
     if (tune) return tune_gemm(dev, std::min(reps, 3));
-    const bool env_unset = std::getenv("RPF_BENCH_UNSET_OPENBLAS_ENV") != nullptr;
+    const bool env_unset = openblas_env_unset();
     const Peak peak = measure_peak(dev);
     int rc = 0;
     std::mt19937 rng(7);

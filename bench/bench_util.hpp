@@ -7,6 +7,7 @@
 #include <thread>
 #include <vector>
 
+#include "host/env.hpp"
 #include "host/strings.hpp"  // split_list: the benches' comma-separated options
 
 namespace rpf::bench {
@@ -19,6 +20,10 @@ inline double median(std::vector<double> v) {
     std::sort(v.begin(), v.end());
     size_t n = v.size();
     return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+// True in the process rpf-bench re-executed without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE (main.cpp).
+inline bool openblas_env_unset() {
+    return env::integer_or(env::Knob::kBenchUnsetOpenblasEnv, 0) > 0;
 }
 // 1-minute load average (/proc/loadavg), -1 where unknown: printed with every figure, since
 // the machines are shared.

@@ -6,13 +6,21 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
+#include <iterator>
+#include <map>
 #include <numeric>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include "host/cl_sources.hpp"
 #include "host/program_cache.hpp"
 #include "host/tensor.hpp"
 #include "tests/ref_support.hpp"
+#include "tests/temp_dir.hpp"
 
 using namespace rpf;
 
@@ -105,10 +113,8 @@ TEST_CASE("allocation beyond the device limit is a clear OutOfMemory") {
 }
 
 TEST_CASE("program cache: atomic store, load, corrupt entry falls back") {
-    char tmpl[] = "/tmp/rpf-cache-test-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    std::string dir = tmpl;
-    ProgramCache cache(dir);
+    test::TempDir tmp("rpf-cache-test");
+    ProgramCache cache(tmp.path);
     std::string key = ProgramCache::key("src", "-DX=1", "dev", "drv", "plat");
     CHECK(key != ProgramCache::key("src", "-DX=2", "dev", "drv", "plat"));
     CHECK(key != ProgramCache::key("src", "-DX=1", "dev", "drv2", "plat"));
@@ -129,14 +135,11 @@ TEST_CASE("program cache: atomic store, load, corrupt entry falls back") {
         f << "RPFCL";
     }
     CHECK_FALSE(cache.load(key).has_value());
-    std::remove(cache.path_for(key).c_str());
-    rmdir(dir.c_str());
 }
 
 TEST_CASE("kernel programs are cached on disk and rebuilt when the entry is broken") {
-    char tmpl[] = "/tmp/rpf-cache-dev-XXXXXX";
-    REQUIRE(mkdtemp(tmpl) != nullptr);
-    setenv("RPF_CL_CACHE_DIR", tmpl, 1);
+    test::TempDir tmp("rpf-cache-dev");
+    setenv("RPF_CL_CACHE_DIR", tmp.path.c_str(), 1);
     {
         Device d1;
         d1.kernel("tensor", "strided_copy_u32", "-DRPF_TEST_CACHE=1");
@@ -149,15 +152,19 @@ TEST_CASE("kernel programs are cached on disk and rebuilt when the entry is brok
         CHECK(d2.programs_compiled() == 0);
     }
     // Break every entry: the next device must rebuild from source and still work.
-    std::string cmd = std::string("for f in ") + tmpl + "/*.bin; do printf 'RPFCLBN1garbage' > $f; done";
-    REQUIRE(std::system(cmd.c_str()) == 0);
+    int broken = 0;
+    for (const auto& e : std::filesystem::directory_iterator(tmp.path))
+        if (e.path().extension() == ".bin") {
+            std::ofstream(e.path(), std::ios::binary | std::ios::trunc) << "RPFCLBN1garbage";
+            ++broken;
+        }
+    REQUIRE(broken >= 1);
     {
         Device d3;
         d3.kernel("tensor", "strided_copy_u32", "-DRPF_TEST_CACHE=1");
         CHECK(d3.programs_compiled() == 1);
     }
     unsetenv("RPF_CL_CACHE_DIR");
-    std::system((std::string("rm -rf ") + tmpl).c_str());
 }
 
 TEST_CASE("a kernel that fails to build raises ClBuildError with the log") {
@@ -205,4 +212,56 @@ TEST_CASE("copy into a strided destination view (column blocks)") {
                                              : 0.0f;
             CHECK(o[r * 50 + c] == want);
         }
+}
+
+TEST_CASE("kernel names: each starts with its family or with the op that launches it") {
+    // The naming convention of cl_kernels/: <family>_... or <op>_..., the op being the host
+    // wrapper of the family's header that launches it (ops::gemm -> gemm_*, ops::batch_norm_fwd
+    // -> batch_norm_*). A kernel added with a generic name ("accumulate") fails here.
+    const std::map<std::string, std::vector<std::string>> prefixes = {
+        {"attention", {"attention_"}},
+        {"elementwise",
+         {"binary_", "sum_to_shape", "axpy", "scale_", "activation_", "row_scale_add", "geglu_"}},
+        {"embed", {"timestep_embed_", "nerf_embed_"}},
+        {"gather_scatter", {"gather_rows", "segment_reduce"}},
+        {"loss", {"loss_", "mse_", "bce_"}},
+        {"matmul", {"gemm_"}},
+        {"norm", {"norm_", "layer_norm_", "adaln_modulate_", "qk_norm_", "batch_norm_"}},
+        {"optim", {"adamw_", "sum_of_squares_", "clip_grad_norm_"}},
+        {"peak", {"peak_"}},
+        {"random", {"philox_"}},
+        {"serialize",
+         {"grid_", "encode_curve_", "radix_", "inverse_perm", "patch_", "compose_index",
+          "neighbour_", "pool_"}},
+        {"sparse_conv", {"sparse_conv_"}},
+        {"tensor", {"strided_copy", "copy2d_"}},
+    };
+    const std::regex kernel(R"((?:__)?kernel\s+(?:__attribute__\(\([^)]*\)\)\s*)?void\s+(\w+)\s*\()");
+    const std::regex macro(R"(^(?:STRIDED_COPY2?|COPY2D)\((\w+),)");
+    size_t families = 0;
+    for (const auto& e : std::filesystem::directory_iterator(RPF_SOURCE_DIR "/cl_kernels")) {
+        if (e.path().extension() != ".cl") continue;
+        const std::string family = e.path().stem().string();
+        CAPTURE(family);
+        auto it = prefixes.find(family);
+        REQUIRE_MESSAGE(it != prefixes.end(), "a new kernel family: add its prefixes here");
+        ++families;
+        std::ifstream in(e.path());
+        std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+        std::vector<std::string> names;
+        for (std::sregex_iterator m(text.begin(), text.end(), kernel), end; m != end; ++m)
+            if ((*m)[1] != "NAME") names.push_back((*m)[1]);
+        std::istringstream lines(text);
+        for (std::string line; std::getline(lines, line);) {
+            std::smatch m;
+            if (std::regex_search(line, m, macro)) names.push_back(m[1]);
+        }
+        CHECK(!names.empty());
+        for (const auto& n : names) {
+            bool ok = false;
+            for (const auto& p : it->second) ok = ok || n.rfind(p, 0) == 0;
+            CHECK_MESSAGE(ok, "kernel ", n);
+        }
+    }
+    CHECK(families == prefixes.size());
 }

@@ -52,12 +52,13 @@ struct ToyFolder {
 
 TEST_CASE("batch contract on the demo data: shapes, padding, anchors") {
     auto ds = open_data_root(demo_root(), {"partnet"}, {"val"});
+    const size_t objects = demo_set().get("partnet").objects;
     LoaderOptions lo;
     lo.batch_size = 4;
     lo.seed = 3;
     DataLoader loader(ds, lo);
-    CHECK(loader.size() == 9);
-    CHECK(loader.num_batches() == 3);
+    CHECK(loader.size() == objects);
+    CHECK(loader.num_batches() == (objects + 3) / 4);
     Batch b;
     size_t seen = 0;
     while (loader.next(b)) {
@@ -94,7 +95,7 @@ TEST_CASE("batch contract on the demo data: shapes, padding, anchors") {
         }
         seen += B;
     }
-    CHECK(seen == 9);
+    CHECK(seen == objects);
 }
 
 TEST_CASE("loader results do not depend on the worker count; seeds, shuffle and epochs") {
@@ -367,17 +368,17 @@ TEST_CASE("a data root without a val split: the loader's error is an rpf::Error 
     // validation; a std::invalid_argument here used to abort them instead.
     ToyFolder a(2, "toy");
     a.write_split("train");
-    auto val = open_data_root(a.dir.path.string(), {"toy"}, {"val"});
+    auto val = open_data_root(a.dir.path, {"toy"}, {"val"});
     REQUIRE(val.size() == 1);
     CHECK(val[0]->size() == 0);
     LoaderOptions lo;
     lo.pipeline.num_points = 64;
     CHECK_THROWS_WITH_AS(DataLoader(val, lo), doctest::Contains("toy val"), rpf::Error);
-    CHECK_NOTHROW(DataLoader(open_data_root(a.dir.path.string(), {"toy"}, {"train"}), lo));
+    CHECK_NOTHROW(DataLoader(open_data_root(a.dir.path, {"toy"}, {"train"}), lo));
     // Bad options are rpf::Errors too (never std::invalid_argument).
     lo.batch_size = 0;
     CHECK_THROWS_AS(DataLoader(val, lo), rpf::Error);
     CHECK_THROWS_AS(parse_on_bad("sometimes"), rpf::Error);
     // A data problem is a DataError and an rpf::Error at once.
-    CHECK_THROWS_AS(open_data_root(a.dir.path.string(), {"nope"}, {"val"}), rpf::Error);
+    CHECK_THROWS_AS(open_data_root(a.dir.path, {"nope"}, {"val"}), rpf::Error);
 }

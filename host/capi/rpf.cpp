@@ -21,6 +21,7 @@
 
 #include "datasets/common.hpp"
 #include "host/device.hpp"
+#include "host/env.hpp"
 #include "host/error.hpp"
 #include "model/infer/pipeline.hpp"
 
@@ -105,7 +106,7 @@ std::string default_model(int32_t task) {
                                            " is not RPF_TASK_ASSEMBLY (0) or RPF_TASK_REGISTRATION (1)");
     const char* file = task == RPF_TASK_ASSEMBLY ? rpf::kDefaultAssemblyModel : rpf::kDefaultRegistrationModel;
     std::vector<std::string> dirs;
-    if (const char* e = std::getenv("RPF_WEIGHTS_DIR")) dirs.push_back(e);
+    if (const auto d = rpf::env::text(rpf::env::Knob::kWeightsDir)) dirs.push_back(*d);
     dirs.push_back(library_dir() + "/" RPF_LIB_TO_DATA);  // installed
     if (std::string(RPF_LIB_TO_DATA) != "../share/rpf") dirs.push_back(library_dir() + "/../share/rpf");  // build tree
     try {

@@ -2,6 +2,7 @@
 #include "host/ops/elementwise.hpp"
 
 #include "host/derived_cache.hpp"
+#include "host/ops/detail.hpp"
 
 namespace rpf::ops {
 
@@ -23,13 +24,8 @@ Shape bcast_strides(const Tensor& t, const Shape& out) {
         st[off + i] = t.shape()[i] == 1 && out[off + i] != 1 ? 0 : t.strides()[i];
     return st;
 }
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
 // Build option of the activation kernels: one program per activation (see elementwise.cl).
 std::string act_option(Act act) { return "-DACT=" + std::to_string(static_cast<int>(act)); }
-void check_f32_nonempty(const char* op, const char* arg, const Tensor& t) {
-    check_dtype(op, arg, t, DType::F32);
-    check_nonempty(op, arg, t);
-}
 }  // namespace
 
 Shape broadcast_shape(const char* op, const Shape& a, const Shape& b) {
@@ -47,10 +43,10 @@ Shape broadcast_shape(const char* op, const Shape& a, const Shape& b) {
 }
 
 Tensor binary(Binary op, const Tensor& a, const Tensor& b) {
-    static const char* names[] = {"add", "sub", "mul", "div"};
+    static const char* names[] = {"add", "sub", "mul"};
     const char* name = names[static_cast<int>(op)];
-    check_f32_nonempty(name, "a", a);
-    check_f32_nonempty(name, "b", b);
+    check_in(name, "a", a);
+    check_in(name, "b", b);
     check_same_device(name, a, b);
     Shape out_shape = broadcast_shape(name, a.shape(), b.shape());
     Device& dev = a.device();
@@ -86,7 +82,7 @@ Tensor binary(Binary op, const Tensor& a, const Tensor& b) {
 }
 
 void sum_to_shape_into(const Tensor& grad, Tensor& out, float beta) {
-    check_f32_nonempty("sum_to_shape", "grad", grad);
+    check_in("sum_to_shape", "grad", grad);
     check_dtype("sum_to_shape", "out", out, DType::F32);
     RPF_CHECK(out.is_contiguous(), "sum_to_shape: out must be contiguous, got ", out.describe());
     const Shape& gs = grad.shape();
@@ -123,8 +119,8 @@ Tensor sum_to_shape(const Tensor& grad, const Shape& shape) {
 }
 
 void axpy_(Tensor& y, float alpha, const Tensor& x) {
-    check_f32_nonempty("axpy_", "y", y);
-    check_f32_nonempty("axpy_", "x", x);
+    check_in("axpy_", "y", y);
+    check_in("axpy_", "x", x);
     RPF_CHECK(y.numel() == x.numel(), "axpy_: y ", y.describe(), " and x ", x.describe(),
               " differ in size");
     RPF_CHECK(y.is_contiguous(), "axpy_: y must be contiguous, got ", y.describe());
@@ -138,7 +134,7 @@ void axpy_(Tensor& y, float alpha, const Tensor& x) {
 }
 
 Tensor scale(const Tensor& x, float alpha, float beta) {
-    check_f32_nonempty("scale", "x", x);
+    check_in("scale", "x", x);
     Tensor xc = x.contiguous();
     Device& dev = x.device();
     Tensor y = Tensor::empty(dev, x.shape());
@@ -150,7 +146,7 @@ Tensor scale(const Tensor& x, float alpha, float beta) {
 }
 
 Tensor activation_fwd(Act act, const Tensor& x) {
-    check_f32_nonempty("activation_fwd", "x", x);
+    check_in("activation_fwd", "x", x);
     Tensor xc = x.contiguous();
     Device& dev = x.device();
     Tensor y = Tensor::empty(dev, x.shape());
@@ -162,7 +158,7 @@ Tensor activation_fwd(Act act, const Tensor& x) {
 }
 
 Tensor activation_bwd(Act act, const Tensor& x, const Tensor& dy) {
-    check_f32_nonempty("activation_bwd", "x", x);
+    check_in("activation_bwd", "x", x);
     check_shape("activation_bwd", "dy", dy, x.shape());
     Tensor xc = x.contiguous(), dyc = dy.contiguous();
     Device& dev = x.device();
@@ -175,8 +171,38 @@ Tensor activation_bwd(Act act, const Tensor& x, const Tensor& dy) {
     return dx;
 }
 
+Tensor row_scale_add(const Tensor& y, const Tensor& h, const Tensor& m) {
+    const char* op = "row_scale_add";
+    check_dtype(op, "h", h, DType::F32);
+    check_dtype(op, "m", m, DType::F32);
+    RPF_CHECK(h.ndim() >= 1, op, ": h must have a row dimension, got ", h.describe());
+    const int64_t rows = h.size(0);
+    RPF_CHECK(m.numel() == rows && (m.ndim() == 1 || (m.ndim() == 2 && m.size(1) == 1)), op,
+              ": m must be (N) or (N, 1) with N = ", rows, " rows of h, got ", m.describe());
+    check_same_device(op, h, m);
+    if (y.defined()) {
+        check_dtype(op, "y", y, DType::F32);
+        check_shape(op, "y", y, h.shape());
+        check_same_device(op, h, y);
+    }
+    Device& dev = h.device();
+    Tensor out = Tensor::empty(dev, h.shape());
+    if (h.numel() == 0) return out;
+    const int64_t cols = h.numel() / rows;
+    as_int(op, "size", h.numel());
+    Tensor hc = h.contiguous(), mc = m.contiguous();
+    Tensor yc = y.defined() ? y.contiguous() : hc;
+    cl_kernel k = dev.kernel("elementwise", "row_scale_add");
+    set_kernel_args(k, yc.buffer(), as_int(yc.offset()), cl_int{y.defined() ? 1 : 0},
+                    hc.buffer(), as_int(hc.offset()), mc.buffer(), as_int(mc.offset()),
+                    out.buffer(), as_int(out.offset()), as_int(rows), as_int(cols));
+    size_t g[2] = {static_cast<size_t>(cols), static_cast<size_t>(rows)};
+    dev.launch(k, 2, g, nullptr);
+    return out;
+}
+
 Tensor geglu_fwd(const Tensor& x) {
-    check_f32_nonempty("geglu_fwd", "x", x);
+    check_in("geglu_fwd", "x", x);
     int64_t c = x.size(-1);
     RPF_CHECK(c % 2 == 0, "geglu_fwd: last dimension of ", x.describe(), " must be even");
     Tensor xc = x.contiguous();
@@ -193,7 +219,7 @@ Tensor geglu_fwd(const Tensor& x) {
 }
 
 Tensor geglu_bwd(const Tensor& x, const Tensor& dy) {
-    check_f32_nonempty("geglu_bwd", "x", x);
+    check_in("geglu_bwd", "x", x);
     int64_t c = x.size(-1);
     Shape ys = x.shape();
     ys.back() = c / 2;

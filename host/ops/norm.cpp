@@ -1,20 +1,17 @@
 // Host wrappers of cl_kernels/norm.cl: LayerNorm, AdaLN modulation, QK-norm, BatchNorm1d.
-// Column reductions run as grad_partials/bn_stat_partials (fixed 64-row chunks) followed by
-// partials_finish, so results do not depend on the device or its work-group size.
+// Column reductions run as norm_grad_partials/batch_norm_stat_partials (fixed 64-row chunks) followed by
+// norm_partials_finish, so results do not depend on the device or its work-group size.
 #include "host/ops/norm.hpp"
 
 #include <cmath>
+
+#include "host/ops/detail.hpp"
 
 namespace rpf::ops {
 
 namespace {
 constexpr int64_t kChunk = 64;  // RPF_NORM_CHUNK in norm.cl
 
-cl_int as_int(int64_t v) { return static_cast<cl_int>(v); }
-void check_f32_nonempty(const char* op, const char* arg, const Tensor& t) {
-    check_dtype(op, arg, t, DType::F32);
-    check_nonempty(op, arg, t);
-}
 int64_t nchunks(int64_t rows) { return (rows + kChunk - 1) / kChunk; }
 // A 2-D operand with unit column stride: (buffer, offset, row stride).
 struct RowBlock {
@@ -40,7 +37,7 @@ Partials grad_partials(Device& dev, RowBlock x, RowBlock dy, cl_mem a, cl_int a_
     p.nchunk = nchunks(group_rows);
     p.xdy = Tensor::empty(dev, {groups, p.nchunk, c});
     if (want_dy) p.dy = Tensor::empty(dev, {groups, p.nchunk, c});
-    cl_kernel k = dev.kernel("norm", "grad_partials");
+    cl_kernel k = dev.kernel("norm", "norm_grad_partials");
     cl_mem pdy = want_dy ? p.dy.buffer() : p.xdy.buffer();
     set_kernel_args(k, x.buf, x.off, x.ld, dy.buf, dy.off, dy.ld, a, a_off, b, b_off,
                     static_cast<cl_int>(mode), static_cast<cl_int>(head_dim),
@@ -53,7 +50,7 @@ Partials grad_partials(Device& dev, RowBlock x, RowBlock dy, cl_mem a, cl_int a_
 // out[g * out_ld + col] = beta * out + alpha * sum_k partial[g, k, col].
 void finish(Device& dev, const Tensor& partial, int64_t nchunk, int64_t c, int64_t groups,
             cl_mem out, int64_t out_off, int64_t out_ld, float alpha, float beta) {
-    cl_kernel k = dev.kernel("norm", "partials_finish");
+    cl_kernel k = dev.kernel("norm", "norm_partials_finish");
     set_kernel_args(k, partial.buffer(), as_int(nchunk), as_int(c), as_int(groups), out,
                     as_int(out_off), as_int(out_ld), alpha, beta);
     dev.launch1d(k, static_cast<size_t>(groups * c));
@@ -65,7 +62,7 @@ void check_param_grad(const char* op, const char* arg, const Tensor* g, const Sh
     RPF_CHECK(g->is_contiguous(), op, ": ", arg, " must be contiguous, got ", g->describe());
 }
 void accumulate(Device& dev, const Tensor& in, Tensor& out, float beta) {
-    cl_kernel k = dev.kernel("norm", "accumulate");
+    cl_kernel k = dev.kernel("norm", "norm_accumulate");
     set_kernel_args(k, in.buffer(), out.buffer(), as_int(out.offset()), as_int(in.numel()), beta);
     dev.launch1d(k, static_cast<size_t>(in.numel()));
 }
@@ -73,18 +70,11 @@ void accumulate(Device& dev, const Tensor& in, Tensor& out, float beta) {
 
 // ---------------------------------------------------------------- LayerNorm
 
-namespace {
-void check_out(const char* op, const char* arg, const Tensor& t, const Shape& shape) {
-    check_dtype(op, arg, t, DType::F32);
-    check_shape(op, arg, t, shape);
-    RPF_CHECK(t.is_contiguous(), op, ": ", arg, " must be contiguous, got ", t.describe());
-}
-}  // namespace
 
 void layer_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& beta, float eps,
                          LayerNormOut& out) {
     const char* op = "layer_norm_fwd";
-    check_f32_nonempty(op, "x", x);
+    check_in(op, "x", x);
     int64_t c = x.size(-1), rows = x.numel() / c;
     RPF_CHECK(gamma.defined() == beta.defined(), op,
               ": gamma and beta must both be given or both be omitted");
@@ -111,7 +101,7 @@ void layer_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
 }
 
 LayerNormOut layer_norm_fwd(const Tensor& x, const Tensor& gamma, const Tensor& beta, float eps) {
-    check_f32_nonempty("layer_norm_fwd", "x", x);
+    check_in("layer_norm_fwd", "x", x);
     Device& dev = x.device();
     int64_t rows = x.numel() / x.size(-1);
     LayerNormOut out{Tensor::empty(dev, x.shape()), Tensor::empty(dev, {rows}),
@@ -124,7 +114,7 @@ void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
                          const Tensor& rstd, const Tensor& gamma, Tensor& dx, Tensor* dgamma,
                          Tensor* dbeta, float beta_acc) {
     const char* op = "layer_norm_bwd";
-    check_f32_nonempty(op, "x", x);
+    check_in(op, "x", x);
     check_shape(op, "dy", dy, x.shape());
     check_dtype(op, "dy", dy, DType::F32);
     int64_t c = x.size(-1), rows = x.numel() / c;
@@ -162,7 +152,7 @@ void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
 
 Tensor layer_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
                       const Tensor& gamma, Tensor* dgamma, Tensor* dbeta, float beta_acc) {
-    check_f32_nonempty("layer_norm_bwd", "x", x);
+    check_in("layer_norm_bwd", "x", x);
     Tensor dx = Tensor::empty(x.device(), x.shape());
     layer_norm_bwd_into(x, dy, mean, rstd, gamma, dx, dgamma, dbeta, beta_acc);
     return dx;
@@ -172,7 +162,7 @@ Tensor layer_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, con
 
 namespace {
 void check_adaln(const char* op, const Tensor& xhat, const Tensor& t, const char* arg) {
-    check_f32_nonempty(op, arg, t);
+    check_in(op, arg, t);
     int64_t b = xhat.size(0), c = xhat.size(2);
     check_shape(op, arg, t, {b, c});
     (void)row_block(op, arg, t);
@@ -182,7 +172,7 @@ void check_adaln(const char* op, const Tensor& xhat, const Tensor& t, const char
 void adaln_modulate_fwd_into(const Tensor& xhat, const Tensor& scale, const Tensor& shift,
                              Tensor& y) {
     const char* op = "adaln_modulate_fwd";
-    check_f32_nonempty(op, "xhat", xhat);
+    check_in(op, "xhat", xhat);
     RPF_CHECK(xhat.ndim() == 3, op, ": xhat must be (B, N, C), got ", xhat.describe());
     check_adaln(op, xhat, scale, "scale");
     check_adaln(op, xhat, shift, "shift");
@@ -199,7 +189,7 @@ void adaln_modulate_fwd_into(const Tensor& xhat, const Tensor& scale, const Tens
 }
 
 Tensor adaln_modulate_fwd(const Tensor& xhat, const Tensor& scale, const Tensor& shift) {
-    check_f32_nonempty("adaln_modulate_fwd", "xhat", xhat);
+    check_in("adaln_modulate_fwd", "xhat", xhat);
     Tensor y = Tensor::empty(xhat.device(), xhat.shape());
     adaln_modulate_fwd_into(xhat, scale, shift, y);
     return y;
@@ -208,7 +198,7 @@ Tensor adaln_modulate_fwd(const Tensor& xhat, const Tensor& scale, const Tensor&
 void adaln_modulate_bwd_into(const Tensor& xhat, const Tensor& scale, const Tensor& dy,
                              Tensor& dxhat, Tensor& dscale, Tensor& dshift, float beta_acc) {
     const char* op = "adaln_modulate_bwd";
-    check_f32_nonempty(op, "xhat", xhat);
+    check_in(op, "xhat", xhat);
     RPF_CHECK(xhat.ndim() == 3, op, ": xhat must be (B, N, C), got ", xhat.describe());
     check_adaln(op, xhat, scale, "scale");
     check_shape(op, "dy", dy, xhat.shape());
@@ -248,8 +238,8 @@ AdaLnGrads adaln_modulate_bwd(const Tensor& xhat, const Tensor& scale, const Ten
 
 namespace {
 void check_qk(const char* op, const Tensor& x, const Tensor& gamma) {
-    check_f32_nonempty(op, "x", x);
-    check_f32_nonempty(op, "gamma", gamma);
+    check_in(op, "x", x);
+    check_in(op, "gamma", gamma);
     RPF_CHECK(gamma.ndim() == 2, op, ": gamma must be (H, D), got ", gamma.describe());
     RPF_CHECK(x.ndim() == 2 && x.size(1) == gamma.size(0) * gamma.size(1), op, ": x ",
               x.describe(), " must be (T, H*D) for gamma ", gamma.describe());
@@ -321,7 +311,7 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
                          Tensor& running_mean, Tensor& running_var, bool training,
                          float momentum, float eps, BatchNormOut& out) {
     const char* op = "batch_norm_fwd";
-    check_f32_nonempty(op, "x", x);
+    check_in(op, "x", x);
     RPF_CHECK(x.ndim() == 2, op, ": x must be (N, C), got ", x.describe());
     int64_t n = x.size(0), c = x.size(1);
     for (auto [arg, t] : {std::pair<const char*, const Tensor*>{"gamma", &gamma},
@@ -344,7 +334,7 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
         int64_t nch = nchunks(n);
         Tensor partial = Tensor::empty(dev, {nch, c});
         Tensor var = Tensor::empty(dev, {c});
-        cl_kernel kp = dev.kernel("norm", "bn_stat_partials");
+        cl_kernel kp = dev.kernel("norm", "batch_norm_stat_partials");
         for (int mode = 0; mode < 2; ++mode) {
             set_kernel_args(kp, xc.buffer(), as_int(xc.offset()), out.mean.buffer(), m_off,
                             static_cast<cl_int>(mode), partial.buffer(), as_int(n), as_int(c),
@@ -357,19 +347,19 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
                 finish(dev, partial, nch, c, 1, var.buffer(), 0, c, 1.0f / static_cast<float>(n),
                        0.0f);
         }
-        cl_kernel kf = dev.kernel("norm", "bn_finalize_train");
+        cl_kernel kf = dev.kernel("norm", "batch_norm_finalize_train");
         set_kernel_args(kf, var.buffer(), out.rstd.buffer(), r_off, out.mean.buffer(), m_off,
                         running_mean.buffer(), as_int(running_mean.offset()), running_var.buffer(),
                         as_int(running_var.offset()), as_int(c), as_int(n), eps, momentum);
         dev.launch1d(kf, static_cast<size_t>(c));
     } else {
-        cl_kernel kf = dev.kernel("norm", "bn_finalize_eval");
+        cl_kernel kf = dev.kernel("norm", "batch_norm_finalize_eval");
         set_kernel_args(kf, running_mean.buffer(), as_int(running_mean.offset()),
                         running_var.buffer(), as_int(running_var.offset()), out.mean.buffer(),
                         m_off, out.rstd.buffer(), r_off, as_int(c), eps);
         dev.launch1d(kf, static_cast<size_t>(c));
     }
-    cl_kernel ka = dev.kernel("norm", "bn_apply");
+    cl_kernel ka = dev.kernel("norm", "batch_norm_apply");
     set_kernel_args(ka, xc.buffer(), as_int(xc.offset()), out.mean.buffer(), m_off,
                     out.rstd.buffer(), r_off, gc.buffer(), as_int(gc.offset()), bc.buffer(),
                     as_int(bc.offset()), out.y.buffer(), as_int(out.y.offset()), as_int(c),
@@ -381,7 +371,7 @@ void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
 BatchNormOut batch_norm_fwd(const Tensor& x, const Tensor& gamma, const Tensor& beta,
                             Tensor& running_mean, Tensor& running_var, bool training,
                             float momentum, float eps) {
-    check_f32_nonempty("batch_norm_fwd", "x", x);
+    check_in("batch_norm_fwd", "x", x);
     RPF_CHECK(x.ndim() == 2, "batch_norm_fwd: x must be (N, C), got ", x.describe());
     Device& dev = x.device();
     int64_t c = x.size(1);
@@ -395,7 +385,7 @@ void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
                          const Tensor& rstd, const Tensor& gamma, bool training, Tensor& dx,
                          Tensor* dgamma, Tensor* dbeta, float beta_acc) {
     const char* op = "batch_norm_bwd";
-    check_f32_nonempty(op, "x", x);
+    check_in(op, "x", x);
     RPF_CHECK(x.ndim() == 2, op, ": x must be (N, C), got ", x.describe());
     int64_t n = x.size(0), c = x.size(1);
     check_shape(op, "dy", dy, x.shape());
@@ -420,7 +410,7 @@ void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
         if (dgamma) accumulate(dev, sum_dyxh, *dgamma, beta_acc);
         if (dbeta) accumulate(dev, sum_dy, *dbeta, beta_acc);
     }
-    cl_kernel k = dev.kernel("norm", "bn_bwd_dx");
+    cl_kernel k = dev.kernel("norm", "batch_norm_bwd_dx");
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), dyc.buffer(), as_int(dyc.offset()),
                     mc.buffer(), m_off, rc.buffer(), r_off, gc.buffer(), as_int(gc.offset()),
                     sum_dy.buffer(), sum_dyxh.buffer(), dx.buffer(), as_int(dx.offset()),
@@ -432,7 +422,7 @@ void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
 Tensor batch_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
                       const Tensor& gamma, bool training, Tensor* dgamma, Tensor* dbeta,
                       float beta_acc) {
-    check_f32_nonempty("batch_norm_bwd", "x", x);
+    check_in("batch_norm_bwd", "x", x);
     Tensor dx = Tensor::empty(x.device(), x.shape());
     batch_norm_bwd_into(x, dy, mean, rstd, gamma, training, dx, dgamma, dbeta, beta_acc);
     return dx;

@@ -3,6 +3,7 @@
 #include "host/ops/random.hpp"
 
 #include "host/derived_cache.hpp"
+#include "host/ops/detail.hpp"
 
 namespace rpf::ops {
 
@@ -19,8 +20,8 @@ void draw(const char* op, const char* kname, Tensor& out, uint64_t seed, uint64_
     if (out.numel() == 0) return;
     Device& dev = out.device();
     cl_kernel k = dev.kernel("random", kname);
-    cl_int n = static_cast<cl_int>(out.numel());
-    set_kernel_args(k, out.buffer(), static_cast<cl_int>(out.offset()), n, lo32(seed), hi32(seed),
+    cl_int n = as_int(out.numel());
+    set_kernel_args(k, out.buffer(), as_int(out.offset()), n, lo32(seed), hi32(seed),
                     lo32(offset), hi32(offset), a, b);
     dev.launch1d(k, philox_blocks(n));
     derived_cache::written(out.buffer());  // out may be a weight being (re)initialized
