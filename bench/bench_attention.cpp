@@ -394,8 +394,11 @@ int bench_attention(int argc, char** argv) {
                           : var == ops::AttnVariant::kCpu ? "cpu"
                                                           : "cpu-fused";
     if (tune) {
-        if (cases.size() == std::size(kAllCases))  // default: one case per head dim
-            cases = {kAllCases[2], kAllCases[4]};
+        if (cases.size() == all_cases().size()) {  // default: one case per head dim
+            cases.clear();
+            for (const auto& k : all_cases())
+                if (k.name == "global-h8" || k.name == "ptv3-h2") cases.push_back(k);
+        }
         return tune_attention(dev, cases, reps);
     }
     const Peak peak = measure_peak(dev);
