@@ -2,6 +2,7 @@
 // points) and the point-wise MLP encoder (the paper's "MLP, no pre-training" ablation). The
 // PTv3 encoder implements the same interface, so it plugs in without touching the flow model.
 #pragma once
+#include <cstdint>
 #include <map>
 #include <memory>
 #include <string>
@@ -31,6 +32,13 @@ public:
     virtual std::string config_json() const = 0;  // stored in checkpoints
     // Train/eval mode (BatchNorm statistics, DropPath); encoders without such layers ignore it.
     virtual void set_training(bool) {}
+    virtual bool training() const { return true; }
+    // The encoder's own random draws (PTv3: order shuffles, DropPath masks): set_seed seeds
+    // them, set_deterministic(true) turns them off (rows in the listed order, no DropPath).
+    // Encoders without random draws ignore both and report deterministic() == true.
+    virtual void set_seed(uint64_t) {}
+    virtual void set_deterministic(bool) {}
+    virtual bool deterministic() const { return true; }
     // Non-parameter state saved beside the parameters in checkpoints (BatchNorm running
     // statistics), by full tensor name, and its restore (returns the names it consumed).
     virtual std::map<std::string, StTensor> buffers() const { return {}; }

@@ -36,13 +36,9 @@ std::unique_ptr<OverlapModel> build_overlap_model(Device& dev, const EncoderSpec
 
 void OverlapModel::set_training(bool training) { encoder->set_training(training); }
 
-void OverlapModel::set_seed(uint64_t seed) {
-    if (auto* p = dynamic_cast<Ptv3Encoder*>(encoder.get())) p->set_seed(seed);
-}
+void OverlapModel::set_seed(uint64_t seed) { encoder->set_seed(seed); }
 
-void OverlapModel::set_deterministic(bool on) {
-    if (auto* p = dynamic_cast<Ptv3Encoder*>(encoder.get())) p->set_deterministic(on);
-}
+void OverlapModel::set_deterministic(bool on) { encoder->set_deterministic(on); }
 
 std::unique_ptr<OverlapModel> create_overlap_model(Device& dev, const EncoderSpec& spec,
                                                    uint64_t seed) {

@@ -172,10 +172,9 @@ std::unique_ptr<EncodedParts> encode_with(InferenceModel& m, const data::ObjectD
     data::validate_object(parts);
     ModelBundle& b = *m.bundle;
     // PTv3: the order shuffle per `deterministic`, seeded from the call's seed
-    if (auto* p = dynamic_cast<Ptv3Encoder*>(&b.rf->mutable_encoder())) {
-        p->set_deterministic(o.deterministic);
-        p->set_seed(o.seed ^ 0x70747633ull);  // "ptv3": a stream apart from the noise
-    }
+    PointEncoder& enc = b.rf->mutable_encoder();
+    enc.set_deterministic(o.deterministic);
+    enc.set_seed(o.seed ^ 0x70747633ull);  // "ptv3": a stream apart from the noise
     auto e = std::make_unique<EncodedParts>();
     e->sample = data::sample_object(parts, po, data::UpAxis::Y, o.seed);
     e->batch = data::collate({e->sample}, true);

@@ -67,7 +67,7 @@ ModelForward model_forward(ModelBundle& m, const SafeTensors& b) {
     Device& dev = m.rf->device();
     PointEncoder& enc = m.rf->mutable_encoder();
     enc.set_training(false);
-    if (auto* p = dynamic_cast<Ptv3Encoder*>(&enc)) p->set_deterministic(true);
+    enc.set_deterministic(true);
     FlowInputs in = flow_inputs_from_batch(dev, b);
     EncoderInputs ein = encoder_inputs_from_batch(dev, b);
     RPF_CHECK(ein.batch == in.batch && ein.points == in.points, b.source, ": pointclouds is (",

@@ -54,12 +54,12 @@ public:
     std::string config_json() const override;
 
     void set_training(bool on) override { training_ = on; }
-    bool training() const { return training_; }
+    bool training() const override { return training_; }
     // No order shuffle (rows in the listed order at every stage) and no DropPath.
-    void set_deterministic(bool on) { deterministic_ = on; }
-    bool deterministic() const { return deterministic_; }
+    void set_deterministic(bool on) override { deterministic_ = on; }
+    bool deterministic() const override { return deterministic_; }
     // Seeds the order shuffles and DropPath masks; also restarts the per-forward counter.
-    void set_seed(uint64_t seed) {
+    void set_seed(uint64_t seed) override {
         seed_ = seed;
         calls_ = 0;
     }
