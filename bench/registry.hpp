@@ -16,9 +16,6 @@ struct BenchRegistrar {
         bench_registry().push_back({name, summary, fn});
     }
 };
-// Unsets OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE for the in-process OpenBLAS baseline (they
-// slow it several-fold on these machines). Must run before OpenBLAS initialises its threads:
-// rpf-bench re-executes itself once with them unset.
 }  // namespace rpf::bench
 
 #define RPF_BENCH_CONCAT_INNER(a, b) a##b

@@ -1,7 +1,7 @@
 // Generated assembly data: closed-mesh checks (watertight, manifold, oriented), capped plane
 // cuts, the paper's cylinder toy set and random-plane fracture of any watertight mesh
 // (registration pairs: pairs.hpp). Outputs are ObjectData in the
-// assembled pose, written with the dataset writers of writers.hpp.
+// assembled pose, written with the dataset writers of tools.hpp (make_dataset_writer).
 #pragma once
 #include <array>
 #include <string>

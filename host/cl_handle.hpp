@@ -1,4 +1,5 @@
-// Move-only RAII owner for every OpenCL object type. The only place in rpf-cl that calls
+// RAII owner for every OpenCL object type: moves transfer ownership, copies retain the object
+// (clRetain*), so each copy releases its own reference. The only place in rpf-cl that calls
 // clRelease*; a failing release is logged to stderr, never thrown from a destructor.
 #pragma once
 #include <cstdio>
