@@ -8,7 +8,6 @@
 
 #include "host/error.hpp"
 #include "rpf/rpf.hpp"
-#include "model/encoder/ptv3/encoder.hpp"
 #include "model/io/convert.hpp"
 
 namespace rpf::cli {
@@ -44,10 +43,9 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
                              "run `rpf convert --anchor-fixed` once)\n", ckpt.c_str());
     auto m = load_model(dev, ckpt, &st, !raw_weights);
     // PTv3: no order shuffle at inference (the official encoder shuffles in eval mode too)
-    if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) {
-        p->set_deterministic(deterministic);
-        p->set_seed(seed ^ 0x70747633ull);  // otherwise the shuffles flow from --seed
-    }
+    PointEncoder& enc = m->rf->mutable_encoder();
+    enc.set_deterministic(deterministic);
+    enc.set_seed(seed ^ 0x70747633ull);  // otherwise the shuffles flow from --seed
     if (points_per_object <= 0) {
         points_per_object = m->cfg.num_points;
         if (auto it = st.metadata.find("train_state"); it != st.metadata.end())

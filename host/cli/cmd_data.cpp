@@ -104,7 +104,7 @@ void add_common(CLI::App* c, GenCommon& g, const std::string& default_name) {
 // or by a random plane for j mod 3 = 0, 1, 2; the anchor-free model of `rpf assemble`).
 int gen_cylinders(const GenCommon& g, size_t n_train, size_t n_test, const std::string& train_cuts) {
     if (train_cuts != "horizontal" && train_cuts != "all")
-        throw std::invalid_argument("--train-cuts must be horizontal or all, got '" + train_cuts + "'");
+        throw rpf::Error("--train-cuts must be horizontal or all, got '" + train_cuts + "'");
     ProgressBar bar("cylinders");
     const size_t total = n_train + 3 * n_test;
     size_t done = 0;
