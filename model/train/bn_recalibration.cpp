@@ -41,11 +41,10 @@ BnRecalibration recalibrate_batch_norm(Device& dev, PointEncoder& enc,
     if (!any || batches <= 0) return r;
     const auto t0 = std::chrono::steady_clock::now();
 
-    auto* ptv3 = dynamic_cast<Ptv3Encoder*>(&enc);
-    const bool was_training = ptv3 ? ptv3->training() : true;
-    const bool was_det = ptv3 ? ptv3->deterministic() : false;
+    const bool was_training = enc.training();
+    const bool was_det = enc.deterministic();
     enc.set_training(true);
-    if (ptv3) ptv3->set_deterministic(true);
+    enc.set_deterministic(true);
 
     SafeTensors zero;
     zero.source = "BatchNorm recalibration";
@@ -81,7 +80,7 @@ BnRecalibration recalibrate_batch_norm(Device& dev, PointEncoder& enc,
         back.tensors = saved;
         enc.load_buffers(back);
         enc.set_training(was_training);
-        if (ptv3) ptv3->set_deterministic(was_det);
+        enc.set_deterministic(was_det);
         throw;
     }
     SafeTensors out;
@@ -97,7 +96,7 @@ BnRecalibration recalibrate_batch_norm(Device& dev, PointEncoder& enc,
     }
     enc.load_buffers(out);
     enc.set_training(was_training);
-    if (ptv3) ptv3->set_deterministic(was_det);
+    enc.set_deterministic(was_det);
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return r;
 }

@@ -291,7 +291,7 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     hooks.step = [&](const data::Batch& b, int64_t step) {
         DeviceBatch db = upload_batch(dev, b);
         // PTv3: this step's order shuffles and DropPath masks, from (seed, step)
-        if (auto* p = dynamic_cast<Ptv3Encoder*>(&m->rf->mutable_encoder())) p->set_seed(step_seed(state.seed, step));
+        m->rf->mutable_encoder().set_seed(step_seed(state.seed, step));
         ops::RngStream rng = step_stream(state.seed, step);
         StepResult r;
         r.loss = m->rf->loss_and_backward(db, m->objective, rng);
