@@ -51,7 +51,8 @@ int bench_api(int argc, char** argv) {
             return a == "--help" ? 0 : 2;
         }
     }
-    const std::string ckpt = std::string(RPF_SOURCE_DIR) + "/model/weights/" + kDefaultAssemblyModel;
+    const std::string ckpt =
+        std::string(RPF_SOURCE_DIR) + "/model/weights/" + kDefaultAssemblyModel;
     // two parts of a noisy sphere split at y = 0
     std::mt19937_64 g(1);
     std::normal_distribution<float> nd;
@@ -85,7 +86,8 @@ int bench_api(int argc, char** argv) {
     for (int r = 0; r < repeats; ++r) {
         double t0 = bench::now_s();
         // the C++ caller builds its parts from the same arrays, as the C API does
-        AssemblyResult a = assemble_parts(im, parts_from_arrays(pts.data(), nullptr, sizes.data(), 2), o);
+        AssemblyResult a =
+            assemble_parts(im, parts_from_arrays(pts.data(), nullptr, sizes.data(), 2), o);
         double t1 = bench::now_s();
         api::Result b = cm.assemble(pts, sizes, p);
         double t2 = bench::now_s();
@@ -93,25 +95,27 @@ int bench_api(int argc, char** argv) {
         capi.push_back(1e3 * (t2 - t1));
         check = std::max(check, std::fabs(a.hypotheses[0].score - b.score(0)));
     }
-    std::printf("{\"bench\":\"api\",\"case\":\"capi\",\"device\":\"%s\",\"points\":%d,\"steps\":%d,"
-                "\"repeats\":%d,\"cpp_ms\":%.3f,\"capi_ms\":%.3f,\"overhead_ms\":%.3f,"
-                "\"cpp_mad_ms\":%.3f,\"same_result\":%s,\"load1\":%.2f}\n",
-                dev.description().c_str(), 2 * points_per_part, steps, repeats, bench::median(cpp),
-                bench::median(capi), bench::median(capi) - bench::median(cpp), mad(cpp),
-                check == 0 ? "true" : "false", load_average());
+    std::printf(
+        "{\"bench\":\"api\",\"case\":\"capi\",\"device\":\"%s\",\"points\":%d,\"steps\":%d,"
+        "\"repeats\":%d,\"cpp_ms\":%.3f,\"capi_ms\":%.3f,\"overhead_ms\":%.3f,"
+        "\"cpp_mad_ms\":%.3f,\"same_result\":%s,\"load1\":%.2f}\n",
+        dev.description().c_str(), 2 * points_per_part, steps, repeats, bench::median(cpp),
+        bench::median(capi), bench::median(capi) - bench::median(cpp), mad(cpp),
+        check == 0 ? "true" : "false", load_average());
     std::fflush(stdout);
 
     // Python over C, in one Python process
     const std::string py = std::string(RPF_SOURCE_DIR) + "/bench/bench_api.py";
-    const std::string cmd = "RPF_LIBRARY=" + std::string(RPF_LIBRARY_FILE) + " PYTHONPATH=" + RPF_SOURCE_DIR +
-                            "/host/capi/python /usr/bin/python3 " + py + " " + ckpt + " " +
-                            std::to_string(repeats) + " " + std::to_string(steps) + " " +
-                            std::to_string(points_per_part) + " 2>&1";
+    const std::string cmd =
+        "RPF_LIBRARY=" + std::string(RPF_LIBRARY_FILE) + " PYTHONPATH=" + RPF_SOURCE_DIR +
+        "/host/capi/python /usr/bin/python3 " + py + " " + ckpt + " " + std::to_string(repeats) +
+        " " + std::to_string(steps) + " " + std::to_string(points_per_part) + " 2>&1";
     if (std::system("/usr/bin/python3 -c 'import numpy' 2>/dev/null") == 0) {
         std::fflush(stdout);
         return std::system(cmd.c_str()) == 0 ? 0 : 1;
     }
-    std::printf("{\"bench\":\"api\",\"case\":\"python\",\"skipped\":\"no /usr/bin/python3 with numpy\"}\n");
+    std::printf(
+        "{\"bench\":\"api\",\"case\":\"python\",\"skipped\":\"no /usr/bin/python3 with numpy\"}\n");
     return 0;
 }
 

@@ -14,21 +14,22 @@
 // case and pass (gemm_gflops: the target the attention kernels are held to; the start-of-run
 // rate is gemm_gflops_run_start), the same two in GFLOP per process CPU-second
 // (gflops_per_cpu_s, gemm_gflops_per_cpu_s, gemm_share_cpu: on a shared machine the steadier
-// comparison, as neither counts time spent descheduled) and, with --torch, the PyTorch CPU attention of the same case
-// (bench/attention_torch.py: scaled_dot_product_attention in PyTorch 2, matmul-softmax-matmul in
-// 1.x; --torch-python or RPF_BENCH_TORCH_PYTHON picks the interpreter, default python3 on
-// PATH), run without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE just before our rounds of the case.
+// comparison, as neither counts time spent descheduled) and, with --torch, the PyTorch CPU
+// attention of the same case (bench/attention_torch.py: scaled_dot_product_attention in PyTorch 2,
+// matmul-softmax-matmul in 1.x; --torch-python or RPF_BENCH_TORCH_PYTHON picks the interpreter,
+// default python3 on PATH), run without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE just before our rounds
+// of the case.
 #include "bench/bench_attention.hpp"
 
 #include <cblas.h>
 
+#include <sys/resource.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <random>
-#include <sys/resource.h>
 #include <string>
 #include <thread>
 #include <vector>
@@ -36,15 +37,14 @@
 #include "bench/bench_peak.hpp"
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
-#include "tests/op_cases.hpp"
 #include "host/ops/attention.hpp"
 #include "host/ops/kernel_params.hpp"
 #include "host/ops/matmul.hpp"
+#include "tests/op_cases.hpp"
 
 namespace rpf::bench {
 
 namespace {
-
 
 struct AttnCase {
     std::string name;
@@ -57,7 +57,6 @@ std::vector<AttnCase> all_cases() {
     for (const auto& c : cases::attention()) v.push_back({c.name, c.lens, c.heads, c.head_dim});
     return v;
 }
-
 
 // User + system CPU seconds of this process, all threads.
 double cpu_s() {
@@ -98,8 +97,8 @@ struct Baseline {
                     const float* q = &qkv[size_t(b + i0) * R + h * D];
                     const float* k = &qkv[size_t(b) * R + W + h * D];
                     const float* v = &qkv[size_t(b) * R + 2 * W + h * D];
-                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, m, n, D, scale, q, R, k,
-                                R, 0.0f, S.data(), n);
+                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, m, n, D, scale, q, R, k, R,
+                                0.0f, S.data(), n);
                     parallel_rows(m, [&](int i) {
                         float* r = &S[size_t(i) * n];
                         float mx = -INFINITY;
@@ -110,8 +109,8 @@ struct Baseline {
                         for (int j = 0; j < n; ++j) r[j] *= inv;
                         lse[size_t(b + i0 + i) * H + h] = mx + std::log(sum);
                     });
-                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, m, D, n, 1.0f,
-                                S.data(), n, v, R, 0.0f, &o[size_t(b + i0) * W + h * D], W);
+                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, m, D, n, 1.0f, S.data(),
+                                n, v, R, 0.0f, &o[size_t(b + i0) * W + h * D], W);
                 }
         }
     }
@@ -141,10 +140,10 @@ struct Baseline {
                     const float* k = &qkv[size_t(b) * R + W + h * D];
                     const float* v = &qkv[size_t(b) * R + 2 * W + h * D];
                     const float* go = &dout[size_t(b + i0) * W + h * D];
-                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, m, n, D, scale, q, R, k,
-                                R, 0.0f, S.data(), n);
-                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, m, n, D, 1.0f, go, W, v,
-                                R, 0.0f, dP.data(), n);
+                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, m, n, D, scale, q, R, k, R,
+                                0.0f, S.data(), n);
+                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, m, n, D, 1.0f, go, W, v, R,
+                                0.0f, dP.data(), n);
                     parallel_rows(m, [&](int i) {
                         float* p = &S[size_t(i) * n];
                         float* g = &dP[size_t(i) * n];
@@ -156,12 +155,12 @@ struct Baseline {
                         }
                     });
                     // dV += P^T dO, dK += dS^T Q, dQ = dS K
-                    cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, n, D, m, 1.0f, S.data(),
-                                n, go, W, 1.0f, &dqkv[size_t(b) * R + 2 * W + h * D], R);
+                    cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, n, D, m, 1.0f, S.data(), n,
+                                go, W, 1.0f, &dqkv[size_t(b) * R + 2 * W + h * D], R);
                     cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, n, D, m, 1.0f, dP.data(),
                                 n, q, R, 1.0f, &dqkv[size_t(b) * R + W + h * D], R);
-                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, m, D, n, 1.0f,
-                                dP.data(), n, k, R, 0.0f, &dqkv[size_t(b + i0) * R + h * D], R);
+                    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, m, D, n, 1.0f, dP.data(),
+                                n, k, R, 0.0f, &dqkv[size_t(b + i0) * R + h * D], R);
                 }
         }
     }
@@ -189,10 +188,9 @@ TorchResult run_torch(const std::string& python, const AttnCase& c, const std::s
     TorchResult r;
     const std::string cmd = "env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE " + python + " " +
                             RPF_SOURCE_DIR + "/bench/attention_torch.py --segments " +
-                            std::to_string(c.lens.size()) + " --len " +
-                            std::to_string(c.lens[0]) + " --heads " + std::to_string(c.H) +
-                            " --dim " + std::to_string(c.D) + " --pass " + pass + " --reps " +
-                            std::to_string(reps) + " --threads " +
+                            std::to_string(c.lens.size()) + " --len " + std::to_string(c.lens[0]) +
+                            " --heads " + std::to_string(c.H) + " --dim " + std::to_string(c.D) +
+                            " --pass " + pass + " --reps " + std::to_string(reps) + " --threads " +
                             std::to_string(std::max(1u, std::thread::hardware_concurrency())) +
                             " 2>/dev/null";
     FILE* f = popen(cmd.c_str(), "r");
@@ -260,7 +258,8 @@ int tune_attention(Device& dev, const std::vector<AttnCase>& cases, int reps) {
         std::vector<float> hqkv(size_t(T) * 3 * W), hdo(size_t(T) * W);
         for (auto& x : hqkv) x = nd(rng);
         for (auto& x : hdo) x = nd(rng);
-        Tensor qkv = Tensor::from_host(dev, {T, 3 * W}, hqkv), tdo = Tensor::from_host(dev, {T, W}, hdo);
+        Tensor qkv = Tensor::from_host(dev, {T, 3 * W}, hqkv),
+               tdo = Tensor::from_host(dev, {T, W}, hdo);
         Tensor q = qkv.narrow(1, 0, W), k = qkv.narrow(1, W, W), v = qkv.narrow(1, 2 * W, W);
         auto seg = ops::attention_segments(dev, cu);
         Baseline base{cu, H, D, scale, {}, {}, {}};
@@ -293,11 +292,12 @@ int tune_attention(Device& dev, const std::vector<AttnCase>& cases, int reps) {
         };
         auto report = [&](const char* pass, const ops::KernelParams& p, double ms) {
             (void)p;
-            std::printf("{\"bench\":\"attention-tune\",\"case\":\"%s\",\"pass\":\"%s\","
-                        "\"head_dim\":%d,\"params\":\"%s\",\"ms\":%.3f,\"ok\":%s,"
-                        "\"load1\":%.2f}\n",
-                        c.name.c_str(), pass, D, ops::attention_params_desc(dev, D).c_str(), ms,
-                        ms > 0 ? "true" : "false", load_average());
+            std::printf(
+                "{\"bench\":\"attention-tune\",\"case\":\"%s\",\"pass\":\"%s\","
+                "\"head_dim\":%d,\"params\":\"%s\",\"ms\":%.3f,\"ok\":%s,"
+                "\"load1\":%.2f}\n",
+                c.name.c_str(), pass, D, ops::attention_params_desc(dev, D).c_str(), ms,
+                ms > 0 ? "true" : "false", load_average());
             std::fflush(stdout);
         };
         // The fastest checked candidate of `cands` for one pass becomes kp.
@@ -331,9 +331,10 @@ int tune_attention(Device& dev, const std::vector<AttnCase>& cases, int reps) {
         pick(true, bwd_cands);
     }
     const std::string path = ops::store_tuned_params(dev, kp);
-    std::printf("{\"bench\":\"attention-tune\",\"winner\":true,\"qv\":%d,\"table_qv\":%d,"
-                "\"stored\":\"%s\",\"load1\":%.2f}\n",
-                kp.attn_qv, base_kp.attn_qv, path.c_str(), load_average());
+    std::printf(
+        "{\"bench\":\"attention-tune\",\"winner\":true,\"qv\":%d,\"table_qv\":%d,"
+        "\"stored\":\"%s\",\"load1\":%.2f}\n",
+        kp.attn_qv, base_kp.attn_qv, path.c_str(), load_average());
     return rc;
 }
 
@@ -376,9 +377,10 @@ int bench_attention(int argc, char** argv) {
             RPF_CHECK(found, "attention bench: unknown case '", c,
                       "' (cases: global, global-h2, global-h8, part, ptv3-h2, ptv3-h32)");
         } else {
-            RPF_CHECK(false, "attention bench: unknown option '", a,
-                      "' (options: --case NAME, --pass fwd|bwd, --reps N, --quick, --device N, --torch, "
-                      "--torch-python PATH, --tune, --cold)");
+            RPF_CHECK(
+                false, "attention bench: unknown option '", a,
+                "' (options: --case NAME, --pass fwd|bwd, --reps N, --quick, --device N, --torch, "
+                "--torch-python PATH, --tune, --cold)");
         }
     }
     if (cases.empty()) cases = all_cases();
@@ -390,7 +392,7 @@ int bench_attention(int argc, char** argv) {
     Device dev(device_index);
     const bool env_unset = openblas_env_unset();
     const ops::AttnVariant var = ops::attention_default_variant(dev);
-    const char* variant = var == ops::AttnVariant::kGpu ? "gpu"
+    const char* variant = var == ops::AttnVariant::kGpu   ? "gpu"
                           : var == ops::AttnVariant::kCpu ? "cpu"
                                                           : "cpu-fused";
     if (tune) {
@@ -421,9 +423,8 @@ int bench_attention(int argc, char** argv) {
         auto seg = ops::attention_segments(dev, cu);
         Baseline base{cu, H, D, scale, {}, {}, {}};
         std::vector<float> bo(size_t(T) * W), blse(size_t(T) * H), bdqkv(size_t(T) * 3 * W);
-        const std::string shape = std::to_string(c.lens.size()) + "x" +
-                                  std::to_string(c.lens[0]) + "x" + std::to_string(H) + "x" +
-                                  std::to_string(D);
+        const std::string shape = std::to_string(c.lens.size()) + "x" + std::to_string(c.lens[0]) +
+                                  "x" + std::to_string(H) + "x" + std::to_string(D);
         Tensor o = Tensor::empty(dev, {T, W}), lse = Tensor::empty(dev, {T, H});
         Tensor dqkv = Tensor::empty(dev, {T, 3 * W});
         Tensor dq = dqkv.narrow(1, 0, W), dk = dqkv.narrow(1, W, W), dv = dqkv.narrow(1, 2 * W, W);
@@ -433,10 +434,8 @@ int bench_attention(int argc, char** argv) {
             const bool bwd = pass == "bwd";
             const double flop = (bwd ? 10.0 : 4.0) * sum_len2 * D * H;
             auto run_ours = [&] {
-                if (bwd)
-                    ops::attention_bwd_into(q, k, v, o, lse, tdo, seg, H, scale, dq, dk, dv);
-                else
-                    ops::attention_fwd_into(q, k, v, seg, H, scale, o, lse);
+                if (bwd) ops::attention_bwd_into(q, k, v, o, lse, tdo, seg, H, scale, dq, dk, dv);
+                else ops::attention_fwd_into(q, k, v, seg, H, scale, o, lse);
                 dev.finish();
             };
             if (bwd) {  // the backward needs the forward's O and lse on both sides
@@ -504,15 +503,15 @@ int bench_attention(int argc, char** argv) {
                 "\"torch_impl\":\"%s\",\"torch_version\":\"%s\",\"torch_ms\":%.3f,"
                 "\"torch_ratio\":%.3f%s}\n",
                 c.name.c_str(), pass.c_str(), pass.c_str(), shape.c_str(), T, H, D,
-                dev.info().name.c_str(), variant, ops::attention_params_desc(dev, D).c_str(), ms, flop / ms * 1e-6, median(ours) * 1e3,
+                dev.info().name.c_str(), variant, ops::attention_params_desc(dev, D).c_str(), ms,
+                flop / ms * 1e-6, median(ours) * 1e3,
                 *std::min_element(cpu.begin(), cpu.end()) * 1e3, first * 1e3, first_built,
-                cold ? "off (cold)" : "as found", bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
-                bwd ? "10*sum(len^2)*D*H" : "4*sum(len^2)*D*H", reps,
-                quick ? ", baseline once" : "",
-                env_unset ? "true" : "false", err, ok ? "true" : "false", gemm_gflops,
-                flop / ms * 1e-6 / gemm_gflops, cpu_rate, gr.cpu, cpu_rate / gr.cpu,
-                gemm_start.wall, tr.impl.c_str(), tr.version.c_str(), tr.ms,
-                tr.ms > 0 ? tr.ms / ms : -1.0, peak_fields(peak, flop / ms * 1e-6).c_str());
+                cold ? "off (cold)" : "as found", bms, flop / bms * 1e-6, median(blas) * 1e3,
+                bms / ms, bwd ? "10*sum(len^2)*D*H" : "4*sum(len^2)*D*H", reps,
+                quick ? ", baseline once" : "", env_unset ? "true" : "false", err,
+                ok ? "true" : "false", gemm_gflops, flop / ms * 1e-6 / gemm_gflops, cpu_rate,
+                gr.cpu, cpu_rate / gr.cpu, gemm_start.wall, tr.impl.c_str(), tr.version.c_str(),
+                tr.ms, tr.ms > 0 ? tr.ms / ms : -1.0, peak_fields(peak, flop / ms * 1e-6).c_str());
             std::fflush(stdout);
         }
     }

@@ -33,19 +33,24 @@ namespace rpf::bench {
 namespace {
 
 double now() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
+        .count();
 }
 
 // Writes the official-size checkpoint; returns its size.
 uint64_t write_official(const std::string& path) {
     std::vector<std::pair<std::string, std::vector<int64_t>>> layout;
     const Ptv3Config ptv3 = ptv3_preset("official");
-    for (const auto& [n, s] : official_ptv3_layout(ptv3)) layout.push_back({"feature_extractor.encoder." + n, s});
-    for (const auto& [n, s] : official_overlap_layout(64)) layout.push_back({"feature_extractor." + n, s});
-    for (const auto& [n, s] : official_dit_layout(flow_preset("official"))) layout.push_back({"flow_model." + n, s});
+    for (const auto& [n, s] : official_ptv3_layout(ptv3))
+        layout.push_back({"feature_extractor.encoder." + n, s});
+    for (const auto& [n, s] : official_overlap_layout(64))
+        layout.push_back({"feature_extractor." + n, s});
+    for (const auto& [n, s] : official_dit_layout(flow_preset("official")))
+        layout.push_back({"flow_model." + n, s});
     std::vector<test::WriterTensor> ts;
     for (const auto& [n, s] : layout) {
-        const bool count = n.size() > 20 && n.compare(n.size() - 20, 20, ".num_batches_tracked") == 0;
+        const bool count =
+            n.size() > 20 && n.compare(n.size() - 20, 20, ".num_batches_tracked") == 0;
         ts.push_back({n, s, count ? "LongStorage" : "FloatStorage"});
     }
     test::PickleWriter p = test::state_dict_pickle(ts, false);
@@ -132,7 +137,8 @@ int bench_ckpt(int argc, char** argv) {
         }
     }
     const std::string in = dir + "/rpf-bench-official-" + std::to_string(getpid()) + ".ckpt";
-    const std::string out = dir + "/rpf-bench-official-" + std::to_string(getpid()) + ".safetensors";
+    const std::string out =
+        dir + "/rpf-bench-official-" + std::to_string(getpid()) + ".safetensors";
     double t0 = now();
     const uint64_t bytes = write_official(in);
     std::printf("{\"bench\":\"ckpt\",\"case\":\"write\",\"bytes\":%llu,\"ms\":%.1f}\n",
@@ -144,33 +150,39 @@ int bench_ckpt(int argc, char** argv) {
         std::function<void()> fn;
     };
     const std::vector<Case> cases = {
-        {"read", [&] {  // baseline of convert_memory: the file into fresh memory
+        {"read",
+         [&] {  // baseline of convert_memory: the file into fresh memory
              io::ByteSource s = io::ByteSource::open_file(in);
              std::vector<uint8_t> all(s.size());
              s.read(0, all.data(), all.size());
              if (all[all.size() / 2] == 1) std::fprintf(stderr, " ");
          }},
-        {"copy", [&] {  // baseline of convert_file: read in 8 MiB chunks, atomic write (fsync)
+        {"copy",
+         [&] {  // baseline of convert_file: read in 8 MiB chunks, atomic write (fsync)
              io::ByteSource s = io::ByteSource::open_file(in);
              io::AtomicFile w(out);
              std::vector<uint8_t> buf(8u << 20);
              for (uint64_t off = 0; off < s.size(); off += buf.size()) {
-                 const size_t n = static_cast<size_t>(std::min<uint64_t>(buf.size(), s.size() - off));
+                 const size_t n =
+                     static_cast<size_t>(std::min<uint64_t>(buf.size(), s.size() - off));
                  s.read(off, buf.data(), n);
                  w.write(buf.data(), n);
              }
              w.commit();
          }},
-        {"convert_file", [&] {
+        {"convert_file",
+         [&] {
              io::TorchFile f = io::TorchFile::open(in);
              convert_to_file(f, plan_conversion(f), out);
          }},
-        {"convert_file_nocrc", [&] {
+        {"convert_file_nocrc",
+         [&] {
              io::TorchFile f = io::TorchFile::open(in);
              f.set_verify_crc(false);
              convert_to_file(f, plan_conversion(f), out);
          }},
-        {"convert_memory", [&] {
+        {"convert_memory",
+         [&] {
              SafeTensors st = read_checkpoint_file(in);
              if (st.tensors.size() != 176 + 486) throw Error("wrong tensor count");
          }},
@@ -193,12 +205,13 @@ int bench_ckpt(int argc, char** argv) {
         // convert_file is compared with copy (the same reads and the same fsync'd write),
         // convert_memory and the others with read.
         const size_t base = std::string(cases[c].name).rfind("convert_file", 0) == 0 ? 1 : 0;
-        std::printf("{\"bench\":\"ckpt\",\"case\":\"%s\",\"bytes\":%llu,\"ms\":%.1f,\"cpu_ms\":%.1f,"
-                    "\"MBps\":%.0f,\"baseline\":\"%s\",\"time_vs_baseline\":%.2f,"
-                    "\"peak_rss_MB\":%.1f,\"peak_vs_file\":%.2f,\"reps\":%d,\"load\":%.1f}\n",
-                    cases[c].name, (unsigned long long)bytes, best[c].ms, best[c].cpu_ms,
-                    mb / (best[c].ms / 1e3), cases[base].name, best[c].ms / best[base].ms,
-                    best[c].peak_kb / 1024.0, best[c].peak_kb * 1024.0 / bytes, reps, load[0]);
+        std::printf(
+            "{\"bench\":\"ckpt\",\"case\":\"%s\",\"bytes\":%llu,\"ms\":%.1f,\"cpu_ms\":%.1f,"
+            "\"MBps\":%.0f,\"baseline\":\"%s\",\"time_vs_baseline\":%.2f,"
+            "\"peak_rss_MB\":%.1f,\"peak_vs_file\":%.2f,\"reps\":%d,\"load\":%.1f}\n",
+            cases[c].name, (unsigned long long)bytes, best[c].ms, best[c].cpu_ms,
+            mb / (best[c].ms / 1e3), cases[base].name, best[c].ms / best[base].ms,
+            best[c].peak_kb / 1024.0, best[c].peak_kb * 1024.0 / bytes, reps, load[0]);
     }
     if (!keep) {
         std::remove(in.c_str());

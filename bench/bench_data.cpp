@@ -54,18 +54,20 @@ PartMesh torus(double R, double r, int nu, int nv) {
     for (int i = 0; i < nu; ++i)
         for (int j = 0; j < nv; ++j) {
             const double u = 2 * M_PI * i / nu, v = 2 * M_PI * j / nv;
-            m.vertices.insert(m.vertices.end(), {float((R + r * std::cos(v)) * std::cos(u)),
-                                                 float((R + r * std::cos(v)) * std::sin(u)), float(r * std::sin(v))});
+            m.vertices.insert(m.vertices.end(),
+                              {float((R + r * std::cos(v)) * std::cos(u)),
+                               float((R + r * std::cos(v)) * std::sin(u)), float(r * std::sin(v))});
         }
     auto id = [&](int i, int j) { return (i % nu) * nv + (j % nv); };
     for (int i = 0; i < nu; ++i)
         for (int j = 0; j < nv; ++j)
-            m.faces.insert(m.faces.end(), {id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j), id(i + 1, j + 1), id(i, j + 1)});
+            m.faces.insert(m.faces.end(), {id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j),
+                                           id(i + 1, j + 1), id(i, j + 1)});
     return m;
 }
 
-void emit_pipeline_case(const std::string& name, const std::vector<ObjectData>& objs, UpAxis up, int points,
-                        double seconds, bool overlap) {
+void emit_pipeline_case(const std::string& name, const std::vector<ObjectData>& objs, UpAxis up,
+                        int points, double seconds, bool overlap) {
     PipelineOptions even, uni;
     even.num_points = uni.num_points = points;
     even.train = uni.train = true;
@@ -74,13 +76,14 @@ void emit_pipeline_case(const std::string& name, const std::vector<ObjectData>& 
     const auto [ms, wall] = time_per_call(seconds, [&](size_t i) {
         make_sample(objs[i % objs.size()], even, up, derive_seed(1, i));
     });
-    const auto [base, base_wall] = time_per_call(seconds, [&](size_t i) {
-        make_sample(objs[i % objs.size()], uni, up, derive_seed(1, i));
-    });
+    const auto [base, base_wall] = time_per_call(
+        seconds, [&](size_t i) { make_sample(objs[i % objs.size()], uni, up, derive_seed(1, i)); });
     (void)base_wall;
-    std::printf("{\"bench\":\"data\",\"case\":\"%s/%dpts%s\",\"threads\":1,\"ms\":%.4f,\"wall_ms\":%.4f,"
-                "\"objects_per_s\":%.1f,\"baseline\":\"uniform_sampling\",\"baseline_ms\":%.4f,\"ratio\":%.3f}\n",
-                name.c_str(), points, overlap ? "+overlap" : "", ms, wall, 1e3 / ms, base, base / ms);
+    std::printf(
+        "{\"bench\":\"data\",\"case\":\"%s/%dpts%s\",\"threads\":1,\"ms\":%.4f,\"wall_ms\":%.4f,"
+        "\"objects_per_s\":%.1f,\"baseline\":\"uniform_sampling\",\"baseline_ms\":%.4f,\"ratio\":%."
+        "3f}\n",
+        name.c_str(), points, overlap ? "+overlap" : "", ms, wall, 1e3 / ms, base, base / ms);
     std::fflush(stdout);
 }
 
@@ -106,7 +109,8 @@ int bench_data(int argc, char** argv) {
     Rng rng(7);
     std::vector<ObjectData> cyl, frac;
     for (int i = 0; i < 16; ++i)
-        cyl.push_back(make_cut_cylinder(rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0), CylinderCut::Horizontal, rng));
+        cyl.push_back(make_cut_cylinder(rng.uniform(0.2, 1.0), rng.uniform(0.2, 1.0),
+                                        CylinderCut::Horizontal, rng));
     const PartMesh t = torus(1.0, 0.35, 48, 24);
     for (int i = 0; i < 4; ++i) frac.push_back(fracture_mesh(t, 8, rng));
     emit_pipeline_case("cylinders-2parts", cyl, UpAxis::Y, points, seconds, false);
@@ -155,10 +159,12 @@ int bench_data(int argc, char** argv) {
             while (loader.next(b)) objects += size_t(b.B);
             el = std::chrono::duration<double>(clk::now() - t0).count();
         }
-        std::printf("{\"bench\":\"data\",\"case\":\"loader/%s/%dpts/workers=%d\",\"threads\":%d,\"ms\":%.4f,"
-                    "\"objects_per_s\":%.1f,\"baseline\":\"none\",\"timing\":\"wall\"}\n",
-                    "tori-8parts-ply", points, w, std::max(1, w), 1e3 * el / double(objects),
-                    double(objects) / el);
+        std::printf(
+            "{\"bench\":\"data\",\"case\":\"loader/%s/%dpts/"
+            "workers=%d\",\"threads\":%d,\"ms\":%.4f,"
+            "\"objects_per_s\":%.1f,\"baseline\":\"none\",\"timing\":\"wall\"}\n",
+            "tori-8parts-ply", points, w, std::max(1, w), 1e3 * el / double(objects),
+            double(objects) / el);
         std::fflush(stdout);
     }
     std::filesystem::remove_all(tmp);
@@ -167,4 +173,5 @@ int bench_data(int argc, char** argv) {
 
 }  // namespace rpf::bench
 
-RPF_BENCH("data", "data pipeline objects/s (5000-point samples, one core) and the threaded loader", rpf::bench::bench_data);
+RPF_BENCH("data", "data pipeline objects/s (5000-point samples, one core) and the threaded loader",
+          rpf::bench::bench_data);

@@ -62,7 +62,8 @@ std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int re
         return out;
     }
     const int64_t B = in.batch, N = in.points;
-    const std::string file = "/tmp/rpf_bench_encoder_" + std::to_string(::getpid()) + ".safetensors";
+    const std::string file =
+        "/tmp/rpf_bench_encoder_" + std::to_string(::getpid()) + ".safetensors";
     std::vector<int32_t> pcu = in.part_segments.cu.to_host_i32();
     std::vector<int64_t> ppp(B * 64, 0);
     for (size_t q = 0, k = 0; q + 1 < pcu.size(); ++q) {
@@ -88,8 +89,10 @@ std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int re
     while (std::fgets(line, sizeof(line), f)) {
         try {
             auto j = nlohmann::json::parse(line);
-            if (j.contains("forward_ms")) out[preset + "_fwd" + tag] = j["forward_ms"].get<double>();
-            if (j.contains("train_ms")) out[preset + "_fwd_bwd" + tag] = j["train_ms"].get<double>();
+            if (j.contains("forward_ms"))
+                out[preset + "_fwd" + tag] = j["forward_ms"].get<double>();
+            if (j.contains("train_ms"))
+                out[preset + "_fwd_bwd" + tag] = j["train_ms"].get<double>();
         } catch (...) {
         }
     }
@@ -104,7 +107,8 @@ std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int re
 double cpu_s() {
     rusage ru;
     getrusage(RUSAGE_SELF, &ru);
-    return ru.ru_utime.tv_sec + ru.ru_stime.tv_sec + 1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+    return ru.ru_utime.tv_sec + ru.ru_stime.tv_sec +
+           1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
 }
 
 int bench_encoder(int argc, char** argv) {
@@ -125,9 +129,10 @@ int bench_encoder(int argc, char** argv) {
         else if (a == "--reps") reps = std::stoi(val());
         else if (a == "--baseline") baseline = true;
         else if (a == "--eval") eval = true;
-        else throw Error("rpf-bench encoder: unknown option " + a +
-                         " (--presets official,small --batches 1,8 --modes fwd,fwd_bwd "
-                         "--points N --reps R --baseline --eval)");
+        else
+            throw Error("rpf-bench encoder: unknown option " + a +
+                        " (--presets official,small --batches 1,8 --modes fwd,fwd_bwd "
+                        "--points N --reps R --baseline --eval)");
     }
     Device dev;
     for (const auto& preset : split_list(presets)) {
@@ -144,7 +149,8 @@ int bench_encoder(int argc, char** argv) {
                 std::string cases;
                 for (const auto& m : split_list(modes))
                     if (m == "fwd" || m == "fwd_bwd")
-                        cases += (cases.empty() ? "" : ",") + std::string(m == "fwd" ? "forward" : "train");
+                        cases += (cases.empty() ? "" : ",") +
+                                 std::string(m == "fwd" ? "forward" : "train");
                 if (!cases.empty()) base = run_torch_baseline(in, reps, preset, cases, &note);
             }
             const int64_t T = B * N, C = enc.out_dim();
@@ -171,7 +177,8 @@ int bench_encoder(int argc, char** argv) {
                 dev.finish();
             };
             for (const auto& mode : split_list(modes)) {
-                auto fn = mode == "fwd" ? std::function<void()>(forward) : std::function<void()>(fwd_bwd);
+                auto fn =
+                    mode == "fwd" ? std::function<void()>(forward) : std::function<void()>(fwd_bwd);
                 double t0 = bench::now_s();
                 fn();  // first call: kernel builds / cache loads, fresh buffers
                 double first = (bench::now_s() - t0) * 1e3;
@@ -190,8 +197,13 @@ int bench_encoder(int argc, char** argv) {
                 nlohmann::json j = {{"bench", "encoder"},
                                     {"case", eval_fwd ? key + "_eval" : key},
                                     {"preset", preset},
-                                    {"mode", mode}, {"bn", eval_fwd ? "eval" : "train"}, {"batch", B}, {"points", N}, {"ms", ms},
-                                    {"first_call_ms", first}, {"reps", reps},
+                                    {"mode", mode},
+                                    {"bn", eval_fwd ? "eval" : "train"},
+                                    {"batch", B},
+                                    {"points", N},
+                                    {"ms", ms},
+                                    {"first_call_ms", first},
+                                    {"reps", reps},
                                     {"cpu_ms", bench::median(cpu)},
                                     {"points_per_s", T / (ms * 1e-3)},
                                     {"device", dev.info().name}};
@@ -211,4 +223,5 @@ int bench_encoder(int argc, char** argv) {
 }
 }  // namespace
 
-RPF_BENCH("encoder", "PTv3 encoder forward / forward+backward (optionally vs PyTorch)", bench_encoder);
+RPF_BENCH("encoder", "PTv3 encoder forward / forward+backward (optionally vs PyTorch)",
+          bench_encoder);

@@ -10,8 +10,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <fstream>
 #include <cstring>
+#include <fstream>
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -31,12 +31,14 @@ double ms_since(Clock::time_point t0) {
     return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
 
-std::map<std::string, double> run_torch_baseline(const std::string& presets, const std::string& points,
-                                                  const std::string& cases) {
+std::map<std::string, double> run_torch_baseline(const std::string& presets,
+                                                 const std::string& points,
+                                                 const std::string& cases) {
     std::map<std::string, double> out;
-    std::string cmd = std::string("env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 ") +
-                      RPF_SOURCE_DIR + "/scripts/dit_reference.py --bench --presets " + presets +
-                      " --points " + points + " --cases " + cases + " --threads 2 2>/dev/null";
+    std::string cmd =
+        std::string("env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 ") +
+        RPF_SOURCE_DIR + "/scripts/dit_reference.py --bench --presets " + presets + " --points " +
+        points + " --cases " + cases + " --threads 2 2>/dev/null";
     FILE* f = popen(cmd.c_str(), "r");
     if (!f) return out;
     char line[8192];
@@ -85,7 +87,8 @@ int bench_flow(int argc, char** argv) {
             FlowModel model(dev, cfg, ps, 7);
             ag::AdamW opt(ps, ops::AdamWConfig{});
             std::vector<int64_t> counts;
-            for (double f : {0.34, 0.28, 0.22}) counts.push_back(static_cast<int64_t>(std::llround(N * f)));
+            for (double f : {0.34, 0.28, 0.22})
+                counts.push_back(static_cast<int64_t>(std::llround(N * f)));
             counts.push_back(N - counts[0] - counts[1] - counts[2]);
             FlowLayout L;
             L.batch = 1, L.points = N;
@@ -100,7 +103,8 @@ int bench_flow(int argc, char** argv) {
                 for (auto& x : v) x = nd(rng);
                 return v;
             };
-            in.features = ag::constant(Tensor::from_host(dev, {N, cfg.in_dim}, rnd(N * cfg.in_dim)));
+            in.features =
+                ag::constant(Tensor::from_host(dev, {N, cfg.in_dim}, rnd(N * cfg.in_dim)));
             in.cond_coords = Tensor::from_host(dev, {N, 3}, rnd(N * 3));
             in.cond_normals = Tensor::from_host(dev, {N, 3}, rnd(N * 3));
             in.x_t = Tensor::from_host(dev, {N, 3}, rnd(N * 3));
@@ -154,11 +158,17 @@ int bench_flow(int argc, char** argv) {
                 std::sort(runs.begin(), runs.end());
                 double ms = runs[runs.size() / 2];
                 auto pool1 = dev.pool().stats();
-                nlohmann::json j = {{"bench", "flow"}, {"case", key + "_" + preset + "_" + np},
-                                    {"preset", preset}, {"points", N}, {"ms", ms},
-                                    {"first_call_ms", first}, {"device", dev.info().name},
-                                    {"load1", load1}, {"repeats", repeats},
-                                    {"buffers_created_in_timed_runs", pool1.creates - pool0.creates}};
+                nlohmann::json j = {
+                    {"bench", "flow"},
+                    {"case", key + "_" + preset + "_" + np},
+                    {"preset", preset},
+                    {"points", N},
+                    {"ms", ms},
+                    {"first_call_ms", first},
+                    {"device", dev.info().name},
+                    {"load1", load1},
+                    {"repeats", repeats},
+                    {"buffers_created_in_timed_runs", pool1.creates - pool0.creates}};
                 std::string bk = key + "_" + preset + "_" + np;
                 if (base.count(bk)) {
                     j["baseline"] = "pytorch-cpu-2threads";
@@ -174,4 +184,6 @@ int bench_flow(int argc, char** argv) {
 }
 }  // namespace
 
-RPF_BENCH("flow", "flow model forward / training step / K=20 Euler sampling (optionally vs PyTorch)", bench_flow);
+RPF_BENCH("flow",
+          "flow model forward / training step / K=20 Euler sampling (optionally vs PyTorch)",
+          bench_flow);

@@ -1,9 +1,9 @@
 // GEMM benchmark: ops::linear_fwd (B packed per call, included in the time) vs OpenBLAS sgemm
 // and BLIS sgemm (row-major, B transposed: the same operation) in the same process. The forward
 // lines also time W as a parameter (cached_ms: marked in host/derived_cache.hpp, as ParamStore
-// marks every weight, so B is packed once and reused until it is written) in the same rounds. Rounds
-// alternate the three with short sleeps (OpenBLAS worker threads spin after a call); the minimum
-// over the rounds is reported (the machine is shared), the median too, and the first call
+// marks every weight, so B is packed once and reused until it is written) in the same rounds.
+// Rounds alternate the three with short sleeps (OpenBLAS worker threads spin after a call); the
+// minimum over the rounds is reported (the machine is shared), the median too, and the first call
 // separately. best_ratio = the faster library's time / ours.
 #include "bench/bench_gemm.hpp"
 
@@ -64,7 +64,7 @@ std::string blis_fields(const std::vector<double>& blis, double ms, double openb
 // Backward of the linear layer: dx = dy @ w and dw += dy^T @ x (linear_bwd without db) vs the
 // same two OpenBLAS calls. One JSON line, case "bwd:MxKxN".
 static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::vector<float>& hx,
-              const std::vector<float>& hw, int reps, bool env_unset, const Peak& peak) {
+                     const std::vector<float>& hw, int reps, bool env_unset, const Peak& peak) {
     const int64_t m = x.size(0), k = x.size(1), n = w.size(0);
     std::mt19937 rng(11);
     std::uniform_real_distribution<float> u(-1.0f, 1.0f);
@@ -111,8 +111,8 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
         }
     }
     // dw_ref has accumulated over the rounds: recompute it once for the check.
-    cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)n, (int)k, (int)m, 1.0f,
-                hdy.data(), (int)n, hx.data(), (int)k, 0.0f, dw_ref.data(), (int)k);
+    cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)n, (int)k, (int)m, 1.0f, hdy.data(),
+                (int)n, hx.data(), (int)k, 0.0f, dw_ref.data(), (int)k);
     std::vector<float> gx = dx.to_host(), gw = dw.to_host();
     double ex = 0, ew = 0, rx = 0, rw = 0;
     bool finite = true;
@@ -132,17 +132,17 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
     double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
     double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
     const std::string blis_f = blis_fields(blis, ms, bms, flop);
-    std::printf("{\"bench\":\"gemm\",\"case\":\"bwd:%lldx%lldx%lld\",\"op\":\"dx=dy@W, "
-                "dW+=dy^T@x\",\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,"
-                "\"ms_median\":%.3f,\"first_ms\":%.3f,\"baseline\":\"openblas\","
-                "\"baseline_ms\":%.3f,\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,"
-                "\"ratio\":%.3f,\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
-                "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
-                (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms,
-                flop / ms * 1e-6, median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6,
-                median(blas) * 1e3, bms / ms, paired_ratio(ours, blas), reps,
-                env_unset ? "true" : "false", std::max(ex, ew), ok ? "true" : "false",
-                blis_f.c_str(), peak_fields(peak, flop / ms * 1e-6).c_str());
+    std::printf(
+        "{\"bench\":\"gemm\",\"case\":\"bwd:%lldx%lldx%lld\",\"op\":\"dx=dy@W, "
+        "dW+=dy^T@x\",\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,"
+        "\"ms_median\":%.3f,\"first_ms\":%.3f,\"baseline\":\"openblas\","
+        "\"baseline_ms\":%.3f,\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,"
+        "\"ratio\":%.3f,\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
+        "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
+        (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms, flop / ms * 1e-6,
+        median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
+        paired_ratio(ours, blas), reps, env_unset ? "true" : "false", std::max(ex, ew),
+        ok ? "true" : "false", blis_f.c_str(), peak_fields(peak, flop / ms * 1e-6).c_str());
     std::fflush(stdout);
     return ok ? 0 : 1;
 }
@@ -152,8 +152,8 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
 // result disagrees with OpenBLAS cannot win. The winner goes to the tuned file.
 static int tune_gemm(Device& dev, int reps) {
     const ops::KernelParams base = ops::kernel_params(dev);
-    const int64_t shapes[][3] = {{5000, 512, 1536}, {5000, 2048, 512}, {5000, 512, 4096},
-                                 {2048, 2048, 2048}};
+    const int64_t shapes[][3] = {
+        {5000, 512, 1536}, {5000, 2048, 512}, {5000, 512, 4096}, {2048, 2048, 2048}};
     std::mt19937 rng(5);
     std::uniform_real_distribution<float> u(-1.0f, 1.0f);
     struct Case {
@@ -218,21 +218,23 @@ static int tune_gemm(Device& dev, int reps) {
                 ok = ok && close(y.to_host(), c.ref, c.k) && close(dw.to_host(), c.ref_dw, c.m);
                 total += bf + bb;
             }
-            std::printf("{\"bench\":\"gemm-tune\",\"kc\":%lld,\"slice_bytes\":%lld,"
-                        "\"total_ms\":%.3f,\"ok\":%s,\"load1\":%.2f}\n",
-                        (long long)kc, (long long)slice, total * 1e3, ok ? "true" : "false",
-                        load_average());
+            std::printf(
+                "{\"bench\":\"gemm-tune\",\"kc\":%lld,\"slice_bytes\":%lld,"
+                "\"total_ms\":%.3f,\"ok\":%s,\"load1\":%.2f}\n",
+                (long long)kc, (long long)slice, total * 1e3, ok ? "true" : "false",
+                load_average());
             std::fflush(stdout);
             if (!ok) rc = 1;
             if (ok && total < best) best = total, win = t;
         }
     ops::set_kernel_params(dev, win);
     const std::string path = ops::store_tuned_params(dev, win);
-    std::printf("{\"bench\":\"gemm-tune\",\"winner\":true,\"kc\":%lld,\"slice_bytes\":%lld,"
-                "\"table_kc\":%lld,\"table_slice_bytes\":%lld,\"total_ms\":%.3f,"
-                "\"stored\":\"%s\",\"load1\":%.2f}\n",
-                (long long)win.gemm_kc, (long long)win.gemm_slice_bytes, (long long)base.gemm_kc,
-                (long long)base.gemm_slice_bytes, best * 1e3, path.c_str(), load_average());
+    std::printf(
+        "{\"bench\":\"gemm-tune\",\"winner\":true,\"kc\":%lld,\"slice_bytes\":%lld,"
+        "\"table_kc\":%lld,\"table_slice_bytes\":%lld,\"total_ms\":%.3f,"
+        "\"stored\":\"%s\",\"load1\":%.2f}\n",
+        (long long)win.gemm_kc, (long long)win.gemm_slice_bytes, (long long)base.gemm_kc,
+        (long long)base.gemm_slice_bytes, best * 1e3, path.c_str(), load_average());
     return rc;
 }
 
@@ -256,13 +258,14 @@ int bench_gemm(int argc, char** argv) {
             bwd = p != "fwd";
         } else if (a == "--case" && i + 1 < argc) {
             long long m, k, n;
-            RPF_CHECK(std::sscanf(argv[++i], "%lldx%lldx%lld", &m, &k, &n) == 3 && m > 0 &&
-                          k > 0 && n > 0,
+            RPF_CHECK(std::sscanf(argv[++i], "%lldx%lldx%lld", &m, &k, &n) == 3 && m > 0 && k > 0 &&
+                          n > 0,
                       "gemm bench: --case wants MxKxN, got '", argv[i], "'");
             cases.push_back({m, k, n});
         } else {
-            RPF_CHECK(false, "gemm bench: unknown option '", a,
-                      "' (options: --case MxKxN, --pass fwd|bwd|all, --reps N, --device N, --tune)");
+            RPF_CHECK(
+                false, "gemm bench: unknown option '", a,
+                "' (options: --case MxKxN, --pass fwd|bwd|all, --reps N, --device N, --tune)");
         }
     }
     if (cases.empty())
@@ -342,25 +345,25 @@ int bench_gemm(int argc, char** argv) {
         double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
         const double cms = *std::min_element(cached.begin(), cached.end()) * 1e3;
         double best_lib = bms;
-        if (!blis.empty()) best_lib = std::min(bms, *std::min_element(blis.begin(), blis.end()) * 1e3);
+        if (!blis.empty())
+            best_lib = std::min(bms, *std::min_element(blis.begin(), blis.end()) * 1e3);
         char cf[160];
         std::snprintf(cf, sizeof cf,
                       ",\"cached_ms\":%.3f,\"cached_gflops\":%.1f,\"cached_best_ratio\":%.3f", cms,
                       flop / cms * 1e-6, best_lib / cms);
         const std::string blis_f = blis_fields(blis, ms, bms, flop) + cf;
-        std::printf("{\"bench\":\"gemm\",\"case\":\"%lldx%lldx%lld\",\"op\":\"x@W^T\","
-                    "\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,"
-                    "\"first_ms\":%.3f,\"baseline\":\"openblas\",\"baseline_ms\":%.3f,"
-                    "\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,\"ratio\":%.3f,"
-                    "\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
-                    "\"openblas_env_unset\":%s,"
-                    "\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
-                    (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms,
-                    flop / ms * 1e-6, median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6,
-                    median(blas) * 1e3, bms / ms, paired_ratio(ours, blas), reps,
-                    env_unset ? "true" : "false", max_err,
-                    ok ? "true" : "false", blis_f.c_str(),
-                    peak_fields(peak, flop / ms * 1e-6).c_str());
+        std::printf(
+            "{\"bench\":\"gemm\",\"case\":\"%lldx%lldx%lld\",\"op\":\"x@W^T\","
+            "\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,"
+            "\"first_ms\":%.3f,\"baseline\":\"openblas\",\"baseline_ms\":%.3f,"
+            "\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,\"ratio\":%.3f,"
+            "\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
+            "\"openblas_env_unset\":%s,"
+            "\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
+            (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms, flop / ms * 1e-6,
+            median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
+            paired_ratio(ours, blas), reps, env_unset ? "true" : "false", max_err,
+            ok ? "true" : "false", blis_f.c_str(), peak_fields(peak, flop / ms * 1e-6).c_str());
         std::fflush(stdout);
     }
     return rc;

@@ -28,7 +28,7 @@ constexpr int kKc = 128;     // GEMM panel depth: (12 + 32) * 128 floats = 22 Ki
 // One set of C++ loops per ISA: fma_<isa>(iters) runs kChains chains of x = x * a + b over
 // W-lane vectors; gemm_<isa> the MR x (2W) micro-kernel over packed kc-deep panels.
 #define RPF_PEAK_LOOPS(ISA, TARGET, W, MR)                                                    \
-    typedef float v_##ISA __attribute__((vector_size((W) * 4)));                              \
+    typedef float v_##ISA __attribute__((vector_size((W)*4)));                                \
     __attribute__((target(TARGET))) float fma_##ISA(long iters) {                             \
         v_##ISA x[kChains];                                                                   \
         const v_##ISA z = {}, a = z + 0.9999f, b = z + 1e-4f;                                 \
@@ -156,8 +156,8 @@ Peak measure_peak(Device& dev, int tries) {
         return best_rate(
             tries,
             [&](long n) {
-                set_kernel_args(kg, A.buffer(), B.buffer(), out.buffer(),
-                                static_cast<cl_int>(kKc), static_cast<cl_int>(n));
+                set_kernel_args(kg, A.buffer(), B.buffer(), out.buffer(), static_cast<cl_int>(kKc),
+                                static_cast<cl_int>(n));
                 return launch_s(kg, items);
             },
             [&](long n) { return 2.0 * mr * nr * kKc * double(n) * items; });
@@ -222,15 +222,18 @@ int bench_peak(int argc, char** argv) {
     const Peak p = measure_peak(dev, tries);
     auto line = [&](const char* what, const char* impl, int threads, double gf, int vw,
                     const char* note) {
-        std::printf("{\"bench\":\"peak\",\"kernel\":\"%s\",\"impl\":\"%s\",\"threads\":%d,"
-                    "\"gflops\":%.1f,\"vector_width\":%d,\"device\":\"%s\",\"what\":\"%s\","
-                    "\"load1\":%.2f}\n",
-                    what, impl, threads, gf, vw, dev.info().name.c_str(), note, load_average());
+        std::printf(
+            "{\"bench\":\"peak\",\"kernel\":\"%s\",\"impl\":\"%s\",\"threads\":%d,"
+            "\"gflops\":%.1f,\"vector_width\":%d,\"device\":\"%s\",\"what\":\"%s\","
+            "\"load1\":%.2f}\n",
+            what, impl, threads, gf, vw, dev.info().name.c_str(), note, load_average());
     };
     const char* fma_note = "16 independent x = x*a + b chains of native-width vectors";
     const char* gemm_note = "MR x 2*VW register block over kc = 128 packed panels in L1";
     const int cl_all = static_cast<int>(dev.info().compute_units);
-    const int cmr = p.cpp_isa == std::string("avx512f") ? 16 : p.cpp_isa == std::string("sse2") ? 4 : 8;
+    const int cmr = p.cpp_isa == std::string("avx512f") ? 16
+                    : p.cpp_isa == std::string("sse2")  ? 4
+                                                        : 8;
     line("fma", "opencl", 1, p.fma_cl_1, p.vw, fma_note);
     line("fma", "opencl", cl_all, p.fma_cl_all, p.vw, fma_note);
     line("fma", p.cpp_isa.c_str(), 1, p.fma_cpp_1, cmr, fma_note);
@@ -239,9 +242,10 @@ int bench_peak(int argc, char** argv) {
     line("gemm-micro", "opencl", cl_all, p.gemm_cl_all, p.vw, gemm_note);
     line("gemm-micro", p.cpp_isa.c_str(), 1, p.gemm_cpp_1, cmr, gemm_note);
     line("gemm-micro", p.cpp_isa.c_str(), p.threads, p.gemm_cpp_all, cmr, gemm_note);
-    std::printf("{\"bench\":\"peak\",\"summary\":true,\"peak_gflops\":%.1f,"
-                "\"ceiling_gflops\":%.1f,\"device\":\"%s\",\"load1\":%.2f}\n",
-                p.peak(), p.ceiling(), dev.info().name.c_str(), load_average());
+    std::printf(
+        "{\"bench\":\"peak\",\"summary\":true,\"peak_gflops\":%.1f,"
+        "\"ceiling_gflops\":%.1f,\"device\":\"%s\",\"load1\":%.2f}\n",
+        p.peak(), p.ceiling(), dev.info().name.c_str(), load_average());
     return 0;
 }
 

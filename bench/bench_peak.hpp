@@ -14,9 +14,9 @@
 namespace rpf::bench {
 
 struct Peak {
-    int vw = 0;               // native float vector width of the OpenCL device
-    std::string cpp_isa;      // ISA of the C++ loops: avx512f, avx2+fma or sse2
-    int threads = 0;          // host threads used for "all" (= hardware threads)
+    int vw = 0;           // native float vector width of the OpenCL device
+    std::string cpp_isa;  // ISA of the C++ loops: avx512f, avx2+fma or sse2
+    int threads = 0;      // host threads used for "all" (= hardware threads)
     double fma_cl_1 = 0, fma_cl_all = 0, gemm_cl_1 = 0, gemm_cl_all = 0;      // GFLOP/s
     double fma_cpp_1 = 0, fma_cpp_all = 0, gemm_cpp_1 = 0, gemm_cpp_all = 0;  // GFLOP/s
     double peak() const;     // the larger FMA figure on all threads (OpenCL or C++)

@@ -98,17 +98,18 @@ int bench_serialize(int argc, char** argv) {
         if (!ok) rc = 1;
         const int bits = 3 * s.depth + (b > 1 ? 64 - __builtin_clzll(uint64_t(b - 1)) : 0);
         auto line = [&](const char* what, double t, double t_first, double base) {
-            std::printf("{\"bench\":\"serialize\",\"case\":\"%s-%lld\",\"points\":%lld,"
-                        "\"objects\":%d,\"rows\":4,\"depth\":%d,\"key_bits\":%d,"
-                        "\"device\":\"%s\",\"ms\":%.3f,\"points_per_s\":%.4g,\"first_ms\":%.3f,",
-                        what, (long long)n, (long long)n, b, s.depth, bits,
-                        dev.info().name.c_str(), t, n / (t * 1e-3), t_first);
+            std::printf(
+                "{\"bench\":\"serialize\",\"case\":\"%s-%lld\",\"points\":%lld,"
+                "\"objects\":%d,\"rows\":4,\"depth\":%d,\"key_bits\":%d,"
+                "\"device\":\"%s\",\"ms\":%.3f,\"points_per_s\":%.4g,\"first_ms\":%.3f,",
+                what, (long long)n, (long long)n, b, s.depth, bits, dev.info().name.c_str(), t,
+                n / (t * 1e-3), t_first);
             if (base > 0)
-                std::printf("\"baseline\":\"std::stable_sort of 4 rows of (code, index) pairs, "
-                            "1 thread\",\"baseline_ms\":%.3f,\"ratio\":%.3f,",
-                            base, base / t);
-            else
-                std::printf("\"baseline\":\"none\",");
+                std::printf(
+                    "\"baseline\":\"std::stable_sort of 4 rows of (code, index) pairs, "
+                    "1 thread\",\"baseline_ms\":%.3f,\"ratio\":%.3f,",
+                    base, base / t);
+            else std::printf("\"baseline\":\"none\",");
             std::printf("\"stat\":\"min of %d rounds\",\"ok\":%s}\n", reps, ok ? "true" : "false");
             std::fflush(stdout);
         };

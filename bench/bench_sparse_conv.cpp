@@ -73,7 +73,8 @@ std::vector<int32_t> sphere_table(int64_t n, int per_obj, double radius, int ks,
                         if (a == r && b == r && c == r) {
                             j = static_cast<int32_t>(o0 + i);
                         } else {
-                            auto it = first.find({g[i][0] + a - r, g[i][1] + b - r, g[i][2] + c - r});
+                            auto it =
+                                first.find({g[i][0] + a - r, g[i][1] + b - r, g[i][2] + c - r});
                             if (it != first.end()) j = it->second;
                         }
                         nbr[static_cast<size_t>(o0 + i) * koff + k] = j;
@@ -136,8 +137,10 @@ int bench_sparse_conv(int argc, char** argv) {
     int reps = 5, device_index = -1;
     bool fwd = true, bwd = true, custom = false;
     std::vector<ConvCase> cases = {
-        {5000, 32, 32, 3, 5000, 20.0, false},  {40000, 32, 32, 3, 5000, 20.0, false},
-        {5000, 6, 32, 5, 5000, 20.0, false},   {1500, 256, 256, 3, 1500, 12.0, true},
+        {5000, 32, 32, 3, 5000, 20.0, false},
+        {40000, 32, 32, 3, 5000, 20.0, false},
+        {5000, 6, 32, 5, 5000, 20.0, false},
+        {1500, 256, 256, 3, 1500, 12.0, true},
     };
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
@@ -156,8 +159,8 @@ int bench_sparse_conv(int argc, char** argv) {
             int ks;
             RPF_CHECK(std::sscanf(argv[++i], "%lldx%lldx%lldx%d", &n, &ci, &co, &ks) == 4 &&
                           n > 0 && ci > 0 && co > 0 && (ks == 3 || ks == 5),
-                      "sparse_conv bench: --case wants NxCinxCoutxKS (KS 3 or 5), got '",
-                      argv[i], "'");
+                      "sparse_conv bench: --case wants NxCinxCoutxKS (KS 3 or 5), got '", argv[i],
+                      "'");
             if (!custom) cases.clear(), custom = true;  // --case replaces the defaults
             // stage-0-like tables (duplicates) for C <= 64, pooled-stage-like (unique) above
             bool uniq = ci > 64;
@@ -225,22 +228,24 @@ int bench_sparse_conv(int argc, char** argv) {
             if (!ok) rc = 1;
             double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
             double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
-            std::printf("{\"bench\":\"sparse_conv\",\"case\":\"fwd:%s\",\"variant\":\"%s\","
-                        "\"device\":\"%s\","
-                        "\"ms\":%.3f,\"ms_median\":%.3f,\"gflops\":%.1f,\"gflops_present\":%.1f,"
-                        "\"present_fraction\":%.3f,\"duplicate_fraction\":%.3f,\"flop_count\":\"gflops: 2*N*K*Cin*Cout "
-                        "(dense, executed); gflops_present: present neighbours only\","
-                        "\"gemm_variant_ms\":%.3f,"
-                        "\"baseline\":\"openblas sgemm on host im2col (gather included)\","
-                        "\"baseline_ms\":%.3f,\"baseline_ms_median\":%.3f,"
-                        "\"baseline_gflops\":%.1f,\"ratio\":%.3f,\"stat\":\"min of %d rounds\","
-                        "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
-                        name.c_str(), cin >= 16 ? "direct" : "im2col+gemm",
-                        dev.info().name.c_str(), ms, median(ours) * 1e3, flop_all / ms * 1e-6, flop_present / ms * 1e-6,
-                        (double)pairs / (double)(n * koff), dup,
-                        *std::min_element(alt.begin(), alt.end()) * 1e3, bms, median(blas) * 1e3,
-                        flop_all / bms * 1e-6, bms / ms, reps, env_unset ? "true" : "false", e,
-                        ok ? "true" : "false");
+            std::printf(
+                "{\"bench\":\"sparse_conv\",\"case\":\"fwd:%s\",\"variant\":\"%s\","
+                "\"device\":\"%s\","
+                "\"ms\":%.3f,\"ms_median\":%.3f,\"gflops\":%.1f,\"gflops_present\":%.1f,"
+                "\"present_fraction\":%.3f,\"duplicate_fraction\":%.3f,\"flop_count\":\"gflops: "
+                "2*N*K*Cin*Cout "
+                "(dense, executed); gflops_present: present neighbours only\","
+                "\"gemm_variant_ms\":%.3f,"
+                "\"baseline\":\"openblas sgemm on host im2col (gather included)\","
+                "\"baseline_ms\":%.3f,\"baseline_ms_median\":%.3f,"
+                "\"baseline_gflops\":%.1f,\"ratio\":%.3f,\"stat\":\"min of %d rounds\","
+                "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
+                name.c_str(), cin >= 16 ? "direct" : "im2col+gemm", dev.info().name.c_str(), ms,
+                median(ours) * 1e3, flop_all / ms * 1e-6, flop_present / ms * 1e-6,
+                (double)pairs / (double)(n * koff), dup,
+                *std::min_element(alt.begin(), alt.end()) * 1e3, bms, median(blas) * 1e3,
+                flop_all / bms * 1e-6, bms / ms, reps, env_unset ? "true" : "false", e,
+                ok ? "true" : "false");
             std::fflush(stdout);
         }
         if (bwd) {
@@ -297,21 +302,22 @@ int bench_sparse_conv(int argc, char** argv) {
             if (!ok) rc = 1;
             double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
             double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
-            std::printf("{\"bench\":\"sparse_conv\",\"case\":\"bwd:%s\",\"op\":\"dx, dw, db\","
-                        "\"variant\":\"dx direct, dw %s\","
-                        "\"device\":\"%s\",\"ms\":%.3f,\"ms_median\":%.3f,\"gflops\":%.1f,"
-                        "\"gflops_present\":%.1f,\"csr_build_ms\":%.3f,\"flop_count\":\"2 "
-                        "GEMMs: 4*N*K*Cin*Cout (dense) or 4*pairs*Cin*Cout (present)\","
-                        "\"gemm_variant_ms\":%.3f,"
-                        "\"baseline\":\"openblas: host im2col + sgemm (dW), host transpose "
-                        "gather + sgemm (dX)\",\"baseline_ms\":%.3f,\"baseline_ms_median\":%.3f,"
-                        "\"baseline_gflops\":%.1f,\"ratio\":%.3f,\"stat\":\"min of %d rounds\","
-                        "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
-                        name.c_str(), cin % 16 == 0 ? "direct" : "im2col+gemm",
-                        dev.info().name.c_str(), ms, median(ours) * 1e3, 2 * flop_all / ms * 1e-6, 2 * flop_present / ms * 1e-6, csr_ms,
-                        *std::min_element(alt.begin(), alt.end()) * 1e3, bms,
-                        median(blas) * 1e3, 2 * flop_all / bms * 1e-6, bms / ms, reps,
-                        env_unset ? "true" : "false", std::max(ex, ew), ok ? "true" : "false");
+            std::printf(
+                "{\"bench\":\"sparse_conv\",\"case\":\"bwd:%s\",\"op\":\"dx, dw, db\","
+                "\"variant\":\"dx direct, dw %s\","
+                "\"device\":\"%s\",\"ms\":%.3f,\"ms_median\":%.3f,\"gflops\":%.1f,"
+                "\"gflops_present\":%.1f,\"csr_build_ms\":%.3f,\"flop_count\":\"2 "
+                "GEMMs: 4*N*K*Cin*Cout (dense) or 4*pairs*Cin*Cout (present)\","
+                "\"gemm_variant_ms\":%.3f,"
+                "\"baseline\":\"openblas: host im2col + sgemm (dW), host transpose "
+                "gather + sgemm (dX)\",\"baseline_ms\":%.3f,\"baseline_ms_median\":%.3f,"
+                "\"baseline_gflops\":%.1f,\"ratio\":%.3f,\"stat\":\"min of %d rounds\","
+                "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s}\n",
+                name.c_str(), cin % 16 == 0 ? "direct" : "im2col+gemm", dev.info().name.c_str(), ms,
+                median(ours) * 1e3, 2 * flop_all / ms * 1e-6, 2 * flop_present / ms * 1e-6, csr_ms,
+                *std::min_element(alt.begin(), alt.end()) * 1e3, bms, median(blas) * 1e3,
+                2 * flop_all / bms * 1e-6, bms / ms, reps, env_unset ? "true" : "false",
+                std::max(ex, ew), ok ? "true" : "false");
             std::fflush(stdout);
         }
     }

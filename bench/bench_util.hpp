@@ -21,7 +21,8 @@ inline double median(std::vector<double> v) {
     size_t n = v.size();
     return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
-// True in the process rpf-bench re-executed without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE (main.cpp).
+// True in the process rpf-bench re-executed without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE
+// (main.cpp).
 inline bool openblas_env_unset() {
     return env::integer_or(env::Knob::kBenchUnsetOpenblasEnv, 0) > 0;
 }

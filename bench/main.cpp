@@ -32,8 +32,9 @@ int main(int argc, char** argv) {
     if (argc < 2 || !std::strcmp(argv[1], "--help")) {
         std::printf("usage: rpf-bench <suite>|all [options]\n\nsuites:\n");
         for (auto& s : suites) std::printf("  %-10s %s\n", s.name.c_str(), s.summary.c_str());
-        std::printf("\nOutput: one JSON object per line. OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE "
-                    "are unset for the OpenBLAS baseline.\n");
+        std::printf(
+            "\nOutput: one JSON object per line. OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE "
+            "are unset for the OpenBLAS baseline.\n");
         return argc < 2 ? 2 : 0;
     }
     std::string want = argv[1];

@@ -23,18 +23,20 @@ Batch collate(std::vector<Sample> samples, bool keep_samples, int max_parts) {
     b.anchor_parts.assign(B * M, 0);
     for (size_t i = 0; i < B; ++i) {
         const Sample& s = samples[i];
-        if (size_t(s.num_points) != N)
-            throw Error("collate: samples have different point counts");
+        if (size_t(s.num_points) != N) throw Error("collate: samples have different point counts");
         if (s.num_parts > max_parts) throw Error("collate: too many parts");
         b.pointclouds.insert(b.pointclouds.end(), s.pointclouds.begin(), s.pointclouds.end());
-        b.pointclouds_gt.insert(b.pointclouds_gt.end(), s.pointclouds_gt.begin(), s.pointclouds_gt.end());
+        b.pointclouds_gt.insert(b.pointclouds_gt.end(), s.pointclouds_gt.begin(),
+                                s.pointclouds_gt.end());
         b.normals.insert(b.normals.end(), s.normals.begin(), s.normals.end());
         b.normals_gt.insert(b.normals_gt.end(), s.normals_gt.begin(), s.normals_gt.end());
-        std::copy(s.points_per_part.begin(), s.points_per_part.end(), b.points_per_part.begin() + i * M);
+        std::copy(s.points_per_part.begin(), s.points_per_part.end(),
+                  b.points_per_part.begin() + i * M);
         std::copy(s.rotations.begin(), s.rotations.end(), b.rotations.begin() + i * M * 9);
         std::copy(s.translations.begin(), s.translations.end(), b.translations.begin() + i * M * 3);
         std::copy(s.anchor_parts.begin(), s.anchor_parts.end(), b.anchor_parts.begin() + i * M);
-        b.anchor_indices.insert(b.anchor_indices.end(), s.anchor_indices.begin(), s.anchor_indices.end());
+        b.anchor_indices.insert(b.anchor_indices.end(), s.anchor_indices.begin(),
+                                s.anchor_indices.end());
         if (ov) b.overlap.insert(b.overlap.end(), s.overlap.begin(), s.overlap.end());
         b.scales.push_back(s.scale);
         b.overlap_threshold.push_back(s.overlap_threshold);

@@ -17,8 +17,7 @@ static std::string join_error(const std::string& file, const std::string& object
 }
 
 DataError::DataError(std::string f, std::string o, std::string p)
-    : Error(join_error(f, o, p)),
-      file(std::move(f)), object(std::move(o)), problem(std::move(p)) {}
+    : Error(join_error(f, o, p)), file(std::move(f)), object(std::move(o)), problem(std::move(p)) {}
 
 OnBad parse_on_bad(const std::string& s) {
     if (s == "fail") return OnBad::Fail;
@@ -84,13 +83,15 @@ size_t validate_object(const ObjectData& obj, int max_parts) {
                 const float* b = &part.vertices[3 * idx[1]];
                 const float* c = &part.vertices[3 * idx[2]];
                 double u[3], w[3];
-                for (int k = 0; k < 3; ++k) { u[k] = double(b[k]) - a[k]; w[k] = double(c[k]) - a[k]; }
+                for (int k = 0; k < 3; ++k) {
+                    u[k] = double(b[k]) - a[k];
+                    w[k] = double(c[k]) - a[k];
+                }
                 double cx = u[1] * w[2] - u[2] * w[1], cy = u[2] * w[0] - u[0] * w[2],
                        cz = u[0] * w[1] - u[1] * w[0];
                 if (cx * cx + cy * cy + cz * cz == 0.0) ++deg_here;
             }
-            if (deg_here == part.num_faces())
-                fail(pn + " has only degenerate (zero-area) faces");
+            if (deg_here == part.num_faces()) fail(pn + " has only degenerate (zero-area) faces");
             degenerate += deg_here;
         }
     }
@@ -111,7 +112,8 @@ uint64_t Rng::below(uint64_t n) {
     if (n <= 1) return 0;
     const uint64_t limit = ~uint64_t(0) - (~uint64_t(0) % n);
     uint64_t x;
-    do x = eng_(); while (x >= limit);
+    do x = eng_();
+    while (x >= limit);
     return x % n;
 }
 
@@ -127,9 +129,15 @@ void Rng::rotation(double R[9]) {
     const double a = std::sqrt(1 - u1), b = std::sqrt(u1);
     const double w = a * std::sin(2 * M_PI * u2), x = a * std::cos(2 * M_PI * u2),
                  y = b * std::sin(2 * M_PI * u3), z = b * std::cos(2 * M_PI * u3);
-    R[0] = 1 - 2 * (y * y + z * z); R[1] = 2 * (x * y - z * w);     R[2] = 2 * (x * z + y * w);
-    R[3] = 2 * (x * y + z * w);     R[4] = 1 - 2 * (x * x + z * z); R[5] = 2 * (y * z - x * w);
-    R[6] = 2 * (x * z - y * w);     R[7] = 2 * (y * z + x * w);     R[8] = 1 - 2 * (x * x + y * y);
+    R[0] = 1 - 2 * (y * y + z * z);
+    R[1] = 2 * (x * y - z * w);
+    R[2] = 2 * (x * z + y * w);
+    R[3] = 2 * (x * y + z * w);
+    R[4] = 1 - 2 * (x * x + z * z);
+    R[5] = 2 * (y * z - x * w);
+    R[6] = 2 * (x * z - y * w);
+    R[7] = 2 * (y * z + x * w);
+    R[8] = 1 - 2 * (x * x + y * y);
 }
 
 void Rng::direction(double d[3]) {

@@ -13,9 +13,9 @@
 
 namespace rpf::data {
 
-constexpr int kMaxParts = 64;           // official max_parts (padding width of per-part arrays)
-constexpr int kNumPoints = 5000;        // official num_points_to_sample (per object)
-constexpr int kMinPointsPerPart = 20;   // official min_points_per_part
+constexpr int kMaxParts = 64;          // official max_parts (padding width of per-part arrays)
+constexpr int kNumPoints = 5000;       // official num_points_to_sample (per object)
+constexpr int kMinPointsPerPart = 20;  // official min_points_per_part
 
 // Every data problem: what() is "<file>: <object>: <problem>" (parts that are empty omitted).
 // An rpf::Error, so that callers that catch rpf::Error (the commands, the C API, "validation
@@ -36,19 +36,19 @@ void warn(const std::string& msg);
 
 // One part as stored: vertices in the file's frame (the assembled pose for datasets).
 struct PartMesh {
-    std::string name;              // "part_000", "0", or the file name
-    std::vector<float> vertices;   // (n, 3)
-    std::vector<int32_t> faces;    // (m, 3) triangles; empty = point-only part
-    std::vector<float> normals;    // (n, 3) per-vertex normals, or empty
+    std::string name;             // "part_000", "0", or the file name
+    std::vector<float> vertices;  // (n, 3)
+    std::vector<int32_t> faces;   // (m, 3) triangles; empty = point-only part
+    std::vector<float> normals;   // (n, 3) per-vertex normals, or empty
     size_t num_vertices() const { return vertices.size() / 3; }
     size_t num_faces() const { return faces.size() / 3; }
     bool has_faces() const { return !faces.empty(); }
 };
 
 struct ObjectData {
-    std::string dataset;           // dataset name ("partnet")
-    std::string key;               // "<name>/<object>/<frag>", or a label for assemble input
-    std::string source;            // file the object came from (HDF5 file or folder)
+    std::string dataset;  // dataset name ("partnet")
+    std::string key;      // "<name>/<object>/<frag>", or a label for assemble input
+    std::string source;   // file the object came from (HDF5 file or folder)
     std::vector<PartMesh> parts;
     // Official rule: the object is sampled as a point cloud if ANY part has no faces.
     bool is_mesh() const;

@@ -50,7 +50,8 @@ std::vector<std::string> Dataset::part_files(const std::string& key) const {
     for (const auto& e : fs::directory_iterator(dir, ec)) {
         if (!e.is_regular_file()) continue;
         std::string ext = e.path().extension().string();
-        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+        std::transform(ext.begin(), ext.end(), ext.begin(),
+                       [](unsigned char c) { return std::tolower(c); });
         if (ext == ".ply") files.push_back(e.path().string());
     }
     std::sort(files.begin(), files.end());
@@ -74,12 +75,14 @@ std::shared_ptr<Dataset> Dataset::open(const std::string& path_in, const Dataset
         const auto names = ds->h5_->split_names();
         if (std::find(names.begin(), names.end(), ds->name_) == names.end()) {
             if (names.size() == 1) {
-                warn(path + ": file stem '" + ds->name_ + "' differs from its data_split key '" + names[0] +
-                     "'; using '" + names[0] + "' (the official loader would find no split)");
+                warn(path + ": file stem '" + ds->name_ + "' differs from its data_split key '" +
+                     names[0] + "'; using '" + names[0] +
+                     "' (the official loader would find no split)");
                 ds->name_ = names[0];
             } else {
-                throw DataError(path, "", "no data_split/" + ds->name_ + " in the file (it declares " +
-                                              std::to_string(names.size()) + " split groups)");
+                throw DataError(path, "",
+                                "no data_split/" + ds->name_ + " in the file (it declares " +
+                                    std::to_string(names.size()) + " split groups)");
             }
         }
         keys = ds->h5_->split_keys(ds->name_, ds->split_, &ds->split_found_);
@@ -101,7 +104,8 @@ std::shared_ptr<Dataset> Dataset::open(const std::string& path_in, const Dataset
         int P = 0;
         try {
             if (ds->format_ == Format::Hdf5) {
-                if (!ds->h5_->has_group(key)) problem = "listed in the split but missing from the file";
+                if (!ds->h5_->has_group(key))
+                    problem = "listed in the split but missing from the file";
                 else P = int(ds->h5_->part_names(key).size());
             } else {
                 if (!fs::is_directory(fs::path(path) / key))
@@ -111,10 +115,11 @@ std::shared_ptr<Dataset> Dataset::open(const std::string& path_in, const Dataset
         } catch (const DataError& e) {
             problem = e.problem;
         }
-        if (problem.empty() && P < 2) problem = "has " + std::to_string(P) + " part(s); at least 2 are needed";
+        if (problem.empty() && P < 2)
+            problem = "has " + std::to_string(P) + " part(s); at least 2 are needed";
         if (problem.empty() && P > opt.max_parts)
-            problem = "has " + std::to_string(P) + " parts; at most " + std::to_string(opt.max_parts) +
-                      " are supported";
+            problem = "has " + std::to_string(P) + " parts; at most " +
+                      std::to_string(opt.max_parts) + " are supported";
         if (!problem.empty()) {
             DataError err(path, key, problem);
             if (opt.on_bad == OnBad::Fail) throw err;
@@ -166,7 +171,8 @@ std::vector<std::shared_ptr<Dataset>> open_data_root(const std::string& root,
         candidates.push_back(root);
     } else if (fs::is_directory(root)) {
         for (const auto& e : fs::directory_iterator(root)) {
-            if (e.is_regular_file() && e.path().extension() == ".hdf5") candidates.push_back(e.path().string());
+            if (e.is_regular_file() && e.path().extension() == ".hdf5")
+                candidates.push_back(e.path().string());
             else if (e.is_directory() && fs::is_directory(e.path() / "data_split"))
                 candidates.push_back(e.path().string());
         }
@@ -176,22 +182,26 @@ std::vector<std::shared_ptr<Dataset>> open_data_root(const std::string& root,
     }
     std::vector<std::shared_ptr<Dataset>> out;
     for (const auto& c : candidates) {
-        const std::string nm = fs::is_regular_file(c) ? hdf5_dataset_name(c) : fs::path(c).filename().string();
+        const std::string nm =
+            fs::is_regular_file(c) ? hdf5_dataset_name(c) : fs::path(c).filename().string();
         if (!names.empty() && std::find(names.begin(), names.end(), nm) == names.end()) continue;
         out.push_back(Dataset::open(c, opt));
     }
     for (size_t i = 0; i < out.size(); ++i)
         for (size_t j = i + 1; j < out.size(); ++j)
             if (out[i]->name() == out[j]->name())
-                warn(root + ": dataset '" + out[i]->name() + "' found twice (" + out[i]->path() + " and " +
-                     out[j]->path() + "); both are used");
+                warn(root + ": dataset '" + out[i]->name() + "' found twice (" + out[i]->path() +
+                     " and " + out[j]->path() + "); both are used");
     if (!names.empty())
         for (const auto& n : names) {
             bool got = false;
             for (const auto& d : out) got |= (d->name() == n);
-            if (!got) throw DataError(root, "", "dataset '" + n + "' not found (no " + n + ".hdf5 or " + n + "/)");
+            if (!got)
+                throw DataError(root, "",
+                                "dataset '" + n + "' not found (no " + n + ".hdf5 or " + n + "/)");
         }
-    if (out.empty()) throw DataError(root, "", "no datasets found (no .hdf5 files or folders with data_split/)");
+    if (out.empty())
+        throw DataError(root, "", "no datasets found (no .hdf5 files or folders with data_split/)");
     return out;
 }
 

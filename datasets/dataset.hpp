@@ -19,7 +19,7 @@ enum class UpAxis { Y, Z };
 UpAxis default_up_axis(const std::string& dataset_name);
 
 struct DatasetOptions {
-    std::string split = "train";   // "train" | "val" ("test" reads val, as the official code)
+    std::string split = "train";  // "train" | "val" ("test" reads val, as the official code)
     OnBad on_bad = OnBad::Fail;
     int max_parts = kMaxParts;
 };

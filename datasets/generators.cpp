@@ -16,7 +16,9 @@ namespace {
 using V3 = std::array<double, 3>;
 V3 vget(const std::vector<double>& v, int i) { return {v[3 * i], v[3 * i + 1], v[3 * i + 2]}; }
 V3 sub(V3 a, V3 b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
-V3 cross(V3 a, V3 b) { return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; }
+V3 cross(V3 a, V3 b) {
+    return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
 double dot(V3 a, V3 b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 uint64_t ekey(int a, int b) { return (uint64_t(uint32_t(a)) << 32) | uint32_t(b); }
 }  // namespace
@@ -56,13 +58,15 @@ std::string closed_mesh_problem(const PartMesh& m) {
         auto rev = directed.find(ekey(b, a));
         const int rc = rev == directed.end() ? 0 : rev->second;
         if (count + rc > 2)
-            return "it is non-manifold: edge (" + std::to_string(a) + ", " + std::to_string(b) + ") is shared by " +
-                   std::to_string(count + rc) + " faces";
-        if (count > 1) return "its faces are not consistently oriented (edge (" + std::to_string(a) + ", " +
-                              std::to_string(b) + ") is used twice in the same direction)";
+            return "it is non-manifold: edge (" + std::to_string(a) + ", " + std::to_string(b) +
+                   ") is shared by " + std::to_string(count + rc) + " faces";
+        if (count > 1)
+            return "its faces are not consistently oriented (edge (" + std::to_string(a) + ", " +
+                   std::to_string(b) + ") is used twice in the same direction)";
         if (rc == 0) ++boundary;
     }
-    if (boundary) return "it is not watertight: " + std::to_string(boundary) + " boundary edges (holes)";
+    if (boundary)
+        return "it is not watertight: " + std::to_string(boundary) + " boundary edges (holes)";
     // vertex manifoldness: the link of every vertex is one cycle
     std::vector<std::vector<std::pair<int, int>>> link(m.num_vertices());
     for (size_t f = 0; f < F; ++f) {
@@ -81,7 +85,8 @@ std::string closed_mesh_problem(const PartMesh& m) {
             ++steps;
         } while (cur != L[0].first && steps <= L.size());
         if (steps != L.size())
-            return "it is non-manifold at vertex " + std::to_string(v) + " (two surface sheets meet at a point)";
+            return "it is non-manifold at vertex " + std::to_string(v) +
+                   " (two surface sheets meet at a point)";
     }
     return "";
 }
@@ -123,7 +128,9 @@ struct P2 {
     int id;  // global vertex id
 };
 
-double cross2(const P2& a, const P2& b, const P2& c) { return (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x); }
+double cross2(const P2& a, const P2& b, const P2& c) {
+    return (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
+}
 double signed_area(const std::vector<P2>& p) {
     double s = 0;
     for (size_t i = 0; i < p.size(); ++i) {
@@ -157,7 +164,10 @@ void bridge_hole(std::vector<P2>& outer, const std::vector<P2>& hole) {
         if ((a.y > M.y) == (b.y > M.y)) continue;
         const double t = (M.y - a.y) / (b.y - a.y);
         const double x = a.x + t * (b.x - a.x);
-        if (x >= M.x && x < best_x) { best_x = x; best_edge = i; }
+        if (x >= M.x && x < best_x) {
+            best_x = x;
+            best_edge = i;
+        }
     }
     size_t pi;
     if (best_edge == SIZE_MAX) {  // numerically lost: nearest outer vertex to the right or anywhere
@@ -165,7 +175,10 @@ void bridge_hole(std::vector<P2>& outer, const std::vector<P2>& hole) {
         double bd = 1e300;
         for (size_t i = 0; i < outer.size(); ++i) {
             const double d = std::hypot(outer[i].x - M.x, outer[i].y - M.y);
-            if (d < bd) { bd = d; pi = i; }
+            if (d < bd) {
+                bd = d;
+                pi = i;
+            }
         }
     } else {
         const size_t a = best_edge, b = (best_edge + 1) % outer.size();
@@ -176,12 +189,17 @@ void bridge_hole(std::vector<P2>& outer, const std::vector<P2>& hole) {
         double best_angle = 1e300;
         for (size_t i = 0; i < outer.size(); ++i) {
             if (i == pi) continue;
-            const P2 &pr = outer[(i + outer.size() - 1) % outer.size()], &cu = outer[i], &nx = outer[(i + 1) % outer.size()];
+            const P2 &pr = outer[(i + outer.size() - 1) % outer.size()], &cu = outer[i],
+                     &nx = outer[(i + 1) % outer.size()];
             if (cross2(pr, cu, nx) > 0) continue;  // convex
-            const bool inside = (P.y > M.y) ? in_triangle(cu, M, I, P, 0) : in_triangle(cu, M, P, I, 0);
+            const bool inside =
+                (P.y > M.y) ? in_triangle(cu, M, I, P, 0) : in_triangle(cu, M, P, I, 0);
             if (!inside) continue;
             const double ang = std::atan2(std::fabs(cu.y - M.y), cu.x - M.x);
-            if (ang < best_angle) { best_angle = ang; pi = i; }
+            if (ang < best_angle) {
+                best_angle = ang;
+                pi = i;
+            }
         }
     }
     std::vector<P2> merged;
@@ -209,7 +227,10 @@ void ear_clip(std::vector<P2> poly, double eps, std::vector<std::array<int, 3>>&
                     if (p.id == a.id || p.id == b.id || p.id == c.id) continue;
                     if (cr > eps && in_triangle(p, a, b, c, -eps)) blocked = true;
                 }
-                if (!blocked) { chosen = i; break; }
+                if (!blocked) {
+                    chosen = i;
+                    break;
+                }
             }
         }
         if (chosen == SIZE_MAX) chosen = 0;  // numerical fallback: keeps the cap closed
@@ -223,17 +244,21 @@ void ear_clip(std::vector<P2> poly, double eps, std::vector<std::array<int, 3>>&
 // Triangulates the planar cap bounded by directed edges (u -> v) whose loops are oriented
 // counter-clockwise around `normal`. Returns triangles with normal `normal`.
 std::vector<std::array<int, 3>> triangulate_cap(const std::vector<std::pair<int, int>>& edges,
-                                                const std::vector<double>& pos, V3 normal, double scale,
-                                                bool* ok) {
+                                                const std::vector<double>& pos, V3 normal,
+                                                double scale, bool* ok) {
     *ok = true;
     std::unordered_map<int, int> next;
     for (auto [u, v] : edges) {
-        if (next.count(u)) { *ok = false; return {}; }
+        if (next.count(u)) {
+            *ok = false;
+            return {};
+        }
         next[u] = v;
     }
     // basis with e1 x e2 = normal
     V3 e1 = std::fabs(normal[0]) < 0.9 ? V3{1, 0, 0} : V3{0, 1, 0};
-    e1 = sub(e1, {normal[0] * dot(e1, normal), normal[1] * dot(e1, normal), normal[2] * dot(e1, normal)});
+    e1 = sub(e1, {normal[0] * dot(e1, normal), normal[1] * dot(e1, normal),
+                  normal[2] * dot(e1, normal)});
     const double l = std::sqrt(dot(e1, e1));
     e1 = {e1[0] / l, e1[1] / l, e1[2] / l};
     const V3 e2 = cross(normal, e1);
@@ -249,23 +274,36 @@ std::vector<std::array<int, 3>> triangulate_cap(const std::vector<std::pair<int,
             const V3 p = vget(pos, u);
             loop.push_back({dot(p, e1), dot(p, e2), u});
             auto it = next.find(u);
-            if (it == next.end()) { *ok = false; return {}; }
+            if (it == next.end()) {
+                *ok = false;
+                return {};
+            }
             u = it->second;
         }
-        if (u != u0 || loop.size() < 3) { *ok = false; return {}; }
+        if (u != u0 || loop.size() < 3) {
+            *ok = false;
+            return {};
+        }
         loops.push_back(std::move(loop));
     }
     std::vector<size_t> outers, holes;
-    for (size_t i = 0; i < loops.size(); ++i) (signed_area(loops[i]) > 0 ? outers : holes).push_back(i);
+    for (size_t i = 0; i < loops.size(); ++i)
+        (signed_area(loops[i]) > 0 ? outers : holes).push_back(i);
     std::vector<std::vector<size_t>> holes_of(loops.size());
     for (size_t h : holes) {
         size_t best = SIZE_MAX;
         double best_area = 1e300;
         for (size_t o : outers) {
             const double a = signed_area(loops[o]);
-            if (a < best_area && point_in_polygon(loops[o], loops[h][0].x, loops[h][0].y)) { best = o; best_area = a; }
+            if (a < best_area && point_in_polygon(loops[o], loops[h][0].x, loops[h][0].y)) {
+                best = o;
+                best_area = a;
+            }
         }
-        if (best == SIZE_MAX) { *ok = false; return {}; }
+        if (best == SIZE_MAX) {
+            *ok = false;
+            return {};
+        }
         holes_of[best].push_back(h);
     }
     std::vector<std::array<int, 3>> tris;
@@ -274,7 +312,11 @@ std::vector<std::array<int, 3>> triangulate_cap(const std::vector<std::pair<int,
         std::vector<P2> poly = loops[o];
         auto hs = holes_of[o];
         std::sort(hs.begin(), hs.end(), [&](size_t a, size_t b) {
-            auto mx = [&](size_t k) { double m = -1e300; for (auto& p : loops[k]) m = std::max(m, p.x); return m; };
+            auto mx = [&](size_t k) {
+                double m = -1e300;
+                for (auto& p : loops[k]) m = std::max(m, p.x);
+                return m;
+            };
             return mx(a) > mx(b);
         });
         for (size_t h : hs) bridge_hole(poly, loops[h]);
@@ -291,11 +333,15 @@ std::pair<PartMesh, PartMesh> cut_closed_mesh(const PartMesh& m, const Plane& pl
     std::vector<double> s(nv);
     double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
     for (size_t i = 0; i < nv; ++i)
-        for (int k = 0; k < 3; ++k) { lo[k] = std::min(lo[k], pos[3 * i + k]); hi[k] = std::max(hi[k], pos[3 * i + k]); }
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = std::min(lo[k], pos[3 * i + k]);
+            hi[k] = std::max(hi[k], pos[3 * i + k]);
+        }
     const double scale = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 1e-30});
     for (size_t i = 0; i < nv; ++i) {
         s[i] = dot(vget(pos, int(i)), pl.n) - pl.d;
-        if (std::fabs(s[i]) < 1e-9 * scale) throw DataError("", "", "cut plane passes through a vertex");
+        if (std::fabs(s[i]) < 1e-9 * scale)
+            throw DataError("", "", "cut plane passes through a vertex");
     }
     std::unordered_map<uint64_t, int> cut_vertex;
     auto edge_point = [&](int a, int b) {
@@ -304,12 +350,13 @@ std::pair<PartMesh, PartMesh> cut_closed_mesh(const PartMesh& m, const Plane& pl
         if (it != cut_vertex.end()) return it->second;
         const double t = s[size_t(a)] / (s[size_t(a)] - s[size_t(b)]);
         const int id = int(pos.size() / 3);
-        for (int q = 0; q < 3; ++q) pos.push_back(pos[3 * a + q] + t * (pos[3 * b + q] - pos[3 * a + q]));
+        for (int q = 0; q < 3; ++q)
+            pos.push_back(pos[3 * a + q] + t * (pos[3 * b + q] - pos[3 * a + q]));
         cut_vertex.emplace(k, id);
         return id;
     };
-    std::vector<std::array<int, 3>> side_faces[2];                // 0: positive, 1: negative
-    std::vector<std::pair<int, int>> boundary[2];                 // boundary edges along the cut
+    std::vector<std::array<int, 3>> side_faces[2];  // 0: positive, 1: negative
+    std::vector<std::pair<int, int>> boundary[2];   // boundary edges along the cut
     for (size_t f = 0; f < m.num_faces(); ++f) {
         int t[3] = {m.faces[3 * f], m.faces[3 * f + 1], m.faces[3 * f + 2]};
         int pos_count = 0;
@@ -349,7 +396,8 @@ std::pair<PartMesh, PartMesh> cut_closed_mesh(const PartMesh& m, const Plane& pl
             for (int& v : t) {
                 auto [it, fresh] = remap.emplace(v, int(remap.size()));
                 if (fresh)
-                    for (int q = 0; q < 3; ++q) pm.vertices.push_back(float(pos[3 * size_t(v) + q]));
+                    for (int q = 0; q < 3; ++q)
+                        pm.vertices.push_back(float(pos[3 * size_t(v) + q]));
                 v = it->second;
             }
         for (auto& t : faces) pm.faces.insert(pm.faces.end(), t.begin(), t.end());
@@ -364,7 +412,8 @@ PartMesh make_cylinder(double h, double dia, int S) {
     for (int ring = 0; ring < 2; ++ring)
         for (int i = 0; i < S; ++i) {
             const double th = 2 * M_PI * i / S;
-            m.vertices.insert(m.vertices.end(), {float(r * std::cos(th)), float(ring * h), float(r * std::sin(th))});
+            m.vertices.insert(m.vertices.end(),
+                              {float(r * std::cos(th)), float(ring * h), float(r * std::sin(th))});
         }
     auto b = [&](int i) { return i % S; };
     auto t = [&](int i) { return S + i % S; };
@@ -426,7 +475,8 @@ ObjectData fracture_mesh(const PartMesh& mesh, int k, Rng& rng, const std::strin
     if (!problem.empty()) throw DataError(source, "", "cannot fracture this mesh: " + problem);
     double vol = mesh_volume(m);
     if (vol < 0) {
-        for (size_t f = 0; f < m.num_faces(); ++f) std::swap(m.faces[3 * f + 1], m.faces[3 * f + 2]);
+        for (size_t f = 0; f < m.num_faces(); ++f)
+            std::swap(m.faces[3 * f + 1], m.faces[3 * f + 2]);
         vol = -vol;
     }
     if (!(vol > 0)) throw DataError(source, "", "cannot fracture this mesh: it encloses no volume");
@@ -450,7 +500,8 @@ ObjectData fracture_mesh(const PartMesh& mesh, int k, Rng& rng, const std::strin
             Plane pl;
             pl.n = {d[0], d[1], d[2]};
             V3 p;
-            for (int q = 0; q < 3; ++q) p[q] = c[q] / part.num_vertices() + 0.15 * (hi[q] - lo[q]) * rng.normal();
+            for (int q = 0; q < 3; ++q)
+                p[q] = c[q] / part.num_vertices() + 0.15 * (hi[q] - lo[q]) * rng.normal();
             pl.d = dot(pl.n, p);
             try {
                 auto [a, b] = cut_closed_mesh(part, pl);

@@ -31,7 +31,9 @@ struct H {  // RAII hid_t
     hid_t id;
     herr_t (*close)(hid_t);
     H(hid_t i, herr_t (*c)(hid_t)) : id(i), close(c) {}
-    ~H() { if (id >= 0) close(id); }
+    ~H() {
+        if (id >= 0) close(id);
+    }
     H(const H&) = delete;
     operator hid_t() const { return id; }
     bool ok() const { return id >= 0; }
@@ -54,10 +56,12 @@ std::vector<std::string> child_names(hid_t group) {
     H5G_info_t info;
     if (H5Gget_info(group, &info) < 0) return names;
     for (hsize_t i = 0; i < info.nlinks; ++i) {
-        ssize_t len = H5Lget_name_by_idx(group, ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT);
+        ssize_t len =
+            H5Lget_name_by_idx(group, ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT);
         if (len < 0) continue;
         std::string s(size_t(len) + 1, '\0');
-        H5Lget_name_by_idx(group, ".", H5_INDEX_NAME, H5_ITER_INC, i, s.data(), s.size(), H5P_DEFAULT);
+        H5Lget_name_by_idx(group, ".", H5_INDEX_NAME, H5_ITER_INC, i, s.data(), s.size(),
+                           H5P_DEFAULT);
         s.resize(size_t(len));
         names.push_back(s);
     }
@@ -86,12 +90,15 @@ std::vector<T> read_n3(hid_t group, const char* name, hid_t memtype, const std::
     H dt(H5Dget_type(ds), H5Tclose);
     const size_t elem = H5Tget_size(dt);
     if (dims[0] > (hsize_t(1) << 31) || (stored > 0 && stored < dims[0] * 3 * elem / 64))
-        throw DataError(file, object, std::string("dataset '") + name + "' claims " + std::to_string(dims[0]) +
-                                          " rows but stores " + std::to_string(stored) + " bytes (corrupt file?)");
+        throw DataError(file, object,
+                        std::string("dataset '") + name + "' claims " + std::to_string(dims[0]) +
+                            " rows but stores " + std::to_string(stored) +
+                            " bytes (corrupt file?)");
     std::vector<T> out(size_t(dims[0]) * 3);
     if (!out.empty() && H5Dread(ds, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
-        throw DataError(file, object, std::string("cannot read dataset '") + name +
-                                          "' (corrupt or truncated file, or non-numeric data)");
+        throw DataError(file, object,
+                        std::string("cannot read dataset '") + name +
+                            "' (corrupt or truncated file, or non-numeric data)");
     return out;
 }
 
@@ -129,11 +136,15 @@ std::vector<std::string> Hdf5Reader::split_keys(const std::string& name, const s
     H ds(H5Dopen2(file_, p.c_str(), H5P_DEFAULT), H5Dclose);
     if (!ds.ok()) throw DataError(path_, "", "cannot open split list '" + p + "'");
     H ft(H5Dget_type(ds), H5Tclose);
-    if (H5Tget_class(ft) != H5T_STRING) throw DataError(path_, "", "split list '" + p + "' is not strings");
+    if (H5Tget_class(ft) != H5T_STRING)
+        throw DataError(path_, "", "split list '" + p + "' is not strings");
     H sp(H5Dget_space(ds), H5Sclose);
     const hssize_t n = H5Sget_simple_extent_npoints(sp);
     std::vector<std::string> keys;
-    if (n <= 0) { if (found) *found = true; return keys; }
+    if (n <= 0) {
+        if (found) *found = true;
+        return keys;
+    }
     if (H5Tis_variable_str(ft) > 0) {
         H mt(H5Tcopy(H5T_C_S1), H5Tclose);
         H5Tset_size(mt, H5T_VARIABLE);
@@ -160,7 +171,8 @@ std::vector<std::string> Hdf5Reader::split_keys(const std::string& name, const s
         }
     }
     for (auto& k : keys)  // tolerate stray whitespace / leading slash
-        while (!k.empty() && (k.back() == ' ' || k.back() == '\n' || k.back() == '\r')) k.pop_back();
+        while (!k.empty() && (k.back() == ' ' || k.back() == '\n' || k.back() == '\r'))
+            k.pop_back();
     if (found) *found = true;
     return keys;
 }
@@ -175,7 +187,8 @@ bool Hdf5Reader::has_group(const std::string& key) const {
 
 std::vector<std::string> Hdf5Reader::part_names(const std::string& key) const {
     std::lock_guard<std::recursive_mutex> lock(h5_mutex());
-    if (!has_group(key)) throw DataError(path_, key, "listed in the split but missing from the file");
+    if (!has_group(key))
+        throw DataError(path_, key, "listed in the split but missing from the file");
     H g(H5Gopen2(file_, key.c_str(), H5P_DEFAULT), H5Gclose);
     if (!g.ok()) throw DataError(path_, key, "cannot open object group");
     return child_names(g);
@@ -205,7 +218,8 @@ ObjectData Hdf5Reader::read_object(const std::string& key) const {
     for (const auto& pn : names) {
         const std::string gp = key + "/" + pn;
         H5O_info_t info;
-        if (H5Oget_info_by_name(file_, gp.c_str(), &info, H5P_DEFAULT) < 0 || info.type != H5O_TYPE_GROUP)
+        if (H5Oget_info_by_name(file_, gp.c_str(), &info, H5P_DEFAULT) < 0 ||
+            info.type != H5O_TYPE_GROUP)
             continue;  // stray datasets next to part groups are ignored
         H g(H5Gopen2(file_, gp.c_str(), H5P_DEFAULT), H5Gclose);
         if (!g.ok()) throw DataError(path_, key, "cannot open part group '" + pn + "'");
@@ -221,7 +235,8 @@ ObjectData Hdf5Reader::read_object(const std::string& key) const {
             part.faces.resize(f64.size());
             for (size_t i = 0; i < f64.size(); ++i) {
                 if (f64[i] < 0 || f64[i] > INT32_MAX)
-                    throw DataError(path_, key, "part '" + pn + "' has face index " + std::to_string(f64[i]));
+                    throw DataError(path_, key,
+                                    "part '" + pn + "' has face index " + std::to_string(f64[i]));
                 part.faces[i] = int32_t(f64[i]);
             }
         }
@@ -232,7 +247,8 @@ ObjectData Hdf5Reader::read_object(const std::string& key) const {
 
 // ------------------------------------------------------------------------------------------
 
-Hdf5Writer::Hdf5Writer(const std::string& path, const std::string& name) : path_(path), name_(name) {
+Hdf5Writer::Hdf5Writer(const std::string& path, const std::string& name)
+    : path_(path), name_(name) {
     std::lock_guard<std::recursive_mutex> lock(h5_mutex());
     h5_init();
     const fs::path p(path);
@@ -250,8 +266,8 @@ Hdf5Writer::~Hdf5Writer() {
     }
 }
 
-static void write_array(hid_t group, const char* name, hid_t filetype, hid_t memtype, const void* data,
-                        hsize_t rows, const std::string& file) {
+static void write_array(hid_t group, const char* name, hid_t filetype, hid_t memtype,
+                        const void* data, hsize_t rows, const std::string& file) {
     hsize_t dims[2] = {rows, 3};
     H sp(H5Screate_simple(2, dims, nullptr), H5Sclose);
     H ds(H5Dcreate2(group, name, filetype, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose);
@@ -277,12 +293,13 @@ void Hdf5Writer::add_object(const std::string& key, const ObjectData& obj) {
             write_array(pg, "normals", H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, part.normals.data(),
                         part.num_vertices(), path_);
         if (!part.faces.empty())
-            write_array(pg, "faces", H5T_STD_I32LE, H5T_NATIVE_INT32, part.faces.data(), part.num_faces(),
-                        path_);
+            write_array(pg, "faces", H5T_STD_I32LE, H5T_NATIVE_INT32, part.faces.data(),
+                        part.num_faces(), path_);
     }
 }
 
-void Hdf5Writer::finish(const std::vector<std::string>& train, const std::vector<std::string>& val) {
+void Hdf5Writer::finish(const std::vector<std::string>& train,
+                        const std::vector<std::string>& val) {
     std::lock_guard<std::recursive_mutex> lock(h5_mutex());
     H lcpl(H5Pcreate(H5P_LINK_CREATE), H5Pclose);
     H5Pset_create_intermediate_group(lcpl, 1);

@@ -38,12 +38,14 @@ private:
 
 class Hdf5Writer {
 public:
-    // Creates a temporary beside path (rpf::temp_path_beside); finish() writes the split lists and renames it to path.
+    // Creates a temporary beside path (rpf::temp_path_beside); finish() writes the split lists and
+    // renames it to path.
     Hdf5Writer(const std::string& path, const std::string& dataset_name);
     ~Hdf5Writer();  // without finish(): removes the temp file
     // Writes the object's parts under its key as part_000, part_001, ... (faces as int32).
     void add_object(const std::string& key, const ObjectData& obj);
-    void finish(const std::vector<std::string>& train_keys, const std::vector<std::string>& val_keys);
+    void finish(const std::vector<std::string>& train_keys,
+                const std::vector<std::string>& val_keys);
 
 private:
     std::string path_, tmp_, name_;

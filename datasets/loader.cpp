@@ -12,15 +12,15 @@ DataLoader::DataLoader(std::vector<std::shared_ptr<Dataset>> datasets, LoaderOpt
     if (opt_.batch_size < 1) throw Error("batch_size must be >= 1");
     if (opt_.num_workers < 0) throw Error("num_workers must be >= 0");
     for (size_t d = 0; d < ds_.size(); ++d) {
-        const size_t n = opt_.limit_per_dataset
-                             ? std::min(ds_[d]->size(), opt_.limit_per_dataset)
-                             : ds_[d]->size();
+        const size_t n = opt_.limit_per_dataset ? std::min(ds_[d]->size(), opt_.limit_per_dataset)
+                                                : ds_[d]->size();
         for (size_t i = 0; i < n; ++i) items_.emplace_back(int(d), i);
     }
     if (opt_.limit && items_.size() > opt_.limit) items_.resize(opt_.limit);
     if (items_.empty()) {
         std::string which;
-        for (const auto& d : ds_) which += (which.empty() ? "" : ", ") + d->name() + " " + d->split();
+        for (const auto& d : ds_)
+            which += (which.empty() ? "" : ", ") + d->name() + " " + d->split();
         throw Error("DataLoader: the selected datasets (" + (which.empty() ? "none" : which) +
                     ") hold no objects");
     }
@@ -42,7 +42,8 @@ Sample DataLoader::make(size_t global, uint64_t epoch) const {
         const Dataset& ds = *ds_[size_t(d)];
         try {
             ObjectData obj = ds.load(local);
-            Sample s = make_sample(obj, opt_.pipeline, ds.up_axis(), derive_seed(opt_.seed, epoch, global));
+            Sample s = make_sample(obj, opt_.pipeline, ds.up_axis(),
+                                   derive_seed(opt_.seed, epoch, global));
             s.index = int(local);
             return s;
         } catch (const DataError& e) {
@@ -99,7 +100,9 @@ void DataLoader::worker_main() {
         size_t job;
         {
             std::unique_lock<std::mutex> lock(mu_);
-            cv_work_.wait(lock, [&] { return stopping_ || (next_job_ < total && next_job_ < next_out_ + window); });
+            cv_work_.wait(lock, [&] {
+                return stopping_ || (next_job_ < total && next_job_ < next_out_ + window);
+            });
             if (stopping_) return;
             job = next_job_++;
         }

@@ -24,7 +24,7 @@ struct LoaderOptions {
     bool shuffle = false;  // shuffle the order each epoch (seeded by seed, epoch)
     bool drop_last = false;
     bool keep_samples = true;
-    size_t limit = 0;      // use only the first `limit` objects of the concatenation (0 = all)
+    size_t limit = 0;  // use only the first `limit` objects of the concatenation (0 = all)
     // Use only the first `limit_per_dataset` objects of EACH dataset (0 = all), applied before
     // `limit`: the official `limit_val_samples`, so that a limited validation set still covers
     // every selected dataset.

@@ -56,9 +56,13 @@ PType ply_type(const std::string& t) {
 }
 size_t type_size(PType t) {
     switch (t) {
-        case PType::I8: case PType::U8: return 1;
-        case PType::I16: case PType::U16: return 2;
-        case PType::I32: case PType::U32: case PType::F32: return 4;
+        case PType::I8:
+        case PType::U8: return 1;
+        case PType::I16:
+        case PType::U16: return 2;
+        case PType::I32:
+        case PType::U32:
+        case PType::F32: return 4;
         case PType::F64: return 8;
         default: return 0;
     }
@@ -66,7 +70,7 @@ size_t type_size(PType t) {
 
 struct Property {
     std::string name;
-    PType type = PType::None;       // scalar type, or list item type
+    PType type = PType::None;        // scalar type, or list item type
     PType count_type = PType::None;  // != None for list properties
 };
 struct Element {
@@ -125,8 +129,8 @@ Header parse_header(const std::string& b, const std::string& path) {
                 ls >> ct >> it >> p.name;
                 p.count_type = ply_type(ct);
                 p.type = ply_type(it);
-                if (p.count_type == PType::None || p.type == PType::None || p.count_type == PType::F32 ||
-                    p.count_type == PType::F64)
+                if (p.count_type == PType::None || p.type == PType::None ||
+                    p.count_type == PType::F32 || p.count_type == PType::F64)
                     bad("bad list property '" + line + "'");
             } else {
                 p.type = ply_type(t);
@@ -185,7 +189,8 @@ public:
             char* end = nullptr;
             double v = std::strtod(s, &end);
             if (end == s)
-                throw DataError(path_, "", std::string("malformed ASCII value while reading ") + what);
+                throw DataError(path_, "",
+                                std::string("malformed ASCII value while reading ") + what);
             pos_ += size_t(end - s);
             return v;
         }
@@ -199,11 +204,13 @@ public:
     // (binary) or 2 characters per value (ascii) of the remaining data.
     void require(size_t count, size_t min_bytes, const char* what) {
         const size_t left = b_.size() > pos_ ? b_.size() - pos_ : 0;
-        const size_t per = fmt_ == Format::Ascii ? 2 * std::max<size_t>(1, min_bytes / 4) : min_bytes;
+        const size_t per =
+            fmt_ == Format::Ascii ? 2 * std::max<size_t>(1, min_bytes / 4) : min_bytes;
         if (per && count > left / per) truncated(what);
     }
     [[noreturn]] void truncated(const char* what) {
-        throw DataError(path_, "", std::string("truncated PLY file: data ends while reading ") + what);
+        throw DataError(path_, "",
+                        std::string("truncated PLY file: data ends while reading ") + what);
     }
 
 private:
@@ -229,14 +236,19 @@ PartMesh parse_ply(const std::string& b, const std::string& path) {
             for (size_t k = 0; k < e.props.size(); ++k) {
                 const auto& n = e.props[k].name;
                 if (e.props[k].count_type != PType::None) continue;
-                if (n == "x") ix = int(k); else if (n == "y") iy = int(k); else if (n == "z") iz = int(k);
-                else if (n == "nx") inx = int(k); else if (n == "ny") iny = int(k); else if (n == "nz") inz = int(k);
+                if (n == "x") ix = int(k);
+                else if (n == "y") iy = int(k);
+                else if (n == "z") iz = int(k);
+                else if (n == "nx") inx = int(k);
+                else if (n == "ny") iny = int(k);
+                else if (n == "nz") inz = int(k);
             }
             if (ix < 0 || iy < 0 || iz < 0)
                 throw DataError(path, "", "PLY vertex element lacks x, y or z");
             const bool normals = inx >= 0 && iny >= 0 && inz >= 0;
             size_t min_bytes = 0;
-            for (const auto& p : e.props) min_bytes += type_size(p.count_type != PType::None ? p.count_type : p.type);
+            for (const auto& p : e.props)
+                min_bytes += type_size(p.count_type != PType::None ? p.count_type : p.type);
             rd.require(e.count, min_bytes, "vertices");
             part.vertices.resize(3 * e.count);
             if (normals) part.normals.resize(3 * e.count);
@@ -265,18 +277,24 @@ PartMesh parse_ply(const std::string& b, const std::string& path) {
             int il = -1;
             for (size_t k = 0; k < e.props.size(); ++k)
                 if (e.props[k].count_type != PType::None &&
-                    (e.props[k].name == "vertex_indices" || e.props[k].name == "vertex_index" || il < 0))
+                    (e.props[k].name == "vertex_indices" || e.props[k].name == "vertex_index" ||
+                     il < 0))
                     il = int(k);
-            if (il < 0 && e.count > 0) throw DataError(path, "", "PLY face element has no index list");
+            if (il < 0 && e.count > 0)
+                throw DataError(path, "", "PLY face element has no index list");
             size_t min_bytes = 0;
-            for (const auto& p : e.props) min_bytes += type_size(p.count_type != PType::None ? p.count_type : p.type);
+            for (const auto& p : e.props)
+                min_bytes += type_size(p.count_type != PType::None ? p.count_type : p.type);
             rd.require(e.count, min_bytes, "faces");
             part.faces.reserve(3 * e.count);
             std::vector<int64_t> poly;
             for (size_t i = 0; i < e.count; ++i) {
                 for (size_t k = 0; k < e.props.size(); ++k) {
                     const auto& p = e.props[k];
-                    if (p.count_type == PType::None) { rd.next(p.type, "faces"); continue; }
+                    if (p.count_type == PType::None) {
+                        rd.next(p.type, "faces");
+                        continue;
+                    }
                     const double cd = rd.next(p.count_type, "faces");
                     const size_t c = size_t(cd);
                     if (int(k) != il) {
@@ -286,13 +304,15 @@ PartMesh parse_ply(const std::string& b, const std::string& path) {
                     poly.resize(c);
                     for (size_t j = 0; j < c; ++j) poly[j] = int64_t(rd.next(p.type, "faces"));
                     if (c < 3)
-                        throw DataError(path, "", "face " + std::to_string(i) + " has " +
-                                                      std::to_string(c) + " vertices (need >= 3)");
+                        throw DataError(path, "",
+                                        "face " + std::to_string(i) + " has " + std::to_string(c) +
+                                            " vertices (need >= 3)");
                     for (size_t j = 1; j + 1 < c; ++j) {
                         for (int64_t v : {poly[0], poly[j], poly[j + 1]}) {
                             if (v < 0 || v > INT32_MAX)
-                                throw DataError(path, "", "face " + std::to_string(i) +
-                                                              " has vertex index " + std::to_string(v));
+                                throw DataError(path, "",
+                                                "face " + std::to_string(i) + " has vertex index " +
+                                                    std::to_string(v));
                             part.faces.push_back(int32_t(v));
                         }
                     }
@@ -338,7 +358,8 @@ PlyHeaderInfo read_ply_header(const std::string& path) {
         if (el.name == "vertex") {
             info.vertices = el.count;
             int n = 0;
-            for (const auto& p : el.props) n += (p.name == "nx" || p.name == "ny" || p.name == "nz");
+            for (const auto& p : el.props)
+                n += (p.name == "nx" || p.name == "ny" || p.name == "nz");
             info.has_normals = (n == 3);
         } else if (el.name == "face") {
             info.faces = el.count;
@@ -370,7 +391,9 @@ std::string encode_ply(const PartMesh& part) {
     return out;
 }
 
-void write_ply(const std::string& path, const PartMesh& part) { atomic_write_file(path, encode_ply(part)); }
+void write_ply(const std::string& path, const PartMesh& part) {
+    atomic_write_file(path, encode_ply(part));
+}
 
 // ------------------------------------------------------------------------------------------
 // OBJ / STL / OFF through OpenMesh
@@ -386,7 +409,8 @@ static PartMesh read_with_openmesh(const std::string& path) {
     const bool ok = OpenMesh::IO::read_mesh(mesh, path, opt);
     if (!ok) throw DataError(path, "", "OpenMesh could not read the file (corrupt or unsupported)");
     std::string ext = fs::path(path).extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+    std::transform(ext.begin(), ext.end(), ext.begin(),
+                   [](unsigned char c) { return std::tolower(c); });
     if (ext == ".off") {
         // OpenMesh accepts a truncated OFF file silently: compare with the declared counts.
         std::ifstream in(path);
@@ -395,12 +419,13 @@ static PartMesh read_with_openmesh(const std::string& path) {
         in >> tag >> nv >> nf;
         if (tag.find("OFF") != std::string::npos && nv >= 0 && nf >= 0 &&
             (mesh.n_vertices() < size_t(nv) || mesh.n_faces() < size_t(nf)))
-            throw DataError(path, "", "OFF file declares " + std::to_string(nv) + " vertices and " +
-                                          std::to_string(nf) + " faces but only " +
-                                          std::to_string(mesh.n_vertices()) + " and " +
-                                          std::to_string(mesh.n_faces()) +
-                                          " could be read (truncated file, or faces OpenMesh rejects "
-                                          "as non-manifold)");
+            throw DataError(path, "",
+                            "OFF file declares " + std::to_string(nv) + " vertices and " +
+                                std::to_string(nf) + " faces but only " +
+                                std::to_string(mesh.n_vertices()) + " and " +
+                                std::to_string(mesh.n_faces()) +
+                                " could be read (truncated file, or faces OpenMesh rejects "
+                                "as non-manifold)");
     }
     PartMesh part;
     part.name = fs::path(path).stem().string();
@@ -423,7 +448,8 @@ static PartMesh read_with_openmesh(const std::string& path) {
 
 PartMesh read_part_file(const std::string& path) {
     std::string ext = fs::path(path).extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+    std::transform(ext.begin(), ext.end(), ext.begin(),
+                   [](unsigned char c) { return std::tolower(c); });
     if (ext == ".ply") return read_ply(path);
     if (ext == ".obj" || ext == ".stl" || ext == ".off") return read_with_openmesh(path);
     throw DataError(path, "", "unsupported part file type '" + ext + "' (use .ply .obj .stl .off)");
@@ -438,17 +464,21 @@ std::vector<std::string> list_part_files(const std::string& dir) {
     for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
         if (!e.is_regular_file()) continue;
         std::string ext = e.path().extension().string();
-        std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
-        if (ext == ".ply" || ext == ".obj" || ext == ".stl" || ext == ".off") files.push_back(e.path().string());
+        std::transform(ext.begin(), ext.end(), ext.begin(),
+                       [](unsigned char c) { return std::tolower(c); });
+        if (ext == ".ply" || ext == ".obj" || ext == ".stl" || ext == ".off")
+            files.push_back(e.path().string());
     }
     std::sort(files.begin(), files.end());
-    if (files.empty()) throw DataError(dir, "", "no part files (.ply .obj .stl .off) in the folder");
+    if (files.empty())
+        throw DataError(dir, "", "no part files (.ply .obj .stl .off) in the folder");
     return files;
 }
 
 ObjectData load_part_files(const std::vector<std::string>& paths_in) {
     std::vector<std::string> paths = paths_in;
-    if (paths.size() == 1 && std::filesystem::is_directory(paths[0])) paths = list_part_files(paths[0]);
+    if (paths.size() == 1 && std::filesystem::is_directory(paths[0]))
+        paths = list_part_files(paths[0]);
     ObjectData obj;
     obj.dataset = "assemble";
     obj.key = "assemble";
@@ -463,7 +493,8 @@ ObjectData load_part_files(const std::vector<std::string>& paths_in) {
     } catch (const DataError& e) {
         // name the offending file when the problem is in one part
         for (const auto& p : paths)
-            if (e.problem.find("'" + std::filesystem::path(p).filename().string() + "'") != std::string::npos)
+            if (e.problem.find("'" + std::filesystem::path(p).filename().string() + "'") !=
+                std::string::npos)
                 throw DataError(p, "", e.problem);
         throw;
     }

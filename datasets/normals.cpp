@@ -30,7 +30,9 @@ PointGrid::PointGrid(const std::vector<float>& xyz, double cell) : pts_(xyz), n_
     }
 }
 
-int64_t PointGrid::key(int64_t i, int64_t j, int64_t k) const { return (i * dims_[1] + j) * dims_[2] + k; }
+int64_t PointGrid::key(int64_t i, int64_t j, int64_t k) const {
+    return (i * dims_[1] + j) * dims_[2] + k;
+}
 
 void PointGrid::cell_of(const double q[3], int64_t c[3]) const {
     for (int d = 0; d < 3; ++d) {
@@ -41,8 +43,8 @@ void PointGrid::cell_of(const double q[3], int64_t c[3]) const {
 
 // Visits the cells of Chebyshev ring r around cell c (inside the grid), calling f(point index).
 template <typename F>
-static void ring(const std::unordered_map<int64_t, std::vector<uint32_t>>& cells, const int64_t dims[3], const int64_t c[3],
-                 int64_t r, F&& f) {
+static void ring(const std::unordered_map<int64_t, std::vector<uint32_t>>& cells,
+                 const int64_t dims[3], const int64_t c[3], int64_t r, F&& f) {
     for (int64_t i = c[0] - r; i <= c[0] + r; ++i) {
         if (i < 0 || i >= dims[0]) continue;
         for (int64_t j = c[1] - r; j <= c[1] + r; ++j) {
@@ -58,7 +60,8 @@ static void ring(const std::unordered_map<int64_t, std::vector<uint32_t>>& cells
     }
 }
 
-void PointGrid::knn(const double q[3], size_t k, std::vector<size_t>& idx, std::vector<double>& d2) const {
+void PointGrid::knn(const double q[3], size_t k, std::vector<size_t>& idx,
+                    std::vector<double>& d2) const {
     k = std::min(k, n_);
     std::vector<std::pair<double, size_t>> best;  // max-heap of the k best (distance, index)
     best.reserve(k + 1);
@@ -66,9 +69,11 @@ void PointGrid::knn(const double q[3], size_t k, std::vector<size_t>& idx, std::
     cell_of(q, c);
     // rings needed to reach every cell: the query may lie outside the grid
     int64_t reach = 0;
-    for (int d = 0; d < 3; ++d) reach = std::max({reach, std::abs(c[d]), std::abs(c[d] - dims_[d] + 1)});
+    for (int d = 0; d < 3; ++d)
+        reach = std::max({reach, std::abs(c[d]), std::abs(c[d] - dims_[d] + 1)});
     auto visit = [&](uint32_t p) {
-        const double dx = pts_[3 * size_t(p)] - q[0], dy = pts_[3 * size_t(p) + 1] - q[1], dz = pts_[3 * size_t(p) + 2] - q[2];
+        const double dx = pts_[3 * size_t(p)] - q[0], dy = pts_[3 * size_t(p) + 1] - q[1],
+                     dz = pts_[3 * size_t(p) + 2] - q[2];
         const std::pair<double, size_t> e{dx * dx + dy * dy + dz * dz, size_t(p)};
         if (best.size() < k) {
             best.push_back(e);
@@ -82,7 +87,8 @@ void PointGrid::knn(const double q[3], size_t k, std::vector<size_t>& idx, std::
     for (int64_t r = 0; r <= reach; ++r) {
         ring(cells_, dims_, c, r, visit);
         // every point of ring r + 1 lies at least r * cell away (the query is inside its cell)
-        if (best.size() == k && best.front().first <= (double(r) * cell_) * (double(r) * cell_)) break;
+        if (best.size() == k && best.front().first <= (double(r) * cell_) * (double(r) * cell_))
+            break;
     }
     std::sort(best.begin(), best.end());
     idx.resize(best.size());
@@ -101,7 +107,8 @@ int64_t PointGrid::nearest(const double q[3], double radius, double* d2) const {
     int64_t bi = -1;
     for (int64_t r = 0; r <= rings; ++r) {
         ring(cells_, dims_, c, r, [&](uint32_t p) {
-            const double dx = pts_[3 * size_t(p)] - q[0], dy = pts_[3 * size_t(p) + 1] - q[1], dz = pts_[3 * size_t(p) + 2] - q[2];
+            const double dx = pts_[3 * size_t(p)] - q[0], dy = pts_[3 * size_t(p) + 1] - q[1],
+                         dz = pts_[3 * size_t(p) + 2] - q[2];
             const double d = dx * dx + dy * dy + dz * dz;
             if (d < bd || (d == bd && (bi < 0 || int64_t(p) < bi))) {
                 bd = d;
@@ -126,10 +133,12 @@ void bbox(const std::vector<float>& xyz, double lo[3], double hi[3]) {
 double bbox_diagonal(const std::vector<float>& xyz) {
     double lo[3], hi[3];
     bbox(xyz, lo, hi);
-    return std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) + (hi[2] - lo[2]) * (hi[2] - lo[2]));
+    return std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) +
+                     (hi[2] - lo[2]) * (hi[2] - lo[2]));
 }
 
-std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]) {
+std::vector<float> estimate_normals(const std::vector<float>& xyz, int k,
+                                    const double viewpoint[3]) {
     const size_t n = xyz.size() / 3;
     if (n < 3) throw Error("estimate_normals: needs at least 3 points");
     if (k < 3) throw Error("estimate_normals: k must be at least 3");
@@ -145,13 +154,15 @@ std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const 
         mu /= double(idx.size());
         Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
         for (size_t j : idx) {
-            const Eigen::Vector3d d = Eigen::Vector3d(xyz[3 * j], xyz[3 * j + 1], xyz[3 * j + 2]) - mu;
+            const Eigen::Vector3d d =
+                Eigen::Vector3d(xyz[3 * j], xyz[3 * j + 1], xyz[3 * j + 2]) - mu;
             C += d * d.transpose();
         }
         Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C);
         Eigen::Vector3d nrm = es.eigenvectors().col(0);
         if (!(nrm.norm() > 0.5)) nrm = Eigen::Vector3d(0, 0, 1);
-        const Eigen::Vector3d to_view(viewpoint[0] - q[0], viewpoint[1] - q[1], viewpoint[2] - q[2]);
+        const Eigen::Vector3d to_view(viewpoint[0] - q[0], viewpoint[1] - q[1],
+                                      viewpoint[2] - q[2]);
         if (nrm.dot(to_view) < 0) nrm = -nrm;
         nrm.normalize();
         for (int d = 0; d < 3; ++d) out[3 * i + size_t(d)] = float(nrm[d]);

@@ -38,6 +38,7 @@ double bbox_diagonal(const std::vector<float>& xyz);
 // PCA normals over the k nearest neighbours (the point itself included), each oriented toward
 // `viewpoint` (the sensor; the origin of a scan's camera frame). Throws rpf::Error
 // for fewer than 3 points or k < 3.
-std::vector<float> estimate_normals(const std::vector<float>& xyz, int k, const double viewpoint[3]);
+std::vector<float> estimate_normals(const std::vector<float>& xyz, int k,
+                                    const double viewpoint[3]);
 
 }  // namespace rpf::data

@@ -13,7 +13,8 @@
 
 namespace rpf::data {
 
-std::vector<uint8_t> overlap_labels(const float* points, const std::vector<int32_t>& ppp, float tau) {
+std::vector<uint8_t> overlap_labels(const float* points, const std::vector<int32_t>& ppp,
+                                    float tau) {
     size_t N = 0;
     for (int32_t n : ppp) N += size_t(n);
     std::vector<uint8_t> label(N, 0);
@@ -32,7 +33,10 @@ std::vector<uint8_t> overlap_labels(const float* points, const std::vector<int32
                 b[k] = std::min(b[k], points[3 * i + k]);
                 b[3 + k] = std::max(b[3 + k], points[3 * i + k]);
             }
-        for (int k = 0; k < 3; ++k) { b[k] -= tau; b[3 + k] += tau; }
+        for (int k = 0; k < 3; ++k) {
+            b[k] -= tau;
+            b[3 + k] += tau;
+        }
         box[p] = b;
         flann::Matrix<float> pd(const_cast<float*>(points) + 3 * start[p], size_t(ppp[p]), 3);
         trees[p] = std::make_unique<Tree>(pd, flann::KDTreeSingleIndexParams(10));
@@ -48,7 +52,9 @@ std::vector<uint8_t> overlap_labels(const float* points, const std::vector<int32
             for (size_t q = 0; q < P && !hit; ++q) {
                 if (q == p || !trees[q]) continue;
                 const auto& b = box[q];
-                if (x[0] < b[0] || x[1] < b[1] || x[2] < b[2] || x[0] > b[3] || x[1] > b[4] || x[2] > b[5]) continue;
+                if (x[0] < b[0] || x[1] < b[1] || x[2] < b[2] || x[0] > b[3] || x[1] > b[4] ||
+                    x[2] > b[5])
+                    continue;
                 size_t ni;
                 float nd;
                 flann::Matrix<size_t> mi(&ni, 1, 1);

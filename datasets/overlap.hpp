@@ -9,7 +9,7 @@
 namespace rpf::data {
 
 // points: (N, 3) in part order; points_per_part: (P,). Returns (N,) 0/1 labels.
-std::vector<uint8_t> overlap_labels(const float* points, const std::vector<int32_t>& points_per_part,
-                                    float tau);
+std::vector<uint8_t> overlap_labels(const float* points,
+                                    const std::vector<int32_t>& points_per_part, float tau);
 
 }  // namespace rpf::data

@@ -25,7 +25,9 @@ namespace {
 using V3 = std::array<double, 3>;
 
 V3 sub(const double a[3], const double b[3]) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
-double dot3(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+double dot3(const double a[3], const double b[3]) {
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
 V3 cross3(const double a[3], const double b[3]) {
     return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
 }
@@ -35,7 +37,8 @@ V3 normalized(V3 a) {
     return {a[0] / n, a[1] / n, a[2] / n};
 }
 V3 vertex(const PartMesh& m, int32_t i) {
-    return {double(m.vertices[3 * size_t(i)]), double(m.vertices[3 * size_t(i) + 1]), double(m.vertices[3 * size_t(i) + 2])};
+    return {double(m.vertices[3 * size_t(i)]), double(m.vertices[3 * size_t(i) + 1]),
+            double(m.vertices[3 * size_t(i) + 2])};
 }
 // Face f's corners.
 void corners(const PartMesh& m, size_t f, V3& a, V3& b, V3& c) {
@@ -68,7 +71,8 @@ double plane_hit(const PartMesh& m, size_t f, const Camera& cam, const V3& d) {
     double off;
     const V3 n = face_normal(m, f, off);
     const double nd = dot3(n.data(), d.data());
-    if (std::abs(nd) <= 1e-12 * norm3(n.data()) * norm3(d.data())) return std::numeric_limits<double>::quiet_NaN();
+    if (std::abs(nd) <= 1e-12 * norm3(n.data()) * norm3(d.data()))
+        return std::numeric_limits<double>::quiet_NaN();
     return (off - dot3(n.data(), cam.c.data())) / nd;
 }
 
@@ -80,23 +84,30 @@ void check(bool ok, const std::string& msg) {
 
 // ------------------------------------------------------------------ normalisation, distance
 PartMesh normalize_to_unit_diagonal(const PartMesh& mesh, const std::string& source) {
-    if (!mesh.has_faces()) throw DataError(source, "", "pairs: needs a triangle mesh (this file has no faces)");
+    if (!mesh.has_faces())
+        throw DataError(source, "", "pairs: needs a triangle mesh (this file has no faces)");
     const double diag = bbox_diagonal(mesh.vertices);
-    if (!(diag > 0) || !std::isfinite(diag)) throw DataError(source, "", "pairs: the mesh has a zero or invalid extent");
+    if (!(diag > 0) || !std::isfinite(diag))
+        throw DataError(source, "", "pairs: the mesh has a zero or invalid extent");
     double lo[3], hi[3];
     bbox(mesh.vertices, lo, hi);
     PartMesh out = mesh;
     out.normals.clear();
     for (size_t i = 0; i < out.vertices.size(); i += 3)
         for (int q = 0; q < 3; ++q)
-            out.vertices[i + size_t(q)] = float((double(mesh.vertices[i + size_t(q)]) - 0.5 * (lo[q] + hi[q])) / diag);
+            out.vertices[i + size_t(q)] =
+                float((double(mesh.vertices[i + size_t(q)]) - 0.5 * (lo[q] + hi[q])) / diag);
     return out;
 }
 
-double point_triangle_distance(const double p[3], const double a[3], const double b[3], const double c[3]) {
+double point_triangle_distance(const double p[3], const double a[3], const double b[3],
+                               const double c[3]) {
     // Closest point by Voronoi regions (Ericson, Real-Time Collision Detection, 5.1.5).
     const V3 ab = sub(b, a), ac = sub(c, a), ap = sub(p, a);
-    auto dist_to = [&](const V3& q) { const V3 d = sub(p, q.data()); return norm3(d.data()); };
+    auto dist_to = [&](const V3& q) {
+        const V3 d = sub(p, q.data());
+        return norm3(d.data());
+    };
     const double d1 = dot3(ab.data(), ap.data()), d2 = dot3(ac.data(), ap.data());
     if (d1 <= 0 && d2 <= 0) return dist_to({a[0], a[1], a[2]});
     const V3 bp = sub(p, b);
@@ -118,19 +129,23 @@ double point_triangle_distance(const double p[3], const double a[3], const doubl
     const double va = d3 * d6 - d5 * d4;
     if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
         const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return dist_to({b[0] + w * (c[0] - b[0]), b[1] + w * (c[1] - b[1]), b[2] + w * (c[2] - b[2])});
+        return dist_to(
+            {b[0] + w * (c[0] - b[0]), b[1] + w * (c[1] - b[1]), b[2] + w * (c[2] - b[2])});
     }
     const double den = va + vb + vc;
-    if (!(std::abs(den) > 0)) return std::min({dist_to({a[0], a[1], a[2]}), dist_to({b[0], b[1], b[2]}), dist_to({c[0], c[1], c[2]})});
+    if (!(std::abs(den) > 0))
+        return std::min({dist_to({a[0], a[1], a[2]}), dist_to({b[0], b[1], b[2]}),
+                         dist_to({c[0], c[1], c[2]})});
     const double v = vb / den, w = vc / den;
-    return dist_to({a[0] + ab[0] * v + ac[0] * w, a[1] + ab[1] * v + ac[1] * w, a[2] + ab[2] * v + ac[2] * w});
+    return dist_to(
+        {a[0] + ab[0] * v + ac[0] * w, a[1] + ab[1] * v + ac[1] * w, a[2] + ab[2] * v + ac[2] * w});
 }
 
 struct MeshDistance::Impl {
     using Tree = flann::Index<flann::L2_Simple<float>>;
-    std::vector<double> tri;        // (F, 9)
-    std::vector<float> centroid;    // (F, 3)
-    double rmax = 0;                // largest centroid-to-corner distance
+    std::vector<double> tri;      // (F, 9)
+    std::vector<float> centroid;  // (F, 3)
+    double rmax = 0;              // largest centroid-to-corner distance
     std::unique_ptr<Tree> tree;
     double exact(size_t f, const double p[3]) const {
         return point_triangle_distance(p, &tri[9 * f], &tri[9 * f + 3], &tri[9 * f + 6]);
@@ -146,7 +161,8 @@ MeshDistance::MeshDistance(const PartMesh& mesh) : impl_(std::make_unique<Impl>(
         V3 c[3];
         corners(mesh, f, c[0], c[1], c[2]);
         for (int k = 0; k < 3; ++k)
-            for (int q = 0; q < 3; ++q) impl_->tri[9 * f + 3 * size_t(k) + size_t(q)] = c[k][size_t(q)];
+            for (int q = 0; q < 3; ++q)
+                impl_->tri[9 * f + 3 * size_t(k) + size_t(q)] = c[k][size_t(q)];
         V3 g;
         for (int q = 0; q < 3; ++q) {
             g[size_t(q)] = (c[0][size_t(q)] + c[1][size_t(q)] + c[2][size_t(q)]) / 3;
@@ -173,13 +189,15 @@ double MeshDistance::operator()(const double p[3]) const {
     impl_->tree->knnSearch(qm, idx, d2, 1, flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED));
     double best = impl_->exact(idx[0][0], p);
     const double r = best + impl_->rmax + 1e-6;
-    impl_->tree->radiusSearch(qm, idx, d2, float(r * r), flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED));
+    impl_->tree->radiusSearch(qm, idx, d2, float(r * r),
+                              flann::SearchParams(flann::FLANN_CHECKS_UNLIMITED));
     for (size_t f : idx[0]) best = std::min(best, impl_->exact(f, p));
     return best;
 }
 
 // ------------------------------------------------------------------ camera, z-buffer
-Camera Camera::look_at(const double eye[3], const double target[3], double roll, double radius, int size) {
+Camera Camera::look_at(const double eye[3], const double target[3], double roll, double radius,
+                       int size) {
     Camera cam;
     cam.size = size;
     cam.c = {eye[0], eye[1], eye[2]};
@@ -204,11 +222,14 @@ Camera Camera::look_at(const double eye[3], const double target[3], double roll,
 
 void Camera::to_camera(const double x[3], double y[3]) const {
     const V3 d = sub(x, c.data());
-    for (int r = 0; r < 3; ++r) y[r] = R[3 * size_t(r)] * d[0] + R[3 * size_t(r) + 1] * d[1] + R[3 * size_t(r) + 2] * d[2];
+    for (int r = 0; r < 3; ++r)
+        y[r] = R[3 * size_t(r)] * d[0] + R[3 * size_t(r) + 1] * d[1] + R[3 * size_t(r) + 2] * d[2];
 }
 
 void Camera::to_object(const double y[3], double x[3]) const {
-    for (int q = 0; q < 3; ++q) x[q] = R[size_t(q)] * y[0] + R[3 + size_t(q)] * y[1] + R[6 + size_t(q)] * y[2] + c[size_t(q)];
+    for (int q = 0; q < 3; ++q)
+        x[q] =
+            R[size_t(q)] * y[0] + R[3 + size_t(q)] * y[1] + R[6 + size_t(q)] * y[2] + c[size_t(q)];
 }
 
 DepthImage render_depth(const PartMesh& mesh, const Camera& cam) {
@@ -221,7 +242,8 @@ DepthImage render_depth(const PartMesh& mesh, const Camera& cam) {
     std::vector<double> su(nv), sv(nv), sz(nv);  // screen coordinates and camera z
     const double h = 0.5 * cam.size;
     for (size_t i = 0; i < nv; ++i) {
-        const double x[3] = {mesh.vertices[3 * i], mesh.vertices[3 * i + 1], mesh.vertices[3 * i + 2]};
+        const double x[3] = {mesh.vertices[3 * i], mesh.vertices[3 * i + 1],
+                             mesh.vertices[3 * i + 2]};
         double y[3];
         cam.to_camera(x, y);
         sz[i] = y[2];
@@ -229,9 +251,12 @@ DepthImage render_depth(const PartMesh& mesh, const Camera& cam) {
         sv[i] = y[2] > 0 ? cam.focal * y[1] / y[2] + h : 0;
     }
     for (size_t f = 0; f < mesh.num_faces(); ++f) {
-        const int32_t i0 = mesh.faces[3 * f], i1 = mesh.faces[3 * f + 1], i2 = mesh.faces[3 * f + 2];
-        if (sz[size_t(i0)] <= 1e-9 || sz[size_t(i1)] <= 1e-9 || sz[size_t(i2)] <= 1e-9) continue;  // behind the camera
-        const double u0 = su[size_t(i0)], v0 = sv[size_t(i0)], u1 = su[size_t(i1)], v1 = sv[size_t(i1)];
+        const int32_t i0 = mesh.faces[3 * f], i1 = mesh.faces[3 * f + 1],
+                      i2 = mesh.faces[3 * f + 2];
+        if (sz[size_t(i0)] <= 1e-9 || sz[size_t(i1)] <= 1e-9 || sz[size_t(i2)] <= 1e-9)
+            continue;  // behind the camera
+        const double u0 = su[size_t(i0)], v0 = sv[size_t(i0)], u1 = su[size_t(i1)],
+                     v1 = sv[size_t(i1)];
         const double u2 = su[size_t(i2)], v2 = sv[size_t(i2)];
         const double area = (u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0);
         if (!(std::abs(area) > 1e-14)) continue;
@@ -352,23 +377,35 @@ Range parse_range(const std::string& text, const std::string& what) {
 }
 
 void ScanOptions::validate() const {
-    auto in = [](const Range& r, double lo, double hi) { return r.lo >= lo && r.hi <= hi && r.lo <= r.hi; };
+    auto in = [](const Range& r, double lo, double hi) {
+        return r.lo >= lo && r.hi <= hi && r.lo <= r.hi;
+    };
     auto show = [](const Range& r) {
         std::ostringstream s;
         s << r.lo << "," << r.hi;
         return s.str();
     };
-    check(points >= 64 && points <= 1000000, "--points must be in [64, 1000000] (got " + std::to_string(points) + ")");
-    check(noise >= 0 && noise <= 0.1, "--noise must be in [0, 0.1] diagonals (got " + std::to_string(noise) + ")");
+    check(points >= 64 && points <= 1000000,
+          "--points must be in [64, 1000000] (got " + std::to_string(points) + ")");
+    check(noise >= 0 && noise <= 0.1,
+          "--noise must be in [0, 0.1] diagonals (got " + std::to_string(noise) + ")");
     check(in(outliers, 0, 0.9), "--outliers must lie in [0, 0.9] (got " + show(outliers) + ")");
     check(outlier_distance > 0 && outlier_distance <= 0.25,
-          "--outlier-distance must be in (0, 0.25] diagonals (got " + std::to_string(outlier_distance) + ")");
-    check(in(distance, 0.75, 20), "--distance must lie in [0.75, 20] diagonals, outside the object (got " + show(distance) + ")");
-    check(in(coverage, 0, 1) && coverage.hi > 0, "--coverage must lie in [0, 1] with MAX > 0 (got " + show(coverage) + ")");
-    check(in(overlap, 0, 1) && overlap.hi > 0, "--overlap must lie in [0, 1] with MAX > 0 (got " + show(overlap) + ")");
-    check(overlap_tolerance > 0 && overlap_tolerance <= 0.5, "overlap tolerance must be in (0, 0.5]");
-    check(image >= 64 && image <= 4096, "--image must be in [64, 4096] pixels (got " + std::to_string(image) + ")");
-    check(normal_k >= 3 && normal_k <= 100, "--normal-k must be in [3, 100] (got " + std::to_string(normal_k) + ")");
+          "--outlier-distance must be in (0, 0.25] diagonals (got " +
+              std::to_string(outlier_distance) + ")");
+    check(in(distance, 0.75, 20),
+          "--distance must lie in [0.75, 20] diagonals, outside the object (got " + show(distance) +
+              ")");
+    check(in(coverage, 0, 1) && coverage.hi > 0,
+          "--coverage must lie in [0, 1] with MAX > 0 (got " + show(coverage) + ")");
+    check(in(overlap, 0, 1) && overlap.hi > 0,
+          "--overlap must lie in [0, 1] with MAX > 0 (got " + show(overlap) + ")");
+    check(overlap_tolerance > 0 && overlap_tolerance <= 0.5,
+          "overlap tolerance must be in (0, 0.5]");
+    check(image >= 64 && image <= 4096,
+          "--image must be in [64, 4096] pixels (got " + std::to_string(image) + ")");
+    check(normal_k >= 3 && normal_k <= 100,
+          "--normal-k must be in [3, 100] (got " + std::to_string(normal_k) + ")");
     check(visibility_samples >= 100, "visibility samples must be at least 100");
     check(max_attempts >= 1, "max attempts must be at least 1");
 }
@@ -385,8 +422,8 @@ double view_overlap(const std::vector<uint8_t>& a, const std::vector<uint8_t>& b
     return m ? double(both) / double(m) : 0.0;
 }
 
-Scan make_scan(const PartMesh& mesh, const MeshDistance& dist, const Camera& cam, const ScanOptions& opt,
-               double outlier_share, Rng& rng) {
+Scan make_scan(const PartMesh& mesh, const MeshDistance& dist, const Camera& cam,
+               const ScanOptions& opt, double outlier_share, Rng& rng) {
     const DepthImage img = render_depth(mesh, cam);
     std::vector<size_t> pix;
     for (size_t k = 0; k < img.face.size(); ++k)
@@ -437,12 +474,15 @@ Scan make_scan(const PartMesh& mesh, const MeshDistance& dist, const Camera& cam
     int made = 0;
     for (long tries = 0; made < n_out; ++tries) {
         if (tries > 200L * n_out + 1000)
-            throw DataError("", "", "pairs: could not place outliers farther than --outlier-distance from the surface");
+            throw DataError(
+                "", "",
+                "pairs: could not place outliers farther than --outlier-distance from the surface");
         double x[3];
         if (rng.uniform() < 0.5) {
             V3 p, d;
             hit(pix[size_t(rng.below(pix.size()))], p, d);
-            const double off = (rng.uniform() < 0.5 ? -1 : 1) * rng.uniform(opt.outlier_distance, 0.3);
+            const double off =
+                (rng.uniform() < 0.5 ? -1 : 1) * rng.uniform(opt.outlier_distance, 0.3);
             for (int q = 0; q < 3; ++q) x[q] = p[size_t(q)] + off * d[size_t(q)];
         } else {
             for (int q = 0; q < 3; ++q) x[q] = rng.uniform(lo[q] - grow, hi[q] + grow);
@@ -476,7 +516,8 @@ Scan make_scan(const PartMesh& mesh, const MeshDistance& dist, const Camera& cam
     for (size_t j = 0; j < order.size(); ++j) {
         const double n[3] = {cam_n[3 * j], cam_n[3 * j + 1], cam_n[3 * j + 2]};
         for (int q = 0; q < 3; ++q)
-            obj_n[3 * j + size_t(q)] = float(cam.R[size_t(q)] * n[0] + cam.R[3 + size_t(q)] * n[1] + cam.R[6 + size_t(q)] * n[2]);
+            obj_n[3 * j + size_t(q)] = float(cam.R[size_t(q)] * n[0] + cam.R[3 + size_t(q)] * n[1] +
+                                             cam.R[6 + size_t(q)] * n[2]);
     }
     s.camera_frame.vertices = std::move(cam_xyz);
     s.camera_frame.normals = std::move(cam_n);
@@ -494,27 +535,33 @@ ObjectData ScanPair::object() const {
     return o;
 }
 
-ScanPair make_scan_pair(const PartMesh& mesh, const ScanOptions& opt, Rng& rng, const std::string& source) {
+ScanPair make_scan_pair(const PartMesh& mesh, const ScanOptions& opt, Rng& rng,
+                        const std::string& source) {
     opt.validate();
-    if (!mesh.has_faces()) throw DataError(source, "", "pairs: needs a triangle mesh (this file has no faces)");
+    if (!mesh.has_faces())
+        throw DataError(source, "", "pairs: needs a triangle mesh (this file has no faces)");
     const MeshDistance dist(mesh);
     const SurfaceSamples samples = sample_surface(mesh, opt.visibility_samples, rng);
     double radius = 0;
     for (size_t i = 0; i < mesh.vertices.size(); i += 3)
-        radius = std::max(radius, std::sqrt(double(mesh.vertices[i]) * mesh.vertices[i] + double(mesh.vertices[i + 1]) * mesh.vertices[i + 1] +
-                                             double(mesh.vertices[i + 2]) * mesh.vertices[i + 2]));
+        radius = std::max(radius, std::sqrt(double(mesh.vertices[i]) * mesh.vertices[i] +
+                                            double(mesh.vertices[i + 1]) * mesh.vertices[i + 1] +
+                                            double(mesh.vertices[i + 2]) * mesh.vertices[i + 2]));
     const double origin[3] = {0, 0, 0};
     auto camera_at = [&](const V3& dir, double D, double roll) {
         const double eye[3] = {D * dir[0], D * dir[1], D * dir[2]};
         return Camera::look_at(eye, origin, roll, radius, opt.image);
     };
     auto coverage_ok = [&](double c) { return c >= opt.coverage.lo && c <= opt.coverage.hi; };
-    auto share = [](const std::vector<uint8_t>& v) { return double(std::accumulate(v.begin(), v.end(), size_t(0))) / double(v.size()); };
+    auto share = [](const std::vector<uint8_t>& v) {
+        return double(std::accumulate(v.begin(), v.end(), size_t(0))) / double(v.size());
+    };
     const double target = rng.uniform(opt.overlap.lo, opt.overlap.hi);
     for (int attempt = 0; attempt < opt.max_attempts; ++attempt) {
         V3 da;
         rng.direction(da.data());
-        const Camera ca = camera_at(da, rng.uniform(opt.distance.lo, opt.distance.hi), rng.uniform(0, 2 * M_PI));
+        const Camera ca =
+            camera_at(da, rng.uniform(opt.distance.lo, opt.distance.hi), rng.uniform(0, 2 * M_PI));
         const std::vector<uint8_t> va = visible_samples(mesh, ca, render_depth(mesh, ca), samples);
         const double cov_a = share(va);
         if (!coverage_ok(cov_a)) continue;
@@ -527,16 +574,19 @@ ScanPair make_scan_pair(const PartMesh& mesh, const ScanOptions& opt, Rng& rng, 
         } while (norm3(ax.data()) < 1e-3);
         ax = normalized(ax);
         const V3 axd = cross3(ax.data(), da.data());
-        const double Db = rng.uniform(opt.distance.lo, opt.distance.hi), roll_b = rng.uniform(0, 2 * M_PI);
+        const double Db = rng.uniform(opt.distance.lo, opt.distance.hi),
+                     roll_b = rng.uniform(0, 2 * M_PI);
         // bisection on the angle between the views: overlap falls from ~1 at 0 toward 0 at pi
         double lo = 0, hi = M_PI, best_err = 1e9, best_ov = 0, best_cov = 0;
         Camera best_cam;
         for (int it = 0; it < 14; ++it) {
             const double a = 0.5 * (lo + hi);
             V3 db;
-            for (int q = 0; q < 3; ++q) db[size_t(q)] = std::cos(a) * da[size_t(q)] + std::sin(a) * axd[size_t(q)];
+            for (int q = 0; q < 3; ++q)
+                db[size_t(q)] = std::cos(a) * da[size_t(q)] + std::sin(a) * axd[size_t(q)];
             const Camera cb = camera_at(db, Db, roll_b);
-            const std::vector<uint8_t> vb = visible_samples(mesh, cb, render_depth(mesh, cb), samples);
+            const std::vector<uint8_t> vb =
+                visible_samples(mesh, cb, render_depth(mesh, cb), samples);
             const double ov = view_overlap(va, vb), cov_b = share(vb);
             if (coverage_ok(cov_b) && std::abs(ov - target) < best_err) {
                 best_err = std::abs(ov - target);
@@ -551,8 +601,10 @@ ScanPair make_scan_pair(const PartMesh& mesh, const ScanOptions& opt, Rng& rng, 
         ScanPair pr;
         pr.overlap = best_ov;
         pr.overlap_target = target;
-        pr.target = make_scan(mesh, dist, ca, opt, rng.uniform(opt.outliers.lo, opt.outliers.hi), rng);
-        pr.source = make_scan(mesh, dist, best_cam, opt, rng.uniform(opt.outliers.lo, opt.outliers.hi), rng);
+        pr.target =
+            make_scan(mesh, dist, ca, opt, rng.uniform(opt.outliers.lo, opt.outliers.hi), rng);
+        pr.source = make_scan(mesh, dist, best_cam, opt,
+                              rng.uniform(opt.outliers.lo, opt.outliers.hi), rng);
         pr.target.coverage = cov_a;
         pr.source.coverage = best_cov;
         // source camera -> target camera: x_t = R_t (R_s^T x_s + c_s - c_t)
@@ -561,16 +613,20 @@ ScanPair make_scan_pair(const PartMesh& mesh, const ScanOptions& opt, Rng& rng, 
         for (int i = 0; i < 3; ++i)
             for (int j = 0; j < 3; ++j) {
                 double v = 0;
-                for (int k = 0; k < 3; ++k) v += Rt[3 * size_t(i) + size_t(k)] * Rs[3 * size_t(j) + size_t(k)];
+                for (int k = 0; k < 3; ++k)
+                    v += Rt[3 * size_t(i) + size_t(k)] * Rs[3 * size_t(j) + size_t(k)];
                 pr.R[3 * size_t(i) + size_t(j)] = v;
             }
         const V3 dc = sub(best_cam.c.data(), ca.c.data());
-        for (int i = 0; i < 3; ++i) pr.t[size_t(i)] = Rt[3 * size_t(i)] * dc[0] + Rt[3 * size_t(i) + 1] * dc[1] + Rt[3 * size_t(i) + 2] * dc[2];
+        for (int i = 0; i < 3; ++i)
+            pr.t[size_t(i)] = Rt[3 * size_t(i)] * dc[0] + Rt[3 * size_t(i) + 1] * dc[1] +
+                              Rt[3 * size_t(i) + 2] * dc[2];
         return pr;
     }
     std::ostringstream msg;
-    msg << "pairs: no two views with coverage in [" << opt.coverage.lo << ", " << opt.coverage.hi << "] and overlap "
-        << target << " +- " << opt.overlap_tolerance << " in " << opt.max_attempts << " attempts";
+    msg << "pairs: no two views with coverage in [" << opt.coverage.lo << ", " << opt.coverage.hi
+        << "] and overlap " << target << " +- " << opt.overlap_tolerance << " in "
+        << opt.max_attempts << " attempts";
     throw DataError(source, "", msg.str());
 }
 
@@ -590,8 +646,10 @@ std::vector<uint8_t> choose_val_meshes(size_t n, double fraction, uint64_t seed)
 // ------------------------------------------------------------------ scan folder
 namespace fs = std::filesystem;
 
-ScanFolderWriter::ScanFolderWriter(std::string dir, bool overwrite) : final_(std::move(dir)), overwrite_(overwrite) {
-    if (fs::exists(final_) && !overwrite_) throw DataError(final_, "", "already exists (use --overwrite)");
+ScanFolderWriter::ScanFolderWriter(std::string dir, bool overwrite)
+    : final_(std::move(dir)), overwrite_(overwrite) {
+    if (fs::exists(final_) && !overwrite_)
+        throw DataError(final_, "", "already exists (use --overwrite)");
     tmp_ = temp_path_beside(final_);
     fs::create_directories(tmp_);
 }
@@ -601,7 +659,8 @@ ScanFolderWriter::~ScanFolderWriter() {
     if (!finished_) fs::remove_all(tmp_, ec);
 }
 
-void ScanFolderWriter::add(const std::string& key, const std::string& split, const std::string& mesh, const ScanPair& pr) {
+void ScanFolderWriter::add(const std::string& key, const std::string& split,
+                           const std::string& mesh, const ScanPair& pr) {
     // key "<name>/<object>/<frag>": the pair's folder is <object>/<frag>
     const size_t slash = key.find('/');
     const std::string rel = slash == std::string::npos ? key : key.substr(slash + 1);
@@ -610,7 +669,9 @@ void ScanFolderWriter::add(const std::string& key, const std::string& split, con
     s.name = "source";
     write_ply((fs::path(tmp_) / rel / "target.ply").string(), t);
     write_ply((fs::path(tmp_) / rel / "source.ply").string(), s);
-    auto dist = [](const Camera& c) { return std::sqrt(c.c[0] * c.c[0] + c.c[1] * c.c[1] + c.c[2] * c.c[2]); };
+    auto dist = [](const Camera& c) {
+        return std::sqrt(c.c[0] * c.c[0] + c.c[1] * c.c[1] + c.c[2] * c.c[2]);
+    };
     nlohmann::ordered_json j;
     j["key"] = key;
     j["split"] = split;
@@ -629,10 +690,14 @@ void ScanFolderWriter::add(const std::string& key, const std::string& split, con
 }
 
 void ScanFolderWriter::finish() {
-    std::string txt = "{\"units\":\"object bounding-box diagonal = 1\",\"convention\":\"source camera-frame points x map "
-                      "onto the target camera frame as y = x R^T + t (R row-major); camera frames: OpenCV axes, the "
-                      "sensor at the origin\",\"pairs\":[\n";
-    for (size_t i = 0; i < entries_.size(); ++i) txt += entries_[i] + (i + 1 < entries_.size() ? ",\n" : "\n");
+    std::string txt =
+        "{\"units\":\"object bounding-box diagonal = 1\",\"convention\":\"source camera-frame "
+        "points x map "
+        "onto the target camera frame as y = x R^T + t (R row-major); camera frames: OpenCV axes, "
+        "the "
+        "sensor at the origin\",\"pairs\":[\n";
+    for (size_t i = 0; i < entries_.size(); ++i)
+        txt += entries_[i] + (i + 1 < entries_.size() ? ",\n" : "\n");
     txt += "]}\n";
     atomic_write_file((fs::path(tmp_) / "index.json").string(), txt);
     if (fs::exists(final_)) {

@@ -6,7 +6,6 @@
 #include <numeric>
 #include <stdexcept>
 
-
 namespace rpf::data {
 
 PipelineOptions PipelineOptions::for_assembly(int num_points) {
@@ -34,8 +33,12 @@ FaceTable face_table(const PartMesh& m) {
         const float* b = &m.vertices[3 * m.faces[3 * f + 1]];
         const float* c = &m.vertices[3 * m.faces[3 * f + 2]];
         double u[3], w[3];
-        for (int k = 0; k < 3; ++k) { u[k] = double(b[k]) - a[k]; w[k] = double(c[k]) - a[k]; }
-        const double cx = u[1] * w[2] - u[2] * w[1], cy = u[2] * w[0] - u[0] * w[2], cz = u[0] * w[1] - u[1] * w[0];
+        for (int k = 0; k < 3; ++k) {
+            u[k] = double(b[k]) - a[k];
+            w[k] = double(c[k]) - a[k];
+        }
+        const double cx = u[1] * w[2] - u[2] * w[1], cy = u[2] * w[0] - u[0] * w[2],
+                     cz = u[0] * w[1] - u[1] * w[0];
         acc += 0.5 * std::sqrt(cx * cx + cy * cy + cz * cz);
         t.cdf[f] = acc;
     }
@@ -51,11 +54,15 @@ void sample_surface(const PartMesh& m, const FaceTable& ft, size_t count, Rng& r
         size_t f = size_t(std::upper_bound(ft.cdf.begin(), ft.cdf.end(), r) - ft.cdf.begin());
         if (f >= ft.cdf.size()) f = ft.cdf.size() - 1;
         double r1 = rng.uniform(), r2 = rng.uniform();
-        if (r1 + r2 > 1) { r1 = 1 - r1; r2 = 1 - r2; }
+        if (r1 + r2 > 1) {
+            r1 = 1 - r1;
+            r2 = 1 - r2;
+        }
         const float* a = &m.vertices[3 * m.faces[3 * f]];
         const float* b = &m.vertices[3 * m.faces[3 * f + 1]];
         const float* c = &m.vertices[3 * m.faces[3 * f + 2]];
-        for (int k = 0; k < 3; ++k) pts.push_back(a[k] + r1 * (double(b[k]) - a[k]) + r2 * (double(c[k]) - a[k]));
+        for (int k = 0; k < 3; ++k)
+            pts.push_back(a[k] + r1 * (double(b[k]) - a[k]) + r2 * (double(c[k]) - a[k]));
         fidx.push_back(int32_t(f));
     }
 }
@@ -68,12 +75,18 @@ std::vector<uint8_t> remove_close_mask(const std::vector<double>& pts, double ra
     if (n < 2 || !(radius > 0)) return keep;
     double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
     for (size_t i = 0; i < n; ++i)
-        for (int k = 0; k < 3; ++k) { lo[k] = std::min(lo[k], pts[3 * i + k]); hi[k] = std::max(hi[k], pts[3 * i + k]); }
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = std::min(lo[k], pts[3 * i + k]);
+            hi[k] = std::max(hi[k], pts[3 * i + k]);
+        }
     double h = radius;
     int64_t dims[3];
     for (;;) {
         int64_t cells = 1;
-        for (int k = 0; k < 3; ++k) { dims[k] = int64_t((hi[k] - lo[k]) / h) + 1; cells *= dims[k]; }
+        for (int k = 0; k < 3; ++k) {
+            dims[k] = int64_t((hi[k] - lo[k]) / h) + 1;
+            cells *= dims[k];
+        }
         if (cells <= int64_t(64 * n) + 64) break;
         h *= 1.5;
     }
@@ -104,12 +117,14 @@ std::vector<uint8_t> remove_close_mask(const std::vector<double>& pts, double ra
         const int64_t x0 = std::max<int64_t>(0, cx - 1), x1 = std::min(dims[0] - 1, cx + 1);
         const double px = pts[3 * i], py = pts[3 * i + 1], pz = pts[3 * i + 2];
         for (int64_t z = std::max<int64_t>(0, cz - 1); z <= std::min(dims[2] - 1, cz + 1); ++z)
-            for (int64_t y = std::max<int64_t>(0, cy - 1); y <= std::min(dims[1] - 1, cy + 1); ++y) {
+            for (int64_t y = std::max<int64_t>(0, cy - 1); y <= std::min(dims[1] - 1, cy + 1);
+                 ++y) {
                 const size_t row = size_t((z * dims[1] + y) * dims[0]);
                 for (uint32_t s = start[row + size_t(x0)]; s < start[row + size_t(x1) + 1]; ++s) {
                     const uint32_t j = items[s];
                     if (j <= i) continue;
-                    const double dx = px - pts[3 * j], dy = py - pts[3 * j + 1], dz = pz - pts[3 * j + 2];
+                    const double dx = px - pts[3 * j], dy = py - pts[3 * j + 1],
+                                 dz = pz - pts[3 * j + 2];
                     if (dx * dx + dy * dy + dz * dz <= r2) {
                         pairs.emplace_back(i, j);
                         degree[i]++;
@@ -127,7 +142,10 @@ void face_normal(const PartMesh& m, int32_t f, float out[3]) {
     const float* b = &m.vertices[3 * m.faces[3 * f + 1]];
     const float* c = &m.vertices[3 * m.faces[3 * f + 2]];
     double u[3], w[3];
-    for (int k = 0; k < 3; ++k) { u[k] = double(b[k]) - a[k]; w[k] = double(c[k]) - a[k]; }
+    for (int k = 0; k < 3; ++k) {
+        u[k] = double(b[k]) - a[k];
+        w[k] = double(c[k]) - a[k];
+    }
     double n[3] = {u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]};
     const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
     for (int k = 0; k < 3; ++k) out[k] = len > 0 ? float(n[k] / len) : 0.f;
@@ -144,9 +162,10 @@ SampledPoints sample_points(const ObjectData& obj, const PipelineOptions& opt, R
     out.points_per_part.assign(size_t(P), 0);
     if (out.is_mesh) {
         if (N < opt.min_points_per_part * P)
-            throw DataError(obj.source, obj.key, "num_points " + std::to_string(N) + " < " +
-                                                     std::to_string(opt.min_points_per_part) + " x " +
-                                                     std::to_string(P) + " parts");
+            throw DataError(obj.source, obj.key,
+                            "num_points " + std::to_string(N) + " < " +
+                                std::to_string(opt.min_points_per_part) + " x " +
+                                std::to_string(P) + " parts");
         std::vector<FaceTable> tables;
         double total = 0;
         for (const auto& p : obj.parts) {
@@ -159,7 +178,8 @@ SampledPoints sample_points(const ObjectData& obj, const PipelineOptions& opt, R
         const int free_pts = N - opt.min_points_per_part * P;
         int assigned = 0, largest = 0;
         for (int i = 0; i < P; ++i) {
-            out.points_per_part[i] = opt.min_points_per_part + int(std::floor(free_pts * tables[i].area / total));
+            out.points_per_part[i] =
+                opt.min_points_per_part + int(std::floor(free_pts * tables[i].area / total));
             assigned += out.points_per_part[i];
             if (tables[i].area > tables[largest].area) largest = i;
         }
@@ -186,7 +206,8 @@ SampledPoints sample_points(const ObjectData& obj, const PipelineOptions& opt, R
                         kept.insert(kept.end(), &cand[3 * s], &cand[3 * s] + 3);
                         kept_face.push_back(cand_face[s]);
                     }
-                if (kept_face.size() < count) sample_surface(m, tables[i], count - kept_face.size(), rng, kept, kept_face);
+                if (kept_face.size() < count)
+                    sample_surface(m, tables[i], count - kept_face.size(), rng, kept, kept_face);
                 cand.swap(kept);
                 cand_face.swap(kept_face);
             } else {
@@ -212,7 +233,8 @@ SampledPoints sample_points(const ObjectData& obj, const PipelineOptions& opt, R
             for (int s = 0; s < out.points_per_part[i]; ++s) {
                 const size_t v = size_t(rng.below(m.num_vertices()));
                 out.points.insert(out.points.end(), &m.vertices[3 * v], &m.vertices[3 * v] + 3);
-                if (nrm) out.normals.insert(out.normals.end(), &m.normals[3 * v], &m.normals[3 * v] + 3);
+                if (nrm)
+                    out.normals.insert(out.normals.end(), &m.normals[3 * v], &m.normals[3 * v] + 3);
                 else out.normals.insert(out.normals.end(), {0.f, 0.f, 0.f});
                 out.face_index.push_back(-1);
             }
@@ -248,8 +270,9 @@ Sample sample_object(const ObjectData& obj, const PipelineOptions& opt, UpAxis u
                         sp.points_per_part.begin());
     if (opt.anchor_part >= 0) {
         if (opt.anchor_part >= P)
-            throw DataError(obj.source, obj.key, "anchor part " + std::to_string(opt.anchor_part) +
-                                                     " does not exist (" + std::to_string(P) + " parts)");
+            throw DataError(obj.source, obj.key,
+                            "anchor part " + std::to_string(opt.anchor_part) + " does not exist (" +
+                                std::to_string(P) + " parts)");
         s.anchor_part = opt.anchor_part;
     }
     // 3. centre
@@ -258,7 +281,10 @@ Sample sample_object(const ObjectData& obj, const PipelineOptions& opt, UpAxis u
     double c[3] = {0, 0, 0};
     for (int i = 0; i < N; ++i)
         for (int k = 0; k < 3; ++k) c[k] += g[3 * i + k];
-    for (int k = 0; k < 3; ++k) { c[k] /= N; s.center[k] = c[k]; }
+    for (int k = 0; k < 3; ++k) {
+        c[k] /= N;
+        s.center[k] = c[k];
+    }
     for (int i = 0; i < N; ++i)
         for (int k = 0; k < 3; ++k) g[3 * i + k] -= c[k];
     // 4. up axis: z-up data is swapped to [x, z, y] (a reflection, applied to the data)
@@ -273,7 +299,8 @@ Sample sample_object(const ObjectData& obj, const PipelineOptions& opt, UpAxis u
     for (double v : g) m = std::max(m, std::fabs(v));
     if (opt.extent > 0) m = opt.extent;
     if (!(m > 0)) throw DataError(obj.source, obj.key, "all sampled points coincide (zero extent)");
-    s.random_scale = opt.train ? float(rng.uniform(opt.random_scale_min, opt.random_scale_max)) : 1.f;
+    s.random_scale =
+        opt.train ? float(rng.uniform(opt.random_scale_min, opt.random_scale_max)) : 1.f;
     const double scale = m * s.random_scale;
     s.scale = float(scale);
     for (double& v : g) v /= scale;
@@ -284,8 +311,10 @@ Sample sample_object(const ObjectData& obj, const PipelineOptions& opt, UpAxis u
         std::copy(G, G + 9, s.init_rotation.begin());
         double y[3];
         for (int i = 0; i < N; ++i) {
-            matvec_row(&g[3 * i], G, y); std::copy(y, y + 3, &g[3 * i]);
-            matvec_row(&gn[3 * i], G, y); std::copy(y, y + 3, &gn[3 * i]);
+            matvec_row(&g[3 * i], G, y);
+            std::copy(y, y + 3, &g[3 * i]);
+            matvec_row(&gn[3 * i], G, y);
+            std::copy(y, y + 3, &gn[3 * i]);
         }
     }
     // 7. per-part transforms
@@ -337,7 +366,8 @@ Sample sample_object(const ObjectData& obj, const PipelineOptions& opt, UpAxis u
     }
     if (opt.compute_overlap) {
         if (!labeller)
-            throw DataError(obj.source, obj.key, "compute_overlap needs the overlap labeller (data::make_sample)");
+            throw DataError(obj.source, obj.key,
+                            "compute_overlap needs the overlap labeller (data::make_sample)");
         const float tau = (opt.overlap_tau == OverlapTau::Normalized && s.is_mesh)
                               ? float(s.overlap_threshold / scale)
                               : s.overlap_threshold;
@@ -389,7 +419,8 @@ void input_to_file(const Sample& s, int part, const float* in, size_t n, float* 
     const float* t = &s.translations[3 * size_t(part)];
     for (size_t i = 0; i < n; ++i)
         for (int r = 0; r < 3; ++r)
-            norm[3 * i + r] = R[3 * r] * in[3 * i] + R[3 * r + 1] * in[3 * i + 1] + R[3 * r + 2] * in[3 * i + 2] + t[r];
+            norm[3 * i + r] = R[3 * r] * in[3 * i] + R[3 * r + 1] * in[3 * i + 1] +
+                              R[3 * r + 2] * in[3 * i + 2] + t[r];
     norm_to_file(s, norm.data(), n, out);
 }
 

@@ -14,24 +14,25 @@ namespace rpf::data {
 
 // How τ of the overlap labels relates to the normalized frame (see datasets/README.md).
 enum class OverlapTau {
-    Official,    // τ as the official code uses it: mesh τ in FILE units applied to normalized points
-    Normalized,  // unit-consistent: mesh τ divided by the sample's scale (point-cloud τ = 0.05 kept)
+    Official,  // τ as the official code uses it: mesh τ in FILE units applied to normalized points
+    Normalized,  // unit-consistent: mesh τ divided by the sample's scale (point-cloud τ = 0.05
+                 // kept)
 };
 
 struct PipelineOptions {
-    int num_points = kNumPoints;                 // N, per object
+    int num_points = kNumPoints;  // N, per object
     int min_points_per_part = kMinPointsPerPart;
-    bool train = false;                          // random scale factor + global rotation
+    bool train = false;  // random scale factor + global rotation
     double random_scale_min = 0.75, random_scale_max = 1.25;
-    bool anchor_free = true;                     // false: anchor-fixed (anchor not centred)
-    int anchor_part = -1;                        // -1: the part with the most points (official)
-    double extent = 0;                           // > 0: replaces max|coord| of the centred object (step 5)
-    bool center_parts = true;                    // per-part centring (off only for debugging)
-    bool rotate_parts = true;                    // random rotation of non-anchor parts
-    bool shuffle = true;                         // per-part point permutation
-    bool even_sampling = true;                   // sample_surface_even; false: plain uniform
-    bool apply_up_axis = true;                   // z-up datasets get the [x, z, y] swap
-    bool compute_overlap = false;                // fill Sample::overlap
+    bool anchor_free = true;       // false: anchor-fixed (anchor not centred)
+    int anchor_part = -1;          // -1: the part with the most points (official)
+    double extent = 0;             // > 0: replaces max|coord| of the centred object (step 5)
+    bool center_parts = true;      // per-part centring (off only for debugging)
+    bool rotate_parts = true;      // random rotation of non-anchor parts
+    bool shuffle = true;           // per-part point permutation
+    bool even_sampling = true;     // sample_surface_even; false: plain uniform
+    bool apply_up_axis = true;     // z-up datasets get the [x, z, y] swap
+    bool compute_overlap = false;  // fill Sample::overlap
     OverlapTau overlap_tau = OverlapTau::Official;
     // `rpf assemble`: eval mode, parts only centred (not rotated), no up-axis swap.
     static PipelineOptions for_assembly(int num_points = kNumPoints);
@@ -41,31 +42,32 @@ struct PipelineOptions {
 // Frames: FILE (the part files' coordinates = assembled pose), NORM (the assembled object
 // centred, axis-swapped, divided by scale, globally rotated: pointclouds_gt), INPUT (each part
 // centred at its own NORM centroid and rotated: pointclouds).
-//   NORM  = ((FILE - center) S / scale) G^T        S = axis swap (identity for y-up), G = init_rotation
-//   NORM  = INPUT R_i^T + t_i                       (rotations / translations: the GT poses)
+//   NORM  = ((FILE - center) S / scale) G^T        S = axis swap (identity for y-up), G =
+//   init_rotation NORM  = INPUT R_i^T + t_i                       (rotations / translations: the GT
+//   poses)
 struct Sample {
     std::string dataset, key;
-    int index = 0;                       // index in its dataset
-    int num_parts = 0, num_points = 0;   // P, N
-    bool is_mesh = false;                // surface-sampled (true) or drawn from vertices (false)
-    bool has_normals = true;             // false: a point-only part without normals (zeros)
-    std::vector<float> pointclouds;      // (N, 3) INPUT frame
-    std::vector<float> pointclouds_gt;   // (N, 3) NORM frame
-    std::vector<float> normals;          // (N, 3) INPUT frame
-    std::vector<float> normals_gt;       // (N, 3) NORM frame
+    int index = 0;                         // index in its dataset
+    int num_parts = 0, num_points = 0;     // P, N
+    bool is_mesh = false;                  // surface-sampled (true) or drawn from vertices (false)
+    bool has_normals = true;               // false: a point-only part without normals (zeros)
+    std::vector<float> pointclouds;        // (N, 3) INPUT frame
+    std::vector<float> pointclouds_gt;     // (N, 3) NORM frame
+    std::vector<float> normals;            // (N, 3) INPUT frame
+    std::vector<float> normals_gt;         // (N, 3) NORM frame
     std::vector<int32_t> points_per_part;  // (P,)
-    std::vector<float> rotations;        // (P, 3, 3) row-major R_i
-    std::vector<float> translations;     // (P, 3) t_i
+    std::vector<float> rotations;          // (P, 3, 3) row-major R_i
+    std::vector<float> translations;       // (P, 3) t_i
     int anchor_part = 0;
-    std::vector<uint8_t> anchor_parts;   // (P,)
-    std::vector<uint8_t> anchor_indices; // (N,)
-    std::vector<uint8_t> overlap;        // (N,) overlap labels if compute_overlap, else empty
-    float scale = 1;                     // `scales`: max|coord| x random factor (train)
-    float random_scale = 1;              // the random factor alone (1 at eval)
-    float overlap_threshold = 0.05f;     // official τ (file units for meshes; see OverlapTau)
-    double total_area = 0;               // summed mesh area in file units (0 for point clouds)
-    std::array<double, 3> center{};      // centroid of the sampled points, FILE frame
-    bool up_swapped = false;             // S = [x, z, y] swap applied (a reflection)
+    std::vector<uint8_t> anchor_parts;    // (P,)
+    std::vector<uint8_t> anchor_indices;  // (N,)
+    std::vector<uint8_t> overlap;         // (N,) overlap labels if compute_overlap, else empty
+    float scale = 1;                      // `scales`: max|coord| x random factor (train)
+    float random_scale = 1;               // the random factor alone (1 at eval)
+    float overlap_threshold = 0.05f;      // official τ (file units for meshes; see OverlapTau)
+    double total_area = 0;                // summed mesh area in file units (0 for point clouds)
+    std::array<double, 3> center{};       // centroid of the sampled points, FILE frame
+    bool up_swapped = false;              // S = [x, z, y] swap applied (a reflection)
     std::array<double, 9> init_rotation{1, 0, 0, 0, 1, 0, 0, 0, 1};  // G, row-major
 };
 
@@ -85,7 +87,7 @@ Sample make_sample(const ObjectData& obj, const PipelineOptions& opt, UpAxis up,
 struct SampledPoints {
     std::vector<float> points, normals;  // (N, 3)
     std::vector<int32_t> points_per_part;
-    std::vector<int32_t> face_index;     // (N,) face of each point (-1 for point-only)
+    std::vector<int32_t> face_index;  // (N,) face of each point (-1 for point-only)
     bool is_mesh = false, has_normals = true;
     double total_area = 0;
 };
@@ -103,6 +105,5 @@ RigidPose pose_in_file_frame(const Sample& s, int part, const RigidPose& pred);
 void norm_to_file(const Sample& s, const float* norm, size_t n, float* out);
 // INPUT point of part i -> FILE (undoes the per-part transform, then the global one).
 void input_to_file(const Sample& s, int part, const float* in, size_t n, float* out);
-
 
 }  // namespace rpf::data

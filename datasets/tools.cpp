@@ -17,7 +17,9 @@ namespace {
 class Hdf5DatasetWriter : public DatasetWriter {
 public:
     Hdf5DatasetWriter(const std::string& path, const std::string& name) : w_(path, name) {}
-    void add_object(const std::string& key, const ObjectData& obj) override { w_.add_object(key, obj); }
+    void add_object(const std::string& key, const ObjectData& obj) override {
+        w_.add_object(key, obj);
+    }
     void finish(const std::vector<std::string>& tr, const std::vector<std::string>& va) override {
         w_.finish(tr, va);
     }
@@ -28,7 +30,8 @@ private:
 
 class PlyDatasetWriter : public DatasetWriter {
 public:
-    PlyDatasetWriter(const std::string& final_dir, bool overwrite) : final_(final_dir), overwrite_(overwrite) {
+    PlyDatasetWriter(const std::string& final_dir, bool overwrite)
+        : final_(final_dir), overwrite_(overwrite) {
         tmp_ = temp_path_beside(final_dir);
         fs::create_directories(tmp_);
     }
@@ -47,13 +50,15 @@ public:
         for (const auto& [split, keys] : {std::pair{"train", &tr}, std::pair{"val", &va}}) {
             std::string txt;
             for (const auto& k : *keys) txt += k + "\n";
-            atomic_write_file((fs::path(tmp_) / "data_split" / (std::string(split) + ".txt")).string(), txt);
+            atomic_write_file(
+                (fs::path(tmp_) / "data_split" / (std::string(split) + ".txt")).string(), txt);
         }
         if (fs::exists(final_)) {
             if (!overwrite_) throw DataError(final_, "", "already exists (use --overwrite)");
             fs::remove_all(final_);
         }
-        if (auto problem = try_rename_into_place(tmp_, final_)) throw DataError(final_, "", *problem);
+        if (auto problem = try_rename_into_place(tmp_, final_))
+            throw DataError(final_, "", *problem);
         finished_ = true;
     }
 
@@ -64,26 +69,29 @@ private:
 
 }  // namespace
 
-std::unique_ptr<DatasetWriter> make_dataset_writer(const std::string& out_dir, const std::string& name,
+std::unique_ptr<DatasetWriter> make_dataset_writer(const std::string& out_dir,
+                                                   const std::string& name,
                                                    const std::string& format, bool overwrite) {
     if (name.empty() || name.find('/') != std::string::npos || name.find('.') != std::string::npos)
         throw Error("dataset name must be non-empty, without '/' or '.': '" + name + "'");
     fs::create_directories(out_dir);
     if (format == "hdf5") {
         const std::string path = (fs::path(out_dir) / (name + ".hdf5")).string();
-        if (fs::exists(path) && !overwrite) throw DataError(path, "", "already exists (use --overwrite)");
+        if (fs::exists(path) && !overwrite)
+            throw DataError(path, "", "already exists (use --overwrite)");
         return std::make_unique<Hdf5DatasetWriter>(path, name);
     }
     if (format == "ply") {
         const std::string dir = (fs::path(out_dir) / name).string();
-        if (fs::exists(dir) && !overwrite) throw DataError(dir, "", "already exists (use --overwrite)");
+        if (fs::exists(dir) && !overwrite)
+            throw DataError(dir, "", "already exists (use --overwrite)");
         return std::make_unique<PlyDatasetWriter>(dir, overwrite);
     }
     throw Error("format must be hdf5 or ply, got '" + format + "'");
 }
 
-static size_t convert(const std::string& in, const std::string& out_dir, const std::string& format, OnBad on_bad,
-                      bool overwrite, const Progress& progress) {
+static size_t convert(const std::string& in, const std::string& out_dir, const std::string& format,
+                      OnBad on_bad, bool overwrite, const Progress& progress) {
     auto tr = Dataset::open(in, {"train", on_bad});
     auto va = Dataset::open(in, {"val", on_bad});
     auto w = make_dataset_writer(out_dir, tr->name(), format, overwrite);
@@ -115,12 +123,14 @@ static size_t convert(const std::string& in, const std::string& out_dir, const s
     return keys[0].size() + keys[1].size();
 }
 
-size_t export_ply(const std::string& h5, const std::string& out, OnBad on_bad, bool overwrite, const Progress& p) {
+size_t export_ply(const std::string& h5, const std::string& out, OnBad on_bad, bool overwrite,
+                  const Progress& p) {
     if (!fs::is_regular_file(h5)) throw DataError(h5, "", "export-ply needs an .hdf5 file");
     return convert(h5, out, "ply", on_bad, overwrite, p);
 }
 
-size_t import_ply(const std::string& dir, const std::string& out, OnBad on_bad, bool overwrite, const Progress& p) {
+size_t import_ply(const std::string& dir, const std::string& out, OnBad on_bad, bool overwrite,
+                  const Progress& p) {
     if (!fs::is_directory(dir)) throw DataError(dir, "", "import-ply needs a PLY dataset folder");
     return convert(dir, out, "hdf5", on_bad, overwrite, p);
 }
@@ -157,7 +167,8 @@ std::vector<SplitSummary> summarize(const std::string& path, bool deep, const Pr
                         ObjectData o = d->load(i);
                         const size_t deg = validate_object(o);
                         if (deg)
-                            s.problems.push_back(d->path() + ": object '" + d->key(i) + "': " + std::to_string(deg) +
+                            s.problems.push_back(d->path() + ": object '" + d->key(i) +
+                                                 "': " + std::to_string(deg) +
                                                  " degenerate faces (zero sampling weight)");
                         is_mesh = o.is_mesh();
                     } catch (const DataError& e) {
@@ -180,19 +191,27 @@ std::vector<SplitSummary> summarize(const std::string& path, bool deep, const Pr
                 if (progress) progress(i + 1, d->size());
             }
             s.objects = d->size() - bad;
-            if (s.objects == 0) { s.parts_min = s.parts_max = 0; s.meshes = false; }
+            if (s.objects == 0) {
+                s.parts_min = s.parts_max = 0;
+                s.meshes = false;
+            }
             out.push_back(std::move(s));
         }
     }
-    std::stable_sort(out.begin(), out.end(), [](const SplitSummary& a, const SplitSummary& b) { return a.name < b.name; });
+    std::stable_sort(out.begin(), out.end(),
+                     [](const SplitSummary& a, const SplitSummary& b) { return a.name < b.name; });
     return out;
 }
 
 nlohmann::ordered_json summary_json(const std::vector<SplitSummary>& s) {
     nlohmann::ordered_json arr = nlohmann::ordered_json::array();
     for (const auto& x : s)
-        arr.push_back({{"name", x.name}, {"split", x.split}, {"objects", x.objects}, {"parts_min", x.parts_min},
-                       {"parts_max", x.parts_max}, {"meshes", x.meshes}});
+        arr.push_back({{"name", x.name},
+                       {"split", x.split},
+                       {"objects", x.objects},
+                       {"parts_min", x.parts_min},
+                       {"parts_max", x.parts_max},
+                       {"meshes", x.meshes}});
     return {{"datasets", arr}};
 }
 

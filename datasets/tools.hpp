@@ -19,13 +19,16 @@ public:
     // key: "<name>/<object>/<fragmentation>"; parts written as part_000, part_001, ...
     virtual void add_object(const std::string& key, const ObjectData& obj) = 0;
     // Writes the split lists and moves the result into place. Without it nothing is left.
-    virtual void finish(const std::vector<std::string>& train, const std::vector<std::string>& val) = 0;
+    virtual void finish(const std::vector<std::string>& train,
+                        const std::vector<std::string>& val) = 0;
 };
 
 // format "hdf5": writes <out_dir>/<name>.hdf5; format "ply": writes <out_dir>/<name>/.
 // Refuses to overwrite an existing dataset unless overwrite is set.
-std::unique_ptr<DatasetWriter> make_dataset_writer(const std::string& out_dir, const std::string& name,
-                                                   const std::string& format, bool overwrite = false);
+std::unique_ptr<DatasetWriter> make_dataset_writer(const std::string& out_dir,
+                                                   const std::string& name,
+                                                   const std::string& format,
+                                                   bool overwrite = false);
 
 using Progress = std::function<void(size_t done, size_t total)>;
 
@@ -46,7 +49,8 @@ struct SplitSummary {
 
 // Every dataset under path (a data root, an .hdf5 file or a PLY dataset folder), for each split
 // that exists. deep: also load and validate every object (slow for big files).
-std::vector<SplitSummary> summarize(const std::string& path, bool deep, const Progress& progress = {});
+std::vector<SplitSummary> summarize(const std::string& path, bool deep,
+                                    const Progress& progress = {});
 // {"datasets":[{"name":..,"split":..,"objects":..,"parts_min":..,"parts_max":..,"meshes":..}]}
 nlohmann::ordered_json summary_json(const std::vector<SplitSummary>& s);
 

@@ -24,7 +24,7 @@ struct VarData {
 };
 using Var = std::shared_ptr<VarData>;
 
-Var constant(const Tensor& t);                          // no gradient
+Var constant(const Tensor& t);                            // no gradient
 Var leaf(const Tensor& t, const std::string& name = "");  // requires a gradient
 
 // grad += g (allocating the grad on first use).

@@ -78,14 +78,16 @@ Var activation(Tape& tape, ops::Act act, const Var& x) {
 Var geglu(Tape& tape, const Var& x) {
     Var out = result(ops::geglu_fwd(x->value));
     if (tape.needs({&x}))
-        tape.record(out, [x](const Tensor& g) { accumulate_owned(*x, ops::geglu_bwd(x->value, g)); });
+        tape.record(out,
+                    [x](const Tensor& g) { accumulate_owned(*x, ops::geglu_bwd(x->value, g)); });
     return out;
 }
 
 Var view(Tape& tape, const Var& x, const Shape& shape) {
     Var out = result(x->value.contiguous().view(shape));
     if (tape.needs({&x}))
-        tape.record(out, [x](const Tensor& g) { accumulate(*x, g.contiguous().view(x->value.shape())); });
+        tape.record(
+            out, [x](const Tensor& g) { accumulate(*x, g.contiguous().view(x->value.shape())); });
     return out;
 }
 
@@ -101,11 +103,13 @@ Var linear(Tape& tape, const Var& x, const Var& w, const Var& b) {
             Tensor* dw = nullptr;
             Tensor* db = nullptr;
             if (w->requires_grad) {
-                if (!w->grad.defined()) w->grad = Tensor::zeros(w->value.device(), w->value.shape());
+                if (!w->grad.defined())
+                    w->grad = Tensor::zeros(w->value.device(), w->value.shape());
                 dw = &w->grad;
             }
             if (b && b->requires_grad) {
-                if (!b->grad.defined()) b->grad = Tensor::zeros(b->value.device(), b->value.shape());
+                if (!b->grad.defined())
+                    b->grad = Tensor::zeros(b->value.device(), b->value.shape());
                 db = &b->grad;
             }
             Tensor dx = ops::linear_bwd(x->value, w->value, g, dw, db, x->requires_grad, 1.0f);
@@ -123,11 +127,13 @@ Var layer_norm(Tape& tape, const Var& x, const Var& gamma, const Var& beta, floa
             Tensor* dg = nullptr;
             Tensor* db = nullptr;
             if (gamma && gamma->requires_grad) {
-                if (!gamma->grad.defined()) gamma->grad = Tensor::zeros(gamma->value.device(), gamma->value.shape());
+                if (!gamma->grad.defined())
+                    gamma->grad = Tensor::zeros(gamma->value.device(), gamma->value.shape());
                 dg = &gamma->grad;
             }
             if (beta && beta->requires_grad) {
-                if (!beta->grad.defined()) beta->grad = Tensor::zeros(beta->value.device(), beta->value.shape());
+                if (!beta->grad.defined())
+                    beta->grad = Tensor::zeros(beta->value.device(), beta->value.shape());
                 db = &beta->grad;
             }
             Tensor dx = ops::layer_norm_bwd(x->value, g, r.mean, r.rstd,
@@ -153,8 +159,8 @@ Var adaln(Tape& tape, const Var& h, const Var& mod, float eps) {
             ops::adaln_modulate_bwd_into(ln.y, mod->value.narrow(1, 0, C), g, dxhat, ds, dsh, 0.0f);
             if (mod->requires_grad) accumulate_owned(*mod, dmod);
             if (h->requires_grad)
-                accumulate_owned(*h, ops::layer_norm_bwd(h->value, dxhat, ln.mean, ln.rstd, Tensor(),
-                                                   nullptr, nullptr, 0.0f));
+                accumulate_owned(*h, ops::layer_norm_bwd(h->value, dxhat, ln.mean, ln.rstd,
+                                                         Tensor(), nullptr, nullptr, 0.0f));
         });
     return out;
 }
@@ -182,7 +188,8 @@ Var concat_cols(Tape& tape, const std::vector<Var>& parts) {
         tape.record(out, [parts, offs](const Tensor& g) {
             for (size_t i = 0; i < parts.size(); ++i)
                 if (parts[i]->requires_grad)
-                    accumulate(*parts[i], g.narrow(1, offs[i], parts[i]->value.size(1)).contiguous());
+                    accumulate(*parts[i],
+                               g.narrow(1, offs[i], parts[i]->value.size(1)).contiguous());
         });
     return out;
 }
@@ -278,8 +285,9 @@ Var attention(Tape& tape, const Var& qkv, const ops::AttnSegments& seg, int head
             const bool add = qkv->grad.defined() && qkv->grad.is_contiguous();
             Tensor dX = add ? qkv->grad.view(X.shape()) : Tensor::empty(X.device(), X.shape());
             Tensor dq = dX.narrow(1, 0, C), dk = dX.narrow(1, C, C), dv = dX.narrow(1, 2 * C, C);
-            ops::attention_bwd_into(X.narrow(1, 0, C), X.narrow(1, C, C), X.narrow(1, 2 * C, C), r.o,
-                                    r.lse, g, seg, heads, scale, dq, dk, dv, add ? 1.0f : 0.0f);
+            ops::attention_bwd_into(X.narrow(1, 0, C), X.narrow(1, C, C), X.narrow(1, 2 * C, C),
+                                    r.o, r.lse, g, seg, heads, scale, dq, dk, dv,
+                                    add ? 1.0f : 0.0f);
             if (!add) accumulate_owned(*qkv, dX);
         });
     return out;

@@ -4,8 +4,8 @@
 // host/ops and are wrapped here as they land.
 #pragma once
 #include "host/autograd.hpp"
-#include "host/ops/elementwise.hpp"
 #include "host/ops/attention.hpp"
+#include "host/ops/elementwise.hpp"
 #include "host/ops/matmul.hpp"
 #include "host/ops/norm.hpp"
 

@@ -2,7 +2,6 @@
 // that accumulate into the inputs' grads (parameter grads in place with grad_beta 1).
 #include "host/autograd_sparse.hpp"
 
-
 #include "host/autograd_ops.hpp"
 #include "host/env.hpp"
 #include "host/ops/elementwise.hpp"
@@ -25,8 +24,8 @@ const ops::SparseConvCsr& NbrTable::transpose(int64_t n_src) const {
     RPF_CHECK(nbr.defined(), "NbrTable: no neighbour table set");
     RPF_CHECK(cache_, "NbrTable: cache missing (moved-from table?)");
     if (!cache_->csr || cache_->csr->n_src != n_src)
-        cache_->csr = std::make_shared<const ops::SparseConvCsr>(
-            ops::sparse_conv_transpose(nbr, n_src));
+        cache_->csr =
+            std::make_shared<const ops::SparseConvCsr>(ops::sparse_conv_transpose(nbr, n_src));
     return *cache_->csr;
 }
 
@@ -71,8 +70,8 @@ Var batch_norm(Tape& tape, const Var& x, const Var& gamma, const Var& beta, Tens
         tape.record(out, [x, gamma, beta, r, training](const Tensor& g) {
             Tensor* dg = grad_target(gamma);
             Tensor* db = grad_target(beta);
-            Tensor dx = ops::batch_norm_bwd(x->value, g, r.mean, r.rstd, gamma->value, training,
-                                            dg, db, 1.0f);
+            Tensor dx = ops::batch_norm_bwd(x->value, g, r.mean, r.rstd, gamma->value, training, dg,
+                                            db, 1.0f);
             if (x->requires_grad) accumulate(*x, dx);
         });
     return out;
@@ -88,15 +87,14 @@ Var gather_rows(Tape& tape, const Var& src, const Tensor& idx) {
 }
 
 Var gather_rows(Tape& tape, const Var& src, const Tensor& idx, const ops::IndexCsr& csr) {
-    RPF_CHECK(csr.n_out == src->value.size(0) && csr.perm.defined() &&
-                  csr.perm.numel() == idx.numel(),
-              "gather_rows: CSR (", csr.n_out, " destinations, perm ", csr.perm.describe(),
-              ") does not fit src ", src->value.describe(), " and idx ", idx.describe());
+    RPF_CHECK(
+        csr.n_out == src->value.size(0) && csr.perm.defined() && csr.perm.numel() == idx.numel(),
+        "gather_rows: CSR (", csr.n_out, " destinations, perm ", csr.perm.describe(),
+        ") does not fit src ", src->value.describe(), " and idx ", idx.describe());
     Var out = constant(ops::gather_rows(src->value, idx));
     if (tape.needs({&src}))
-        tape.record(out, [src, csr](const Tensor& g) {
-            accumulate(*src, ops::scatter_add_rows(g, csr));
-        });
+        tape.record(
+            out, [src, csr](const Tensor& g) { accumulate(*src, ops::scatter_add_rows(g, csr)); });
     return out;
 }
 
@@ -155,6 +153,5 @@ Var drop_path_add(Tape& tape, const Var& y, const Var& h, float p, bool training
         });
     return out;
 }
-
 
 }  // namespace rpf::ag

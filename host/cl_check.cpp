@@ -6,8 +6,7 @@ namespace rpf {
 const char* cl_status_name(cl_int s) {
     switch (s) {
 #define RPF_CASE(x) \
-    case x:         \
-        return #x;
+    case x: return #x;
         RPF_CASE(CL_SUCCESS)
         RPF_CASE(CL_DEVICE_NOT_FOUND)
         RPF_CASE(CL_DEVICE_NOT_AVAILABLE)
@@ -56,20 +55,19 @@ const char* cl_status_name(cl_int s) {
         RPF_CASE(CL_INVALID_GLOBAL_WORK_SIZE)
         RPF_CASE(CL_INVALID_PROPERTY)
 #undef RPF_CASE
-        default:
-            return "CL_UNKNOWN_ERROR";
+        default: return "CL_UNKNOWN_ERROR";
     }
 }
 
 ClError::ClError(cl_int s, const std::string& call, const char* file, int line)
-    : Error(std::string("OpenCL error ") + cl_status_name(s) + " (" + std::to_string(s) +
-            ") in " + call + " at " + file + ":" + std::to_string(line)),
+    : Error(std::string("OpenCL error ") + cl_status_name(s) + " (" + std::to_string(s) + ") in " +
+            call + " at " + file + ":" + std::to_string(line)),
       status(s) {}
 
 ClBuildError::ClBuildError(const std::string& fam, const std::string& device,
                            const std::string& build_log)
-    : Error("OpenCL kernel family '" + fam + "' failed to build for device '" + device +
-            "':\n" + build_log),
+    : Error("OpenCL kernel family '" + fam + "' failed to build for device '" + device + "':\n" +
+            build_log),
       family(fam),
       log(build_log) {}
 

@@ -5,8 +5,8 @@
 #include <fstream>
 #include <sstream>
 
-#include "host/error.hpp"
 #include "host/env.hpp"
+#include "host/error.hpp"
 
 namespace rpf {
 

@@ -20,17 +20,17 @@ class Buffer;
 
 namespace derived_cache {
 
-bool enabled();                         // false when RPF_DERIVED_CACHE=0
-void mark(cl_mem mem);                  // the buffer's derived copies may be cached
+bool enabled();         // false when RPF_DERIVED_CACHE=0
+void mark(cl_mem mem);  // the buffer's derived copies may be cached
 bool marked(cl_mem mem);
 // The derived copy stored under `key` for `mem`, or null (not marked, not stored, or stale).
 std::shared_ptr<Buffer> find(cl_mem mem, const std::string& key);
 // Stores `copy` for `mem` (only when marked; otherwise a no-op).
 void store(cl_mem mem, const std::string& key, std::shared_ptr<Buffer> copy);
-void written(cl_mem mem);               // drops every copy of mem; its version goes up by one
-void released(cl_mem mem);              // drops the mark and every copy
-uint64_t version(cl_mem mem);           // writes seen since the mark (0 when not marked)
-size_t entries();                       // stored copies, all buffers (tests, bench)
+void written(cl_mem mem);      // drops every copy of mem; its version goes up by one
+void released(cl_mem mem);     // drops the mark and every copy
+uint64_t version(cl_mem mem);  // writes seen since the mark (0 when not marked)
+size_t entries();              // stored copies, all buffers (tests, bench)
 
 }  // namespace derived_cache
 }  // namespace rpf

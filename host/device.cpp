@@ -5,11 +5,11 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
-#include <thread>
 #include <cstdlib>
 #include <cstring>
 #include <iostream>
 #include <sstream>
+#include <thread>
 
 #include "host/cl_sources.hpp"
 #include "host/derived_cache.hpp"
@@ -71,7 +71,8 @@ std::vector<DeviceInfo> list_devices() {
             di.max_alloc_bytes = device_val<cl_ulong>(d, CL_DEVICE_MAX_MEM_ALLOC_SIZE);
             di.local_mem_bytes = device_val<cl_ulong>(d, CL_DEVICE_LOCAL_MEM_SIZE);
             di.compute_units = device_val<cl_uint>(d, CL_DEVICE_MAX_COMPUTE_UNITS);
-            di.max_work_group = static_cast<uint32_t>(device_val<size_t>(d, CL_DEVICE_MAX_WORK_GROUP_SIZE));
+            di.max_work_group =
+                static_cast<uint32_t>(device_val<size_t>(d, CL_DEVICE_MAX_WORK_GROUP_SIZE));
             di.platform_id = p;
             di.device_id = d;
             out.push_back(di);
@@ -82,12 +83,14 @@ std::vector<DeviceInfo> list_devices() {
 
 int default_device_index() {
     auto devs = list_devices();
-    if (devs.empty()) throw Error("no OpenCL device found (is an ICD such as pocl-opencl-icd installed?)");
+    if (devs.empty())
+        throw Error("no OpenCL device found (is an ICD such as pocl-opencl-icd installed?)");
     if (const auto chosen = env::integer(env::Knob::kDevice)) {
         const int env = static_cast<int>(*chosen);
         if (env >= static_cast<int>(devs.size()))
             throw Error("RPF_DEVICE=" + std::to_string(env) + " but only " +
-                        std::to_string(devs.size()) + " OpenCL device(s) exist (see `rpf devices`)");
+                        std::to_string(devs.size()) +
+                        " OpenCL device(s) exist (see `rpf devices`)");
         return env;
     }
     for (const auto& d : devs)
@@ -174,7 +177,8 @@ PoolStats BufferPool::stats() const {
 
 Device::Device(int index) {
     auto devs = list_devices();
-    if (devs.empty()) throw Error("no OpenCL device found (is an ICD such as pocl-opencl-icd installed?)");
+    if (devs.empty())
+        throw Error("no OpenCL device found (is an ICD such as pocl-opencl-icd installed?)");
     if (index < 0) index = default_device_index();
     if (index >= static_cast<int>(devs.size()))
         throw Error("unknown OpenCL device index " + std::to_string(index) + ": " +
@@ -186,9 +190,11 @@ Device::Device(int index) {
     cl_context_properties props[] = {CL_CONTEXT_PLATFORM,
                                      reinterpret_cast<cl_context_properties>(info_.platform_id), 0};
     context_ = ClContext(clCreateContext(props, 1, &info_.device_id, nullptr, nullptr, &st));
-    if (st != CL_SUCCESS) throw ClError(st, "clCreateContext(" + info_.name + ")", __FILE__, __LINE__);
+    if (st != CL_SUCCESS)
+        throw ClError(st, "clCreateContext(" + info_.name + ")", __FILE__, __LINE__);
     queue_ = ClQueue(clCreateCommandQueue(context_.get(), info_.device_id, 0, &st));
-    if (st != CL_SUCCESS) throw ClError(st, "clCreateCommandQueue(" + info_.name + ")", __FILE__, __LINE__);
+    if (st != CL_SUCCESS)
+        throw ClError(st, "clCreateCommandQueue(" + info_.name + ")", __FILE__, __LINE__);
     pool_ = std::make_unique<BufferPool>(context_.get(), info_.max_alloc_bytes, info_.name);
 }
 
@@ -205,14 +211,14 @@ std::string Device::description() const {
 }
 
 cl_program Device::build_program(const std::string& family, const std::string& options) {
-    std::string source = cl_source("common.clh") + "\n#line 1 \"" + family + ".cl\"\n" +
-                         cl_source(family + ".cl");
+    std::string source =
+        cl_source("common.clh") + "\n#line 1 \"" + family + ".cl\"\n" + cl_source(family + ".cl");
     std::string opts = "-cl-std=CL1.2 -cl-mad-enable " + options;
     if (info_.is_cpu) opts += " -DRPF_DEVICE_CPU=1";
     if (info_.is_gpu) opts += " -DRPF_DEVICE_GPU=1";
     ProgramCache cache;
-    std::string key = ProgramCache::key(source, opts, info_.name, info_.driver_version,
-                                        info_.platform_version);
+    std::string key =
+        ProgramCache::key(source, opts, info_.name, info_.driver_version, info_.platform_version);
     cl_int st = CL_SUCCESS;
     if (auto bin = cache.load(key)) {
         const unsigned char* ptr = bin->data();
@@ -231,7 +237,8 @@ cl_program Device::build_program(const std::string& family, const std::string& o
     const char* src = source.c_str();
     size_t len = source.size();
     cl_program p = clCreateProgramWithSource(context_.get(), 1, &src, &len, &st);
-    if (st != CL_SUCCESS) throw ClError(st, "clCreateProgramWithSource(" + family + ")", __FILE__, __LINE__);
+    if (st != CL_SUCCESS)
+        throw ClError(st, "clCreateProgramWithSource(" + family + ")", __FILE__, __LINE__);
     st = clBuildProgram(p, 1, &info_.device_id, opts.c_str(), nullptr, nullptr);
     if (st != CL_SUCCESS) {
         size_t n = 0;
@@ -245,7 +252,8 @@ cl_program Device::build_program(const std::string& family, const std::string& o
     if (debug_ >= 1) std::cerr << "rpf: program " << family << " compiled [" << opts << "]\n";
     size_t bin_size = 0;
     if (clGetProgramInfo(p, CL_PROGRAM_BINARY_SIZES, sizeof(size_t), &bin_size, nullptr) ==
-            CL_SUCCESS && bin_size > 0) {
+            CL_SUCCESS &&
+        bin_size > 0) {
         std::vector<unsigned char> bin(bin_size);
         unsigned char* ptr = bin.data();
         if (clGetProgramInfo(p, CL_PROGRAM_BINARIES, sizeof(ptr), &ptr, nullptr) == CL_SUCCESS)
@@ -345,13 +353,15 @@ void Device::launch(cl_kernel k, int dims, const size_t* global, const size_t* l
     }
     auto t0 = std::chrono::steady_clock::now();
     if (profile_) clFinish(queue_.get());
-    cl_int st = clEnqueueNDRangeKernel(queue_.get(), k, dims, nullptr, g, local, 0, nullptr, nullptr);
+    cl_int st =
+        clEnqueueNDRangeKernel(queue_.get(), k, dims, nullptr, g, local, 0, nullptr, nullptr);
     if (profile_ && st == CL_SUCCESS) {
         clFinish(queue_.get());
         char name[256] = {0};
         clGetKernelInfo(k, CL_KERNEL_FUNCTION_NAME, sizeof(name) - 1, name, nullptr);
         auto& e = profile_table_[name];
-        e.ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        e.ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                    .count();
         e.calls++;
     }
     if (st != CL_SUCCESS) {
@@ -370,32 +380,38 @@ void Device::launch1d(cl_kernel k, size_t n, size_t local) {
 void Device::write(cl_mem dst, size_t off, size_t bytes, const void* src) {
     if (bytes == 0) return;
     derived_cache::written(dst);
-    RPF_CL_CHECK(clEnqueueWriteBuffer(queue_.get(), dst, CL_TRUE, off, bytes, src, 0, nullptr, nullptr));
+    RPF_CL_CHECK(
+        clEnqueueWriteBuffer(queue_.get(), dst, CL_TRUE, off, bytes, src, 0, nullptr, nullptr));
 }
 void Device::read(cl_mem src, size_t off, size_t bytes, void* dst) {
     if (bytes == 0) return;
-    RPF_CL_CHECK(clEnqueueReadBuffer(queue_.get(), src, CL_TRUE, off, bytes, dst, 0, nullptr, nullptr));
+    RPF_CL_CHECK(
+        clEnqueueReadBuffer(queue_.get(), src, CL_TRUE, off, bytes, dst, 0, nullptr, nullptr));
 }
 void Device::copy(cl_mem src, size_t so, cl_mem dst, size_t d_off, size_t bytes) {
     if (bytes == 0) return;
     derived_cache::written(dst);
-    RPF_CL_CHECK(clEnqueueCopyBuffer(queue_.get(), src, dst, so, d_off, bytes, 0, nullptr, nullptr));
+    RPF_CL_CHECK(
+        clEnqueueCopyBuffer(queue_.get(), src, dst, so, d_off, bytes, 0, nullptr, nullptr));
 }
 void Device::fill_zero(cl_mem dst, size_t off, size_t bytes) {
     if (bytes == 0) return;
     derived_cache::written(dst);
     if (off % 4 == 0 && bytes % 4 == 0) {
         cl_uint zero = 0;
-        RPF_CL_CHECK(clEnqueueFillBuffer(queue_.get(), dst, &zero, 4, off, bytes, 0, nullptr, nullptr));
+        RPF_CL_CHECK(
+            clEnqueueFillBuffer(queue_.get(), dst, &zero, 4, off, bytes, 0, nullptr, nullptr));
     } else {
         unsigned char zero = 0;
-        RPF_CL_CHECK(clEnqueueFillBuffer(queue_.get(), dst, &zero, 1, off, bytes, 0, nullptr, nullptr));
+        RPF_CL_CHECK(
+            clEnqueueFillBuffer(queue_.get(), dst, &zero, 1, off, bytes, 0, nullptr, nullptr));
     }
 }
 void Device::finish() { RPF_CL_CHECK(clFinish(queue_.get())); }
 
 std::string Device::profile_report() const {
-    std::vector<std::pair<std::string, KernelTime>> rows(profile_table_.begin(), profile_table_.end());
+    std::vector<std::pair<std::string, KernelTime>> rows(profile_table_.begin(),
+                                                         profile_table_.end());
     std::sort(rows.begin(), rows.end(), [](auto& a, auto& b) { return a.second.ms > b.second.ms; });
     double total = 0;
     for (auto& r : rows) total += r.second.ms;
@@ -403,8 +419,8 @@ std::string Device::profile_report() const {
     os << "rpf profile (" << info_.name << "): " << total << " ms in kernels\n";
     for (auto& [name, t] : rows) {
         char line[256];
-        std::snprintf(line, sizeof(line), "  %-32s %10.2f ms %6.1f %% %8lld calls\n", name.c_str(), t.ms,
-                      total > 0 ? 100.0 * t.ms / total : 0.0, (long long)t.calls);
+        std::snprintf(line, sizeof(line), "  %-32s %10.2f ms %6.1f %% %8lld calls\n", name.c_str(),
+                      t.ms, total > 0 ? 100.0 * t.ms / total : 0.0, (long long)t.calls);
         os << line;
     }
     return os.str();

@@ -6,8 +6,8 @@
 #include <array>
 #include <atomic>
 #include <cstddef>
-#include <functional>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -55,8 +55,8 @@ private:
 };
 
 struct PoolStats {
-    uint64_t creates = 0;       // clCreateBuffer calls so far
-    uint64_t reuses = 0;        // allocations served from the free lists
+    uint64_t creates = 0;        // clCreateBuffer calls so far
+    uint64_t reuses = 0;         // allocations served from the free lists
     uint64_t bytes_created = 0;  // total bytes ever created
     uint64_t bytes_free = 0;     // bytes sitting in the free lists now
 };
@@ -69,7 +69,7 @@ public:
     ~BufferPool();
     std::shared_ptr<Buffer> alloc(size_t bytes);
     void release(cl_mem mem, size_t bytes);  // called by ~Buffer
-    void trim();                              // releases every free buffer
+    void trim();                             // releases every free buffer
     PoolStats stats() const;
     static size_t bucket_bytes(size_t bytes);
 

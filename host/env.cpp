@@ -106,8 +106,9 @@ Cached g_cache[static_cast<int>(Knob::kCount)];
 std::string accepted(const KnobInfo& k) {
     switch (k.kind) {
         case Kind::kInt:
-            return k.hi == kIntMax ? detail::concat_message("an integer >= ", k.lo)
-                                   : detail::concat_message("an integer in [", k.lo, ", ", k.hi, "]");
+            return k.hi == kIntMax
+                       ? detail::concat_message("an integer >= ", k.lo)
+                       : detail::concat_message("an integer in [", k.lo, ", ", k.hi, "]");
         case Kind::kChoice: {
             std::string s;
             const auto vs = split_list(k.values, '|');
@@ -115,8 +116,7 @@ std::string accepted(const KnobInfo& k) {
                 s += (i ? (i + 1 == vs.size() ? " or " : ", ") : "") + ("'" + vs[i] + "'");
             return s;
         }
-        case Kind::kText:
-            return k.values;
+        case Kind::kText: return k.values;
     }
     return "";
 }
@@ -171,7 +171,8 @@ const std::vector<KnobInfo>& table() {
 
 const KnobInfo& info(Knob k) {
     const int i = static_cast<int>(k);
-    RPF_CHECK(i >= 0 && i < static_cast<int>(kTable.size()), "env: knob ", i, " is not in the table");
+    RPF_CHECK(i >= 0 && i < static_cast<int>(kTable.size()), "env: knob ", i,
+              " is not in the table");
     return kTable[size_t(i)];
 }
 

@@ -47,7 +47,7 @@ enum class Kind {
 
 struct KnobInfo {
     Knob knob;
-    const char* name;    // "RPF_GEMM_VW"
+    const char* name;  // "RPF_GEMM_VW"
     Kind kind;
     const char* values;  // kChoice: "8|16"; kText: what it names ("DIR"); kInt: ""
     int64_t lo, hi;      // kInt: accepted range

@@ -18,7 +18,7 @@ std::string sha256_hex(const std::string& data);
 
 class ProgramCache {
 public:
-    ProgramCache();  // reads RPF_CL_CACHE_DIR
+    ProgramCache();                          // reads RPF_CL_CACHE_DIR
     explicit ProgramCache(std::string dir);  // "" or "off": disabled
     bool enabled() const { return !dir_.empty(); }
     const std::string& dir() const { return dir_; }

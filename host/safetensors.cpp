@@ -3,7 +3,6 @@
 // tensor's data_offsets are [begin, end) byte offsets relative to the start of the data section.
 #include "host/safetensors.hpp"
 
-
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
@@ -37,7 +36,7 @@ struct DtypeInfo {
     size_t size;
 };
 constexpr DtypeInfo kDtypes[] = {
-    {"F64", 8}, {"F32", 4}, {"F16", 2}, {"BF16", 2}, {"I64", 8}, {"I32", 4}, {"I16", 2},
+    {"F64", 8}, {"F32", 4}, {"F16", 2}, {"BF16", 2}, {"I64", 8}, {"I32", 4},  {"I16", 2},
     {"I8", 1},  {"U64", 8}, {"U32", 4}, {"U16", 2},  {"U8", 1},  {"BOOL", 1},
 };
 
@@ -278,9 +277,9 @@ std::vector<std::string> SafeTensors::names() const {
     return out;
 }
 
-#define RPF_ST_GETTER(fn, conv, T)                                              \
-    std::vector<T> SafeTensors::fn(const std::string& name) const {             \
-        return conv(get(name), source + ": tensor '" + name + "'");             \
+#define RPF_ST_GETTER(fn, conv, T)                                  \
+    std::vector<T> SafeTensors::fn(const std::string& name) const { \
+        return conv(get(name), source + ": tensor '" + name + "'"); \
     }
 RPF_ST_GETTER(get_f32, st_to_f32, float)
 RPF_ST_GETTER(get_f64, st_to_f64, double)
@@ -359,15 +358,14 @@ SafeTensors parse_impl(const uint8_t* bytes, size_t size, const std::string& src
         RPF_CHECK(info, what, ": unknown dtype '", t.dtype, "' (known: ", known_dtypes(), ")");
         for (const json& d : v["shape"]) {
             uint64_t e = 0;
-            RPF_CHECK(json_to_u64(d, e) && e <= uint64_t(std::numeric_limits<int64_t>::max()),
-                      what, ": shape entry ", d.dump(), " is not a non-negative integer");
+            RPF_CHECK(json_to_u64(d, e) && e <= uint64_t(std::numeric_limits<int64_t>::max()), what,
+                      ": shape entry ", d.dump(), " is not a non-negative integer");
             t.shape.push_back(int64_t(e));
         }
         uint64_t begin = 0, end = 0;
-        RPF_CHECK(json_to_u64(v["data_offsets"][0], begin) &&
-                      json_to_u64(v["data_offsets"][1], end),
-                  what, ": data_offsets ", v["data_offsets"].dump(),
-                  " are not non-negative integers");
+        RPF_CHECK(
+            json_to_u64(v["data_offsets"][0], begin) && json_to_u64(v["data_offsets"][1], end),
+            what, ": data_offsets ", v["data_offsets"].dump(), " are not non-negative integers");
         RPF_CHECK(begin <= end, what, ": data_offsets [", begin, ", ", end, "] are reversed");
         RPF_CHECK(end <= data_size, what, ": data_offsets [", begin, ", ", end,
                   "] run beyond the data section (", data_size,
@@ -520,7 +518,8 @@ uint16_t st_float_to_half(float f) {
     std::memcpy(&x, &f, 4);
     uint32_t sign = (x >> 16) & 0x8000u;
     uint32_t mag = x & 0x7fffffffu;
-    if (mag >= 0x7f800000u) return static_cast<uint16_t>(sign | 0x7c00u | (mag > 0x7f800000u ? 0x200u : 0u));
+    if (mag >= 0x7f800000u)
+        return static_cast<uint16_t>(sign | 0x7c00u | (mag > 0x7f800000u ? 0x200u : 0u));
     if (mag >= 0x477ff000u) return static_cast<uint16_t>(sign | 0x7c00u);  // rounds to inf
     if (mag < 0x38800000u) {  // subnormal half (or zero)
         if (mag < 0x33000000u) return static_cast<uint16_t>(sign);

@@ -58,7 +58,9 @@ Tensor Tensor::alloc(Device& dev, const Shape& shape, DType dtype) {
     return t;
 }
 
-Tensor Tensor::empty(Device& dev, const Shape& shape, DType dtype) { return alloc(dev, shape, dtype); }
+Tensor Tensor::empty(Device& dev, const Shape& shape, DType dtype) {
+    return alloc(dev, shape, dtype);
+}
 
 Tensor Tensor::zeros(Device& dev, const Shape& shape, DType dtype) {
     Tensor t = alloc(dev, shape, dtype);
@@ -75,24 +77,24 @@ Tensor Tensor::full(Device& dev, const Shape& shape, float value) {
 }
 
 Tensor Tensor::from_host(Device& dev, const Shape& shape, const std::vector<float>& data) {
-    RPF_CHECK(static_cast<int64_t>(data.size()) == shape_numel(shape), "from_host: ",
-              data.size(), " values given for shape ", shape_str(shape));
+    RPF_CHECK(static_cast<int64_t>(data.size()) == shape_numel(shape), "from_host: ", data.size(),
+              " values given for shape ", shape_str(shape));
     Tensor t = alloc(dev, shape, DType::F32);
     if (!data.empty()) dev.write(t.buffer(), 0, data.size() * sizeof(float), data.data());
     return t;
 }
 
 Tensor Tensor::from_host_i32(Device& dev, const Shape& shape, const std::vector<int32_t>& data) {
-    RPF_CHECK(static_cast<int64_t>(data.size()) == shape_numel(shape), "from_host_i32: ",
-              data.size(), " values given for shape ", shape_str(shape));
+    RPF_CHECK(static_cast<int64_t>(data.size()) == shape_numel(shape),
+              "from_host_i32: ", data.size(), " values given for shape ", shape_str(shape));
     Tensor t = alloc(dev, shape, DType::I32);
     if (!data.empty()) dev.write(t.buffer(), 0, data.size() * 4, data.data());
     return t;
 }
 
 Tensor Tensor::from_host_i64(Device& dev, const Shape& shape, const std::vector<int64_t>& data) {
-    RPF_CHECK(static_cast<int64_t>(data.size()) == shape_numel(shape), "from_host_i64: ",
-              data.size(), " values given for shape ", shape_str(shape));
+    RPF_CHECK(static_cast<int64_t>(data.size()) == shape_numel(shape),
+              "from_host_i64: ", data.size(), " values given for shape ", shape_str(shape));
     Tensor t = alloc(dev, shape, DType::I64);
     if (!data.empty()) dev.write(t.buffer(), 0, data.size() * 8, data.data());
     return t;
@@ -148,7 +150,8 @@ Tensor Tensor::view(const Shape& shape) const {
                   shape_str(shape));
         s[infer] = numel() / known;
     }
-    RPF_CHECK(shape_numel(s) == numel(), "view: cannot view ", describe(), " as ", shape_str(shape));
+    RPF_CHECK(shape_numel(s) == numel(), "view: cannot view ", describe(), " as ",
+              shape_str(shape));
     Tensor t = *this;
     t.shape_ = s;
     t.strides_ = contiguous_strides(s);
@@ -206,9 +209,8 @@ void Tensor::copy_from(const Tensor& src) {
     if (ndim() == 2 && strides_[1] == 1 && src.strides_[0] >= 0) {
         cl_kernel k = dev.kernel("tensor", es == 8 ? "copy2d_u64" : "copy2d_u32");
         cl_int rows = as_int(shape_[0]), cols = as_int(shape_[1]);
-        set_kernel_args(k, src.buffer(), as_int(src.offset_),
-                        as_int(src.strides_[0]), as_int(src.strides_[1]),
-                        buffer(), as_int(offset_), as_int(strides_[0]),
+        set_kernel_args(k, src.buffer(), as_int(src.offset_), as_int(src.strides_[0]),
+                        as_int(src.strides_[1]), buffer(), as_int(offset_), as_int(strides_[0]),
                         rows, cols);
         size_t g[2] = {vec8_items(cols), static_cast<size_t>(rows)};
         dev.launch(k, 2, g);
@@ -225,8 +227,8 @@ void Tensor::copy_from(const Tensor& src) {
         }
         cl_kernel k = dev.kernel("tensor", es == 8 ? "strided_copy2_u64" : "strided_copy2_u32");
         cl_int n = as_int(numel());
-        set_kernel_args(k, src.buffer(), as_int(src.offset_), buffer(),
-                        as_int(offset_), n, sz, ss, ds);
+        set_kernel_args(k, src.buffer(), as_int(src.offset_), buffer(), as_int(offset_), n, sz, ss,
+                        ds);
         dev.launch1d(k, static_cast<size_t>(n));
         return;
     }

@@ -41,7 +41,7 @@ public:
     int64_t size(int d) const;  // negative d counts from the end
     int64_t numel() const { return shape_numel(shape_); }
     int64_t offset() const { return offset_; }  // in elements
-    cl_mem buffer() const;                       // throws for an empty (numel 0) tensor
+    cl_mem buffer() const;                      // throws for an empty (numel 0) tensor
     bool is_contiguous() const;
     std::string describe() const;  // "f32(2, 3) contiguous"
 
@@ -60,7 +60,7 @@ public:
     std::vector<float> to_host() const;  // f32 only; gathers strided views
     std::vector<int32_t> to_host_i32() const;
     std::vector<int64_t> to_host_i64() const;
-    float item() const;  // numel() == 1
+    float item() const;                               // numel() == 1
     void write_host(const std::vector<float>& data);  // contiguous f32 only
 
 private:

@@ -26,8 +26,8 @@ inline ag::Var weighted_sum(ag::Tape& tape, const ag::Var& y, const std::vector<
 // 60 coordinates drawn from `sample_seed`.
 inline void check_grad(const std::function<std::vector<double>(const std::vector<double>&)>& f,
                        const std::vector<double>& x, const std::vector<double>& g,
-                       const std::vector<float>& got, const char* what,
-                       Tol tol = {2e-4, 2e-4}, uint64_t sample_seed = 17) {
+                       const std::vector<float>& got, const char* what, Tol tol = {2e-4, 2e-4},
+                       uint64_t sample_seed = 17) {
     REQUIRE(got.size() == x.size());
     auto idx = sample_indices(x.size(), 60, sample_seed);
     std::vector<double> fd =
@@ -40,8 +40,8 @@ inline void check_grad(const std::function<std::vector<double>(const std::vector
 // The gradient already in p->grad against central differences of `loss` (a float32 forward of
 // the whole model on the device) at the k entries of p with the largest |gradient|: the step is
 // 1e-2 relative, so the tolerance must allow float32 noise over the model.
-inline void check_param_grad(const ag::Var& p, const std::function<double()>& loss, int k,
-                             Tol tol, const std::string& what) {
+inline void check_param_grad(const ag::Var& p, const std::function<double()>& loss, int k, Tol tol,
+                             const std::string& what) {
     std::vector<float> x = p->value.to_host(), gr = p->grad.to_host();
     std::vector<size_t> idx(gr.size());
     for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;

@@ -1,6 +1,6 @@
-// Fixtures shared by the model tests (the temporary folder is tests/temp_dir.hpp): a small generated
-// cylinder dataset ("cyl", HDF5, keys cyl/obj<i>/0, horizontal cuts), the settings of a tiny
-// CPU training run on it, and a two-stage PTv3 small enough for a test.
+// Fixtures shared by the model tests (the temporary folder is tests/temp_dir.hpp): a small
+// generated cylinder dataset ("cyl", HDF5, keys cyl/obj<i>/0, horizontal cuts), the settings of a
+// tiny CPU training run on it, and a two-stage PTv3 small enough for a test.
 #pragma once
 #include <doctest/doctest.h>
 #include <unistd.h>

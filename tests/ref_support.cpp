@@ -59,7 +59,8 @@ CompareResult compare(const std::vector<float>& got, const std::vector<double>& 
         bool ok = finite && err <= lim;
         if (finite) {
             r.max_abs_err = std::max(r.max_abs_err, err);
-            if (std::fabs(e) > tol.atol) r.max_rel_err = std::max(r.max_rel_err, err / std::fabs(e));
+            if (std::fabs(e) > tol.atol)
+                r.max_rel_err = std::max(r.max_rel_err, err / std::fabs(e));
         }
         double score = finite ? err / lim : 1e300;
         if (score > worst) worst = score, worst_i = i;
@@ -100,8 +101,7 @@ bool Guarded::guards_intact() const {
 }
 
 std::vector<double> finite_diff(const std::function<double(const std::vector<double>&)>& f,
-                                std::vector<double> x, const std::vector<size_t>& idx,
-                                double eps) {
+                                std::vector<double> x, const std::vector<size_t>& idx, double eps) {
     std::vector<size_t> ids = idx;
     if (ids.empty()) {
         ids.resize(x.size());

@@ -35,11 +35,11 @@ CompareResult compare(const std::vector<float>& got, const std::vector<double>& 
 std::string error_of(const std::function<void()>& f);
 
 // CHECKs compare() and prints the worst element on failure.
-#define RPF_CHECK_CLOSE(got, ref, tol, what)                             \
-    do {                                                                  \
-        auto rpf_cmp_ = ::rpf::test::compare((got), (ref), (tol));        \
-        INFO(what << ": " << rpf_cmp_.message);                           \
-        CHECK(rpf_cmp_.ok);                                               \
+#define RPF_CHECK_CLOSE(got, ref, tol, what)                       \
+    do {                                                           \
+        auto rpf_cmp_ = ::rpf::test::compare((got), (ref), (tol)); \
+        INFO(what << ": " << rpf_cmp_.message);                    \
+        CHECK(rpf_cmp_.ok);                                        \
     } while (0)
 
 // A device output with 1024 guard floats on each side filled with a sentinel pattern.

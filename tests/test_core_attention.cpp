@@ -34,12 +34,9 @@ struct Case {
 };
 // T = 1, 7, 93, 513, 5000 with segments of unequal length, including 0 and 1.
 const Case kCases[] = {
-    {{1}, 2, 16},
-    {{7}, 3, 64},
-    {{40, 1, 52}, 2, 16},
-    {{93, 0, 1, 7, 412}, 2, 64},
-    {{17, 33, 463}, 1, 16},
-    {{1, 2000, 999, 2000}, 1, 16},
+    {{1}, 2, 16},           {{7}, 3, 64},
+    {{40, 1, 52}, 2, 16},   {{93, 0, 1, 7, 412}, 2, 64},
+    {{17, 33, 463}, 1, 16}, {{1, 2000, 999, 2000}, 1, 16},
     {{600, 33}, 1, 64},  // fused backward: 8 key groups of 3 blocks each on the long segment
 };
 const AttnVariant kVariants[] = {AttnVariant::kCpu, AttnVariant::kCpuFused, AttnVariant::kGpu};
@@ -150,8 +147,8 @@ TEST_CASE("attention propagates NaN to the affected segment and head only") {
     for (AttnVariant var : kVariants) {
         CAPTURE(variant_name(var));
         Tensor o = Tensor::empty(dev, {T, W}), lse = Tensor::empty(dev, {T, H});
-        ops::attention_fwd_into(t.narrow(1, 0, W), t.narrow(1, W, W), t.narrow(1, 2 * W, W), seg,
-                                H, 0.25f, o, lse, var);
+        ops::attention_fwd_into(t.narrow(1, 0, W), t.narrow(1, W, W), t.narrow(1, 2 * W, W), seg, H,
+                                0.25f, o, lse, var);
         auto ho = o.to_host();
         int nan_in = 0, nan_out = 0;
         for (int r = 0; r < T; ++r)
@@ -306,8 +303,8 @@ TEST_CASE("attention forward and backward at any head dim, all variants") {
             Tensor dq = g.tensor().narrow(1, 0, W), dk = g.tensor().narrow(1, W, W),
                    dv = g.tensor().narrow(1, 2 * W, W);
             ops::attention_bwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
-                                    tqkv.narrow(1, 2 * W, W), o.tensor(), lse.tensor(), tdo, seg,
-                                    H, scale, dq, dk, dv, 0.0f, var);
+                                    tqkv.narrow(1, 2 * W, W), o.tensor(), lse.tensor(), tdo, seg, H,
+                                    scale, dq, dk, dv, 0.0f, var);
             RPF_CHECK_CLOSE(dq.to_host(), rdq, (Tol{1e-4, 1e-3}), "dq");
             RPF_CHECK_CLOSE(dk.to_host(), rdk, (Tol{1e-4, 1e-3}), "dk");
             RPF_CHECK_CLOSE(dv.to_host(), rdv, (Tol{1e-4, 1e-3}), "dv");
@@ -330,7 +327,8 @@ TEST_CASE("attention CPU kernels with the other lane-block pairing") {
         const float scale = 1.0f / std::sqrt(float(D));
         auto qkv = make_qkv(T, H, D, 1100 + D);
         auto dout = test::randn(size_t(T) * W, 1200 + D);
-        Tensor tqkv = Tensor::from_host(dev, {T, 3 * W}, qkv), tdo = Tensor::from_host(dev, {T, W}, dout);
+        Tensor tqkv = Tensor::from_host(dev, {T, 3 * W}, qkv),
+               tdo = Tensor::from_host(dev, {T, W}, dout);
         auto seg = ops::attention_segments(dev, cu);
         const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
                   v = columns(qkv, T, 3 * W, 2 * W, W);
@@ -374,8 +372,8 @@ TEST_CASE("attention device gradient matches finite differences of the device fo
         Tensor tw = Tensor::from_host(dev, {T, W}, w);
         auto loss = [&](const std::vector<double>& x) {
             Tensor t = Tensor::from_host(dev, {T, 3 * W}, test::to_float(x));
-            return dot(test::to_double(w), test::to_double(
-                                               ops::attention_qkv_fwd(t, seg, H, scale).o.to_host()));
+            return dot(test::to_double(w),
+                       test::to_double(ops::attention_qkv_fwd(t, seg, H, scale).o.to_host()));
         };
         Tensor tqkv = Tensor::from_host(dev, {T, 3 * W}, qkv);
         auto fwd = ops::attention_qkv_fwd(tqkv, seg, H, scale);
@@ -385,8 +383,8 @@ TEST_CASE("attention device gradient matches finite differences of the device fo
             Tensor g = Tensor::empty(dev, {T, 3 * W});
             Tensor dq = g.narrow(1, 0, W), dk = g.narrow(1, W, W), dv = g.narrow(1, 2 * W, W);
             ops::attention_bwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
-                                    tqkv.narrow(1, 2 * W, W), fwd.o, fwd.lse, tw, seg, H, scale,
-                                    dq, dk, dv, 0.0f, var);
+                                    tqkv.narrow(1, 2 * W, W), fwd.o, fwd.lse, tw, seg, H, scale, dq,
+                                    dk, dv, 0.0f, var);
             auto hg = g.to_host();
             // rows 0, 4 (segment 0), 5, 23 (segment 1); q, k and v columns of both heads
             std::vector<size_t> idx;
@@ -403,8 +401,7 @@ TEST_CASE("attention device gradient matches finite differences of the device fo
 
 TEST_CASE("attention rejects bad input with clear errors") {
     Device& dev = test::device();
-    CHECK_THROWS_WITH_AS(ops::attention_segments(dev, {0}), doctest::Contains("at least 2"),
-                         Error);
+    CHECK_THROWS_WITH_AS(ops::attention_segments(dev, {0}), doctest::Contains("at least 2"), Error);
     CHECK_THROWS_WITH_AS(ops::attention_segments(dev, {1, 4}), doctest::Contains("must be 0"),
                          Error);
     CHECK_THROWS_WITH_AS(ops::attention_segments(dev, {0, 5, 3}),

@@ -17,7 +17,7 @@ using namespace rpf::test;
 namespace {
 struct RefNet {
     int in = 0, hid = 0, out = 0;
-    std::vector<double> W1, b1, W2, b2;                 // torch layout (out, in)
+    std::vector<double> W1, b1, W2, b2;  // torch layout (out, in)
     std::vector<double> mW1, vW1, mb1, vb1, mW2, vW2, mb2, vb2;
     double step_loss(const std::vector<double>& X, const std::vector<double>& Y, int n, double lr,
                      int step, const ops::AdamWConfig& c, double clip) {
@@ -38,7 +38,8 @@ struct RefNet {
                 loss += (s - Y[i * out + j]) * (s - Y[i * out + j]);
             }
         loss /= n * out;
-        std::vector<double> dP(n * out), gW2(out * hid, 0), gb2(out, 0), dH(n * hid, 0), gW1(hid * in, 0), gb1(hid, 0);
+        std::vector<double> dP(n * out), gW2(out * hid, 0), gb2(out, 0), dH(n * hid, 0),
+            gW1(hid * in, 0), gb1(hid, 0);
         for (int i = 0; i < n * out; ++i) dP[i] = 2 * (P[i] - Y[i]) / (n * out);
         for (int i = 0; i < n; ++i)
             for (int j = 0; j < out; ++j) {
@@ -61,12 +62,14 @@ struct RefNet {
         if (coef < 1)
             for (auto* g : {&gW1, &gb1, &gW2, &gb2})
                 for (double& v : *g) v *= coef;
-        auto adam = [&](std::vector<double>& p, std::vector<double>& g, std::vector<double>& m, std::vector<double>& v) {
+        auto adam = [&](std::vector<double>& p, std::vector<double>& g, std::vector<double>& m,
+                        std::vector<double>& v) {
             for (size_t i = 0; i < p.size(); ++i) {
                 p[i] *= 1 - lr * c.weight_decay;
                 m[i] = c.beta1 * m[i] + (1 - c.beta1) * g[i];
                 v[i] = c.beta2 * v[i] + (1 - c.beta2) * g[i] * g[i];
-                double mh = m[i] / (1 - std::pow((double)c.beta1, step)), vh = v[i] / (1 - std::pow((double)c.beta2, step));
+                double mh = m[i] / (1 - std::pow((double)c.beta1, step)),
+                       vh = v[i] / (1 - std::pow((double)c.beta2, step));
                 p[i] -= lr * mh / (std::sqrt(vh) + c.eps);
             }
         };
@@ -86,7 +89,8 @@ TEST_CASE("two-layer network trained for 50 steps matches the double-precision r
     auto W2 = randn(out * hid, 4, 0.2f), b2 = randn(out, 5, 0.1f);
     std::vector<float> Y(n * out);
     for (int i = 0; i < n; ++i)  // a smooth nonlinear target
-        for (int j = 0; j < out; ++j) Y[i * out + j] = std::sin(X[i * in + j] + 0.5f * X[i * in + j + 3]);
+        for (int j = 0; j < out; ++j)
+            Y[i * out + j] = std::sin(X[i * in + j] + 0.5f * X[i * in + j + 3]);
     ag::ParamStore ps;
     ag::Var w1 = ps.add("l1.weight", Tensor::from_host(dev, {hid, in}, W1));
     ag::Var bb1 = ps.add("l1.bias", Tensor::from_host(dev, {hid}, b1));
@@ -115,7 +119,8 @@ TEST_CASE("two-layer network trained for 50 steps matches the double-precision r
         tape.backward(loss);
         opt.step(cfg.lr, 1.0);
         double rl = ref.step_loss(dX, dY, n, cfg.lr, step, cfg, 1.0);
-        CHECK_MESSAGE(std::fabs(l - rl) <= 1e-4 + 1e-3 * std::fabs(rl), "step " << step << ": device " << l << ", reference " << rl);
+        CHECK_MESSAGE(std::fabs(l - rl) <= 1e-4 + 1e-3 * std::fabs(rl),
+                      "step " << step << ": device " << l << ", reference " << rl);
         if (step == 1) first = l;
         if (step == 1) creates_after_first = dev.pool().stats().creates;
         last = l, ref_last = rl;

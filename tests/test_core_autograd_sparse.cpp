@@ -54,10 +54,8 @@ TEST_CASE("ag::sparse_conv: two convs share one NbrTable; grads vs finite differ
     auto b1 = test::randn(c1, 9), b2 = test::randn(c2, 10);
     auto g = test::randn(size_t(n) * c2, 11);
     ref::SpConvDims d1{n, n, koff, c0, c1}, d2{n, n, koff, c1, c2};
-    auto fwd = [&](const Vec& xx, const Vec& ww1, const Vec& bb1, const Vec& ww2,
-                   const Vec& bb2) {
-        return ref::sparse_conv_fwd(ref::sparse_conv_fwd(xx, nbr, ww1, bb1, d1), nbr, ww2, bb2,
-                                    d2);
+    auto fwd = [&](const Vec& xx, const Vec& ww1, const Vec& bb1, const Vec& ww2, const Vec& bb2) {
+        return ref::sparse_conv_fwd(ref::sparse_conv_fwd(xx, nbr, ww1, bb1, d1), nbr, ww2, bb2, d2);
     };
     Vec xd = test::to_double(x), w1d = test::to_double(w1), w2d = test::to_double(w2);
     Vec b1d = test::to_double(b1), b2d = test::to_double(b2), gd = test::to_double(g);
@@ -71,14 +69,13 @@ TEST_CASE("ag::sparse_conv: two convs share one NbrTable; grads vs finite differ
     ag::Var vb2 = ag::leaf(Tensor::from_host(dev, {c2}, b2), "b2");
     ag::NbrTable copy = table;  // copies share the transpose cache
     ag::Var y = ag::sparse_conv(tape, ag::sparse_conv(tape, vx, table, vw1, vb1), copy, vw2, vb2);
-    RPF_CHECK_CLOSE(y->value.to_host(), fwd(xd, w1d, b1d, w2d, b2d), (Tol{2e-5, 2e-4}),
-                    "forward");
+    RPF_CHECK_CLOSE(y->value.to_host(), fwd(xd, w1d, b1d, w2d, b2d), (Tol{2e-5, 2e-4}), "forward");
     CHECK_FALSE(table.has_transpose());
     tape.backward(weighted_sum(tape, y, g));
     CHECK(table.has_transpose());
     CHECK(&table.transpose(n) == &copy.transpose(n));
-    check_grad([&](const Vec& v) { return fwd(v, w1d, b1d, w2d, b2d); }, xd, gd,
-               vx->grad.to_host(), "dx");
+    check_grad([&](const Vec& v) { return fwd(v, w1d, b1d, w2d, b2d); }, xd, gd, vx->grad.to_host(),
+               "dx");
     check_grad([&](const Vec& v) { return fwd(xd, v, b1d, w2d, b2d); }, w1d, gd,
                vw1->grad.to_host(), "dw1");
     check_grad([&](const Vec& v) { return fwd(xd, w1d, v, w2d, b2d); }, b1d, gd,
@@ -215,16 +212,15 @@ TEST_CASE("ag::segment_max through a permutation: forward, ties to the first in 
     Vec xd = test::to_double(x), gd = test::to_double(g);
     ag::Tape tape;
     ag::Var vx = ag::leaf(Tensor::from_host(dev, {n, c}, x));
-    ag::Var y = ag::segment_max(tape, vx, Tensor::from_host_i32(dev, {int64_t(offsets.size())},
-                                                                offsets),
-                                Tensor::from_host_i32(dev, {27}, perm));
+    ag::Var y =
+        ag::segment_max(tape, vx, Tensor::from_host_i32(dev, {int64_t(offsets.size())}, offsets),
+                        Tensor::from_host_i32(dev, {27}, perm));
     Idx am;
     Vec want = ref::segment_reduce(xd, n, c, offsets, perm, 2, &am);
     RPF_CHECK_CLOSE(y->value.to_host(), want, (Tol{0, 0}), "forward");
     tape.backward(weighted_sum(tape, y, g));
     auto dx = vx->grad.to_host();
-    RPF_CHECK_CLOSE(dx, ref::segment_reduce_bwd(gd, c, offsets, perm, 2, am, n),
-                    (Tol{0, 0}), "dx");
+    RPF_CHECK_CLOSE(dx, ref::segment_reduce_bwd(gd, c, offsets, perm, 2, am, n), (Tol{0, 0}), "dx");
     for (int j = 0; j < c; ++j) {
         CHECK(dx[size_t(perm[pa]) * c + j] == g[3 * c + j]);  // first in segment order
         CHECK(dx[size_t(perm[pb]) * c + j] == 0.0f);
@@ -236,12 +232,13 @@ TEST_CASE("ag::segment_max through a permutation: forward, ties to the first in 
     Vec xf = test::to_double(x);
     ag::Tape t2;
     ag::Var vx2 = ag::leaf(Tensor::from_host(dev, {n, c}, x));
-    ag::Var y2 = ag::segment_max(t2, vx2, Tensor::from_host_i32(dev, {int64_t(offsets.size())},
-                                                                offsets),
-                                 Tensor::from_host_i32(dev, {27}, perm));
+    ag::Var y2 =
+        ag::segment_max(t2, vx2, Tensor::from_host_i32(dev, {int64_t(offsets.size())}, offsets),
+                        Tensor::from_host_i32(dev, {27}, perm));
     t2.backward(weighted_sum(t2, y2, g));
-    check_grad([&](const Vec& v) { return ref::segment_reduce(v, n, c, offsets, perm, 2, nullptr); },
-               xf, gd, vx2->grad.to_host(), "dx vs FD", Tol{1e-6, 1e-5});
+    check_grad(
+        [&](const Vec& v) { return ref::segment_reduce(v, n, c, offsets, perm, 2, nullptr); }, xf,
+        gd, vx2->grad.to_host(), "dx vs FD", Tol{1e-6, 1e-5});
 }
 
 TEST_CASE("ag::drop_path: Philox mask, keep rate, determinism, identity cases, backward") {

@@ -99,7 +99,8 @@ TEST_CASE("env: one table, one parser; host/README.md lists exactly the table") 
     REQUIRE(readme.good());
     std::vector<std::string> listed;
     for (std::string line; std::getline(readme, line);)
-        if (line.rfind("| `RPF_", 0) == 0) listed.push_back(line.substr(3, line.find_first_of("=`", 3) - 3));
+        if (line.rfind("| `RPF_", 0) == 0)
+            listed.push_back(line.substr(3, line.find_first_of("=`", 3) - 3));
     std::vector<std::string> want;
     for (const auto& k : t) want.push_back(k.name);
     CHECK(listed == want);

@@ -22,7 +22,8 @@ std::vector<double> ref_binary(int op, const std::vector<double>& a, const Shape
         int64_t off = 0, mul = 1;
         int64_t rem = i;
         std::vector<int64_t> coord(os.size());
-        for (int d = static_cast<int>(os.size()) - 1; d >= 0; --d) coord[d] = rem % os[d], rem /= os[d];
+        for (int d = static_cast<int>(os.size()) - 1; d >= 0; --d)
+            coord[d] = rem % os[d], rem /= os[d];
         int shift = static_cast<int>(os.size() - s.size());
         for (int d = static_cast<int>(s.size()) - 1; d >= 0; --d) {
             int64_t c = s[d] == 1 ? 0 : coord[d + shift];
@@ -41,10 +42,12 @@ std::vector<double> ref_binary(int op, const std::vector<double>& a, const Shape
 
 TEST_CASE("binary ops broadcast like NumPy") {
     Device& dev = device();
-    struct Case { Shape a, b; };
-    std::vector<Case> cases = {{{1}, {1}},       {{7}, {1}},          {{93, 5}, {5}},
+    struct Case {
+        Shape a, b;
+    };
+    std::vector<Case> cases = {{{1}, {1}},           {{7}, {1}},          {{93, 5}, {5}},
                                {{513, 3}, {513, 1}}, {{2, 1, 7}, {4, 1}}, {{5000, 3}, {1, 3}},
-                               {{93, 13}, {93, 13}}, {{37, 40}, {40}}, {{11, 21}, {21}}};
+                               {{93, 13}, {93, 13}}, {{37, 40}, {40}},    {{11, 21}, {21}}};
     for (auto& c : cases)
         for (int op = 0; op < 3; ++op) {
             auto ha = randn(shape_numel(c.a), 1 + op);
@@ -53,8 +56,9 @@ TEST_CASE("binary ops broadcast like NumPy") {
             Tensor out = ops::binary(static_cast<ops::Binary>(op), a, b);
             Shape os = ops::broadcast_shape("t", c.a, c.b);
             CHECK(out.shape() == os);
-            RPF_CHECK_CLOSE(out.to_host(), ref_binary(op, to_double(ha), c.a, to_double(hb), c.b, os),
-                            (Tol{1e-6, 1e-6}), "op " << op << " " << shape_str(c.a) << "," << shape_str(c.b));
+            RPF_CHECK_CLOSE(
+                out.to_host(), ref_binary(op, to_double(ha), c.a, to_double(hb), c.b, os),
+                (Tol{1e-6, 1e-6}), "op " << op << " " << shape_str(c.a) << "," << shape_str(c.b));
         }
     // strided (transposed) input
     auto h = randn(6 * 4, 9);
@@ -71,19 +75,27 @@ TEST_CASE("binary ops broadcast like NumPy") {
 
 TEST_CASE("sum_to_shape is the backward of broadcasting (with accumulate)") {
     Device& dev = device();
-    struct Case { Shape g, target; };
-    for (auto& c : std::vector<Case>{{{5000, 3}, {3}}, {{93, 7}, {93, 1}}, {{2, 3, 4}, {1, 3, 1}},
-                                     {{7}, {7}}, {{1}, {1}}, {{4, 513}, {513}}}) {
+    struct Case {
+        Shape g, target;
+    };
+    for (auto& c : std::vector<Case>{{{5000, 3}, {3}},
+                                     {{93, 7}, {93, 1}},
+                                     {{2, 3, 4}, {1, 3, 1}},
+                                     {{7}, {7}},
+                                     {{1}, {1}},
+                                     {{4, 513}, {513}}}) {
         auto hg = randn(shape_numel(c.g), 3);
         Tensor g = Tensor::from_host(dev, c.g, hg);
         // reference: out[j] = sum of g over elements that broadcast from target index j
         std::vector<double> ref(shape_numel(c.target), 0.0);
         Shape aligned(c.g.size(), 1);
-        for (size_t i = 0; i < c.target.size(); ++i) aligned[c.g.size() - c.target.size() + i] = c.target[i];
+        for (size_t i = 0; i < c.target.size(); ++i)
+            aligned[c.g.size() - c.target.size() + i] = c.target[i];
         for (int64_t i = 0; i < shape_numel(c.g); ++i) {
             int64_t rem = i, off = 0, mul = 1;
             std::vector<int64_t> coord(c.g.size());
-            for (int d = static_cast<int>(c.g.size()) - 1; d >= 0; --d) coord[d] = rem % c.g[d], rem /= c.g[d];
+            for (int d = static_cast<int>(c.g.size()) - 1; d >= 0; --d)
+                coord[d] = rem % c.g[d], rem /= c.g[d];
             for (int d = static_cast<int>(c.g.size()) - 1; d >= 0; --d) {
                 off += (aligned[d] == 1 ? 0 : coord[d]) * mul;
                 mul *= aligned[d];
@@ -95,7 +107,8 @@ TEST_CASE("sum_to_shape is the backward of broadcasting (with accumulate)") {
         out.tensor().write_host(prev);
         ops::sum_to_shape_into(g, out.tensor(), 0.5f);
         for (size_t j = 0; j < ref.size(); ++j) ref[j] += 0.5 * prev[j];
-        RPF_CHECK_CLOSE(out.tensor().to_host(), ref, (Tol{1e-4, 1e-5}), "sum_to_shape " << shape_str(c.g));
+        RPF_CHECK_CLOSE(out.tensor().to_host(), ref, (Tol{1e-4, 1e-5}),
+                        "sum_to_shape " << shape_str(c.g));
         CHECK(out.guards_intact());
     }
 }
@@ -122,7 +135,9 @@ TEST_CASE("activations forward and backward (GELU erf, SiLU, ReLU)") {
                 return act == 0 ? ref::gelu_erf(x) : act == 1 ? ref::silu(x) : std::max(x, 0.0);
             };
             auto fg = [act](double x) {
-                return act == 0 ? ref::gelu_erf_grad(x) : act == 1 ? ref::silu_grad(x) : (x > 0 ? 1.0 : 0.0);
+                return act == 0   ? ref::gelu_erf_grad(x)
+                       : act == 1 ? ref::silu_grad(x)
+                                  : (x > 0 ? 1.0 : 0.0);
             };
             // (a) reference gradient vs finite differences (skip ReLU's kink region)
             for (size_t i = 0; i < std::min<size_t>(n, 32); ++i) {
@@ -160,9 +175,12 @@ TEST_CASE("GEGLU forward and backward") {
         auto idx = sample_indices(dx.size(), 64, 7);
         auto fd = finite_diff(loss, dx, idx);
         auto rb = ref::geglu_bwd(dx, ddy, rows, h);
-        for (size_t k = 0; k < idx.size(); ++k) CHECK(fd[k] == doctest::Approx(rb[idx[k]]).epsilon(1e-6));
-        Tensor x = Tensor::from_host(dev, {rows, 2 * h}, hx), dy = Tensor::from_host(dev, {rows, h}, hdy);
-        RPF_CHECK_CLOSE(ops::geglu_fwd(x).to_host(), ref::geglu_fwd(dx, rows, h), (Tol{1e-6, 1e-5}), "geglu fwd");
+        for (size_t k = 0; k < idx.size(); ++k)
+            CHECK(fd[k] == doctest::Approx(rb[idx[k]]).epsilon(1e-6));
+        Tensor x = Tensor::from_host(dev, {rows, 2 * h}, hx),
+               dy = Tensor::from_host(dev, {rows, h}, hdy);
+        RPF_CHECK_CLOSE(ops::geglu_fwd(x).to_host(), ref::geglu_fwd(dx, rows, h), (Tol{1e-6, 1e-5}),
+                        "geglu fwd");
         RPF_CHECK_CLOSE(ops::geglu_bwd(x, dy).to_host(), rb, (Tol{1e-6, 1e-5}), "geglu bwd");
     }
 }

@@ -65,8 +65,8 @@ TEST_CASE("gather_rows and its backward scatter_add_rows (deterministic CSR)") {
         test::Guarded out(dev, {m, c});
         ops::gather_rows_into(st, Tensor::from_host_i32(dev, {m}, idx_oob), out.tensor());
         Vec sd = test::to_double(src);
-        RPF_CHECK_CLOSE(out.tensor().to_host(), ref::gather_rows(sd, n, c, idx_oob),
-                        (Tol{0, 0}), "gather");
+        RPF_CHECK_CLOSE(out.tensor().to_host(), ref::gather_rows(sd, n, c, idx_oob), (Tol{0, 0}),
+                        "gather");
         CHECK(out.guards_intact());
 
         // backward: scatter-add of dy by idx, through a reusable CSR
@@ -99,8 +99,8 @@ TEST_CASE("gather_rows and its backward scatter_add_rows (deterministic CSR)") {
         Vec x = test::to_double(test::randn(n * c, 1)), w = test::to_double(test::randn(12, 2));
         auto fd = test::finite_diff(
             [&](const Vec& v) { return dot(w, ref::gather_rows(v, n, c, idx)); }, x);
-        RPF_CHECK_CLOSE(test::to_float(ref::scatter_add_rows(w, c, idx, n)), fd,
-                        (Tol{1e-7, 1e-6}), "ref scatter = d gather");
+        RPF_CHECK_CLOSE(test::to_float(ref::scatter_add_rows(w, c, idx, n)), fd, (Tol{1e-7, 1e-6}),
+                        "ref scatter = d gather");
     }
     CHECK_THROWS_WITH_AS(ops::index_csr(Tensor::from_host_i32(dev, {3}, {0, 5, 1}), 4),
                          doctest::Contains("index 5 at position 1"), Error);
@@ -150,10 +150,10 @@ TEST_CASE("segment sum, mean and max (argmax) with and without a permutation") {
                 test::Guarded dx(dev, {n, c});
                 ops::segment_reduce_bwd_into(at_offset(dev, {nseg, c}, dy), ot, kind, am.tensor(),
                                              pt, dx.tensor());
-                RPF_CHECK_CLOSE(dx.tensor().to_host(),
-                                ref::segment_reduce_bwd(test::to_double(dy), c, off, perm, mode,
-                                                        ram, n),
-                                (Tol{1e-6, 1e-6}), "dx");
+                RPF_CHECK_CLOSE(
+                    dx.tensor().to_host(),
+                    ref::segment_reduce_bwd(test::to_double(dy), c, off, perm, mode, ram, n),
+                    (Tol{1e-6, 1e-6}), "dx");
                 CHECK(dx.guards_intact());
             }
         }

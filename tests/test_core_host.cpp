@@ -169,16 +169,19 @@ TEST_CASE("kernel programs are cached on disk and rebuilt when the entry is brok
 
 TEST_CASE("a kernel that fails to build raises ClBuildError with the log") {
     Device& dev = test::device();
-    CHECK_THROWS_WITH_AS(dev.kernel("tensor", "strided_copy_u32", "-DRPF_FORCE_ERROR -Dint=garbage_type"),
-                         doctest::Contains("failed to build"), ClBuildError);
-    CHECK_THROWS_WITH_AS(dev.kernel("no_such_family", "k"), doctest::Contains("no_such_family"), Error);
+    CHECK_THROWS_WITH_AS(
+        dev.kernel("tensor", "strided_copy_u32", "-DRPF_FORCE_ERROR -Dint=garbage_type"),
+        doctest::Contains("failed to build"), ClBuildError);
+    CHECK_THROWS_WITH_AS(dev.kernel("no_such_family", "k"), doctest::Contains("no_such_family"),
+                         Error);
     CHECK_THROWS_AS(dev.kernel("tensor", "no_such_kernel"), ClError);
 }
 
 TEST_CASE("embedded sources are present and RPF_CL_SOURCE_DIR overrides them") {
     CHECK(cl_source("common.clh").find("rpf_gelu_erf") != std::string::npos);
     setenv("RPF_CL_SOURCE_DIR", "/nonexistent-rpf-dir", 1);
-    CHECK_THROWS_WITH_AS(cl_source("tensor.cl"), doctest::Contains("/nonexistent-rpf-dir/tensor.cl"), Error);
+    CHECK_THROWS_WITH_AS(cl_source("tensor.cl"),
+                         doctest::Contains("/nonexistent-rpf-dir/tensor.cl"), Error);
     unsetenv("RPF_CL_SOURCE_DIR");
 }
 
@@ -195,7 +198,8 @@ TEST_CASE("copy into a strided destination view (column blocks)") {
             float want = c >= 4 && c < 7 ? hs[r * 3 + c - 4] : c < 3 ? hs[r * 3 + c] : 0.0f;
             CHECK(got[r * 10 + c] == want);
         }
-    CHECK_THROWS_WITH_AS(dst.narrow(1, 0, 2).copy_from(src), doctest::Contains("copy_from: shape"), Error);
+    CHECK_THROWS_WITH_AS(dst.narrow(1, 0, 2).copy_from(src), doctest::Contains("copy_from: shape"),
+                         Error);
     // Wider rows (the kernel moves 8 columns at a time, then the rest), from a row-major source
     // and from a transposed one (column stride != 1).
     auto hw = test::randn(5 * 21, 12);
@@ -236,7 +240,8 @@ TEST_CASE("kernel names: each starts with its family or with the op that launche
         {"sparse_conv", {"sparse_conv_"}},
         {"tensor", {"strided_copy", "copy2d_"}},
     };
-    const std::regex kernel(R"((?:__)?kernel\s+(?:__attribute__\(\([^)]*\)\)\s*)?void\s+(\w+)\s*\()");
+    const std::regex kernel(
+        R"((?:__)?kernel\s+(?:__attribute__\(\([^)]*\)\)\s*)?void\s+(\w+)\s*\()");
     const std::regex macro(R"(^(?:STRIDED_COPY2?|COPY2D)\((\w+),)");
     size_t families = 0;
     for (const auto& e : std::filesystem::directory_iterator(RPF_SOURCE_DIR "/cl_kernels")) {

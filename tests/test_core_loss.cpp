@@ -71,8 +71,8 @@ TEST_CASE("mse_loss forward and backward") {
         CHECK(l.guards_intact());
         test::Guarded dp(dev, shape);
         ops::mse_loss_bwd_into(pt, tt, Tensor::full(dev, {1}, 0.75f), dp.tensor());
-        RPF_CHECK_CLOSE(dp.tensor().to_host(), ref::mse_loss_grad(pd, td, 0.75),
-                        (Tol{1e-9, 1e-5}), "dpred");
+        RPF_CHECK_CLOSE(dp.tensor().to_host(), ref::mse_loss_grad(pd, td, 0.75), (Tol{1e-9, 1e-5}),
+                        "dpred");
         CHECK(dp.guards_intact());
     }
     Vec p = test::to_double(test::randn(11, 1)), t = test::to_double(test::randn(11, 2));
@@ -95,8 +95,8 @@ TEST_CASE("bce_with_logits forward and backward, stable at extreme logits") {
         Tensor xt = at_offset(dev, {n}, x), yt = at_offset(dev, {n}, y);
         test::Guarded l(dev, {1});
         ops::bce_with_logits_fwd_into(xt, yt, l.tensor());
-        RPF_CHECK_CLOSE(l.tensor().to_host(), Vec{ref::bce_with_logits(xd, yd)},
-                        (Tol{1e-6, 1e-5}), "loss");
+        RPF_CHECK_CLOSE(l.tensor().to_host(), Vec{ref::bce_with_logits(xd, yd)}, (Tol{1e-6, 1e-5}),
+                        "loss");
         CHECK(l.guards_intact());
         test::Guarded dx(dev, {n});
         ops::bce_with_logits_bwd_into(xt, yt, Tensor::full(dev, {1}, 2.0f), dx.tensor());

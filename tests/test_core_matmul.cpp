@@ -29,21 +29,20 @@ constexpr uint32_t kPatternBits = 0x7fa5a5a5u;  // ref_support's guard fill (a N
 
 struct Case {
     int64_t batch, m, n, k;
-    bool ta, tb;          // A stored (K, M) / B stored (N, K)
-    int a_general;        // 1: A read with two non-unit strides
-    bool share_b;         // b_bs = 0
+    bool ta, tb;    // A stored (K, M) / B stored (N, K)
+    int a_general;  // 1: A read with two non-unit strides
+    bool share_b;   // b_bs = 0
     float alpha, beta;
     bool bias;
     int act;
-    bool pre = false;     // also store the pre-activation
+    bool pre = false;  // also store the pre-activation
 };
 
 std::string case_str(const Case& c, ops::GemmVariant v) {
-    return detail::concat_message(v == ops::GemmVariant::kGpu ? "gpu" : "cpu", " b", c.batch,
-                                  " m", c.m, " n", c.n, " k", c.k, c.ta ? " tA" : "",
-                                  c.tb ? " tB" : "", c.a_general ? " genA" : "",
-                                  c.share_b ? " sharedB" : "", " alpha", c.alpha, " beta",
-                                  c.beta, c.bias ? " bias" : "", " act", c.act,
+    return detail::concat_message(v == ops::GemmVariant::kGpu ? "gpu" : "cpu", " b", c.batch, " m",
+                                  c.m, " n", c.n, " k", c.k, c.ta ? " tA" : "", c.tb ? " tB" : "",
+                                  c.a_general ? " genA" : "", c.share_b ? " sharedB" : "", " alpha",
+                                  c.alpha, " beta", c.beta, c.bias ? " bias" : "", " act", c.act,
                                   c.pre ? " pre" : "");
 }
 
@@ -133,8 +132,7 @@ void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
     std::vector<double> ref_c = to_double(hc);
     std::vector<double> no_bias;
     ref::gemm(c.batch, c.m, c.n, c.k, to_double(ha), a_rs, a_ks, a_bs, to_double(hb), b_ks, b_ns,
-              b_bs, ref_c, c_rs, c_bs, c.bias ? to_double(hbias) : no_bias, c.alpha, c.beta,
-              c.act);
+              b_bs, ref_c, c_rs, c_bs, c.bias ? to_double(hbias) : no_bias, c.alpha, c.beta, c.act);
     std::vector<double> ref_pre = to_double(hc);
     if (c.pre)
         ref::gemm(c.batch, c.m, c.n, c.k, to_double(ha), a_rs, a_ks, a_bs, to_double(hb), b_ks,
@@ -178,14 +176,14 @@ const ops::GemmVariant kVariants[] = {ops::GemmVariant::kCpu, ops::GemmVariant::
 }  // namespace
 
 TEST_CASE("gemm: awkward sizes, transposes, strides, both variants") {
-    const int64_t sizes[][3] = {{1, 1, 1},    {7, 7, 7},   {93, 7, 513}, {513, 93, 7},
-                                {7, 513, 93}, {93, 93, 93}, {1, 93, 7},  {5000, 17, 33}};
+    const int64_t sizes[][3] = {{1, 1, 1},    {7, 7, 7},    {93, 7, 513}, {513, 93, 7},
+                                {7, 513, 93}, {93, 93, 93}, {1, 93, 7},   {5000, 17, 33}};
     uint64_t seed = 10;
     for (auto v : kVariants)
         for (auto& s : sizes)
             for (int t = 0; t < 4; ++t) {
-                Case c{1, s[0], s[1], s[2], (t & 1) != 0, (t & 2) != 0, 0, false, 1.0f, 0.0f,
-                       false, 0};
+                Case c{1, s[0],  s[1], s[2], (t & 1) != 0, (t & 2) != 0,
+                       0, false, 1.0f, 0.0f, false,        0};
                 run_case(c, v, seed++);
             }
 }
@@ -242,8 +240,8 @@ TEST_CASE("gemm: alpha, beta accumulate, bias and activation epilogues, K split"
         run_case({2, 9, 20, 1025, false, true, 0, false, 1.0f, 1.0f, true, 2}, v, seed++);
     }
     // ... and with K chunks of ~570, N is split into launches of 768 columns as well.
-    run_case({1, 9, 1601, 1700, false, true, 0, false, 1.0f, 0.5f, true, 1},
-             ops::GemmVariant::kCpu, seed++);
+    run_case({1, 9, 1601, 1700, false, true, 0, false, 1.0f, 0.5f, true, 1}, ops::GemmVariant::kCpu,
+             seed++);
 }
 
 TEST_CASE("gemm: the AVX-512 register block (float16, 12x32) computes the same") {
@@ -267,13 +265,11 @@ TEST_CASE("matmul on tensors: transposes, views and batches") {
         Shape a, b;
         bool ta, tb;
     };
-    std::vector<MCase> cases = {{{7, 93}, {93, 5}, false, false},
-                                {{93, 7}, {93, 5}, true, false},
-                                {{7, 93}, {5, 93}, false, true},
-                                {{93, 7}, {5, 93}, true, true},
-                                {{3, 13, 9}, {3, 9, 11}, false, false},
-                                {{3, 9, 13}, {9, 11}, true, false},
-                                {{2, 13, 9}, {2, 11, 9}, false, true}};
+    std::vector<MCase> cases = {
+        {{7, 93}, {93, 5}, false, false},       {{93, 7}, {93, 5}, true, false},
+        {{7, 93}, {5, 93}, false, true},        {{93, 7}, {5, 93}, true, true},
+        {{3, 13, 9}, {3, 9, 11}, false, false}, {{3, 9, 13}, {9, 11}, true, false},
+        {{2, 13, 9}, {2, 11, 9}, false, true}};
     uint64_t seed = 300;
     for (auto& c : cases) {
         auto ha = randn(shape_numel(c.a), seed++), hb = randn(shape_numel(c.b), seed++);
@@ -291,8 +287,8 @@ TEST_CASE("matmul on tensors: transposes, views and batches") {
         Shape want = da == 3 ? Shape{batch, m, n} : Shape{m, n};
         CHECK(out.shape() == want);
         RPF_CHECK_CLOSE(out.to_host(), ref, (Tol{1e-5, 1e-4}),
-                        "matmul " << shape_str(c.a) << (c.ta ? "^T" : "") << " @ "
-                                  << shape_str(c.b) << (c.tb ? "^T" : ""));
+                        "matmul " << shape_str(c.a) << (c.ta ? "^T" : "") << " @ " << shape_str(c.b)
+                                  << (c.tb ? "^T" : ""));
     }
     // a transposed view as input (strides (1, 7)) equals the explicit transpose flag
     auto h = randn(93 * 7, 7);
@@ -310,8 +306,7 @@ TEST_CASE("linear forward with bias and activation") {
     for (auto& d : dims)
         for (int act = 0; act < 3; ++act) {
             int64_t m = d[0], k = d[1], n = d[2];
-            auto hx = randn(m * k, seed++), hw = randn(n * k, seed++, 0.1f),
-                 hb = randn(n, seed++);
+            auto hx = randn(m * k, seed++), hw = randn(n * k, seed++, 0.1f), hb = randn(n, seed++);
             Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw),
                    b = Tensor::from_host(dev, {n}, hb);
             Tensor pre;
@@ -319,8 +314,7 @@ TEST_CASE("linear forward with bias and activation") {
             CHECK(y.shape() == Shape{m, n});
             CHECK(pre.shape() == Shape{m, n});
             auto ref = ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n, act);
-            auto ref_pre =
-                ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n, 0);
+            auto ref_pre = ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n, 0);
             RPF_CHECK_CLOSE(y.to_host(), ref, (Tol{1e-5, 1e-4}),
                             "linear " << m << "x" << k << "x" << n << " act " << act);
             RPF_CHECK_CLOSE(pre.to_host(), ref_pre, (Tol{1e-5, 1e-4}),
@@ -358,8 +352,8 @@ TEST_CASE("linear backward: reference by finite differences, device against refe
     }
     // 2) device dx, accumulated dw and db against the reference at awkward sizes.
     Device& dev = device();
-    const int64_t dims[][3] = {{1, 7, 1}, {93, 7, 513}, {513, 93, 7}, {5000, 33, 20},
-                               {1000, 24, 40}};
+    const int64_t dims[][3] = {
+        {1, 7, 1}, {93, 7, 513}, {513, 93, 7}, {5000, 33, 20}, {1000, 24, 40}};
     uint64_t seed = 600;
     for (auto& d : dims) {
         int64_t m = d[0], k = d[1], n = d[2];
@@ -386,16 +380,16 @@ TEST_CASE("linear backward: reference by finite differences, device against refe
     Tensor dw = Tensor::full(dev, {3, 4}, 1e6f), db = Tensor::full(dev, {3}, 1e6f);
     Tensor dx = ops::linear_bwd(x, w, dy, &dw, &db, false, 0.0f);
     CHECK(!dx.defined());
-    auto g = ref::linear_bwd(to_double(x.to_host()), to_double(w.to_host()), to_double(hdy), 9,
-                             4, 3);
+    auto g =
+        ref::linear_bwd(to_double(x.to_host()), to_double(w.to_host()), to_double(hdy), 9, 4, 3);
     RPF_CHECK_CLOSE(dw.to_host(), g.dw, (Tol{1e-5, 1e-4}), "dw overwrite");
     RPF_CHECK_CLOSE(db.to_host(), g.db, (Tol{1e-5, 1e-4}), "db overwrite");
 }
 
 TEST_CASE("linear: a parameter's packed B is reused until the weight is written") {
     Device& dev = device();
-    const bool cpu = ops::gemm_default_variant(dev) == ops::GemmVariant::kCpu &&
-                     derived_cache::enabled();
+    const bool cpu =
+        ops::gemm_default_variant(dev) == ops::GemmVariant::kCpu && derived_cache::enabled();
     const int64_t m = 93, k = 37, n = 45;  // tails in every dim of both register blocks
     auto hx = randn(m * k, 900), hdy = randn(m * n, 901);
     Tensor x = Tensor::from_host(dev, {m, k}, hx), dy = Tensor::from_host(dev, {m, n}, hdy);
@@ -461,11 +455,9 @@ TEST_CASE("linear: a parameter's packed B is reused until the weight is written"
 TEST_CASE("gemm and linear reject bad input with messages naming the op and shapes") {
     Device& dev = device();
     Tensor a = Tensor::zeros(dev, {4, 5}), b = Tensor::zeros(dev, {6, 7});
-    CHECK_THROWS_WITH_AS(ops::matmul(a, b), doctest::Contains("matmul: inner sizes differ"),
-                         Error);
+    CHECK_THROWS_WITH_AS(ops::matmul(a, b), doctest::Contains("matmul: inner sizes differ"), Error);
     Tensor w = Tensor::zeros(dev, {3, 6});
-    CHECK_THROWS_WITH_AS(ops::linear_fwd(a, w, Tensor()), doctest::Contains("linear_fwd"),
-                         Error);
+    CHECK_THROWS_WITH_AS(ops::linear_fwd(a, w, Tensor()), doctest::Contains("linear_fwd"), Error);
     Tensor w2 = Tensor::zeros(dev, {3, 5}), bias = Tensor::zeros(dev, {4});
     CHECK_THROWS_WITH_AS(ops::linear_fwd(a, w2, bias), doctest::Contains("bias must be (3)"),
                          Error);

@@ -81,15 +81,15 @@ TEST_CASE("layer_norm backward: reference vs finite differences, device vs refer
         Vec w = test::to_double(test::randn(rows * c, 4));
         Vec dg, db;
         Vec dx = ref::layer_norm_bwd(x, w, rows, c, g, 1e-5, &dg, &db);
-        check_fd([&](const Vec& xx) { return ref::layer_norm_fwd(xx, rows, c, g, b, 1e-5); }, x,
-                 w, dx, "ref dx");
-        check_fd([&](const Vec& gg) { return ref::layer_norm_fwd(x, rows, c, gg, b, 1e-5); }, g,
-                 w, dg, "ref dgamma");
-        check_fd([&](const Vec& bb) { return ref::layer_norm_fwd(x, rows, c, g, bb, 1e-5); }, b,
-                 w, db, "ref dbeta");
+        check_fd([&](const Vec& xx) { return ref::layer_norm_fwd(xx, rows, c, g, b, 1e-5); }, x, w,
+                 dx, "ref dx");
+        check_fd([&](const Vec& gg) { return ref::layer_norm_fwd(x, rows, c, gg, b, 1e-5); }, g, w,
+                 dg, "ref dgamma");
+        check_fd([&](const Vec& bb) { return ref::layer_norm_fwd(x, rows, c, g, bb, 1e-5); }, b, w,
+                 db, "ref dbeta");
         Vec dx0 = ref::layer_norm_bwd(x, w, rows, c, {}, 1e-5, nullptr, nullptr);
-        check_fd([&](const Vec& xx) { return ref::layer_norm_fwd(xx, rows, c, {}, {}, 1e-5); },
-                 x, w, dx0, "ref dx (no affine)");
+        check_fd([&](const Vec& xx) { return ref::layer_norm_fwd(xx, rows, c, {}, {}, 1e-5); }, x,
+                 w, dx0, "ref dx (no affine)");
     }
     for (bool affine : {true, false}) {
         for (auto [rows, c] : kRowCases) {
@@ -132,8 +132,8 @@ TEST_CASE("adaln_modulate forward and backward with scale/shift as halves of (B,
     struct Case {
         int b, n, c;
     };
-    for (auto [b, n, c] : {Case{1, 1, 512}, Case{2, 7, 7}, Case{3, 93, 64}, Case{2, 513, 33},
-                           Case{1, 5000, 64}}) {
+    for (auto [b, n, c] :
+         {Case{1, 1, 512}, Case{2, 7, 7}, Case{3, 93, 64}, Case{2, 513, 33}, Case{1, 5000, 64}}) {
         CAPTURE(b);
         CAPTURE(n);
         CAPTURE(c);
@@ -192,10 +192,10 @@ TEST_CASE("adaln_modulate forward and backward with scale/shift as halves of (B,
         check_fd([&](const Vec& v) { return ref::adaln_modulate_fwd(x, s, v, b, n, c); }, t, w, dt,
                  "ref dshift");
     }
-    CHECK_THROWS_WITH_AS(ops::adaln_modulate_fwd(Tensor::zeros(dev, {2, 3, 4}),
-                                                 Tensor::zeros(dev, {3, 4}),
-                                                 Tensor::zeros(dev, {2, 4})),
-                         doctest::Contains("adaln_modulate_fwd"), Error);
+    CHECK_THROWS_WITH_AS(
+        ops::adaln_modulate_fwd(Tensor::zeros(dev, {2, 3, 4}), Tensor::zeros(dev, {3, 4}),
+                                Tensor::zeros(dev, {2, 4})),
+        doctest::Contains("adaln_modulate_fwd"), Error);
 }
 
 TEST_CASE("qk_norm on q/k blocks of a packed qkv tensor, in place and into new tensors") {
@@ -203,8 +203,8 @@ TEST_CASE("qk_norm on q/k blocks of a packed qkv tensor, in place and into new t
     struct Case {
         int t, h, d;
     };
-    for (auto [t, h, d] : {Case{1, 8, 64}, Case{7, 8, 64}, Case{93, 2, 16}, Case{513, 3, 5},
-                           Case{5000, 2, 16}}) {
+    for (auto [t, h, d] :
+         {Case{1, 8, 64}, Case{7, 8, 64}, Case{93, 2, 16}, Case{513, 3, 5}, Case{5000, 2, 16}}) {
         CAPTURE(t);
         CAPTURE(h);
         CAPTURE(d);
@@ -236,8 +236,8 @@ TEST_CASE("qk_norm on q/k blocks of a packed qkv tensor, in place and into new t
         Vec want(after.size());
         for (int r = 0; r < t; ++r)
             for (int j = 0; j < w; ++j)
-                want[size_t(r) * w + j] = j >= hd && j < 2 * hd ? rk[size_t(r) * hd + j - hd]
-                                                                : qkv[size_t(r) * w + j];
+                want[size_t(r) * w + j] =
+                    j >= hd && j < 2 * hd ? rk[size_t(r) * hd + j - hd] : qkv[size_t(r) * w + j];
         RPF_CHECK_CLOSE(after, want, (Tol{1e-5, 1e-5}), "k normalised in place");
 
         // backward: dx written into the q block of a guarded (t, 3hd) gradient
@@ -321,8 +321,8 @@ TEST_CASE("batch_norm train and eval forward, running statistics, backward") {
             ops::batch_norm_bwd_into(xt, at_offset(dev, {n, c}, dy), m.tensor(), r.tensor(), gt,
                                      training, dx.tensor(), &dg.tensor(), &db.tensor(), 0.0f);
             Vec rdx, rdg, rdb;
-            ref::batch_norm_bwd(xd, test::to_double(dy), n, c, gd, rmd0, rvd0, training, eps,
-                                &rdx, &rdg, &rdb);
+            ref::batch_norm_bwd(xd, test::to_double(dy), n, c, gd, rmd0, rvd0, training, eps, &rdx,
+                                &rdg, &rdb);
             RPF_CHECK_CLOSE(dx.tensor().to_host(), rdx, (Tol{1e-4, 1e-4}), "dx");
             RPF_CHECK_CLOSE(dg.tensor().to_host(), rdg, (Tol{2e-4, 1e-4}), "dgamma");
             RPF_CHECK_CLOSE(db.tensor().to_host(), rdb, (Tol{2e-4, 1e-4}), "dbeta");

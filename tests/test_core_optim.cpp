@@ -17,7 +17,8 @@ TEST_CASE("AdamW matches the PyTorch update rule over 5 steps") {
     cfg.weight_decay = 0.01f;
     for (int64_t n : {1, 7, 93, 513, 5000}) {
         auto hp = randn(n, 1);
-        Tensor p = Tensor::from_host(dev, {n}, hp), m = Tensor::zeros(dev, {n}), v = Tensor::zeros(dev, {n});
+        Tensor p = Tensor::from_host(dev, {n}, hp), m = Tensor::zeros(dev, {n}),
+               v = Tensor::zeros(dev, {n});
         std::vector<double> rp = to_double(hp), rm(n, 0.0), rv(n, 0.0);
         for (int step = 1; step <= 5; ++step) {
             auto hg = randn(n, 100 + step);
@@ -38,7 +39,8 @@ TEST_CASE("AdamW matches the PyTorch update rule over 5 steps") {
         RPF_CHECK_CLOSE(v.to_host(), rv, (Tol{1e-7, 1e-5}), "adamw exp_avg_sq n=" << n);
     }
     Tensor p = Tensor::zeros(dev, {4}), g = Tensor::zeros(dev, {5});
-    CHECK_THROWS_WITH_AS(ops::adamw_step(p, g, p, p, cfg, 1e-3f, 1), doctest::Contains("equal in size"), Error);
+    CHECK_THROWS_WITH_AS(ops::adamw_step(p, g, p, p, cfg, 1e-3f, 1),
+                         doctest::Contains("equal in size"), Error);
 }
 
 TEST_CASE("global gradient norm and clipping") {
@@ -108,6 +110,7 @@ TEST_CASE("autograd: reused Vars accumulate, broadcasting reduces, closures run 
     ag::ParamStore ps;
     ps.add("a.weight", Tensor::full(dev, {2, 3}, 1.0f));
     CHECK(ps.num_parameters() == 6);
-    CHECK_THROWS_WITH_AS(ps.add("a.weight", Tensor::zeros(dev, {1})), doctest::Contains("duplicate"), Error);
+    CHECK_THROWS_WITH_AS(ps.add("a.weight", Tensor::zeros(dev, {1})),
+                         doctest::Contains("duplicate"), Error);
     CHECK_THROWS_WITH_AS(ps.get("b.weight"), doctest::Contains("b.weight"), Error);
 }

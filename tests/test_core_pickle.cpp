@@ -132,11 +132,11 @@ TEST_CASE("pickle: calls are inert and name their globals; the allow-list is int
 }
 
 TEST_CASE("pickle: protocol 0 INST and OBJ, PERSID, STACK_GLOBAL, NEWOBJ_EX stay inert") {
-    std::string s = "((S'a'\ni__main__\nEvil\np0\n";             // INST with one argument
-    s += "(c__main__\nEvil\nI5\no";                               // OBJ
-    s += "P17\n";                                                 // PERSID
-    s += "\x8c\x02os\x8c\x06system\x93";                          // STACK_GLOBAL
-    s += ")}\x92";                                                // NEWOBJ_EX(cls, (), {})
+    std::string s = "((S'a'\ni__main__\nEvil\np0\n";  // INST with one argument
+    s += "(c__main__\nEvil\nI5\no";                   // OBJ
+    s += "P17\n";                                     // PERSID
+    s += "\x8c\x02os\x8c\x06system\x93";              // STACK_GLOBAL
+    s += ")}\x92";                                    // NEWOBJ_EX(cls, (), {})
     s += "l.";
     PickleDoc d = unpickle(reinterpret_cast<const uint8_t*>(s.data()), s.size(), "t");
     const PyObject& r = d.at(d.root());
@@ -154,8 +154,9 @@ TEST_CASE("pickle: protocol 0 INST and OBJ, PERSID, STACK_GLOBAL, NEWOBJ_EX stay
 }
 
 TEST_CASE("pickle: errors name the opcode and the byte offset") {
-    CHECK(error_of({0x80, 0x02, 0xff}) == "stream.pkl: pickle: opcode (0xff) at byte 2: unknown "
-                                          "opcode (not pickle data, or corrupt)");
+    CHECK(error_of({0x80, 0x02, 0xff}) ==
+          "stream.pkl: pickle: opcode (0xff) at byte 2: unknown "
+          "opcode (not pickle data, or corrupt)");
     CHECK(error_of({0x80, 0x06}).find("PROTO (0x80) at byte 0: protocol 6") != std::string::npos);
     CHECK(error_of({0x80, 0x02, 'X', 0x10, 0, 0, 0, 'a'}).find("BINUNICODE (0x58) at byte 2") !=
           std::string::npos);
@@ -173,7 +174,8 @@ TEST_CASE("pickle: errors name the opcode and the byte offset") {
           std::string::npos);
     CHECK(error_of(bytes_of("S'abc\n.")).find("not a quoted string") != std::string::npos);
     CHECK(error_of({'(', 'K', 1, 'd', '.'}).find("odd number of items") != std::string::npos);
-    CHECK(error_of({0x8b, 0xff, 0xff, 0xff, 0xff, '.'}).find("negative length") != std::string::npos);
+    CHECK(error_of({0x8b, 0xff, 0xff, 0xff, 0xff, '.'}).find("negative length") !=
+          std::string::npos);
 }
 
 TEST_CASE("pickle: limits on objects, memo and marks; deep nesting and cycles") {

@@ -68,13 +68,14 @@ std::map<std::string, const TorchTensor*> state_of(const TorchFile& f) {
 
 }  // namespace
 
-TEST_CASE("torch file: every dtype, strides, shared storages; ZIP, legacy and PyTorch 2.x layouts") {
+TEST_CASE(
+    "torch file: every dtype, strides, shared storages; ZIP, legacy and PyTorch 2.x layouts") {
     SafeTensors want = read_safetensors(kData + "/ckpt_dtypes_expected.safetensors");
     for (const char* name : {"ckpt_dtypes.pt", "ckpt_dtypes_legacy.pt", "ckpt_zip64.pt"}) {
         CAPTURE(name);
         TorchFile f = TorchFile::open(kData + "/" + name);
         CHECK(f.format() == (std::string(name) == "ckpt_dtypes_legacy.pt" ? TorchFormat::kLegacy
-                                                                           : TorchFormat::kZip));
+                                                                          : TorchFormat::kZip));
         auto state = state_of(f);
         REQUIRE(state.size() == want.tensors.size());
         for (const auto& [key, t] : state) {
@@ -103,8 +104,9 @@ TEST_CASE("torch file: every dtype, strides, shared storages; ZIP, legacy and Py
     CHECK(z.archive_name() == "model-v2");
     CHECK(z.version() == 3);
     CHECK(TorchFile::open(kData + "/ckpt_dtypes.pt").archive_name() == "ckpt_dtypes");
-    CHECK(error_of([&] { TorchFile::open(kData + "/ckpt_bigendian.pt"); })
-              .find("ckpt_bigendian.pt: a big-endian checkpoint") != std::string::npos);
+    CHECK(error_of([&] {
+              TorchFile::open(kData + "/ckpt_bigendian.pt");
+          }).find("ckpt_bigendian.pt: a big-endian checkpoint") != std::string::npos);
 }
 
 TEST_CASE("torch file: the Lightning + RPF dict (rng_state, Counter, optimizer) reads inertly") {
@@ -161,7 +163,8 @@ TEST_CASE("torch file: a checkpoint whose unpickling runs code leaves no trace")
         CHECK(d.at(d.dict_get(cb, "exec")).name == "__builtin__.exec");
         CHECK(d.at(d.dict_get(cb, "import")).name == "importlib.import_module");
         const auto& fg = d.foreign_globals();
-        for (const char* g : {"posix.system", "io.open", "__builtin__.exec", "importlib.import_module"})
+        for (const char* g :
+             {"posix.system", "io.open", "__builtin__.exec", "importlib.import_module"})
             CHECK(fg.count(g) == 1);
         CHECK(fg.size() == 4);
     }
@@ -176,7 +179,9 @@ TEST_CASE("torch file: corrupt containers and tensors fail with the file and the
         TorchFile f(ByteSource::from_memory(std::move(b), "mem.ckpt"));
         return f.storages().size();
     };
-    CHECK(error_of([&] { open_mem({'h', 'e', 'l', 'l', 'o'}); }) ==
+    CHECK(error_of([&] {
+              open_mem({'h', 'e', 'l', 'l', 'o'});
+          }) ==
           "mem.ckpt: not a PyTorch checkpoint (neither a ZIP archive nor the legacy torch.save "
           "format)");
     std::vector<uint8_t> good = file_bytes(kData + "/ckpt_dtypes.pt");
@@ -204,16 +209,21 @@ TEST_CASE("torch file: corrupt containers and tensors fail with the file and the
             if (msg.empty()) msg = error_of([&] { g.read(*t, false, name); });
         CHECK(msg.find("fails its CRC-32 check (corrupt file)") != std::string::npos);
     }
-    CHECK(error_of([&] { open_mem(one_tensor_file(6, 16, {2, 3}, {3, 1})); })
-              .find("storage '0' needs 24 bytes (6 x 4), its record has 16") != std::string::npos);
-    CHECK(error_of([&] { open_mem(one_tensor_file(6, 24, {2, 4}, {3, 1})); })
-              .find("reach element 6 of storage '0', which holds 6") != std::string::npos);
-    CHECK(error_of([&] { open_mem(one_tensor_file(6, 24, {3}, {-1})); })
-              .find("negative size or stride") != std::string::npos);
-    CHECK(error_of([&] { open_mem(one_tensor_file(1, 4, {1ll << 40, 1ll << 40}, {0, 0})); })
-              .find("has too many elements") != std::string::npos);
+    CHECK(error_of([&] {
+              open_mem(one_tensor_file(6, 16, {2, 3}, {3, 1}));
+          }).find("storage '0' needs 24 bytes (6 x 4), its record has 16") != std::string::npos);
+    CHECK(error_of([&] {
+              open_mem(one_tensor_file(6, 24, {2, 4}, {3, 1}));
+          }).find("reach element 6 of storage '0', which holds 6") != std::string::npos);
+    CHECK(error_of([&] {
+              open_mem(one_tensor_file(6, 24, {3}, {-1}));
+          }).find("negative size or stride") != std::string::npos);
+    CHECK(error_of([&] {
+              open_mem(one_tensor_file(1, 4, {1ll << 40, 1ll << 40}, {0, 0}));
+          }).find("has too many elements") != std::string::npos);
     {  // a stride-0 view that would expand a 4-byte storage to 4 TB: listed, but never read
-        TorchFile f(ByteSource::from_memory(one_tensor_file(1, 4, {1 << 20, 1 << 20}, {0, 0}), "m"));
+        TorchFile f(
+            ByteSource::from_memory(one_tensor_file(1, 4, {1 << 20, 1 << 20}, {0, 0}), "m"));
         const TorchTensor* t = f.tensor(f.doc().dict_get(f.root(), "t"));
         REQUIRE(t != nullptr);
         CHECK(error_of([&] { f.read(*t, false, "t"); }).find("repeat elements beyond the limit") !=
@@ -221,10 +231,12 @@ TEST_CASE("torch file: corrupt containers and tensors fail with the file and the
     }
     test::PickleWriter p;
     p.proto().none().stop();
-    CHECK(error_of([&] { open_mem(zip_of({{"archive/other.pkl", p.bytes}})); })
-              .find("without '<archive>/data.pkl'") != std::string::npos);
-    CHECK(error_of([&] { open_mem(zip_of({{"m/constants.pkl", p.bytes}})); })
-              .find("a TorchScript archive") != std::string::npos);
+    CHECK(error_of([&] {
+              open_mem(zip_of({{"archive/other.pkl", p.bytes}}));
+          }).find("without '<archive>/data.pkl'") != std::string::npos);
+    CHECK(error_of([&] {
+              open_mem(zip_of({{"m/constants.pkl", p.bytes}}));
+          }).find("a TorchScript archive") != std::string::npos);
 }
 
 TEST_CASE("zip: the CRC-32 fast path equals zlib's for every length and alignment") {
@@ -239,7 +251,8 @@ TEST_CASE("zip: the CRC-32 fast path equals zlib's for every length and alignmen
             CAPTURE(off);
             CAPTURE(n);
             const uint32_t seed = static_cast<uint32_t>(n * 2654435761u);
-            REQUIRE(crc32_update(seed, buf.data() + off, n) == crc32_reference(seed, buf.data() + off, n));
+            REQUIRE(crc32_update(seed, buf.data() + off, n) ==
+                    crc32_reference(seed, buf.data() + off, n));
         }
     CHECK(crc32_update(0, "123456789", 9) == 0xCBF43926u);  // the CRC-32 check value
     std::vector<uint8_t> big(1 << 20, 0xA5);

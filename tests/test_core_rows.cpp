@@ -102,8 +102,7 @@ TEST_CASE("row_scale_add: y + h * m[row], without y, (N, 1) mask, bad shapes") {
             want_h[e] = double(h[e]) * m[r];
             want[e] = y[e] + want_h[e];
         }
-    RPF_CHECK_CLOSE(ops::row_scale_add(yt, ht, mt).to_host(), want, (Tol{1e-6, 1e-6}),
-                    "with y");
+    RPF_CHECK_CLOSE(ops::row_scale_add(yt, ht, mt).to_host(), want, (Tol{1e-6, 1e-6}), "with y");
     RPF_CHECK_CLOSE(ops::row_scale_add(Tensor(), ht, mt.view({rows, 1})).to_host(), want_h,
                     (Tol{1e-6, 1e-6}), "without y");
     CHECK_THROWS_AS(ops::row_scale_add(yt, ht, Tensor::zeros(dev, {rows + 1})), Error);
@@ -160,13 +159,15 @@ TEST_CASE("ag::drop_path_add: y + DropPath(h) with the Philox mask; grads; ident
     auto f_h = [&](const Vec& v) {
         Vec o(v.size());
         for (int r = 0; r < n; ++r)
-            for (int j = 0; j < c; ++j) o[size_t(r) * c + j] = yd[size_t(r) * c + j] + mask[r] * v[size_t(r) * c + j];
+            for (int j = 0; j < c; ++j)
+                o[size_t(r) * c + j] = yd[size_t(r) * c + j] + mask[r] * v[size_t(r) * c + j];
         return o;
     };
     auto f_y = [&](const Vec& v) {
         Vec o(v.size());
         for (int r = 0; r < n; ++r)
-            for (int j = 0; j < c; ++j) o[size_t(r) * c + j] = v[size_t(r) * c + j] + mask[r] * hd[size_t(r) * c + j];
+            for (int j = 0; j < c; ++j)
+                o[size_t(r) * c + j] = v[size_t(r) * c + j] + mask[r] * hd[size_t(r) * c + j];
         return o;
     };
     check_grad(f_h, hd, gd, vh->grad.to_host(), "dh (finite differences)");

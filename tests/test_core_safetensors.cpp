@@ -132,10 +132,10 @@ TEST_CASE("safetensors: half-precision conversions match analytic values") {
     CHECK(rpf::st_half_to_float(0x3c00) == 1.0f);
     CHECK(rpf::st_half_to_float(0xc000) == -2.0f);
     CHECK(rpf::st_half_to_float(0x7bff) == 65504.0f);
-    CHECK(rpf::st_half_to_float(0x0001) == std::ldexp(1.0f, -24));  // smallest subnormal
+    CHECK(rpf::st_half_to_float(0x0001) == std::ldexp(1.0f, -24));     // smallest subnormal
     CHECK(rpf::st_half_to_float(0x03ff) == std::ldexp(1023.0f, -24));  // largest subnormal
-    CHECK(rpf::st_half_to_float(0x0400) == std::ldexp(1.0f, -14));  // smallest normal
-    CHECK(rpf::st_half_to_float(0x3555) == 1365.0f / 4096.0f);      // 0.333251953125
+    CHECK(rpf::st_half_to_float(0x0400) == std::ldexp(1.0f, -14));     // smallest normal
+    CHECK(rpf::st_half_to_float(0x3555) == 1365.0f / 4096.0f);         // 0.333251953125
     CHECK(std::isinf(rpf::st_half_to_float(0x7c00)));
     CHECK(rpf::st_half_to_float(0xfc00) < 0);
     CHECK(std::isnan(rpf::st_half_to_float(0x7e00)));
@@ -180,9 +180,8 @@ TEST_CASE("safetensors: conversion errors name the tensor") {
 TEST_CASE("safetensors: every corruption is rejected with the file and tensor named") {
     // A valid two-tensor file to corrupt: a (2,) F32 at [0,8) and b (3,) I16 at [8,14).
     const std::vector<uint8_t> data(14, 0);
-    const std::string good =
-        R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
-        R"("b":{"dtype":"I16","shape":[3],"data_offsets":[8,14]}})";
+    const std::string good = R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
+                             R"("b":{"dtype":"I16","shape":[3],"data_offsets":[8,14]}})";
     REQUIRE(parse_error(raw_file(good, data)) == "");
 
     SUBCASE("shorter than the 8-byte length") {
@@ -302,8 +301,7 @@ TEST_CASE("safetensors: reading names the file on disk; unreadable paths fail cl
     CHECK_THROWS_AS(rpf::read_safetensors(dir / ("does-not-exist.safetensors")), rpf::Error);
     CHECK_THROWS_AS(rpf::read_safetensors(dir.path), rpf::Error);  // a directory
     // Writing into a directory that does not exist fails and leaves nothing behind.
-    CHECK_THROWS_AS(rpf::write_safetensors(dir / ("no/such/dir/x.safetensors"),
-                                           sample_tensors()),
+    CHECK_THROWS_AS(rpf::write_safetensors(dir / ("no/such/dir/x.safetensors"), sample_tensors()),
                     rpf::Error);
     // Inconsistent tensors are refused before anything is written.
     std::map<std::string, StTensor> bad;
@@ -336,8 +334,7 @@ TEST_CASE("safetensors: reads the fixture written by numpy / torch") {
     for (size_t i = 0; i < f32.size(); ++i) CHECK(f32[i] == 0.5f * float(i) - 1.0f);
     const std::vector<double> f64 = st.get_f64("f64");
     CHECK(f64 == std::vector<double>{1e-300, -2.5, 3.0, M_PI});
-    CHECK(st.get_i64("i64") ==
-          std::vector<int64_t>{-(int64_t(1) << 40), 0, 7, int64_t(1) << 62});
+    CHECK(st.get_i64("i64") == std::vector<int64_t>{-(int64_t(1) << 40), 0, 7, int64_t(1) << 62});
     CHECK(st.get_i32("i32") == std::vector<int32_t>{-5, 6, std::numeric_limits<int32_t>::max(),
                                                     std::numeric_limits<int32_t>::min()});
     CHECK(st.get_i64("i16") == std::vector<int64_t>{-32768, 32767, 3});
@@ -384,6 +381,6 @@ TEST_CASE("float to half rounds to nearest even and round-trips every half") {
     CHECK(rpf::st_float_to_half(1.0f + std::ldexp(1.0f, -11)) == 0x3c00u);
     CHECK(rpf::st_float_to_half(1.0f + 3 * std::ldexp(1.0f, -11)) == 0x3c02u);
     CHECK(rpf::st_float_to_half(70000.0f) == 0x7c00u);
-    CHECK(rpf::st_float_to_half(-std::ldexp(1.0f, -25)) == 0x8000u);         // tie to even zero
-    CHECK(rpf::st_float_to_half(std::ldexp(3.0f, -26)) == 0x0001u);         // 0.75 ulp -> 1 ulp
+    CHECK(rpf::st_float_to_half(-std::ldexp(1.0f, -25)) == 0x8000u);  // tie to even zero
+    CHECK(rpf::st_float_to_half(std::ldexp(3.0f, -26)) == 0x0001u);   // 0.75 ulp -> 1 ulp
 }

@@ -15,8 +15,8 @@
 #include <random>
 #include <set>
 
-#include "host/ops/serialize.hpp"
 #include <nlohmann/json.hpp>
+#include "host/ops/serialize.hpp"
 
 #include "host/safetensors.hpp"
 #include "tests/ref/serialize_ref.hpp"
@@ -192,10 +192,12 @@ TEST_CASE("serialize: Hilbert properties (bijection, face adjacency, self-simila
         I32 g = random_grid(n, depth, rng), obj = sorted_objects(n, 9, rng), gh(g);
         for (auto& v : gh) v >>= 1;
         Tensor to = Tensor::from_host_i32(dev, {int64_t(n)}, obj);
-        I64 fine = ops::encode_curves(Tensor::from_host_i32(dev, {int64_t(n), 3}, g), to, depth,
-                                      kOrders).to_host_i64();
+        I64 fine =
+            ops::encode_curves(Tensor::from_host_i32(dev, {int64_t(n), 3}, g), to, depth, kOrders)
+                .to_host_i64();
         I64 coarse = ops::encode_curves(Tensor::from_host_i32(dev, {int64_t(n), 3}, gh), to,
-                                        depth - 1, kOrders).to_host_i64();
+                                        depth - 1, kOrders)
+                         .to_host_i64();
         for (auto& v : fine) v >>= 3;
         CHECK(fine == coarse);
     }
@@ -209,8 +211,8 @@ TEST_CASE("serialize: stable radix sort vs std::stable_sort") {
         int bits;
         int distinct;  // 0: uniform over the bits; else that many distinct keys
     };
-    const Case cases[] = {{1, 8, 0},      {7, 3, 0},       {93, 13, 4},     {513, 32, 0},
-                          {513, 20, 2},   {5000, 24, 50},  {5000, 63, 0},   {5000, 9, 0},
+    const Case cases[] = {{1, 8, 0},       {7, 3, 0},          {93, 13, 4},    {513, 32, 0},
+                          {513, 20, 2},    {5000, 24, 50},     {5000, 63, 0},  {5000, 9, 0},
                           {200000, 32, 0}, {200000, 30, 1000}, {200000, 0, 0}, {4096, 40, 3}};
     for (const Case& c : cases) {
         CAPTURE(c.n);
@@ -220,8 +222,7 @@ TEST_CASE("serialize: stable radix sort vs std::stable_sort") {
         I64 pool_keys;
         for (int i = 0; i < c.distinct; ++i) pool_keys.push_back(int64_t(rng() & mask));
         I64 keys(c.n);
-        for (auto& k : keys)
-            k = c.distinct ? pool_keys[rng() % c.distinct] : int64_t(rng() & mask);
+        for (auto& k : keys) k = c.distinct ? pool_keys[rng() % c.distinct] : int64_t(rng() & mask);
         if (c.bits > 0) keys[0] = int64_t(mask);  // the largest key
         ops::SortResult r = ops::radix_sort_stable(Tensor::from_host_i64(dev, {c.n}, keys), c.bits);
         I32 want = ref::stable_argsort(keys);
@@ -328,9 +329,15 @@ TEST_CASE("serialize: serialize() rows, order, inverse under a row permutation")
 TEST_CASE("serialize: patch layout vs the official get_padding_and_inverse loop") {
     Device& dev = test::device();
     const std::vector<std::pair<std::vector<int64_t>, int>> cases = {
-        {{5000}, 1024},           {{1024}, 1024},       {{1025}, 1024},
-        {{3, 1024, 1025, 2048, 1}, 1024}, {{100, 7, 33}, 16}, {{17, 0, 40}, 16},
-        {{5000, 5000, 4999}, 1024}, {{1}, 1},           {{9, 10}, 3}};
+        {{5000}, 1024},
+        {{1024}, 1024},
+        {{1025}, 1024},
+        {{3, 1024, 1025, 2048, 1}, 1024},
+        {{100, 7, 33}, 16},
+        {{17, 0, 40}, 16},
+        {{5000, 5000, 4999}, 1024},
+        {{1}, 1},
+        {{9, 10}, 3}};
     for (const auto& [counts, K] : cases) {
         CAPTURE(K);
         CAPTURE(counts.size());
@@ -366,8 +373,8 @@ TEST_CASE("serialize: compose_index (order_pad and inv_pad)") {
     I32 two(600, 7);
     std::copy(outer.begin(), outer.end(), two.begin() + 300);
     Tensor t2 = Tensor::from_host_i32(dev, {2, 300}, two);
-    I32 got = ops::compose_index(t2.select(0, 1), Tensor::from_host_i32(dev, {777}, inner))
-                  .to_host_i32();
+    I32 got =
+        ops::compose_index(t2.select(0, 1), Tensor::from_host_i32(dev, {777}, inner)).to_host_i32();
     for (size_t i = 0; i < inner.size(); ++i)
         CHECK(got[i] == (inner[i] >= 0 && inner[i] < 300 ? outer[inner[i]] : -1));
     CHECK_THROWS_AS(ops::compose_index(Tensor::zeros(dev, {3}), t2.select(0, 0)), Error);

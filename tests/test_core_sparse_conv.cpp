@@ -121,8 +121,8 @@ TEST_CASE("sparse_conv forward matches the double reference (R1 and random table
                 CAPTURE(s.cin);
                 CAPTURE(s.cout);
                 CAPTURE(geometric);
-                Problem p = make_problem(n, n, s.ks, s.cin, s.cout, geometric,
-                                         1000 + n * 7 + s.cin);
+                Problem p =
+                    make_problem(n, n, s.ks, s.cin, s.cout, geometric, 1000 + n * 7 + s.cin);
                 if (geometric && n >= 93) CHECK(asymmetric(p.nbr, n, p.d.koff));
                 int koff = p.d.koff;
                 Tensor x = test::at_offset(dev, {n, s.cin}, p.x);
@@ -130,8 +130,7 @@ TEST_CASE("sparse_conv forward matches the double reference (R1 and random table
                 Tensor w = test::at_offset(dev, {s.cout, koff, s.cin}, p.w);
                 Tensor b = test::at_offset(dev, {s.cout}, p.b);
                 bool with_bias = (n % 2) == 1 || s.ks == 3;
-                Vec want = ref::sparse_conv_fwd(test::to_double(p.x), p.nbr,
-                                                test::to_double(p.w),
+                Vec want = ref::sparse_conv_fwd(test::to_double(p.x), p.nbr, test::to_double(p.w),
                                                 with_bias ? test::to_double(p.b) : Vec(), p.d);
                 // the direct kernel (default), and im2col + GEMM with automatic chunking and
                 // with a small chunk that splits every N > 37 unevenly
@@ -143,8 +142,9 @@ TEST_CASE("sparse_conv forward matches the double reference (R1 and random table
                     const bool direct = variant == 0 || variant >= 3;
                     ScopedEnv fv("RPF_SPCONV_FWD", direct ? "direct" : "gemm");
                     ScopedEnv cr("RPF_SPCONV_CHUNK_ROWS", chunk_str(variant == 2 ? 37 : 0));
-                    ScopedEnv nt("RPF_SPCONV_NT_ROWS",
-                                 variant == 3 ? "0" : variant == 4 ? "1000000000" : "");
+                    ScopedEnv nt("RPF_SPCONV_NT_ROWS", variant == 3   ? "0"
+                                                       : variant == 4 ? "1000000000"
+                                                                      : "");
                     test::Guarded y(dev, {n, s.cout});
                     ops::sparse_conv_fwd_into(x, nb, w, with_bias ? b : Tensor(), y.tensor());
                     RPF_CHECK_CLOSE(y.tensor().to_host(), want, (Tol{2e-4, 2e-4}), "forward");
@@ -198,8 +198,10 @@ TEST_CASE("sparse_conv: N_src != N_dst, 5-D spconv weight, no neighbours, empty 
     RPF_CHECK_CLOSE(y.to_host(), want, (Tol{2e-4, 2e-4}), "forward 5-D weight");
     {  // Cout = 10: partial output blocks of both direct kernels, with and without row order
         Problem q = make_problem(41, 30, 3, 8, 10, false, 79);
-        Tensor xq = Tensor::from_host(dev, {30, 8}, q.x), nq = Tensor::from_host_i32(dev, {41, 27}, q.nbr);
-        Tensor wq = Tensor::from_host(dev, {10, 27, 8}, q.w), bq = Tensor::from_host(dev, {10}, q.b);
+        Tensor xq = Tensor::from_host(dev, {30, 8}, q.x),
+               nq = Tensor::from_host_i32(dev, {41, 27}, q.nbr);
+        Tensor wq = Tensor::from_host(dev, {10, 27, 8}, q.w),
+               bq = Tensor::from_host(dev, {10}, q.b);
         Vec wantq = ref::sparse_conv_fwd(test::to_double(q.x), q.nbr, test::to_double(q.w),
                                          test::to_double(q.b), q.d);
         ScopedEnv fv("RPF_SPCONV_FWD", "direct");
@@ -208,9 +210,9 @@ TEST_CASE("sparse_conv: N_src != N_dst, 5-D spconv weight, no neighbours, empty 
             ScopedEnv ntv("RPF_SPCONV_NT_ROWS", nt);
             RPF_CHECK_CLOSE(ops::sparse_conv_fwd(xq, nq, wq, bq).to_host(), wantq,
                             (Tol{2e-4, 2e-4}), "forward, Cout 10");
-            RPF_CHECK_CLOSE(ops::sparse_conv_fwd(xq, nq, wq, bq, ops::sparse_conv_row_order(nq, 30))
-                                .to_host(),
-                            wantq, (Tol{2e-4, 2e-4}), "forward, Cout 10, row order");
+            RPF_CHECK_CLOSE(
+                ops::sparse_conv_fwd(xq, nq, wq, bq, ops::sparse_conv_row_order(nq, 30)).to_host(),
+                wantq, (Tol{2e-4, 2e-4}), "forward, Cout 10, row order");
         }
     }
 
@@ -285,12 +287,12 @@ TEST_CASE("sparse_conv device backward matches the reference backward") {
         const char* dw;  // RPF_SPCONV_DW: "" automatic, "direct", "gemm" (gemm: dX too)
     };
     const Case cases[] = {
-        {1, 1, {3, 32, 32}, true, 0, ""},          {7, 7, {5, 6, 32}, true, 0, ""},
-        {7, 7, {5, 6, 32}, true, 0, "direct"},     {93, 93, {3, 48, 16}, true, 0, ""},
-        {93, 93, {3, 48, 16}, true, 0, "gemm"},    {93, 50, {3, 16, 24}, false, 0, ""},
-        {93, 50, {3, 20, 7}, false, 0, "direct"},  {513, 513, {3, 64, 64}, true, 0, ""},
-        {513, 513, {3, 32, 32}, false, 0, ""},     {513, 513, {5, 6, 32}, true, 100, ""},
-        {513, 513, {5, 6, 32}, true, 0, "direct"}, {5000, 5000, {3, 32, 32}, true, 0, ""},
+        {1, 1, {3, 32, 32}, true, 0, ""},           {7, 7, {5, 6, 32}, true, 0, ""},
+        {7, 7, {5, 6, 32}, true, 0, "direct"},      {93, 93, {3, 48, 16}, true, 0, ""},
+        {93, 93, {3, 48, 16}, true, 0, "gemm"},     {93, 50, {3, 16, 24}, false, 0, ""},
+        {93, 50, {3, 20, 7}, false, 0, "direct"},   {513, 513, {3, 64, 64}, true, 0, ""},
+        {513, 513, {3, 32, 32}, false, 0, ""},      {513, 513, {5, 6, 32}, true, 100, ""},
+        {513, 513, {5, 6, 32}, true, 0, "direct"},  {5000, 5000, {3, 32, 32}, true, 0, ""},
         {5000, 5000, {3, 32, 32}, true, 0, "gemm"}, {5000, 5000, {5, 6, 32}, true, 0, ""},
         {5000, 5000, {3, 48, 16}, true, 777, ""},
     };
@@ -310,8 +312,8 @@ TEST_CASE("sparse_conv device backward matches the reference backward") {
         const int koff = p.d.koff, cin = c.s.cin, cout = c.s.cout;
         auto g = test::randn(static_cast<size_t>(c.n) * cout, 2001 + c.n);
         Vec rdx, rdw, rdb;
-        ref::sparse_conv_bwd(test::to_double(p.x), p.nbr, test::to_double(p.w),
-                             test::to_double(g), p.d, &rdx, &rdw, &rdb);
+        ref::sparse_conv_bwd(test::to_double(p.x), p.nbr, test::to_double(p.w), test::to_double(g),
+                             p.d, &rdx, &rdw, &rdb);
         Tensor x = test::at_offset(dev, {c.n_src, cin}, p.x);
         Tensor nb = Tensor::from_host_i32(dev, {c.n, koff}, p.nbr);
         Tensor w = test::at_offset(dev, {cout, koff, cin}, p.w);
@@ -349,8 +351,8 @@ TEST_CASE("sparse_conv_transpose lists every pair once, sorted; bad inputs throw
     Device& dev = test::device();
     const int n = 93;
     Idx nbr = r1_table(n, 3, 31);
-    ops::SparseConvCsr csr = ops::sparse_conv_transpose(
-        Tensor::from_host_i32(dev, {n, 27}, nbr), n);
+    ops::SparseConvCsr csr =
+        ops::sparse_conv_transpose(Tensor::from_host_i32(dev, {n, 27}, nbr), n);
     Idx off = csr.offsets.to_host_i32(), rows = csr.rows.to_host_i32();
     int64_t present = 0;
     for (int32_t v : nbr) present += v >= 0;
@@ -370,16 +372,15 @@ TEST_CASE("sparse_conv_transpose lists every pair once, sorted; bad inputs throw
     CHECK_THROWS_WITH_AS(ops::sparse_conv_transpose(Tensor::from_host_i32(dev, {n, 27}, bad), n),
                          doctest::Contains("nbr[5, 3]"), Error);
     bad[5 * 27 + 3] = -2;
-    CHECK_THROWS_AS(ops::sparse_conv_transpose(Tensor::from_host_i32(dev, {n, 27}, bad), n),
-                    Error);
+    CHECK_THROWS_AS(ops::sparse_conv_transpose(Tensor::from_host_i32(dev, {n, 27}, bad), n), Error);
     Tensor x = Tensor::zeros(dev, {n, 8});
     Tensor nb = Tensor::from_host_i32(dev, {n, 27}, nbr);
     CHECK_THROWS_WITH_AS(ops::sparse_conv_fwd(x, nb, Tensor::zeros(dev, {4, 26, 8}), Tensor()),
                          doctest::Contains("sparse_conv_fwd"), Error);
     CHECK_THROWS_AS(ops::sparse_conv_fwd(x, nb, Tensor::zeros(dev, {4, 27, 7}), Tensor()), Error);
-    CHECK_THROWS_AS(ops::sparse_conv_fwd(x, nb, Tensor::zeros(dev, {4, 27, 8}),
-                                         Tensor::zeros(dev, {5})),
-                    Error);
+    CHECK_THROWS_AS(
+        ops::sparse_conv_fwd(x, nb, Tensor::zeros(dev, {4, 27, 8}), Tensor::zeros(dev, {5})),
+        Error);
     Tensor dy = Tensor::zeros(dev, {n, 4});
     CHECK_THROWS_WITH_AS(ops::sparse_conv_bwd(x, nb, nullptr, Tensor::zeros(dev, {4, 27, 8}), dy,
                                               nullptr, nullptr, true),

@@ -22,13 +22,15 @@ PartMesh torus(double R, double r, int nu, int nv) {
     for (int i = 0; i < nu; ++i)
         for (int j = 0; j < nv; ++j) {
             const double u = 2 * M_PI * i / nu, v = 2 * M_PI * j / nv;
-            m.vertices.insert(m.vertices.end(), {float((R + r * std::cos(v)) * std::cos(u)),
-                                                 float((R + r * std::cos(v)) * std::sin(u)), float(r * std::sin(v))});
+            m.vertices.insert(m.vertices.end(),
+                              {float((R + r * std::cos(v)) * std::cos(u)),
+                               float((R + r * std::cos(v)) * std::sin(u)), float(r * std::sin(v))});
         }
     auto id = [&](int i, int j) { return (i % nu) * nv + (j % nv); };
     for (int i = 0; i < nu; ++i)
         for (int j = 0; j < nv; ++j)
-            m.faces.insert(m.faces.end(), {id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j), id(i + 1, j + 1), id(i, j + 1)});
+            m.faces.insert(m.faces.end(), {id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j),
+                                           id(i + 1, j + 1), id(i, j + 1)});
     return m;
 }
 
@@ -61,15 +63,18 @@ TEST_CASE("cylinder: closed, analytic volume; cuts give two closed parts with ex
             if (cut == CylinderCut::Horizontal) {
                 // cap area = the polygon's area on each side; part 0 is above the cut
                 float lo0 = 1e9, hi1 = -1e9;
-                for (size_t i = 1; i < o.parts[0].vertices.size(); i += 3) lo0 = std::min(lo0, o.parts[0].vertices[i]);
-                for (size_t i = 1; i < o.parts[1].vertices.size(); i += 3) hi1 = std::max(hi1, o.parts[1].vertices[i]);
+                for (size_t i = 1; i < o.parts[0].vertices.size(); i += 3)
+                    lo0 = std::min(lo0, o.parts[0].vertices[i]);
+                for (size_t i = 1; i < o.parts[1].vertices.size(); i += 3)
+                    hi1 = std::max(hi1, o.parts[1].vertices[i]);
                 CHECK(lo0 == doctest::Approx(hi1));
                 CHECK(lo0 >= 0.2 * h - 1e-6);
                 CHECK(lo0 <= 0.8 * h + 1e-6);
                 const double side = S * dia * std::sin(M_PI / S) * h;  // polygon perimeter x h
                 CHECK(td::mesh_area(o.parts[0]) + td::mesh_area(o.parts[1]) ==
                       doctest::Approx(side + 4 * poly_area).epsilon(1e-5));
-                CHECK(td::mesh_volume(o.parts[0]) == doctest::Approx(poly_area * (h - lo0)).epsilon(1e-5));
+                CHECK(td::mesh_volume(o.parts[0]) ==
+                      doctest::Approx(poly_area * (h - lo0)).epsilon(1e-5));
             }
         }
 }
@@ -89,7 +94,8 @@ TEST_CASE("a torus cut through its mid-plane: the cap is an annulus (polygon wit
     const double extra = td::mesh_area(a) + td::mesh_area(b) - td::mesh_area(t);
     // annulus radii at height d: R +- sqrt(r^2 - d^2) (the polygon approximation is within 1%)
     const double w = std::sqrt(0.09 - 0.0123 * 0.0123);
-    CHECK(extra == doctest::Approx(2 * M_PI * (std::pow(1 + w, 2) - std::pow(1 - w, 2))).epsilon(0.02));
+    CHECK(extra ==
+          doctest::Approx(2 * M_PI * (std::pow(1 + w, 2) - std::pow(1 - w, 2))).epsilon(0.02));
     // cap triangles face outwards (-z for the upper part, +z for the lower): no folds, so the
     // signed area equals the unsigned area (slivers of float-rounding size may have either sign)
     for (int side = 0; side < 2; ++side) {
@@ -138,7 +144,8 @@ TEST_CASE("fracture: k closed parts with the volume preserved; non-closed input 
     for (size_t f = 0; f < box.num_faces(); ++f)
         for (int k : {0, 2, 1}) {
             const int v = box.faces[3 * f + k];
-            soup.vertices.insert(soup.vertices.end(), &box.vertices[3 * v], &box.vertices[3 * v] + 3);
+            soup.vertices.insert(soup.vertices.end(), &box.vertices[3 * v],
+                                 &box.vertices[3 * v] + 3);
             soup.faces.push_back(int32_t(soup.faces.size()));
         }
     ObjectData ob = fracture_mesh(soup, 4, rng);
@@ -146,8 +153,10 @@ TEST_CASE("fracture: k closed parts with the volume preserved; non-closed input 
     // refusals, each with its reason
     PartMesh open = box;
     open.faces.resize(open.faces.size() - 3);
-    CHECK_THROWS_WITH_AS(fracture_mesh(open, 3, rng, "open.ply"), doctest::Contains("not watertight"), DataError);
-    CHECK_THROWS_WITH_AS(fracture_mesh(open, 3, rng, "open.ply"), doctest::Contains("open.ply"), DataError);
+    CHECK_THROWS_WITH_AS(fracture_mesh(open, 3, rng, "open.ply"),
+                         doctest::Contains("not watertight"), DataError);
+    CHECK_THROWS_WITH_AS(fracture_mesh(open, 3, rng, "open.ply"), doctest::Contains("open.ply"),
+                         DataError);
     PartMesh two = box;  // a second box sharing the edge (x=2, y=1) -> 4 faces on one edge
     PartMesh other = td::box_mesh({2, 1, 0}, {3, 2, 1});
     for (int32_t f : other.faces) two.faces.push_back(f + 8);
@@ -165,7 +174,8 @@ TEST_CASE("writers, export/import round trip and the info summary") {
     td::TempDir t;
     Rng rng(1);
     std::vector<ObjectData> objs;
-    for (int i = 0; i < 4; ++i) objs.push_back(make_cut_cylinder(0.5 + 0.1 * i, 0.5, CylinderCut::Horizontal, rng));
+    for (int i = 0; i < 4; ++i)
+        objs.push_back(make_cut_cylinder(0.5 + 0.1 * i, 0.5, CylinderCut::Horizontal, rng));
     for (const std::string fmt : {"hdf5", "ply"}) {
         auto w = make_dataset_writer(t / "root", "cyl", fmt);
         std::vector<std::string> tr, va;
@@ -175,7 +185,8 @@ TEST_CASE("writers, export/import round trip and the info summary") {
             (i < 3 ? tr : va).push_back(key);
         }
         w->finish(tr, va);
-        CHECK_THROWS_WITH_AS(make_dataset_writer(t / "root", "cyl", fmt), doctest::Contains("already exists"), DataError);
+        CHECK_THROWS_WITH_AS(make_dataset_writer(t / "root", "cyl", fmt),
+                             doctest::Contains("already exists"), DataError);
     }
     // both layouts read back identically
     auto h = Dataset::open(t / "root/cyl.hdf5", {"train"});
@@ -206,7 +217,8 @@ TEST_CASE("writers, export/import round trip and the info summary") {
     for (const auto& d : js["datasets"]) {
         std::vector<std::string> keys;
         for (auto it = d.begin(); it != d.end(); ++it) keys.push_back(it.key());
-        CHECK(keys == std::vector<std::string>{"name", "split", "objects", "parts_min", "parts_max", "meshes"});
+        CHECK(keys == std::vector<std::string>{"name", "split", "objects", "parts_min", "parts_max",
+                                               "meshes"});
         CHECK(d["name"] == "cyl");
         CHECK(d["objects"] == (d["split"] == "train" ? 3 : 1));
         CHECK(d["parts_min"] == 2);
@@ -233,7 +245,8 @@ TEST_CASE("writers, export/import round trip and the info summary") {
         w->add_object("msg/one/0", one);
         w->finish({"msg/good/0", "msg/bad/0", "msg/one/0", "msg/ghost/0"}, {});
     }
-    td::write_bytes(t / "root3/msg/msg/bad/0/part_001.ply", "ply\nformat binary_little_endian 1.0\nelement vertex");
+    td::write_bytes(t / "root3/msg/msg/bad/0/part_001.ply",
+                    "ply\nformat binary_little_endian 1.0\nelement vertex");
     auto sum = summarize(t / "root3", false);
     REQUIRE(sum.size() == 2);  // train, and the empty val split
     CHECK(sum[0].split == "train");
@@ -247,7 +260,13 @@ TEST_CASE("writers, export/import round trip and the info summary") {
     CHECK(all.find("msg/one/0") != std::string::npos);
     CHECK(all.find("part_001.ply") != std::string::npos);
     // an aborted writer leaves nothing behind
-    { auto w = make_dataset_writer(t / "root2", "gone", "ply"); w->add_object("gone/a/0", objs[0]); }
-    { auto w = make_dataset_writer(t / "root2", "gone", "hdf5"); w->add_object("gone/a/0", objs[0]); }
+    {
+        auto w = make_dataset_writer(t / "root2", "gone", "ply");
+        w->add_object("gone/a/0", objs[0]);
+    }
+    {
+        auto w = make_dataset_writer(t / "root2", "gone", "hdf5");
+        w->add_object("gone/a/0", objs[0]);
+    }
     CHECK(td::fs::is_empty(t / "root2"));
 }

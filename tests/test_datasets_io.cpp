@@ -17,8 +17,16 @@ using namespace rpf::data;
 using namespace rpf::test_data;
 
 namespace {
-std::string le_float(float f) { std::string s(4, '\0'); std::memcpy(s.data(), &f, 4); return s; }
-std::string le_int(int32_t v) { std::string s(4, '\0'); std::memcpy(s.data(), &v, 4); return s; }
+std::string le_float(float f) {
+    std::string s(4, '\0');
+    std::memcpy(s.data(), &f, 4);
+    return s;
+}
+std::string le_int(int32_t v) {
+    std::string s(4, '\0');
+    std::memcpy(s.data(), &v, 4);
+    return s;
+}
 std::string be(std::string s) { return std::string(s.rbegin(), s.rend()); }
 }  // namespace
 
@@ -51,9 +59,10 @@ TEST_CASE("PLY binary little and big endian, point-only, and encode_ply round tr
             for (float x : r) body += big ? be(le_float(x)) : le_float(x);
         body += char(3);
         for (int i : {2, 1, 0}) body += big ? be(le_int(i)) : le_int(i);
-        std::string hdr = std::string("ply\nformat ") + (big ? "binary_big_endian" : "binary_little_endian") +
-                          " 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
-                          "element face 1\nproperty list uchar int vertex_indices\nend_header\n";
+        std::string hdr =
+            std::string("ply\nformat ") + (big ? "binary_big_endian" : "binary_little_endian") +
+            " 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+            "element face 1\nproperty list uchar int vertex_indices\nend_header\n";
         write_bytes(t / "b.ply", hdr + body);
         PartMesh m = read_ply(t / "b.ply");
         REQUIRE(m.num_vertices() == 3);
@@ -76,8 +85,9 @@ TEST_CASE("PLY binary little and big endian, point-only, and encode_ply round tr
 
 TEST_CASE("PLY errors name the file and the problem") {
     TempDir t;
-    const std::string hdr = "ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\n"
-                            "property float y\nproperty float z\nend_header\n";
+    const std::string hdr =
+        "ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\n"
+        "property float y\nproperty float z\nend_header\n";
     write_bytes(t / "trunc.ply", hdr + std::string(50, '\0'));  // 10 vertices need 120 bytes
     try {
         read_ply(t / "trunc.ply");
@@ -89,18 +99,23 @@ TEST_CASE("PLY errors name the file and the problem") {
     write_bytes(t / "nohdr.ply", "ply\nformat ascii 1.0\nelement vertex 1\n");
     CHECK_THROWS_WITH_AS(read_ply(t / "nohdr.ply"), doctest::Contains("end_header"), DataError);
     write_bytes(t / "junk.ply", "PK\x03\x04 not a ply at all");
-    CHECK_THROWS_WITH_AS(read_ply(t / "junk.ply"), doctest::Contains("does not start with 'ply'"), DataError);
-    write_bytes(t / "bad.ply", "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
-                               "property float z\nend_header\n1 2 zz\n");
+    CHECK_THROWS_WITH_AS(read_ply(t / "junk.ply"), doctest::Contains("does not start with 'ply'"),
+                         DataError);
+    write_bytes(t / "bad.ply",
+                "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+                "property float z\nend_header\n1 2 zz\n");
     CHECK_THROWS_WITH_AS(read_ply(t / "bad.ply"), doctest::Contains("malformed"), DataError);
-    CHECK_THROWS_WITH_AS(read_part_file(t / "missing.ply"), doctest::Contains("missing.ply"), DataError);
+    CHECK_THROWS_WITH_AS(read_part_file(t / "missing.ply"), doctest::Contains("missing.ply"),
+                         DataError);
     CHECK_THROWS_WITH_AS(read_part_file(t / "x.xyz"), doctest::Contains("unsupported"), DataError);
 }
 
 TEST_CASE("OBJ, OFF and STL through OpenMesh give the same triangles") {
     TempDir t;
-    write_bytes(t / "q.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 2 1 5\n");
-    write_bytes(t / "q.off", "OFF\n5 3 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n3 1 0 4\n");
+    write_bytes(t / "q.obj",
+                "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 2 1 5\n");
+    write_bytes(t / "q.off",
+                "OFF\n5 3 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n3 1 0 4\n");
     for (const char* f : {"q.obj", "q.off"}) {
         PartMesh m = read_part_file(t / f);
         INFO(f);
@@ -108,13 +123,15 @@ TEST_CASE("OBJ, OFF and STL through OpenMesh give the same triangles") {
         CHECK(m.num_faces() == 3);
         CHECK(mesh_area(m) == doctest::Approx(1.5));
     }
-    write_bytes(t / "s.stl", "solid s\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 2 0 0\n"
-                             "vertex 0 2 0\nendloop\nendfacet\nendsolid s\n");
+    write_bytes(t / "s.stl",
+                "solid s\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 2 0 0\n"
+                "vertex 0 2 0\nendloop\nendfacet\nendsolid s\n");
     PartMesh s = read_part_file(t / "s.stl");
     CHECK(s.num_faces() == 1);
     CHECK(mesh_area(s) == doctest::Approx(2.0));
     write_bytes(t / "broken.off", "OFF\n5 3 0\n0 0\n");
-    CHECK_THROWS_WITH_AS(read_part_file(t / "broken.off"), doctest::Contains("truncated file"), DataError);
+    CHECK_THROWS_WITH_AS(read_part_file(t / "broken.off"), doctest::Contains("truncated file"),
+                         DataError);
 }
 
 // Writes an HDF5 file the way the Objaverse converter does (raw C API, independent of our writer).
@@ -131,18 +148,24 @@ static void write_official_style_h5(const std::string& path, int nparts_obj0) {
             int64_t fc[3] = {0, 1, 2};
             hsize_t d[2] = {3, 3}, df[2] = {1, 3};
             hid_t s = H5Screate_simple(2, d, nullptr), sf = H5Screate_simple(2, df, nullptr);
-            hid_t dv = H5Dcreate2(grp, "vertices", H5T_IEEE_F64LE, s, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+            hid_t dv = H5Dcreate2(grp, "vertices", H5T_IEEE_F64LE, s, H5P_DEFAULT, H5P_DEFAULT,
+                                  H5P_DEFAULT);
             H5Dwrite(dv, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v);
-            hid_t dfc = H5Dcreate2(grp, "faces", H5T_STD_I64LE, sf, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+            hid_t dfc =
+                H5Dcreate2(grp, "faces", H5T_STD_I64LE, sf, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
             H5Dwrite(dfc, H5T_NATIVE_INT64, H5S_ALL, H5S_ALL, H5P_DEFAULT, fc);
-            H5Dclose(dv); H5Dclose(dfc); H5Sclose(s); H5Sclose(sf); H5Gclose(grp);
+            H5Dclose(dv);
+            H5Dclose(dfc);
+            H5Sclose(s);
+            H5Sclose(sf);
+            H5Gclose(grp);
         }
     }
     // fixed-length (not variable), null-padded strings as numpy 'S13' writes them: the first two
     // keys fill all 13 bytes (no terminator); one key listed but missing
-    const char keys[3][13] = {{'t','o','y','/','o','b','j','0','/','f','r','a','g'},
-                              {'t','o','y','/','o','b','j','1','/','f','r','a','g'},
-                              {'t','o','y','/','g','h','o','s','t','/','f','r'}};
+    const char keys[3][13] = {{'t', 'o', 'y', '/', 'o', 'b', 'j', '0', '/', 'f', 'r', 'a', 'g'},
+                              {'t', 'o', 'y', '/', 'o', 'b', 'j', '1', '/', 'f', 'r', 'a', 'g'},
+                              {'t', 'o', 'y', '/', 'g', 'h', 'o', 's', 't', '/', 'f', 'r'}};
     hid_t st = H5Tcopy(H5T_C_S1);
     H5Tset_size(st, 13);
     H5Tset_strpad(st, H5T_STR_NULLPAD);
@@ -150,7 +173,11 @@ static void write_official_style_h5(const std::string& path, int nparts_obj0) {
     hid_t s = H5Screate_simple(1, &n, nullptr);
     hid_t ds = H5Dcreate2(f, "data_split/toy/train", st, s, lcpl, H5P_DEFAULT, H5P_DEFAULT);
     H5Dwrite(ds, st, H5S_ALL, H5S_ALL, H5P_DEFAULT, keys);
-    H5Dclose(ds); H5Sclose(s); H5Tclose(st); H5Pclose(lcpl); H5Fclose(f);
+    H5Dclose(ds);
+    H5Sclose(s);
+    H5Tclose(st);
+    H5Pclose(lcpl);
+    H5Fclose(f);
 }
 
 TEST_CASE("HDF5 official layout: sorted part names, int64 faces, double vertices, missing keys") {
@@ -223,10 +250,13 @@ TEST_CASE("HDF5 writer round trip and truncated / corrupt files") {
     }
     CHECK(threw);
     write_bytes(t / "junk.hdf5", "this is not hdf5");
-    CHECK_THROWS_WITH_AS(Dataset::open(t / "junk.hdf5", {"train"}), doctest::Contains("not an HDF5 file"),
-                         DataError);
+    CHECK_THROWS_WITH_AS(Dataset::open(t / "junk.hdf5", {"train"}),
+                         doctest::Contains("not an HDF5 file"), DataError);
     // an aborted writer leaves no file behind
-    { Hdf5Writer w(t / "aborted.hdf5", "aborted"); w.add_object("aborted/x/0", obj); }
+    {
+        Hdf5Writer w(t / "aborted.hdf5", "aborted");
+        w.add_object("aborted/x/0", obj);
+    }
     CHECK(!fs::exists(t / "aborted.hdf5"));
     for (const auto& e : fs::directory_iterator(t.path))
         CHECK(e.path().string().find(".tmp.") == std::string::npos);
@@ -262,7 +292,8 @@ TEST_CASE("demo data: PLY folders discovered, every part readable, values match 
     std::ifstream in(f);
     REQUIRE(in.good());
     std::string line;
-    while (std::getline(in, line) && line != "end_header") {}
+    while (std::getline(in, line) && line != "end_header") {
+    }
     std::getline(in, line);
     std::istringstream ls(line);
     double x, y, z, nx, ny, nz;
@@ -272,7 +303,7 @@ TEST_CASE("demo data: PLY folders discovered, every part readable, values match 
     CHECK(m.vertices[2] == float(z));
     CHECK(m.normals[0] == float(nx));
     CHECK(m.num_vertices() == read_ply_header(f).vertices);
-// raw check: binary ikea part, first vertex float right after the header
+    // raw check: binary ikea part, first vertex float right after the header
     const std::string g = root + "/" + set.binary_part;
     const std::string bytes = read_file_bytes(g);
     const size_t off = bytes.find("end_header\n") + 11;
@@ -285,16 +316,18 @@ TEST_CASE("demo data: PLY folders discovered, every part readable, values match 
     CHECK(mi.num_faces() == read_ply_header(g).faces);
     // selection by name, and an unknown name
     CHECK(open_data_root(root, {"ikea"}, {"val"}).size() == 1);
-    CHECK_THROWS_WITH_AS(open_data_root(root, {"nope"}, {"val"}), doctest::Contains("nope"), DataError);
+    CHECK_THROWS_WITH_AS(open_data_root(root, {"nope"}, {"val"}), doctest::Contains("nope"),
+                         DataError);
 }
 
 TEST_CASE("corrupted PLY bytes never crash: a clean result or a DataError") {
     PartMesh m = box_mesh({0, 0, 0}, {1, 2, 3});
     m.normals.assign(m.vertices.size(), 0.5f);
     const std::string good = encode_ply(m);
-    const std::string ascii = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-                        "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
-                        "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+    const std::string ascii =
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+        "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
     rpf::data::Rng rng(12345);
     int ok = 0, errors = 0;
     for (const std::string* src : {&good, &ascii})
@@ -314,7 +347,9 @@ TEST_CASE("corrupted PLY bytes never crash: a clean result or a DataError") {
     CHECK(ok + errors == 600);
     CHECK(errors > 0);
     // a header claiming 10^12 vertices is rejected before any allocation
-    const std::string huge = "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\n"
-                             "property float x\nproperty float y\nproperty float z\nend_header\n" + std::string(64, '\0');
+    const std::string huge =
+        "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\n"
+        "property float x\nproperty float y\nproperty float z\nend_header\n" +
+        std::string(64, '\0');
     CHECK_THROWS_WITH_AS(parse_ply(huge, "huge.ply"), doctest::Contains("truncated"), DataError);
 }

@@ -83,7 +83,10 @@ TEST_CASE("batch contract on the demo data: shapes, padding, anchors") {
                     for (int k = 0; k < 9; ++k) CHECK(b.rotations[(i * 64 + p) * 9 + k] == 0.f);
                     CHECK(b.anchor_parts[i * 64 + p] == 0);
                 }
-                if (b.anchor_parts[i * 64 + p]) { ++anchors; anchor_pts = n; }
+                if (b.anchor_parts[i * 64 + p]) {
+                    ++anchors;
+                    anchor_pts = n;
+                }
             }
             CHECK(sum == 5000);
             CHECK(anchors == 1);
@@ -118,7 +121,8 @@ TEST_CASE("loader results do not depend on the worker count; seeds, shuffle and 
         while (loader.next(b)) out.push_back(std::move(b));
         return out;
     };
-    auto a = run(0, 1, 0, true), b = run(2, 1, 0, true), c = run(3, 1, 1, true), d = run(0, 2, 0, true);
+    auto a = run(0, 1, 0, true), b = run(2, 1, 0, true), c = run(3, 1, 1, true),
+         d = run(0, 2, 0, true);
     REQUIRE(a.size() == 3);
     REQUIRE(b.size() == 3);
     std::vector<int> order;
@@ -132,7 +136,7 @@ TEST_CASE("loader results do not depend on the worker count; seeds, shuffle and 
     std::vector<int> sorted = order;
     std::sort(sorted.begin(), sorted.end());
     CHECK(sorted == std::vector<int>{0, 1, 2, 3, 4, 5, 6});  // a permutation of all objects
-    CHECK(order != sorted);                                   // seed 1 does shuffle 7 objects
+    CHECK(order != sorted);                                  // seed 1 does shuffle 7 objects
     CHECK(a[0].pointclouds != c[0].pointclouds);             // another epoch, other draws
     CHECK(a[0].pointclouds != d[0].pointclouds);             // another seed
     auto e = run(2, 1, 0, false);
@@ -176,19 +180,27 @@ TEST_CASE("bad objects in a PLY dataset: each case named, skip or fail") {
     toy.write_split();
 
     // open-time problems (missing folder, part counts) under fail
-    CHECK_THROWS_WITH_AS(Dataset::open(toy.root, {"train", OnBad::Fail}), doctest::Contains("toy/single/0"), DataError);
+    CHECK_THROWS_WITH_AS(Dataset::open(toy.root, {"train", OnBad::Fail}),
+                         doctest::Contains("toy/single/0"), DataError);
     std::vector<std::string> warnings;
     set_warning_sink([&](const std::string& w) { warnings.push_back(w); });
     auto ds = Dataset::open(toy.root, {"train", OnBad::Skip});
-    auto joined = [&] { std::string s; for (auto& w : warnings) s += w + "\n"; return s; };
+    auto joined = [&] {
+        std::string s;
+        for (auto& w : warnings) s += w + "\n";
+        return s;
+    };
     CHECK(joined().find("toy/single/0': has 1 part") != std::string::npos);
     CHECK(joined().find("toy/many/0': has 65 parts") != std::string::npos);
-    CHECK(joined().find("toy/ghost/0': listed in the split but its folder is missing") != std::string::npos);
+    CHECK(joined().find("toy/ghost/0': listed in the split but its folder is missing") !=
+          std::string::npos);
     CHECK(ds->problems().size() == 3);
     // load-time problems, each with its own message
-    const std::map<std::string, std::string> expect = {
-        {"toy/nan/0", "NaN or Inf vertex"}, {"toy/inf/0", "NaN or Inf vertex"},
-        {"toy/flat/0", "only degenerate"}, {"toy/empty/0", "no vertices"}, {"toy/trunc/0", "truncated"}};
+    const std::map<std::string, std::string> expect = {{"toy/nan/0", "NaN or Inf vertex"},
+                                                       {"toy/inf/0", "NaN or Inf vertex"},
+                                                       {"toy/flat/0", "only degenerate"},
+                                                       {"toy/empty/0", "no vertices"},
+                                                       {"toy/trunc/0", "truncated"}};
     size_t ok = 0;
     for (size_t i = 0; i < ds->size(); ++i) {
         CAPTURE(ds->key(i));
@@ -239,7 +251,8 @@ TEST_CASE("bad objects in a PLY dataset: each case named, skip or fail") {
     DataLoader fail_loader({ds2}, lo);
     bool threw = false;
     try {
-        while (fail_loader.next(b)) {}
+        while (fail_loader.next(b)) {
+        }
     } catch (const DataError& e) {
         threw = true;
         CHECK(std::string(e.what()).find("toy/nan/0") != std::string::npos);
@@ -264,8 +277,8 @@ TEST_CASE("bad objects in an HDF5 dataset: 65 parts, empty part, NaN, skip or fa
         w.add_object("bad/one/0", one);
         w.finish({"bad/ok/0", "bad/many/0", "bad/nan/0", "bad/one/0", "bad/missing/0"}, {});
     }
-    CHECK_THROWS_WITH_AS(Dataset::open(t / "bad.hdf5", {"train", OnBad::Fail}), doctest::Contains("bad/many/0"),
-                         DataError);
+    CHECK_THROWS_WITH_AS(Dataset::open(t / "bad.hdf5", {"train", OnBad::Fail}),
+                         doctest::Contains("bad/many/0"), DataError);
     int nw = 0;
     set_warning_sink([&](const std::string&) { ++nw; });
     auto ds = Dataset::open(t / "bad.hdf5", {"train", OnBad::Skip});
@@ -286,7 +299,9 @@ TEST_CASE("bad objects in an HDF5 dataset: 65 parts, empty part, NaN, skip or fa
             hid_t ds2 = H5Dcreate2(f, p, H5T_IEEE_F32LE, s, lcpl, H5P_DEFAULT, H5P_DEFAULT);
             H5Dclose(ds2);
         }
-        H5Sclose(s); H5Pclose(lcpl); H5Fclose(f);
+        H5Sclose(s);
+        H5Pclose(lcpl);
+        H5Fclose(f);
     }
     Hdf5Reader r(t / "empty.hdf5");
     ObjectData e = r.read_object("bad/empty/0");
@@ -350,7 +365,8 @@ TEST_CASE("limit_per_dataset keeps the first objects of EACH dataset, then limit
         Batch bt;
         while (loader.next(bt))
             for (int i = 0; i < bt.B; ++i)
-                got.push_back(bt.dataset_name[size_t(i)] + "/" + std::to_string(bt.index[size_t(i)]));
+                got.push_back(bt.dataset_name[size_t(i)] + "/" +
+                              std::to_string(bt.index[size_t(i)]));
         CHECK(got.size() == loader.size());
         return got;
     };

@@ -23,11 +23,13 @@ namespace {
 // Icosphere of radius r (subdivided `level` times), outward triangles.
 PartMesh icosphere(double r, int level) {
     const double t = (1 + std::sqrt(5.0)) / 2;
-    std::vector<std::array<double, 3>> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0}, {0, -1, t}, {0, 1, t},
-                                            {0, -1, -t}, {0, 1, -t}, {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
-    std::vector<std::array<int, 3>> f = {{0, 11, 5}, {0, 5, 1}, {0, 1, 7}, {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
-                                         {11, 10, 2}, {10, 7, 6}, {7, 1, 8}, {3, 9, 4}, {3, 4, 2}, {3, 2, 6}, {3, 6, 8},
-                                         {3, 8, 9}, {4, 9, 5}, {2, 4, 11}, {6, 2, 10}, {8, 6, 7}, {9, 8, 1}};
+    std::vector<std::array<double, 3>> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0},
+                                            {0, -1, t}, {0, 1, t}, {0, -1, -t}, {0, 1, -t},
+                                            {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
+    std::vector<std::array<int, 3>> f = {
+        {0, 11, 5},  {0, 5, 1},  {0, 1, 7},  {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
+        {11, 10, 2}, {10, 7, 6}, {7, 1, 8},  {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
+        {3, 8, 9},   {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
     auto unit = [](std::array<double, 3> a) {
         const double n = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
         return std::array<double, 3>{a[0] / n, a[1] / n, a[2] / n};
@@ -39,7 +41,8 @@ PartMesh icosphere(double r, int level) {
             auto key = std::minmax(a, b);
             auto it = mid.find(key);
             if (it != mid.end()) return it->second;
-            v.push_back(unit({v[size_t(a)][0] + v[size_t(b)][0], v[size_t(a)][1] + v[size_t(b)][1], v[size_t(a)][2] + v[size_t(b)][2]}));
+            v.push_back(unit({v[size_t(a)][0] + v[size_t(b)][0], v[size_t(a)][1] + v[size_t(b)][1],
+                              v[size_t(a)][2] + v[size_t(b)][2]}));
             return mid[key] = int(v.size()) - 1;
         };
         std::vector<std::array<int, 3>> g;
@@ -65,7 +68,8 @@ double sphere_overlap(double r, const std::array<double, 3>& ca, const std::arra
     double na = 0, nb = 0, both = 0;
     for (int i = 0; i < nz; ++i)
         for (int j = 0; j < nphi; ++j) {
-            const double z = -1 + (i + 0.5) * 2.0 / nz, phi = (j + 0.5) * 2 * M_PI / nphi, s = std::sqrt(1 - z * z);
+            const double z = -1 + (i + 0.5) * 2.0 / nz, phi = (j + 0.5) * 2 * M_PI / nphi,
+                         s = std::sqrt(1 - z * z);
             const double p[3] = {r * s * std::cos(phi), r * s * std::sin(phi), r * z};
             const bool a = p[0] * ca[0] + p[1] * ca[1] + p[2] * ca[2] > r * r;
             const bool b = p[0] * cb[0] + p[1] * cb[1] + p[2] * cb[2] > r * r;
@@ -76,7 +80,8 @@ double sphere_overlap(double r, const std::array<double, 3>& ca, const std::arra
     return both / std::min(na, nb);
 }
 
-double coverage_from(const PartMesh& m, double radius, const double eye[3], int samples, uint64_t seed) {
+double coverage_from(const PartMesh& m, double radius, const double eye[3], int samples,
+                     uint64_t seed) {
     const double origin[3] = {0, 0, 0};
     const Camera cam = Camera::look_at(eye, origin, 0.3, radius, 256);
     Rng rng(seed);
@@ -109,7 +114,9 @@ TEST_CASE("pairs: point-triangle and point-mesh distances are exact") {
                 const double u = double(i) / n, v = double(j) / n;
                 double q[3];
                 for (int d = 0; d < 3; ++d) q[d] = a[d] + u * (b[d] - a[d]) + v * (c[d] - a[d]);
-                best = std::min(best, std::sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]) + (p[2] - q[2]) * (p[2] - q[2])));
+                best = std::min(
+                    best, std::sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]) +
+                                    (p[2] - q[2]) * (p[2] - q[2])));
             }
         const double d = point_triangle_distance(p, a, b, c);
         CHECK(d <= best + 1e-12);
@@ -117,15 +124,18 @@ TEST_CASE("pairs: point-triangle and point-mesh distances are exact") {
     }
     // a mesh: the k-d tree answer equals the minimum over all faces
     PartMesh m = icosphere(0.5, 2);
-    for (size_t i = 0; i < m.vertices.size(); i += 3) m.vertices[i] *= 1.7f;  // an ellipsoid, uneven faces
+    for (size_t i = 0; i < m.vertices.size(); i += 3)
+        m.vertices[i] *= 1.7f;  // an ellipsoid, uneven faces
     const MeshDistance dist(m);
     for (int k = 0; k < 200; ++k) {
-        const double p[3] = {rng.uniform(-1.2, 1.2), rng.uniform(-0.8, 0.8), rng.uniform(-0.8, 0.8)};
+        const double p[3] = {rng.uniform(-1.2, 1.2), rng.uniform(-0.8, 0.8),
+                             rng.uniform(-0.8, 0.8)};
         double brute = 1e9;
         for (size_t f = 0; f < m.num_faces(); ++f) {
             double v[3][3];
             for (int j = 0; j < 3; ++j)
-                for (int d = 0; d < 3; ++d) v[j][d] = m.vertices[3 * size_t(m.faces[3 * f + size_t(j)]) + size_t(d)];
+                for (int d = 0; d < 3; ++d)
+                    v[j][d] = m.vertices[3 * size_t(m.faces[3 * f + size_t(j)]) + size_t(d)];
             brute = std::min(brute, point_triangle_distance(p, v[0], v[1], v[2]));
         }
         CHECK(dist(p) == doctest::Approx(brute).epsilon(1e-12));
@@ -140,7 +150,8 @@ TEST_CASE("pairs: visible share of a cube and of a sphere equals the analytic va
     const PartMesh sphere = icosphere(0.5, 4);
     for (double D : {1.0, 1.5, 3.0}) {
         const double eye[3] = {0.6 * D, -0.8 * D, 0};
-        CHECK(coverage_from(sphere, 0.5, eye, 40000, 3) == doctest::Approx((1 - 0.5 / D) / 2).epsilon(0.03));
+        CHECK(coverage_from(sphere, 0.5, eye, 40000, 3) ==
+              doctest::Approx((1 - 0.5 / D) / 2).epsilon(0.03));
     }
 }
 
@@ -160,7 +171,9 @@ TEST_CASE("pairs: overlap of two sphere views follows the spherical caps") {
     }
 }
 
-TEST_CASE("pairs: a generated pair meets its overlap and coverage, and its ground truth maps source onto target") {
+TEST_CASE(
+    "pairs: a generated pair meets its overlap and coverage, and its ground truth maps source onto "
+    "target") {
     const PartMesh sphere = normalize_to_unit_diagonal(icosphere(1.0, 4));
     ScanOptions o = quiet_options();
     o.overlap = {0.55, 0.55};
@@ -170,11 +183,14 @@ TEST_CASE("pairs: a generated pair meets its overlap and coverage, and its groun
     CHECK(std::abs(pr.overlap - 0.55) <= o.overlap_tolerance);
     // independent check: the exact cap geometry of the two cameras
     const double r = 1.0 / (2 * std::sqrt(3.0));  // unit diagonal
-    CHECK(sphere_overlap(r, pr.target.camera.c, pr.source.camera.c) == doctest::Approx(0.55).epsilon(0.08));
+    CHECK(sphere_overlap(r, pr.target.camera.c, pr.source.camera.c) ==
+          doctest::Approx(0.55).epsilon(0.08));
     for (const Scan* sc : {&pr.target, &pr.source}) {
         CHECK(sc->coverage >= o.coverage.lo);
         CHECK(sc->coverage <= o.coverage.hi);
-        const double D = std::sqrt(sc->camera.c[0] * sc->camera.c[0] + sc->camera.c[1] * sc->camera.c[1] + sc->camera.c[2] * sc->camera.c[2]);
+        const double D =
+            std::sqrt(sc->camera.c[0] * sc->camera.c[0] + sc->camera.c[1] * sc->camera.c[1] +
+                      sc->camera.c[2] * sc->camera.c[2]);
         CHECK(D >= o.distance.lo);
         CHECK(D <= o.distance.hi);
         CHECK(sc->coverage == doctest::Approx((1 - r / D) / 2).epsilon(0.05));
@@ -184,21 +200,25 @@ TEST_CASE("pairs: a generated pair meets its overlap and coverage, and its groun
     // camera frame -> object frame, and the ground truth source camera -> target camera
     double worst_obj = 0, worst_gt = 0;
     for (size_t i = 0; i < pr.source.camera_frame.num_vertices(); ++i) {
-        const double y[3] = {pr.source.camera_frame.vertices[3 * i], pr.source.camera_frame.vertices[3 * i + 1],
+        const double y[3] = {pr.source.camera_frame.vertices[3 * i],
+                             pr.source.camera_frame.vertices[3 * i + 1],
                              pr.source.camera_frame.vertices[3 * i + 2]};
         double x[3], want[3];
         pr.source.camera.to_object(y, x);
         pr.target.camera.to_camera(x, want);
         for (int d = 0; d < 3; ++d) {
-            worst_obj = std::max(worst_obj, std::abs(x[d] - pr.source.object_frame.vertices[3 * i + size_t(d)]));
-            const double got = y[0] * pr.R[3 * size_t(d)] + y[1] * pr.R[3 * size_t(d) + 1] + y[2] * pr.R[3 * size_t(d) + 2] + pr.t[size_t(d)];
+            worst_obj = std::max(
+                worst_obj, std::abs(x[d] - pr.source.object_frame.vertices[3 * i + size_t(d)]));
+            const double got = y[0] * pr.R[3 * size_t(d)] + y[1] * pr.R[3 * size_t(d) + 1] +
+                               y[2] * pr.R[3 * size_t(d) + 2] + pr.t[size_t(d)];
             worst_gt = std::max(worst_gt, std::abs(got - want[d]));
         }
     }
     CHECK(worst_obj < 1e-5);
     CHECK(worst_gt < 1e-5);
     // R is a rotation
-    double det = pr.R[0] * (pr.R[4] * pr.R[8] - pr.R[5] * pr.R[7]) - pr.R[1] * (pr.R[3] * pr.R[8] - pr.R[5] * pr.R[6]) +
+    double det = pr.R[0] * (pr.R[4] * pr.R[8] - pr.R[5] * pr.R[7]) -
+                 pr.R[1] * (pr.R[3] * pr.R[8] - pr.R[5] * pr.R[6]) +
                  pr.R[2] * (pr.R[3] * pr.R[7] - pr.R[4] * pr.R[6]);
     CHECK(det == doctest::Approx(1.0).epsilon(1e-9));
     const ObjectData obj = pr.object();
@@ -240,7 +260,8 @@ TEST_CASE("pairs: depth noise and outlier shares measured on scans equal the req
             }
             ++n_in;
             const double ray[3] = {p[0] - eye[0], p[1] - eye[1], p[2] - eye[2]};
-            const double cos_t = std::abs(ray[2]) / std::sqrt(ray[0] * ray[0] + ray[1] * ray[1] + ray[2] * ray[2]);
+            const double cos_t =
+                std::abs(ray[2]) / std::sqrt(ray[0] * ray[0] + ray[1] * ray[1] + ray[2] * ray[2]);
             const double d = p[2] - s / 2;
             sum_d += d;
             sum_d2 += d * d;
@@ -252,9 +273,10 @@ TEST_CASE("pairs: depth noise and outlier shares measured on scans equal the req
         CHECK(n_out == size_t(std::lround(share * o.points)));
         CHECK(sc.outlier_share == doctest::Approx(double(n_out) / double(n)));
         const double var_ratio = sum_d2 / sum_expect;
-        CHECK(var_ratio == doctest::Approx(1.0).epsilon(0.06));          // 3.4 sigma of the estimate
+        CHECK(var_ratio == doctest::Approx(1.0).epsilon(0.06));  // 3.4 sigma of the estimate
         CHECK(std::abs(sum_d / double(n_in)) < 4 * o.noise / std::sqrt(double(n_in)));  // unbiased
-        CHECK(mesh_d2 / sum_expect == doctest::Approx(1.0).epsilon(0.07));  // the exact distance agrees
+        CHECK(mesh_d2 / sum_expect ==
+              doctest::Approx(1.0).epsilon(0.07));  // the exact distance agrees
         const double pf = far_expect / double(n);
         CHECK(std::abs(far / double(n) - pf) <= 4 * std::sqrt(pf * (1 - pf) / double(n)) + 0.002);
     }
@@ -266,7 +288,9 @@ TEST_CASE("pairs: grid neighbour search equals brute force") {
         std::vector<float> xyz;
         const int n = trial == 0 ? 5 : 700;
         for (int i = 0; i < n; ++i)  // clustered on a shell plus a few far points
-            for (int d = 0; d < 3; ++d) xyz.push_back(float(i % 50 == 0 ? rng.uniform(-5, 5) : rng.normal() * (d == 2 ? 0.1 : 1.0)));
+            for (int d = 0; d < 3; ++d)
+                xyz.push_back(
+                    float(i % 50 == 0 ? rng.uniform(-5, 5) : rng.normal() * (d == 2 ? 0.1 : 1.0)));
         const PointGrid grid(xyz, trial == 2 ? 0.05 : 0);
         std::vector<size_t> idx;
         std::vector<double> d2;
@@ -274,7 +298,8 @@ TEST_CASE("pairs: grid neighbour search equals brute force") {
             const double q[3] = {rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-1, 1)};
             std::vector<std::pair<double, size_t>> all;
             for (size_t i = 0; i < size_t(n); ++i) {
-                const double dx = xyz[3 * i] - q[0], dy = xyz[3 * i + 1] - q[1], dz = xyz[3 * i + 2] - q[2];
+                const double dx = xyz[3 * i] - q[0], dy = xyz[3 * i + 1] - q[1],
+                             dz = xyz[3 * i + 2] - q[2];
                 all.push_back({dx * dx + dy * dy + dz * dz, i});
             }
             std::sort(all.begin(), all.end());
@@ -303,7 +328,8 @@ TEST_CASE("pairs: PCA normals are the plane normal, turned toward the viewpoint"
     std::vector<float> xyz;
     for (int i = 0; i < 400; ++i) {
         const double x = rng.uniform(-1, 1), y = rng.uniform(-1, 1);
-        xyz.insert(xyz.end(), {float(x), float(y), float(0.3 * x - 0.2 * y + 2)});  // plane n ~ (-0.3, 0.2, 1)
+        xyz.insert(xyz.end(),
+                   {float(x), float(y), float(0.3 * x - 0.2 * y + 2)});  // plane n ~ (-0.3, 0.2, 1)
     }
     const double origin[3] = {0, 0, 0};
     const auto n = estimate_normals(xyz, 16, origin);
@@ -336,7 +362,8 @@ TEST_CASE("pairs: every draw comes from the seed") {
     ScanOptions o = quiet_options();
     o.points = 256;
     Rng a(3), b(3), c(4);
-    const ScanPair pa = make_scan_pair(m, o, a), pb = make_scan_pair(m, o, b), pc = make_scan_pair(m, o, c);
+    const ScanPair pa = make_scan_pair(m, o, a), pb = make_scan_pair(m, o, b),
+                   pc = make_scan_pair(m, o, c);
     CHECK(pa.source.camera_frame.vertices == pb.source.camera_frame.vertices);
     CHECK(pa.target.camera_frame.normals == pb.target.camera_frame.normals);
     CHECK(pa.R == pb.R);
@@ -360,8 +387,10 @@ TEST_CASE("pairs: options out of range, unusable meshes and the scan folder") {
     bad([](ScanOptions& o) { o.normal_k = 2; }, "--normal-k");
     CHECK(parse_range("0.1,0.4", "--x").hi == doctest::Approx(0.4));
     CHECK(parse_range("0.3", "--x").lo == doctest::Approx(0.3));
-    CHECK_THROWS_WITH_AS(parse_range("0.5,0.2", "--overlap"), doctest::Contains("MIN > MAX"), rpf::Error);
-    CHECK_THROWS_WITH_AS(parse_range("a,0.2", "--overlap"), doctest::Contains("--overlap"), rpf::Error);
+    CHECK_THROWS_WITH_AS(parse_range("0.5,0.2", "--overlap"), doctest::Contains("MIN > MAX"),
+                         rpf::Error);
+    CHECK_THROWS_WITH_AS(parse_range("a,0.2", "--overlap"), doctest::Contains("--overlap"),
+                         rpf::Error);
     CHECK_THROWS_AS(parse_range("0.1,", "--overlap"), rpf::Error);
     // no faces; a flat square (two-sided: a view sees all of it, never 20-55 %)
     PartMesh cloud;

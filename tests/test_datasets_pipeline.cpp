@@ -22,8 +22,8 @@ namespace {
 ObjectData two_boxes() {
     ObjectData o;
     o.key = "boxes";
-    o.parts.push_back(box_mesh({0, 0, 0}, {1, 1, 1}, "a"));      // area 6
-    o.parts.push_back(box_mesh({1, 0, 0}, {3, 1, 1}, "b"));      // area 10
+    o.parts.push_back(box_mesh({0, 0, 0}, {1, 1, 1}, "a"));        // area 6
+    o.parts.push_back(box_mesh({1, 0, 0}, {3, 1, 1}, "b"));        // area 10
     o.parts.push_back(box_mesh({0, 1, 0}, {0.5, 1.5, 0.5}, "c"));  // area 1.5
     return o;
 }
@@ -33,7 +33,8 @@ double det3(const float* R) {
            R[2] * (R[3] * R[7] - R[4] * R[6]);
 }
 
-std::vector<uint8_t> brute_overlap(const std::vector<float>& pts, const std::vector<int32_t>& ppp, double tau) {
+std::vector<uint8_t> brute_overlap(const std::vector<float>& pts, const std::vector<int32_t>& ppp,
+                                   double tau) {
     std::vector<int> part;
     for (size_t p = 0; p < ppp.size(); ++p) part.insert(part.end(), size_t(ppp[p]), int(p));
     const size_t N = part.size();
@@ -54,8 +55,9 @@ void check_sample_contract(const Sample& s, const PipelineOptions& opt) {
     REQUIRE(N == opt.num_points);
     REQUIRE(int(s.pointclouds.size()) == 3 * N);
     CHECK(std::accumulate(s.points_per_part.begin(), s.points_per_part.end(), 0) == N);
-    CHECK(s.anchor_part == int(std::max_element(s.points_per_part.begin(), s.points_per_part.end()) -
-                               s.points_per_part.begin()));
+    CHECK(s.anchor_part ==
+          int(std::max_element(s.points_per_part.begin(), s.points_per_part.end()) -
+              s.points_per_part.begin()));
     double gc[3] = {0, 0, 0};
     double max_err = 0, max_nerr = 0;
     int off = 0;
@@ -65,7 +67,8 @@ void check_sample_contract(const Sample& s, const PipelineOptions& opt) {
         CHECK(det3(R) == doctest::Approx(1.0).epsilon(1e-5));
         const bool anchor = p == s.anchor_part;
         CHECK(bool(s.anchor_parts[p]) == anchor);
-        if (anchor) for (int k = 0; k < 9; ++k) CHECK(R[k] == float(k % 4 == 0));
+        if (anchor)
+            for (int k = 0; k < 9; ++k) CHECK(R[k] == float(k % 4 == 0));
         double ic[3] = {0, 0, 0};
         for (int i = off; i < off + s.points_per_part[p]; ++i) {
             CHECK(bool(s.anchor_indices[i]) == anchor);
@@ -79,7 +82,8 @@ void check_sample_contract(const Sample& s, const PipelineOptions& opt) {
                 const double nlen = std::sqrt(double(s.normals[3 * i]) * s.normals[3 * i] +
                                               double(s.normals[3 * i + 1]) * s.normals[3 * i + 1] +
                                               double(s.normals[3 * i + 2]) * s.normals[3 * i + 2]);
-                max_nerr = std::max(max_nerr, std::fabs(yn - s.normals_gt[3 * i + r]) / std::max(1.0, nlen));
+                max_nerr = std::max(max_nerr,
+                                    std::fabs(yn - s.normals_gt[3 * i + r]) / std::max(1.0, nlen));
                 ic[r] += s.pointclouds[3 * i + r];
                 gc[r] += s.pointclouds_gt[3 * i + r];
             }
@@ -106,7 +110,10 @@ TEST_CASE("mesh sampling: official counts, points on the faces, face normals") {
         Rng rng(7);
         SampledPoints sp = sample_points(o, opt, rng);
         int expect[3], sum = 0;
-        for (int i = 0; i < 3; ++i) { expect[i] = 20 + int(std::floor((N - 60) * area[i] / total)); sum += expect[i]; }
+        for (int i = 0; i < 3; ++i) {
+            expect[i] = 20 + int(std::floor((N - 60) * area[i] / total));
+            sum += expect[i];
+        }
         expect[1] += N - sum;  // remainder to the largest part
         for (int i = 0; i < 3; ++i) CHECK(sp.points_per_part[i] == expect[i]);
         CHECK(sp.total_area == doctest::Approx(total));
@@ -115,7 +122,10 @@ TEST_CASE("mesh sampling: official counts, points on the faces, face normals") {
         for (int p = 0; p < 3; ++p) {
             const auto& m = o.parts[p];
             float lo[3], hi[3];
-            for (int k = 0; k < 3; ++k) { lo[k] = m.vertices[k]; hi[k] = m.vertices[21 + k]; }
+            for (int k = 0; k < 3; ++k) {
+                lo[k] = m.vertices[k];
+                hi[k] = m.vertices[21 + k];
+            }
             int bad = 0;
             for (int j = 0; j < sp.points_per_part[p]; ++j, ++o2) {
                 const float* x = &sp.points[3 * o2];
@@ -125,7 +135,10 @@ TEST_CASE("mesh sampling: official counts, points on the faces, face normals") {
                     if (x[k] < lo[k] - 1e-6 || x[k] > hi[k] + 1e-6) ++bad;
                     if (std::fabs(n[k]) > 0.999) on_face = k;
                 }
-                if (on_face < 0) { ++bad; continue; }
+                if (on_face < 0) {
+                    ++bad;
+                    continue;
+                }
                 const float target = n[on_face] > 0 ? hi[on_face] : lo[on_face];
                 if (std::fabs(x[on_face] - target) > 1e-5) ++bad;
             }
@@ -150,7 +163,8 @@ TEST_CASE("sample_surface_even spreads points more evenly than plain uniform sam
             for (int j = 0; j < n; ++j) {
                 if (i == j) continue;
                 double d = 0;
-                for (int k = 0; k < 3; ++k) d += std::pow(sp.points[3 * (off + i) + k] - sp.points[3 * (off + j) + k], 2);
+                for (int k = 0; k < 3; ++k)
+                    d += std::pow(sp.points[3 * (off + i) + k] - sp.points[3 * (off + j) + k], 2);
                 best = std::min(best, d);
             }
             sum += std::sqrt(best);
@@ -200,7 +214,9 @@ TEST_CASE("transform pipeline: contract invariants in eval/train, anchor-free/fi
                         double best = 1e9;
                         for (int j = off; j < off + s.points_per_part[p]; ++j) {
                             double d = 0;
-                            for (int k = 0; k < 3; ++k) d = std::max(d, double(std::fabs(back[3 * i + k] - sp.points[3 * j + k])));
+                            for (int k = 0; k < 3; ++k)
+                                d = std::max(
+                                    d, double(std::fabs(back[3 * i + k] - sp.points[3 * j + k])));
                             best = std::min(best, d);
                         }
                         err = std::max(err, best);
@@ -209,9 +225,11 @@ TEST_CASE("transform pipeline: contract invariants in eval/train, anchor-free/fi
                 // INPUT -> FILE per part gives the same points
                 std::vector<float> back2(back.size());
                 for (int p = 0, off = 0; p < s.num_parts; off += s.points_per_part[p], ++p)
-                    input_to_file(s, p, &s.pointclouds[3 * off], size_t(s.points_per_part[p]), &back2[3 * off]);
+                    input_to_file(s, p, &s.pointclouds[3 * off], size_t(s.points_per_part[p]),
+                                  &back2[3 * off]);
                 double err2 = 0;
-                for (size_t i = 0; i < back.size(); ++i) err2 = std::max(err2, double(std::fabs(back[i] - back2[i])));
+                for (size_t i = 0; i < back.size(); ++i)
+                    err2 = std::max(err2, double(std::fabs(back[i] - back2[i])));
                 CHECK(err2 < 1e-5);
             }
 }
@@ -227,9 +245,12 @@ TEST_CASE("z-up data is swapped to [x, z, y] (a reflection) at eval") {
     Rng rng(5);
     SampledPoints sp = sample_points(o, opt, rng);
     for (int i = 0; i < 500; i += 37) {
-        CHECK(s.pointclouds_gt[3 * i + 0] * s.scale + s.center[0] == doctest::Approx(sp.points[3 * i + 0]).epsilon(1e-5));
-        CHECK(s.pointclouds_gt[3 * i + 1] * s.scale + s.center[2] == doctest::Approx(sp.points[3 * i + 2]).epsilon(1e-5));
-        CHECK(s.pointclouds_gt[3 * i + 2] * s.scale + s.center[1] == doctest::Approx(sp.points[3 * i + 1]).epsilon(1e-5));
+        CHECK(s.pointclouds_gt[3 * i + 0] * s.scale + s.center[0] ==
+              doctest::Approx(sp.points[3 * i + 0]).epsilon(1e-5));
+        CHECK(s.pointclouds_gt[3 * i + 1] * s.scale + s.center[2] ==
+              doctest::Approx(sp.points[3 * i + 2]).epsilon(1e-5));
+        CHECK(s.pointclouds_gt[3 * i + 2] * s.scale + s.center[1] ==
+              doctest::Approx(sp.points[3 * i + 1]).epsilon(1e-5));
         CHECK(s.normals_gt[3 * i + 1] == sp.normals[3 * i + 2]);
     }
 }
@@ -246,7 +267,8 @@ TEST_CASE("poses map back to the files: exact GT gives identity, any pose matche
         for (int k = 0; k < 9; ++k) gt.R[k] = s.rotations[9 * p + k];
         for (int k = 0; k < 3; ++k) gt.t[k] = s.translations[3 * p + k];
         RigidPose f = pose_in_file_frame(s, p, gt);
-        for (int k = 0; k < 9; ++k) CHECK(f.R[k] == doctest::Approx(double(k % 4 == 0)).epsilon(1e-5));
+        for (int k = 0; k < 9; ++k)
+            CHECK(f.R[k] == doctest::Approx(double(k % 4 == 0)).epsilon(1e-5));
         for (int k = 0; k < 3; ++k) CHECK(std::fabs(f.t[k]) < 1e-5);
         // an arbitrary predicted pose
         RigidPose pred;
@@ -273,7 +295,8 @@ TEST_CASE("poses map back to the files: exact GT gives identity, any pose matche
         std::vector<float> moved_file(moved.size());
         norm_to_file(s, moved.data(), size_t(n), moved_file.data());
         double err = 0;
-        for (size_t i = 0; i < moved.size(); ++i) err = std::max(err, double(std::fabs(moved_file[i] - expect[i])));
+        for (size_t i = 0; i < moved.size(); ++i)
+            err = std::max(err, double(std::fabs(moved_file[i] - expect[i])));
         CHECK(err < 1e-4);
     }
 }
@@ -300,7 +323,8 @@ TEST_CASE("point-only parts: N // P with replacement, remainder to the first par
         PartMesh m;
         m.name = std::to_string(p);
         for (int i = 0; i < 50 + 10 * p; ++i) {
-            m.vertices.insert(m.vertices.end(), {float(p + rng.uniform()), float(rng.uniform()), float(i)});
+            m.vertices.insert(m.vertices.end(),
+                              {float(p + rng.uniform()), float(rng.uniform()), float(i)});
             m.normals.insert(m.normals.end(), {0.f, float(p), float(i)});
         }
         o.parts.push_back(m);
@@ -343,7 +367,9 @@ TEST_CASE("demo objects (meshes and point clouds) through the whole pipeline, tr
                 double worst = 0;
                 for (int j = 0; j < s.num_points; ++j) {
                     const float* n = &s.normals_gt[3 * j];
-                    worst = std::max(worst, std::fabs(std::sqrt(double(n[0]) * n[0] + n[1] * n[1] + n[2] * n[2]) - 1));
+                    worst = std::max(
+                        worst,
+                        std::fabs(std::sqrt(double(n[0]) * n[0] + n[1] * n[1] + n[2] * n[2]) - 1));
                 }
                 CHECK(worst < 1e-3);
             }
@@ -360,11 +386,15 @@ TEST_CASE("overlap labels: FLANN radius search equals the O(N^2) reference") {
             opt.compute_overlap = true;
             opt.overlap_tau = mode;
             Sample s = make_sample(obj, opt, UpAxis::Y, 8);
-            const double tau = mode == OverlapTau::Official ? s.overlap_threshold : s.overlap_threshold / s.scale;
+            const double tau =
+                mode == OverlapTau::Official ? s.overlap_threshold : s.overlap_threshold / s.scale;
             auto ref = brute_overlap(s.pointclouds_gt, s.points_per_part, tau);
             REQUIRE(s.overlap.size() == ref.size());
             size_t diff = 0, pos = 0;
-            for (size_t i = 0; i < ref.size(); ++i) { diff += s.overlap[i] != ref[i]; pos += ref[i]; }
+            for (size_t i = 0; i < ref.size(); ++i) {
+                diff += s.overlap[i] != ref[i];
+                pos += ref[i];
+            }
             CHECK(diff == 0);
             CHECK(pos > 0);
             CHECK(pos < ref.size());
@@ -396,15 +426,19 @@ TEST_CASE("assemble input: part files of any type/placement/units, centred only,
     write_ply(t / "a.ply", a);
     std::string obj;
     for (size_t i = 0; i < b.num_vertices(); ++i)
-        obj += "v " + std::to_string(b.vertices[3 * i]) + " " + std::to_string(b.vertices[3 * i + 1]) + " " +
-               std::to_string(b.vertices[3 * i + 2]) + "\n";
+        obj += "v " + std::to_string(b.vertices[3 * i]) + " " +
+               std::to_string(b.vertices[3 * i + 1]) + " " + std::to_string(b.vertices[3 * i + 2]) +
+               "\n";
     for (size_t f = 0; f < b.num_faces(); ++f)
-        obj += "f " + std::to_string(b.faces[3 * f] + 1) + " " + std::to_string(b.faces[3 * f + 1] + 1) + " " +
+        obj += "f " + std::to_string(b.faces[3 * f] + 1) + " " +
+               std::to_string(b.faces[3 * f + 1] + 1) + " " +
                std::to_string(b.faces[3 * f + 2] + 1) + "\n";
     write_bytes(t / "b.obj", obj);
-    write_bytes(t / "c.stl", "solid c\nfacet normal 0 0 1\nouter loop\nvertex -50 -50 5\nvertex -10 -50 5\n"
-                             "vertex -50 -10 5\nendloop\nendfacet\nfacet normal 0 0 -1\nouter loop\n"
-                             "vertex -50 -50 5\nvertex -50 -10 5\nvertex -10 -50 5\nendloop\nendfacet\nendsolid c\n");
+    write_bytes(
+        t / "c.stl",
+        "solid c\nfacet normal 0 0 1\nouter loop\nvertex -50 -50 5\nvertex -10 -50 5\n"
+        "vertex -50 -10 5\nendloop\nendfacet\nfacet normal 0 0 -1\nouter loop\n"
+        "vertex -50 -50 5\nvertex -50 -10 5\nvertex -10 -50 5\nendloop\nendfacet\nendsolid c\n");
     ObjectData o = load_part_files({t / "a.ply", t / "b.obj", t / "c.stl"});
     REQUIRE(o.parts.size() == 3);
     ObjectData from_folder = load_part_files({t.path});  // the folder, sorted
@@ -416,7 +450,8 @@ TEST_CASE("assemble input: part files of any type/placement/units, centred only,
     CHECK(!s.up_swapped);
     check_sample_contract(s, opt);
     for (int p = 0; p < 3; ++p) {
-        for (int k = 0; k < 9; ++k) CHECK(s.rotations[9 * p + k] == float(k % 4 == 0));  // not rotated
+        for (int k = 0; k < 9; ++k)
+            CHECK(s.rotations[9 * p + k] == float(k % 4 == 0));  // not rotated
         RigidPose gt;
         for (int k = 0; k < 3; ++k) gt.t[k] = s.translations[3 * p + k];
         RigidPose f = pose_in_file_frame(s, p, gt);  // predicting the given placement = identity
@@ -434,7 +469,10 @@ TEST_CASE("assemble input: part files of any type/placement/units, centred only,
     PartMesh nan = a;
     nan.vertices[5] = NAN;
     write_ply(t / "nan.ply", nan);
-    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply", t / "nan.ply"}), doctest::Contains("nan.ply"), DataError);
-    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply"}), doctest::Contains("at least 2"), DataError);
-    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply", t / "nope.obj"}), doctest::Contains("nope.obj"), DataError);
+    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply", t / "nan.ply"}),
+                         doctest::Contains("nan.ply"), DataError);
+    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply"}), doctest::Contains("at least 2"),
+                         DataError);
+    CHECK_THROWS_WITH_AS(load_part_files({t / "a.ply", t / "nope.obj"}),
+                         doctest::Contains("nope.obj"), DataError);
 }

@@ -71,11 +71,12 @@ inline const DemoSet& demo_set() {
                            "modelnet/modelnet/plant/11812/fracture_0/part_000.ply",
                            "ikea/ikea/Table_falholmen/original/part_000.ply"};
         }
-        return DemoSet{std::string(RPF_TEST_DATA_DIR) + "/rpf-mini",
-                       {{"ikea", 1, 4, 4, true}, {"partnet", 2, 8, 11, true}, {"scans", 2, 2, 2, false}},
-                       "scans",
-                       "scans/scans/sphere/0/fracture_0/part_000.ply",
-                       "ikea/ikea/Table_falholmen/original/part_000.ply"};
+        return DemoSet{
+            std::string(RPF_TEST_DATA_DIR) + "/rpf-mini",
+            {{"ikea", 1, 4, 4, true}, {"partnet", 2, 8, 11, true}, {"scans", 2, 2, 2, false}},
+            "scans",
+            "scans/scans/sphere/0/fracture_0/part_000.ply",
+            "ikea/ikea/Table_falholmen/original/part_000.ply"};
     }();
     return set;
 }
@@ -83,7 +84,7 @@ inline std::string demo_root() { return demo_set().root; }
 
 // Axis-aligned closed box [lo, hi], 12 outward-facing triangles.
 inline data::PartMesh box_mesh(std::array<double, 3> lo, std::array<double, 3> hi,
-                                const std::string& name = "box") {
+                               const std::string& name = "box") {
     data::PartMesh m;
     m.name = name;
     for (int i = 0; i < 8; ++i) {
@@ -106,7 +107,8 @@ inline double mesh_volume(const data::PartMesh& m) {
         const float* c = &m.vertices[3 * m.faces[3 * f + 2]];
         v += (double(a[0]) * (double(b[1]) * c[2] - double(b[2]) * c[1]) -
               double(a[1]) * (double(b[0]) * c[2] - double(b[2]) * c[0]) +
-              double(a[2]) * (double(b[0]) * c[1] - double(b[1]) * c[0])) / 6.0;
+              double(a[2]) * (double(b[0]) * c[1] - double(b[1]) * c[0])) /
+             6.0;
     }
     return v;
 }
@@ -118,8 +120,12 @@ inline double mesh_area(const data::PartMesh& m) {
         const float* b = &m.vertices[3 * m.faces[3 * f + 1]];
         const float* c = &m.vertices[3 * m.faces[3 * f + 2]];
         double u[3], w[3];
-        for (int k = 0; k < 3; ++k) { u[k] = double(b[k]) - a[k]; w[k] = double(c[k]) - a[k]; }
-        const double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
+        for (int k = 0; k < 3; ++k) {
+            u[k] = double(b[k]) - a[k];
+            w[k] = double(c[k]) - a[k];
+        }
+        const double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2],
+                     z = u[0] * w[1] - u[1] * w[0];
         s += 0.5 * std::sqrt(x * x + y * y + z * z);
     }
     return s;

@@ -3,15 +3,15 @@
 // and the BatchNorm buffers (eval features identical after the round trip).
 #include <doctest/doctest.h>
 
+#include <unistd.h>
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
 #include <random>
-#include <unistd.h>
 
 #include "datasets/loader.hpp"
-#include "model/io/bundle.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
+#include "model/io/bundle.hpp"
 #include "tests/ref_support.hpp"
 
 using namespace rpf;
@@ -28,7 +28,8 @@ std::string tiny_ptv3_json() {
     c.dec_channels = {16, 16};
     c.dec_num_head = {1, 1};
     c.dec_patch_size = {32, 32};
-    nlohmann::json j = {{"kind", "ptv3"}, {"config", nlohmann::json::parse(ptv3_config_to_json(c))}};
+    nlohmann::json j = {{"kind", "ptv3"},
+                        {"config", nlohmann::json::parse(ptv3_config_to_json(c))}};
     return j.dump();
 }
 
@@ -41,7 +42,8 @@ data::Batch tiny_batch(int N) {
     std::uniform_real_distribution<float> u(0.0f, 0.006f), n(-1.0f, 1.0f);
     for (int i = 0; i < N; ++i) {
         int x = i % 5, y = (i / 5) % 5, z = i / 25;
-        b.pointclouds.insert(b.pointclouds.end(), {x * 0.03f + u(rng), y * 0.03f + u(rng), z * 0.03f + u(rng)});
+        b.pointclouds.insert(b.pointclouds.end(),
+                             {x * 0.03f + u(rng), y * 0.03f + u(rng), z * 0.03f + u(rng)});
         b.pointclouds_gt.insert(b.pointclouds_gt.end(), {n(rng), n(rng), n(rng)});
         b.normals.insert(b.normals.end(), {n(rng), n(rng), n(rng)});
     }
@@ -86,9 +88,11 @@ TEST_CASE("Flow model with the PTv3 encoder: gradients reach the encoder; checkp
 
     // The training step ran the encoder in train mode: its BatchNorm buffers moved.
     auto bufs = m->rf->encoder().buffers();
-    CHECK(st_to_i64(bufs.at("feature_extractor.encoder.embedding.stem.norm.num_batches_tracked"))[0] == 1);
+    CHECK(st_to_i64(bufs.at(
+              "feature_extractor.encoder.embedding.stem.norm.num_batches_tracked"))[0] == 1);
 
-    const std::string path = "/tmp/rpf_test_flow_ptv3_" + std::to_string(::getpid()) + ".safetensors";
+    const std::string path =
+        "/tmp/rpf_test_flow_ptv3_" + std::to_string(::getpid()) + ".safetensors";
     save_model(path, *m, nullptr, "{}");
     SafeTensors st;
     auto m2 = load_model(dev, path, &st);

@@ -4,11 +4,11 @@
 // BatchNorm mode, every parameter gradient), weight files with prefixes, and bad input.
 #include <doctest/doctest.h>
 
+#include <unistd.h>
 #include <cmath>
 #include <cstdio>
-#include <functional>
-#include <unistd.h>
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <regex>
 #include <set>
@@ -109,15 +109,20 @@ TEST_CASE("PTv3 config: presets, JSON roundtrip, validation errors name the fiel
         edit(j);
         return error_of([&] { ptv3_config_from_json(j.dump(), "cfg.json"); });
     };
-    CHECK(bad([](auto& j) { j["enc_num_head"][1] = 7; }).find("enc_num_head[1]") != std::string::npos);
-    CHECK(bad([](auto& j) { j["dec_channels"] = {64, 64, 128}; }).find("dec_channels") != std::string::npos);
+    CHECK(bad([](auto& j) { j["enc_num_head"][1] = 7; }).find("enc_num_head[1]") !=
+          std::string::npos);
+    CHECK(bad([](auto& j) {
+              j["dec_channels"] = {64, 64, 128};
+          }).find("dec_channels") != std::string::npos);
     CHECK(bad([](auto& j) { j["order"] = {"hilbert"}; }).find("\"z\"") != std::string::npos);
     CHECK(bad([](auto& j) { j["order"] = {"z", "peano"}; }).find("peano") != std::string::npos);
     CHECK(bad([](auto& j) { j["stride"] = {2, 4, 2, 2}; }).find("stride[1]") != std::string::npos);
     CHECK(bad([](auto& j) { j.erase("enc_depths"); }).find("enc_depths") != std::string::npos);
     CHECK(bad([](auto& j) { j["drop_path"] = 1.5; }).find("drop_path") != std::string::npos);
-    CHECK(bad([](auto& j) { j["enc_patch_size"][0] = 0; }).find("enc_patch_size[0]") != std::string::npos);
-    CHECK(error_of([] { ptv3_config_from_json("{not json", "x.json"); }).find("x.json") != std::string::npos);
+    CHECK(bad([](auto& j) { j["enc_patch_size"][0] = 0; }).find("enc_patch_size[0]") !=
+          std::string::npos);
+    CHECK(error_of([] { ptv3_config_from_json("{not json", "x.json"); }).find("x.json") !=
+          std::string::npos);
     // Defaults for the optional fields, unknown keys ignored.
     nlohmann::json j = nlohmann::json::parse(ptv3_config_to_json(sm));
     j.erase("mlp_ratio");
@@ -128,7 +133,8 @@ TEST_CASE("PTv3 config: presets, JSON roundtrip, validation errors name the fiel
     CHECK(d.order.size() == 4);
 }
 
-TEST_CASE("PTv3 official preset: every state_dict name and shape, 486 keys, 46,166,272 parameters") {
+TEST_CASE(
+    "PTv3 official preset: every state_dict name and shape, 486 keys, 46,166,272 parameters") {
     Device& dev = test::device();
     std::ifstream f(data_path("ptv3_state_dict.txt"));
     REQUIRE(f.good());
@@ -141,7 +147,8 @@ TEST_CASE("PTv3 official preset: every state_dict name and shape, 486 keys, 46,1
         Shape s;
         std::string dims = line.substr(tab + 1);
         std::regex num("[0-9]+");
-        for (auto it = std::sregex_iterator(dims.begin(), dims.end(), num); it != std::sregex_iterator(); ++it)
+        for (auto it = std::sregex_iterator(dims.begin(), dims.end(), num);
+             it != std::sregex_iterator(); ++it)
             s.push_back(std::stoll(it->str()));
         want.push_back({line.substr(0, tab), s});
     }
@@ -162,7 +169,8 @@ TEST_CASE("PTv3 official preset: every state_dict name and shape, 486 keys, 46,1
     CHECK(enc.out_dim() == 64);
 }
 
-TEST_CASE("PTv3 encoder matches the PyTorch reference: geometry, features (eval, train), gradients") {
+TEST_CASE(
+    "PTv3 encoder matches the PyTorch reference: geometry, features (eval, train), gradients") {
     Device& dev = test::device();
     SafeTensors w = read_safetensors(data_path("ptv3_tiny_weights.safetensors"));
     SafeTensors b = read_safetensors(data_path("ptv3_tiny_batch.safetensors"));
@@ -187,7 +195,9 @@ TEST_CASE("PTv3 encoder matches the PyTorch reference: geometry, features (eval,
     CHECK(e_eval < 1e-4);
 
     SUBCASE("stage geometry") {
-        auto as64 = [](const std::vector<int32_t>& v) { return std::vector<int64_t>(v.begin(), v.end()); };
+        auto as64 = [](const std::vector<int32_t>& v) {
+            return std::vector<int64_t>(v.begin(), v.end());
+        };
         const auto& s0 = trace.stages[0];
         CHECK(s0.code == o.get_i64("code"));
         CHECK(as64(s0.order) == o.get_i64("order"));
@@ -234,7 +244,8 @@ TEST_CASE("PTv3 encoder matches the PyTorch reference: geometry, features (eval,
         // gradient norm (fp32 cancellation over the stage's points leaves ~1e-6 of it).
         std::set<std::string> zero;
         if (o.metadata.count("zero_grads"))
-            for (const auto& n : nlohmann::json::parse(o.metadata.at("zero_grads"))) zero.insert(n.get<std::string>());
+            for (const auto& n : nlohmann::json::parse(o.metadata.at("zero_grads")))
+                zero.insert(n.get<std::string>());
         std::vector<double> norms;
         for (const auto& name : enc.parameter_names()) {
             double n2 = 0;
@@ -281,8 +292,8 @@ TEST_CASE("PTv3 encoder matches the PyTorch reference: geometry, features (eval,
             worst_bn = std::max(worst_bn, e);
         }
         MESSAGE("updated BatchNorm running statistics: worst relative error " << worst_bn);
-        MESSAGE(checked << " parameter gradients; worst relative error (nonzero ones) " << worst << " ("
-                        << worst_name << ")");
+        MESSAGE(checked << " parameter gradients; worst relative error (nonzero ones) " << worst
+                        << " (" << worst_name << ")");
     }
 }
 
@@ -290,7 +301,8 @@ TEST_CASE("PTv3 weights: save, load under another prefix, same features; errors 
     Device& dev = test::device();
     Ptv3Config cfg = tiny_config();
     const int64_t N = 60;
-    EncoderInputs in = make_inputs(dev, lattice_points(2, N, 3), {0, int32_t(N), int32_t(2 * N)}, 4);
+    EncoderInputs in =
+        make_inputs(dev, lattice_points(2, N, 3), {0, int32_t(N), int32_t(2 * N)}, 4);
     ag::ParamStore pa;
     Ptv3Encoder a(dev, pa, cfg, "", 11);
     a.set_deterministic(true);
@@ -301,7 +313,8 @@ TEST_CASE("PTv3 weights: save, load under another prefix, same features; errors 
     a.encode(nog, in);
     a.set_training(false);
     std::vector<float> fa = a.encode(nog, in)->value.to_host();
-    const std::string path = "/tmp/rpf_test_ptv3_weights_" + std::to_string(::getpid()) + ".safetensors";
+    const std::string path =
+        "/tmp/rpf_test_ptv3_weights_" + std::to_string(::getpid()) + ".safetensors";
     a.save_weights(path);
     SafeTensors st = read_safetensors(path);
     CHECK(ptv3_config_to_json(ptv3_config_from_file(st)) == ptv3_config_to_json(cfg));
@@ -316,7 +329,8 @@ TEST_CASE("PTv3 weights: save, load under another prefix, same features; errors 
     CHECK(rel_err(fb, fa) == 0.0);
     auto bufs = b.buffers();
     CHECK(bufs.count("feature_extractor.encoder.enc.enc1.down.norm.0.running_var") == 1);
-    CHECK(st_to_i64(bufs.at("feature_extractor.encoder.dec.dec0.up.proj_skip.1.num_batches_tracked"))[0] == 2);
+    CHECK(st_to_i64(bufs.at(
+              "feature_extractor.encoder.dec.dec0.up.proj_skip.1.num_batches_tracked"))[0] == 2);
 
     // A file with the official full-model prefix loads too.
     std::map<std::string, StTensor> pref;
@@ -334,16 +348,20 @@ TEST_CASE("PTv3 weights: save, load under another prefix, same features; errors 
 
     SafeTensors broken = st;
     broken.tensors.erase("enc.enc1.block0.attn.qkv.bias");
-    CHECK(error_of([&] { c.load_weights(broken); }).find("enc.enc1.block0.attn.qkv.bias") != std::string::npos);
+    CHECK(error_of([&] { c.load_weights(broken); }).find("enc.enc1.block0.attn.qkv.bias") !=
+          std::string::npos);
     broken = st;
     broken.tensors["enc.enc1.block0.cpe.0.weight"] = st_from_f32({1}, {0.0f});
-    CHECK(error_of([&] { c.load_weights(broken); }).find("enc.enc1.block0.cpe.0.weight") != std::string::npos);
+    CHECK(error_of([&] { c.load_weights(broken); }).find("enc.enc1.block0.cpe.0.weight") !=
+          std::string::npos);
     broken = st;
     broken.tensors["enc.enc1.block7.norm1.0.weight"] = st_from_f32({16}, std::vector<float>(16, 1));
-    CHECK(error_of([&] { c.load_weights(broken); }).find("unexpected tensor 'enc.enc1.block7") != std::string::npos);
+    CHECK(error_of([&] { c.load_weights(broken); }).find("unexpected tensor 'enc.enc1.block7") !=
+          std::string::npos);
     broken = st;
     broken.tensors.erase("dec.dec1.up.proj.1.running_mean");
-    CHECK(error_of([&] { c.load_weights(broken); }).find("dec.dec1.up.proj.1.running_mean") != std::string::npos);
+    CHECK(error_of([&] { c.load_weights(broken); }).find("dec.dec1.up.proj.1.running_mean") !=
+          std::string::npos);
     std::remove(path.c_str());
 }
 
@@ -353,7 +371,8 @@ TEST_CASE("PTv3 encoder: seeded shuffles and DropPath are reproducible; modes di
     cfg.enc_depths = {2, 1, 1};
     cfg.drop_path = 0.3;
     const int64_t N = 60;
-    EncoderInputs in = make_inputs(dev, lattice_points(2, N, 8), {0, int32_t(N), int32_t(2 * N)}, 9);
+    EncoderInputs in =
+        make_inputs(dev, lattice_points(2, N, 8), {0, int32_t(N), int32_t(2 * N)}, 9);
     ag::ParamStore ps;
     Ptv3Encoder e(dev, ps, cfg, "", 3);
     ag::Tape nog;
@@ -446,7 +465,9 @@ TEST_CASE("PTv3 encoder: bad input gives a clear rpf::Error") {
     // Empty parts: refused by the batch reader and by the encoder.
     std::vector<float> pts = lattice_points(1, 20, 1);
     std::vector<float> nrm(60, 0.5f);
-    msg = error_of([&] { encoder_inputs_from_host(dev, 1, 20, pts, nrm, {{10, 0, 10}}, "b.safetensors"); });
+    msg = error_of([&] {
+        encoder_inputs_from_host(dev, 1, 20, pts, nrm, {{10, 0, 10}}, "b.safetensors");
+    });
     CHECK(msg.find("part 1") != std::string::npos);
     EncoderInputs ep = make_inputs(dev, pts, {0, 20}, 1);
     ep.part_segments = ops::attention_segments(dev, {0, 10, 10, 20});
@@ -457,7 +478,9 @@ TEST_CASE("PTv3 encoder: bad input gives a clear rpf::Error") {
     msg = error_of([&] { e.encode(nog, eo); });
     CHECK(msg.find("object 0 has no points") != std::string::npos);
     // Part counts that do not sum to N.
-    msg = error_of([&] { encoder_inputs_from_host(dev, 1, 20, pts, nrm, {{10, 5}}, "b.safetensors"); });
+    msg = error_of([&] {
+        encoder_inputs_from_host(dev, 1, 20, pts, nrm, {{10, 5}}, "b.safetensors");
+    });
     CHECK(msg.find("15 points") != std::string::npos);
 }
 
@@ -475,7 +498,8 @@ TEST_CASE("PTv3 encoder runs and differentiates at head dims 4, 8 and 24") {
     cfg.dec_num_head = {1, 3};
     validate(cfg, "test");
     const int64_t N = 60;
-    EncoderInputs in = make_inputs(dev, lattice_points(2, N, 5), {0, int32_t(N), int32_t(2 * N)}, 6);
+    EncoderInputs in =
+        make_inputs(dev, lattice_points(2, N, 5), {0, int32_t(N), int32_t(2 * N)}, 6);
     ag::ParamStore ps;
     Ptv3Encoder enc(dev, ps, cfg, "", 13);
     enc.set_deterministic(true);

@@ -1,5 +1,5 @@
-// BatchNorm recalibration (model/train/bn_recalibration.hpp) on a tiny PTv3: recomputed on one batch,
-// the running statistics are that batch's statistics, so the eval-mode features of the batch
+// BatchNorm recalibration (model/train/bn_recalibration.hpp) on a tiny PTv3: recomputed on one
+// batch, the running statistics are that batch's statistics, so the eval-mode features of the batch
 // match its train-mode features (up to the unbiased/biased variance factor n/(n-1)); with the
 // initial statistics they are far apart. Flags and num_batches_tracked are restored; an encoder
 // without BatchNorm is left alone.
@@ -11,10 +11,10 @@
 
 #include "datasets/generators.hpp"
 #include "datasets/tools.hpp"
-#include "model/train/bn_recalibration.hpp"
-#include "model/io/bundle.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/flow/rectified_flow.hpp"
+#include "model/io/bundle.hpp"
+#include "model/train/bn_recalibration.hpp"
 #include "tests/model_support.hpp"
 #include "tests/ref_support.hpp"
 
@@ -98,7 +98,8 @@ TEST_CASE("BatchNorm recalibration: running statistics become the batch statisti
     ag::ParamStore p2;
     auto mlp = make_encoder(dev, p2, R"({"kind":"mlp","out_dim":16,"hidden":16})", 1);
     calls = 0;
-    CHECK(recalibrate_batch_norm(dev, *mlp, [&](data::Batch&) { return ++calls > 0; }, 3).batches ==
-          0);
+    CHECK(recalibrate_batch_norm(
+              dev, *mlp, [&](data::Batch&) { return ++calls > 0; }, 3)
+              .batches == 0);
     CHECK(calls == 0);
 }

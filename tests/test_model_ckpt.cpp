@@ -72,7 +72,8 @@ Layout read_listing(const std::string& path) {
         REQUIRE(tab != std::string::npos);
         std::vector<int64_t> s;
         const std::string d = line.substr(tab + 1);
-        for (auto it = std::sregex_iterator(d.begin(), d.end(), num); it != std::sregex_iterator(); ++it)
+        for (auto it = std::sregex_iterator(d.begin(), d.end(), num); it != std::sregex_iterator();
+             ++it)
             s.push_back(std::stoll(it->str()));
         out.push_back({line.substr(0, tab), s});
     }
@@ -86,7 +87,8 @@ std::vector<uint8_t> layout_file(const Layout& l, const std::string& storage = "
                                  bool bare = false) {
     std::vector<test::WriterTensor> ts;
     for (const auto& [n, s] : l) {
-        const bool count = n.size() > 20 && n.compare(n.size() - 20, 20, ".num_batches_tracked") == 0;
+        const bool count =
+            n.size() > 20 && n.compare(n.size() - 20, 20, ".num_batches_tracked") == 0;
         ts.push_back({n, s, count ? "LongStorage" : storage});
     }
     test::PickleWriter p = test::state_dict_pickle(ts, true, bare);
@@ -142,7 +144,7 @@ TEST_CASE("ckpt golden: a converted RPF checkpoint gives PyTorch's features and 
         CHECK(p.flow.embed_dim == 64);
         CHECK(p.flow.num_heads == 2);  // head dim 32
         CHECK(p.ptv3.enc_channels == std::vector<int>{8, 8, 8});
-        CHECK(p.ptv3.mlp_ratio == 2.0);  // from the shapes
+        CHECK(p.ptv3.mlp_ratio == 2.0);   // from the shapes
         CHECK(p.ptv3.grid_size == 0.05);  // from the JSON
         CHECK(p.dropped.size() == 6);     // feature_extractor.norm + overlap_head
         convert_to_file(f, p, out);
@@ -188,8 +190,8 @@ TEST_CASE("ckpt: the pretraining checkpoint is an overlap model and rpf train's 
     ag::Var feats = om->encoder->encode(tape, ein);
     ag::Var logits = om->head->forward(tape, feats);
     CHECK(rel_err(feats->value.to_host(), want.get_f64("features_f64")) <= 1e-4);
-    CHECK(rel_err(logits->value.to_host(),
-                  test::to_double(want.get_f32("overlap_logits"))) <= 1e-4);
+    CHECK(rel_err(logits->value.to_host(), test::to_double(want.get_f32("overlap_logits"))) <=
+          1e-4);
 
     // rpf train --encoder-ckpt: the encoder of a new flow model takes the pretrained weights
     SafeTensors est = read_checkpoint_file(out);
@@ -268,7 +270,8 @@ TEST_CASE("ckpt: the released shapes give the released configs; --encoder-config
           std::string::npos);
     CHECK(with("{\"order\":\"hilbert\"}").find("order must include \"z\"") != std::string::npos);
     CHECK(with("not json").find("enc.json: not valid JSON") == 0);
-    CHECK(with("{\"enc_num_head\":\"two\"}").find("a field has the wrong type") != std::string::npos);
+    CHECK(with("{\"enc_num_head\":\"two\"}").find("a field has the wrong type") !=
+          std::string::npos);
 }
 
 TEST_CASE("ckpt: bad state_dicts are refused naming the tensor") {
@@ -280,18 +283,22 @@ TEST_CASE("ckpt: bad state_dicts are refused naming the tensor") {
     };
     Layout missing = good;
     missing.pop_back();  // flow_model.final_mlp.4.weight
-    CHECK(err(missing) == "layout.ckpt: missing tensor 'flow_model.final_mlp.4.weight' (shape [3, "
-                          "256]) of the PointCloudDiT; 1 of its 176 tensors are missing");
+    CHECK(err(missing) ==
+          "layout.ckpt: missing tensor 'flow_model.final_mlp.4.weight' (shape [3, "
+          "256]) of the PointCloudDiT; 1 of its 176 tensors are missing");
     Layout extra = good;
     extra.push_back({"flow_model.extra.weight", {3}});
-    CHECK(err(extra) == "layout.ckpt: unexpected tensor 'flow_model.extra.weight' (shape [3]) that "
-                        "the official PointCloudDiT of this config does not have");
+    CHECK(err(extra) ==
+          "layout.ckpt: unexpected tensor 'flow_model.extra.weight' (shape [3]) that "
+          "the official PointCloudDiT of this config does not have");
     Layout shape = good;
     for (auto& e : shape)
-        if (e.first == "feature_extractor.encoder.enc.enc2.block1.attn.qkv.weight") e.second = {384, 127};
-    CHECK(err(shape) == "layout.ckpt: tensor 'feature_extractor.encoder.enc.enc2.block1.attn.qkv."
-                        "weight' has shape [384, 127], the PTv3 encoder of this config expects "
-                        "[384, 128]");
+        if (e.first == "feature_extractor.encoder.enc.enc2.block1.attn.qkv.weight")
+            e.second = {384, 127};
+    CHECK(err(shape) ==
+          "layout.ckpt: tensor 'feature_extractor.encoder.enc.enc2.block1.attn.qkv."
+          "weight' has shape [384, 127], the PTv3 encoder of this config expects "
+          "[384, 128]");
     CHECK(err(good, "IntStorage").find("is I32, expected a floating-point tensor") !=
           std::string::npos);
     CHECK(err(good, "ComplexFloatStorage").find("dtype ComplexFloatStorage is not supported") !=
@@ -324,8 +331,9 @@ TEST_CASE("ckpt: bad state_dicts are refused naming the tensor") {
               "layout.ckpt: no 'state_dict' entry (top-level keys: epoch, model); not a Lightning "
               "checkpoint or a state_dict");
     }
-    CHECK(error_of([&] { read_checkpoint_file(data_path("ckpt_dtypes.pt")); })
-              .find("not an RPF checkpoint") != std::string::npos);
+    CHECK(error_of([&] {
+              read_checkpoint_file(data_path("ckpt_dtypes.pt"));
+          }).find("not an RPF checkpoint") != std::string::npos);
     // the hostile pretraining checkpoint converts (its payloads sit outside the state_dict)
     io::TorchFile evil = io::TorchFile::open(data_path("ckpt_evil.ckpt"));
     CheckpointPlan ep = plan_conversion(evil, narrow_options());

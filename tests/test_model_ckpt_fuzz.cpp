@@ -75,17 +75,22 @@ TEST_CASE("ckpt fuzz: thousands of mutated checkpoints end in a clean error") {
     const size_t pkl = 30 + (good[26] | good[27] << 8) + (good[28] | good[29] << 8);
     const size_t pkl_len = le32(good, 22);
     std::vector<size_t> entries;  // central directory headers
-    for (size_t p = cd; p + 46 <= cd_end;
-         p += 46 + (good[p + 28] | good[p + 29] << 8) + (good[p + 30] | good[p + 31] << 8) +
-              (good[p + 32] | good[p + 33] << 8))
+    for (size_t p = cd; p + 46 <= cd_end; p += 46 + (good[p + 28] | good[p + 29] << 8) +
+                                               (good[p + 30] | good[p + 31] << 8) +
+                                               (good[p + 32] | good[p + 33] << 8))
         entries.push_back(p);
     REQUIRE(entries.size() > 100);
 
     Rng rng{0x5eed2025ull};
     int converted = 0, refused = 0;
     auto run = [&](const std::vector<uint8_t>& b) { (convert(b, o) == 0 ? converted : refused)++; };
-    const uint32_t huge[] = {0xFFFFFFFFu, 0x7FFFFFFFu, 0x80000000u, 0, 1,
-                             static_cast<uint32_t>(good.size()), static_cast<uint32_t>(good.size() + 1)};
+    const uint32_t huge[] = {0xFFFFFFFFu,
+                             0x7FFFFFFFu,
+                             0x80000000u,
+                             0,
+                             1,
+                             static_cast<uint32_t>(good.size()),
+                             static_cast<uint32_t>(good.size() + 1)};
     for (int i = 0; i < 400; ++i) {  // truncated anywhere
         const size_t n = i < 64 ? good.size() - 1 - i : rng.below(good.size());
         run(std::vector<uint8_t>(good.begin(), good.begin() + n));

@@ -29,9 +29,15 @@ TEST_CASE("integrators converge with orders 1, 2 and 4 on dx/dt = t x") {
         return out;
     };
     const double exact = std::exp(-0.5);
-    struct Case { Integrator in; double order; };
-    for (auto c : {Case{Integrator::kEuler, 1}, Case{Integrator::kRk2, 2}, Case{Integrator::kRk4, 4}}) {
-        auto err = [&](int steps) { return std::fabs(integrate_flow(v, {1.0f}, steps, c.in)[0] - exact); };
+    struct Case {
+        Integrator in;
+        double order;
+    };
+    for (auto c :
+         {Case{Integrator::kEuler, 1}, Case{Integrator::kRk2, 2}, Case{Integrator::kRk4, 4}}) {
+        auto err = [&](int steps) {
+            return std::fabs(integrate_flow(v, {1.0f}, steps, c.in)[0] - exact);
+        };
         int s1 = c.order == 4 ? 2 : 32;
         double e1 = err(s1), e2 = err(2 * s1);
         double observed = std::log2(e1 / e2);
@@ -45,7 +51,9 @@ TEST_CASE("integrators converge with orders 1, 2 and 4 on dx/dt = t x") {
 }
 
 TEST_CASE("anchor reset holds the anchor at its condition points at every step") {
-    VelocityFn v = [](const std::vector<float>& x, float) { return std::vector<float>(x.size(), 1.0f); };
+    VelocityFn v = [](const std::vector<float>& x, float) {
+        return std::vector<float>(x.size(), 1.0f);
+    };
     int calls = 0;
     auto reset = [&](std::vector<float>& x) {
         ++calls;
@@ -57,7 +65,8 @@ TEST_CASE("anchor reset holds the anchor at its condition points at every step")
     CHECK(calls == 1 + 10 * 4);
 }
 
-TEST_CASE("timestep sampling: u_shaped, logit_normal and uniform follow their CDFs, clamped at t_min") {
+TEST_CASE(
+    "timestep sampling: u_shaped, logit_normal and uniform follow their CDFs, clamped at t_min") {
     Device& dev = test::device();
     const int64_t n = 200000;
     // Fraction of draws in [lo, hi) against the CDF F of the scheme before the clamp.
@@ -86,18 +95,23 @@ TEST_CASE("timestep sampling: u_shaped, logit_normal and uniform follow their CD
     FlowObjective o;
     CHECK(o.t_sampling == TimeSampling::kUShaped);  // official default
     // u_shaped, a = 4: F(t) = (sinh(a(2t-1)) + sinh a) / (2 sinh a)
-    check_scheme(o, [](double t) { return (std::sinh(4 * (2 * t - 1)) + std::sinh(4.0)) / (2 * std::sinh(4.0)); });
+    check_scheme(o, [](double t) {
+        return (std::sinh(4 * (2 * t - 1)) + std::sinh(4.0)) / (2 * std::sinh(4.0));
+    });
     o.t_sampling = TimeSampling::kUniform;
     check_scheme(o, [](double t) { return t; });
     o.t_sampling = TimeSampling::kLogitNormal;
     o.logit_mean = 0.3, o.logit_std = 0.8;
-    check_scheme(o, [](double t) { return 0.5 * std::erfc(-(std::log(t / (1 - t)) - 0.3) / (0.8 * std::sqrt(2.0))); });
+    check_scheme(o, [](double t) {
+        return 0.5 * std::erfc(-(std::log(t / (1 - t)) - 0.3) / (0.8 * std::sqrt(2.0)));
+    });
     // bad values are named
     o.logit_std = 0;
     CHECK_THROWS_WITH_AS(check_objective(o), doctest::Contains("--t-logit-std"), Error);
     o.logit_std = 1, o.t_min = 1.0;
     CHECK_THROWS_WITH_AS(check_objective(o), doctest::Contains("--t-min"), Error);
-    CHECK_THROWS_WITH_AS(parse_time_sampling("mode"), doctest::Contains("u_shaped, logit_normal or uniform"), Error);
+    CHECK_THROWS_WITH_AS(parse_time_sampling("mode"),
+                         doctest::Contains("u_shaped, logit_normal or uniform"), Error);
 }
 
 TEST_CASE("assembly: a perfect prediction maps every part file onto itself and ranks first") {
@@ -118,12 +132,12 @@ TEST_CASE("assembly: a perfect prediction maps every part file onto itself and r
     CHECK(hyps[1].score > 1e-3);
     for (const auto& p : hyps[0].poses) {
         for (int i = 0; i < 3; ++i) {
-            for (int j = 0; j < 3; ++j) CHECK(p.R[i * 3 + j] == doctest::Approx(i == j ? 1.0 : 0.0).epsilon(1e-4).scale(1));
+            for (int j = 0; j < 3; ++j)
+                CHECK(p.R[i * 3 + j] == doctest::Approx(i == j ? 1.0 : 0.0).epsilon(1e-4).scale(1));
             CHECK(std::fabs(p.t[i]) < 1e-4);
         }
     }
 }
-
 
 TEST_CASE("training resumes from its checkpoint exactly where it stopped") {
     test::TempDir tmp("rpf-train-test");
@@ -153,7 +167,8 @@ TEST_CASE("training resumes from its checkpoint exactly where it stopped") {
     double worst = 0;
     for (const auto& name : sa.names()) {
         auto x = sa.get_f32(name), y = sb.get_f32(name);
-        for (size_t i = 0; i < x.size(); ++i) worst = std::max(worst, double(std::fabs(x[i] - y[i])));
+        for (size_t i = 0; i < x.size(); ++i)
+            worst = std::max(worst, double(std::fabs(x[i] - y[i])));
     }
     CHECK(worst < 1e-6);
     CHECK(path_exists(root + "/resumed/log.jsonl"));

@@ -6,10 +6,10 @@
 
 #include <cmath>
 
-#include "host/safetensors.hpp"
-#include "model/io/checkpoint.hpp"
-#include "model/flow/flow_model.hpp"
 #include "host/autograd_ops.hpp"
+#include "host/safetensors.hpp"
+#include "model/flow/flow_model.hpp"
+#include "model/io/checkpoint.hpp"
 #include "tests/grad_support.hpp"
 #include "tests/ref_support.hpp"
 
@@ -85,7 +85,8 @@ TEST_CASE("PointCloudDiT matches the PyTorch reference: velocity and every gradi
     int64_t B = 0, N = 0;
     FlowInputs in = golden_inputs(dev, g.batch, B, N);
     const int64_t T = B * N;
-    in.features = ag::leaf(Tensor::from_host(dev, {T, cfg.in_dim}, g.batch.get_f32("features")), "features");
+    in.features =
+        ag::leaf(Tensor::from_host(dev, {T, cfg.in_dim}, g.batch.get_f32("features")), "features");
     ag::Tape tape;
     ag::Var v = model.forward(tape, in);
     double e = rel_err(v->value.to_host(), g.out.get_f32("velocity"));
@@ -133,10 +134,12 @@ TEST_CASE("flow config from metadata or from the shapes, and clear load errors")
                          doctest::Contains("transformer_layers.1.global_k_norm.gamma"), Error);
     SafeTensors wrong = g.weights;
     wrong.tensors["final_mlp.0.bias"] = st_from_f32({3}, {1, 2, 3});
-    CHECK_THROWS_WITH_AS(load_parameters(wrong, ps, true), doctest::Contains("final_mlp.0.bias"), Error);
+    CHECK_THROWS_WITH_AS(load_parameters(wrong, ps, true), doctest::Contains("final_mlp.0.bias"),
+                         Error);
     SafeTensors extra = g.weights;
     extra.tensors["mystery.weight"] = st_from_f32({1}, {1});
-    CHECK_THROWS_WITH_AS(load_parameters(extra, ps, true), doctest::Contains("mystery.weight"), Error);
+    CHECK_THROWS_WITH_AS(load_parameters(extra, ps, true), doctest::Contains("mystery.weight"),
+                         Error);
     SafeTensors prefixed = g.weights;
     prefixed.tensors.clear();
     for (auto& [k, t] : g.weights.tensors) prefixed.tensors["flow_model." + k] = t;
@@ -147,7 +150,8 @@ TEST_CASE("flow config from metadata or from the shapes, and clear load errors")
 // (head dim 64; the golden test above has 4 heads of 16): forward, backward, and the gradient
 // of both attention projections and of the input features against central differences of the
 // forward.
-TEST_CASE("PointCloudDiT runs and differentiates at head dims 32 and 64 (width 64, 2 and 1 heads)") {
+TEST_CASE(
+    "PointCloudDiT runs and differentiates at head dims 32 and 64 (width 64, 2 and 1 heads)") {
     Device& dev = test::device();
     Golden g;
     for (int heads : {2, 1}) {  // head dims 32 and 64 at width 64

@@ -185,8 +185,8 @@ TEST_CASE("KdTree3 nearest neighbour equals brute force, duplicates included") {
     const rpf::KdTree3 tree(pts);
     const Points3d queries = blob(rng, 300, 1.3, 0.8, 0.5);
     for (int q = 0; q < queries.rows() + 20; ++q) {
-        const Eigen::Vector3d x = q < queries.rows() ? Eigen::Vector3d(queries.row(q))
-                                                     : Eigen::Vector3d(pts.row(q));
+        const Eigen::Vector3d x =
+            q < queries.rows() ? Eigen::Vector3d(queries.row(q)) : Eigen::Vector3d(pts.row(q));
         int bi = -1;
         double bd = 1e300;
         for (int j = 0; j < pts.rows(); ++j) {
@@ -239,15 +239,15 @@ TEST_CASE("ICP recovers a known small rigid motion (pytorch3d convention Y = X R
 TEST_CASE("RE of a part rotated by exactly 7 degrees; Q3 and Q4 change RE/TE as documented") {
     std::mt19937_64 rng(31);
     const Points3d anchor = blob(rng, 500, 1.0, 0.8, 0.3);
-    const Points3d part = (blob(rng, 400, 0.6, 0.3, 0.15).rowwise() +
-                           Eigen::RowVector3d(2.0, 0.5, -0.3)).eval();
+    const Points3d part =
+        (blob(rng, 400, 0.6, 0.3, 0.15).rowwise() + Eigen::RowVector3d(2.0, 0.5, -0.3)).eval();
     const Eigen::Vector3d mu = part.colwise().mean().transpose();
     const Eigen::Matrix3d R7 = axis_angle(Eigen::Vector3d(0.3, 1.0, 0.2), 7.0);
     const Points3d part_pred = rotate_about(part, R7, mu);  // rotated about its own centroid
     const double scale = 3.0;
     const rpf::ObjectEvalInput in =
-        make_object({anchor, part}, {anchor, part_pred}, {Eigen::Matrix3d::Identity(),
-                                                          random_rotation(rng)}, 0, scale);
+        make_object({anchor, part}, {anchor, part_pred},
+                    {Eigen::Matrix3d::Identity(), random_rotation(rng)}, 0, scale);
     rpf::MetricsConfig cfg;
     const rpf::ObjectMetrics m = rpf::evaluate_object(in, cfg);
     CHECK(m.num_parts == 2);
@@ -255,7 +255,7 @@ TEST_CASE("RE of a part rotated by exactly 7 degrees; Q3 and Q4 change RE/TE as 
     CHECK(m.part_rotation_error_deg[0] == 0.0);  // the anchor is not evaluated
     CHECK(m.part_rotation_error_deg[1] == doctest::Approx(7.0).epsilon(1e-9));
     CHECK(m.rotation_error_deg == doctest::Approx(7.0).epsilon(1e-9));
-    CHECK(m.translation_error < 1e-9);  // the centroid did not move
+    CHECK(m.translation_error < 1e-9);                          // the centroid did not move
     CHECK(m.rotation_recall == std::vector<double>{0.0, 1.0});  // 7 > 5, 7 <= 10
     CHECK(m.translation_recall == std::vector<double>{1.0, 1.0});
     CHECK(m.matched_part == std::vector<int>{0, 1});
@@ -263,8 +263,7 @@ TEST_CASE("RE of a part rotated by exactly 7 degrees; Q3 and Q4 change RE/TE as 
     // Q3: the sum over the one non-anchor part is divided by both parts.
     rpf::MetricsConfig q3;
     q3.quirks.divide_by_all_parts = true;
-    CHECK(rpf::evaluate_object(in, q3).rotation_error_deg ==
-          doctest::Approx(3.5).epsilon(1e-9));
+    CHECK(rpf::evaluate_object(in, q3).rotation_error_deg == doctest::Approx(3.5).epsilon(1e-9));
     // Q4: TE about the world origin. Rotating about mu in row form is y = x R7^T + (mu - mu R7^T),
     // so |T_e| * scale = |mu - R7 mu| * scale.
     rpf::MetricsConfig q4;
@@ -319,8 +318,8 @@ TEST_CASE("part accuracy: swapped identical parts score 100% with Hungarian; Q5 
 
 TEST_CASE("part accuracy threshold is in file units; CD scales with scale^2") {
     std::mt19937_64 rng(43);
-    const Points3d a = blob(rng, 300), b = (blob(rng, 300).rowwise() +
-                                            Eigen::RowVector3d(3, 0, 0)).eval();
+    const Points3d a = blob(rng, 300),
+                   b = (blob(rng, 300).rowwise() + Eigen::RowVector3d(3, 0, 0)).eval();
     const Eigen::Vector3d d(0.04, 0, 0);  // part 1 shifted by 0.04 (normalised units)
     const Points3d b_pred = apply(b, Eigen::Matrix3d::Identity(), d);
     const std::vector<Eigen::Matrix3d> I2(2, Eigen::Matrix3d::Identity());
@@ -347,8 +346,8 @@ TEST_CASE("anchor pre-alignment: corrected, Q2 (transposed) and anchor-fixed mod
     // it exactly; Q2 applies the ICP rotation transposed, i.e. rotates by theta once more.
     std::mt19937_64 rng(51);
     const Points3d p0 = blob(rng, 400, 1.0, 0.6, 0.3);
-    const Points3d p1 = (blob(rng, 250, 0.4, 0.3, 0.2).rowwise() +
-                         Eigen::RowVector3d(1.5, 0.2, 0)).eval();
+    const Points3d p1 =
+        (blob(rng, 250, 0.4, 0.3, 0.2).rowwise() + Eigen::RowVector3d(1.5, 0.2, 0)).eval();
     const Eigen::Matrix3d Rt = axis_angle(Eigen::Vector3d(0.1, 0.2, 1.0), 4.0);
     const Eigen::Vector3d zero = Eigen::Vector3d::Zero();
     const std::vector<Eigen::Matrix3d> I2(2, Eigen::Matrix3d::Identity());
@@ -381,8 +380,8 @@ TEST_CASE("anchor pre-alignment Q1: official ICP uses points [0, n_anchor), not 
     // themselves (identity), leaving the anchor rotated.
     std::mt19937_64 rng(53);
     const Points3d p0 = blob(rng, 450, 1.0, 0.6, 0.3);
-    const Points3d p1 = (blob(rng, 300, 0.5, 0.4, 0.2).rowwise() +
-                         Eigen::RowVector3d(0, 1.5, 0)).eval();
+    const Points3d p1 =
+        (blob(rng, 300, 0.5, 0.4, 0.2).rowwise() + Eigen::RowVector3d(0, 1.5, 0)).eval();
     const Eigen::Matrix3d Rt = axis_angle(Eigen::Vector3d(1.0, 0.3, 0.2), 5.0);
     const Eigen::Vector3d zero = Eigen::Vector3d::Zero();
     const std::vector<Eigen::Matrix3d> I2(2, Eigen::Matrix3d::Identity());
@@ -396,8 +395,7 @@ TEST_CASE("anchor pre-alignment Q1: official ICP uses points [0, n_anchor), not 
     q1.quirks.anchor_slice = true;
     const double official = rpf::chamfer_distance(gt, stack({p0, apply(p1, Rt, zero)}));
     CHECK(official != doctest::Approx(ours).epsilon(1e-3));
-    CHECK(rpf::evaluate_object(in, q1).object_chamfer ==
-          doctest::Approx(official).epsilon(1e-9));
+    CHECK(rpf::evaluate_object(in, q1).object_chamfer == doctest::Approx(official).epsilon(1e-9));
 }
 
 TEST_CASE("matching tie-break (T1): binary ties resolved by Chamfer unless official") {
@@ -406,8 +404,8 @@ TEST_CASE("matching tie-break (T1): binary ties resolved by Chamfer unless offic
     // binary cost (scipy's tie rule) the identity. Part accuracy is 0 either way.
     std::mt19937_64 rng(61);
     const Points3d a = blob(rng, 200, 0.2, 0.2, 0.2);
-    const Points3d b = (blob(rng, 200, 0.2, 0.2, 0.2).rowwise() +
-                        Eigen::RowVector3d(10, 0, 0)).eval();
+    const Points3d b =
+        (blob(rng, 200, 0.2, 0.2, 0.2).rowwise() + Eigen::RowVector3d(10, 0, 0)).eval();
     const Points3d a_pred = (a.rowwise() + Eigen::RowVector3d(9, 0, 0)).eval();   // near b
     const Points3d b_pred = (b.rowwise() + Eigen::RowVector3d(-9, 0, 0)).eval();  // near a
     const std::vector<Eigen::Matrix3d> I2(2, Eigen::Matrix3d::Identity());
@@ -445,21 +443,20 @@ TEST_CASE("rigidity metrics: RMSE, relative RMSE and overlap ratio of a scaled b
     const Points3d g0 = (box * h).rowwise() + c0, g1 = (box * h).rowwise() + c1;
     std::mt19937_64 rng(71);
     const Eigen::Matrix3d W = random_rotation(rng);
-    const Points3d p0 = apply(((box * h * (1 + eps)).rowwise() + c0).eval(), W,
-                              Eigen::Vector3d(0.1, 0.2, 0.3));
+    const Points3d p0 =
+        apply(((box * h * (1 + eps)).rowwise() + c0).eval(), W, Eigen::Vector3d(0.1, 0.2, 0.3));
     const std::vector<Eigen::Matrix3d> I2(2, Eigen::Matrix3d::Identity());
     rpf::MetricsConfig cfg;
     cfg.overlap_thresholds = {0.001, 0.005, 0.01};
-    const rpf::ObjectMetrics m = rpf::evaluate_object(make_object({g0, g1}, {p0, g1}, I2, 1, scale),
-                                                      cfg);
+    const rpf::ObjectMetrics m =
+        rpf::evaluate_object(make_object({g0, g1}, {p0, g1}, I2, 1, scale), cfg);
     const double r0 = eps * h * std::sqrt(3.5) * scale;  // 0.00748 file units
     CHECK(m.part_rigidity_rmse[0] == doctest::Approx(r0).epsilon(1e-9));
     CHECK(m.part_rigidity_rmse[1] < 1e-12);
     CHECK(m.rigidity_rmse == doctest::Approx(r0 / 2).epsilon(1e-9));
     // D = 2 mean |x - centroid|; the centroid is the origin, every corner is at |c_p + h b|.
     double dist = 0;
-    for (int i = 0; i < 8; ++i)
-        dist += (c0 + h * box.row(i)).norm() + (c1 + h * box.row(i)).norm();
+    for (int i = 0; i < 8; ++i) dist += (c0 + h * box.row(i)).norm() + (c1 + h * box.row(i)).norm();
     const double D = 2.0 * dist / 16.0 * scale;
     CHECK(m.object_scale == doctest::Approx(D).epsilon(1e-12));
     CHECK(m.rigidity_relative_rmse == doctest::Approx(r0 / 2 / D).epsilon(1e-9));
@@ -471,13 +468,13 @@ TEST_CASE("rigidity metrics: RMSE, relative RMSE and overlap ratio of a scaled b
 
 TEST_CASE("evaluate_batch on float host arrays equals evaluate_object; bad input is named") {
     std::mt19937_64 rng(81);
-    const Points3d a = blob(rng, 120), b = (blob(rng, 80).rowwise() +
-                                            Eigen::RowVector3d(2, 0, 0)).eval();
+    const Points3d a = blob(rng, 120),
+                   b = (blob(rng, 80).rowwise() + Eigen::RowVector3d(2, 0, 0)).eval();
     const Eigen::Matrix3d R5 = axis_angle(Eigen::Vector3d(0, 0, 1), 5.0);
     const std::vector<Eigen::Matrix3d> rots = {Eigen::Matrix3d::Identity(), random_rotation(rng)};
     const int N = 200, P = 64;
-    rpf::ObjectEvalInput in = make_object(
-        {a, b}, {a, rotate_about(b, R5, b.colwise().mean().transpose())}, rots, 0, 1.5);
+    rpf::ObjectEvalInput in =
+        make_object({a, b}, {a, rotate_about(b, R5, b.colwise().mean().transpose())}, rots, 0, 1.5);
     // Round to float first so both paths see the same numbers.
     in.cond = in.cond.cast<float>().cast<double>();
     in.gt = in.gt.cast<float>().cast<double>();

@@ -90,8 +90,8 @@ TEST_CASE("kabsch on noisy data is a local optimum and its rmse is the residual"
     std::normal_distribution<double> noise(0.0, 0.05);
     const Points3d src = random_points(rng, 200);
     Points3d tgt = apply(src, random_rotation(rng), Eigen::Vector3d(1, 2, 3));
-    for (int i = 0; i < tgt.rows(); ++i) tgt.row(i) += Eigen::RowVector3d(noise(rng), noise(rng),
-                                                                          noise(rng));
+    for (int i = 0; i < tgt.rows(); ++i)
+        tgt.row(i) += Eigen::RowVector3d(noise(rng), noise(rng), noise(rng));
     const rpf::PartPose pose = rpf::kabsch(src, tgt);
     const double best = residual(src, tgt, pose.R, pose.t);
     CHECK(pose.rmse == doctest::Approx(std::sqrt(best / src.rows())).epsilon(1e-12));
@@ -207,8 +207,8 @@ TEST_CASE("file_to_assembled composes the loader frames with a predicted pose") 
     const Eigen::Matrix3d W = random_rotation(rng);
     const Eigen::Vector3d w(0.1, -0.2, 0.05);
     for (int part = 0; part < 3; ++part) {
-        const Points3d file = (random_points(rng, 30).rowwise() +
-                               Eigen::RowVector3d(3.0 * part, 1, -2)) * 4.0;
+        const Points3d file =
+            (random_points(rng, 30).rowwise() + Eigen::RowVector3d(3.0 * part, 1, -2)) * 4.0;
         const Points3d norm = ((file.rowwise() - center.transpose()) * M.transpose()) / scale;
         const Eigen::Vector3d t_gt = norm.colwise().mean().transpose();
         const Eigen::Matrix3d R_gt = random_rotation(rng);
@@ -232,8 +232,8 @@ TEST_CASE("file_to_assembled composes the loader frames with a predicted pose") 
         moved.t = W * t_gt + w;
         const Eigen::Matrix4d T = rpf::file_to_assembled(pre, moved, frame);
         const Points3d pred_norm = apply(input, moved.R, moved.t);
-        const Points3d expect = ((pred_norm * scale) * frame.Q.transpose()).rowwise() +
-                                frame.c.transpose();
+        const Points3d expect =
+            ((pred_norm * scale) * frame.Q.transpose()).rowwise() + frame.c.transpose();
         const Points3d got = apply(file, T.topLeftCorner<3, 3>(), T.topRightCorner<3, 1>());
         CHECK((got - expect).cwiseAbs().maxCoeff() < 1e-9);
         CHECK((T.topLeftCorner<3, 3>() - M.transpose() * W * M).cwiseAbs().maxCoeff() < 1e-12);
@@ -279,11 +279,10 @@ TEST_CASE("file_to_assembled agrees with datasets' pose_in_file_frame on a loade
         for (int k = 0; k < 3; ++k) rp.t[k] = pred.t[k];
         const rpf::data::RigidPose theirs = rpf::data::pose_in_file_frame(s, p, rp);
         // Both sides read the same float-stored R_gt / t_gt, so they agree to rounding.
-        const Eigen::Matrix4d ours = rpf::file_to_assembled(
-            rpf::loader_pre_transform(R_gt, t_gt, M, center, s.scale), pred,
-            rpf::loader_output_frame(M, center));
-        for (int k = 0; k < 9; ++k)
-            CHECK(std::abs(ours(k / 3, k % 3) - theirs.R[k]) < 1e-12);
+        const Eigen::Matrix4d ours =
+            rpf::file_to_assembled(rpf::loader_pre_transform(R_gt, t_gt, M, center, s.scale), pred,
+                                   rpf::loader_output_frame(M, center));
+        for (int k = 0; k < 9; ++k) CHECK(std::abs(ours(k / 3, k % 3) - theirs.R[k]) < 1e-12);
         for (int k = 0; k < 3; ++k) CHECK(std::abs(ours(k, 3) - theirs.t[k]) < 1e-12);
     }
 }

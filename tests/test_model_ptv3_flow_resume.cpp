@@ -73,7 +73,8 @@ TEST_CASE("flow training with a PTv3 encoder resumes exactly where it stopped") 
             continue;
         }
         auto x = sa.get_f32(name), y = sb.get_f32(name);
-        for (size_t i = 0; i < x.size(); ++i) worst = std::max(worst, double(std::fabs(x[i] - y[i])));
+        for (size_t i = 0; i < x.size(); ++i)
+            worst = std::max(worst, double(std::fabs(x[i] - y[i])));
     }
     for (float v : sa.get_f32(bn)) moved += std::fabs(v);
     INFO("worst difference " << worst);
@@ -81,7 +82,8 @@ TEST_CASE("flow training with a PTv3 encoder resumes exactly where it stopped") 
     CHECK(moved > 0);  // the BatchNorm statistics are live, so the comparison above means something
 }
 
-TEST_CASE("rpf train --encoder ptv3: a randomly initialised PTv3 trained jointly; bad options refused") {
+TEST_CASE(
+    "rpf train --encoder ptv3: a randomly initialised PTv3 trained jointly; bad options refused") {
     test::TempDir tmp("rpf-ptv3-scratch");
     const std::string root = tmp.path;
     test::write_cylinder_set(root + "/data", 4, 1, 9);

@@ -29,15 +29,17 @@ data::PartMesh blob() {
     for (int i = 0; i <= n; ++i)
         for (int j = 0; j < 2 * n; ++j) {
             const double th = M_PI * i / n, ph = M_PI * j / n;
-            const double r = 1 + 0.25 * std::sin(3 * th) * std::cos(2 * ph + 0.4) + 0.15 * std::cos(5 * ph) * std::sin(th) +
-                             0.2 * std::sin(th + ph);
+            const double r = 1 + 0.25 * std::sin(3 * th) * std::cos(2 * ph + 0.4) +
+                             0.15 * std::cos(5 * ph) * std::sin(th) + 0.2 * std::sin(th + ph);
             m.vertices.insert(m.vertices.end(), {float(1.4 * r * std::sin(th) * std::cos(ph)),
-                                                 float(r * std::sin(th) * std::sin(ph)), float(0.8 * r * std::cos(th))});
+                                                 float(r * std::sin(th) * std::sin(ph)),
+                                                 float(0.8 * r * std::cos(th))});
         }
     auto id = [&](int i, int j) { return i * 2 * n + (j % (2 * n)); };
     for (int i = 0; i < n; ++i)
         for (int j = 0; j < 2 * n; ++j)
-            m.faces.insert(m.faces.end(), {id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j), id(i + 1, j + 1), id(i, j + 1)});
+            m.faces.insert(m.faces.end(), {id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j),
+                                           id(i + 1, j + 1), id(i, j + 1)});
     return data::normalize_to_unit_diagonal(m);
 }
 
@@ -49,13 +51,16 @@ data::RigidPose gt_of(const data::ScanPair& p) {
 }
 
 // pose o perturbation: rotate by `deg` about a fixed axis around the source centroid, shift by dt
-data::RigidPose perturbed(const data::RigidPose& g, const std::vector<float>& src, double deg, double dt) {
+data::RigidPose perturbed(const data::RigidPose& g, const std::vector<float>& src, double deg,
+                          double dt) {
     Eigen::Matrix3d R;
     for (int i = 0; i < 9; ++i) R(i / 3, i % 3) = g.R[size_t(i)];
     Eigen::Vector3d t(g.t[0], g.t[1], g.t[2]), c = Eigen::Vector3d::Zero();
     for (size_t i = 0; i < src.size(); i += 3) c += Eigen::Vector3d(src[i], src[i + 1], src[i + 2]);
     c /= double(src.size() / 3);
-    const Eigen::Matrix3d D = Eigen::AngleAxisd(deg * M_PI / 180, Eigen::Vector3d(0.3, -0.8, 0.5).normalized()).toRotationMatrix();
+    const Eigen::Matrix3d D =
+        Eigen::AngleAxisd(deg * M_PI / 180, Eigen::Vector3d(0.3, -0.8, 0.5).normalized())
+            .toRotationMatrix();
     const Eigen::Vector3d ct = R * c + t;  // the centroid's true place
     const Eigen::Matrix3d R2 = D * R;
     const Eigen::Vector3d t2 = ct - R2 * c + dt * Eigen::Vector3d(0.6, 0.0, -0.8);
@@ -74,11 +79,13 @@ double rot_err_deg(const data::RigidPose& a, const data::RigidPose& b) {
     return std::acos(std::clamp(((A * B.transpose()).trace() - 1) / 2, -1.0, 1.0)) * 180 / M_PI;
 }
 
-double centroid_err(const data::RigidPose& a, const data::RigidPose& b, const std::vector<float>& src) {
+double centroid_err(const data::RigidPose& a, const data::RigidPose& b,
+                    const std::vector<float>& src) {
     Eigen::Vector3d c = Eigen::Vector3d::Zero();
     for (size_t i = 0; i < src.size(); i += 3) c += Eigen::Vector3d(src[i], src[i + 1], src[i + 2]);
     c /= double(src.size() / 3);
-    Eigen::Vector3d pa = Eigen::Vector3d(a.t[0], a.t[1], a.t[2]), pb = Eigen::Vector3d(b.t[0], b.t[1], b.t[2]);
+    Eigen::Vector3d pa = Eigen::Vector3d(a.t[0], a.t[1], a.t[2]),
+                    pb = Eigen::Vector3d(b.t[0], b.t[1], b.t[2]);
     for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j) {
             pa[i] += a.R[size_t(3 * i + j)] * c[j];
@@ -103,7 +110,8 @@ TEST_CASE("registration: overlap score counts the source points near the target"
         for (size_t i = 0; i < 300; ++i) {
             bool near = false;
             for (size_t j = 0; j < 200 && !near; ++j) {
-                const double dx = src[3 * i] + pose.t[0] - tgt[3 * j], dy = src[3 * i + 1] + pose.t[1] - tgt[3 * j + 1],
+                const double dx = src[3 * i] + pose.t[0] - tgt[3 * j],
+                             dy = src[3 * i + 1] + pose.t[1] - tgt[3 * j + 1],
                              dz = src[3 * i + 2] + pose.t[2] - tgt[3 * j + 2];
                 near = dx * dx + dy * dy + dz * dz <= tau * tau;
             }
@@ -129,7 +137,8 @@ TEST_CASE("registration: point-to-plane ICP recovers the ground truth of a noisy
     const double at_gt = overlap_score(src, tgt, gt, default_overlap_tau(tgt));
     // it ranks a wrong hypothesis below the truth (it is a coarse score: within a few degrees of
     // the truth the scan points still lie near some target point)
-    CHECK(at_gt > overlap_score(src, tgt, perturbed(gt, src, 40.0, 0.1), default_overlap_tau(tgt)) + 0.15);
+    CHECK(at_gt >
+          overlap_score(src, tgt, perturbed(gt, src, 40.0, 0.1), default_overlap_tau(tgt)) + 0.15);
     for (auto [deg, dt] : {std::pair{5.0, 0.02}, std::pair{12.0, 0.05}}) {
         const data::RigidPose start = perturbed(gt, src, deg, dt);
         CHECK(rot_err_deg(start, gt) == doctest::Approx(deg).epsilon(1e-6));
@@ -138,7 +147,8 @@ TEST_CASE("registration: point-to-plane ICP recovers the ground truth of a noisy
         CHECK(centroid_err(r.pose, gt, src) < 0.005);  // half a per cent of the diagonal
         CHECK(r.fitness > 0.3);
         // the score of the refined pose is near its value at the truth
-        CHECK(overlap_score(src, tgt, r.pose, default_overlap_tau(tgt)) == doctest::Approx(at_gt).epsilon(0.1));
+        CHECK(overlap_score(src, tgt, r.pose, default_overlap_tau(tgt)) ==
+              doctest::Approx(at_gt).epsilon(0.1));
     }
     // normals estimated when not given: the same answer to within a fraction of a degree
     const RefineResult r2 = refine_icp(src, tgt, {}, perturbed(gt, src, 5.0, 0.02));
@@ -158,15 +168,16 @@ TEST_CASE("rpf register: a model trained for assembly is refused, an unknown tas
     auto model_with_task = [&](const std::string& task) {
         auto m = create_model(dev, flow_preset("tiny"), 16, /*anchor_free=*/true, 4);
         m->task = task;
-        const std::string path = tmp.path + "/model-" + (task.empty() ? "none" : task) + ".safetensors";
+        const std::string path =
+            tmp.path + "/model-" + (task.empty() ? "none" : task) + ".safetensors";
         save_model(path, *m, nullptr, "{}");
         return load_inference_model(dev, path);
     };
     InferenceModel assembly = model_with_task("assembly");
     CHECK(assembly.task == "assembly");
-    CHECK_THROWS_WITH_AS(register_pair(assembly, source, target, o),
-                         doctest::Contains("model-assembly.safetensors was trained for multi-part assembly"),
-                         Error);
+    CHECK_THROWS_WITH_AS(
+        register_pair(assembly, source, target, o),
+        doctest::Contains("model-assembly.safetensors was trained for multi-part assembly"), Error);
     InferenceModel registration = model_with_task("registration");
     CHECK(registration.task == "registration");
     AssemblyResult r = register_pair(registration, source, target, o);

@@ -58,7 +58,7 @@ TEST_CASE("rpf train stopped by SIGINT keeps the finished steps and resumes from
     o.out_dir = root + "/run";
     o.ckpt_every = 1000;  // only the interruption writes a checkpoint
     o.log_every = 1;
-    o.steps = 100000;     // would take hours: only the signal ends it
+    o.steps = 100000;  // would take hours: only the signal ends it
     std::thread killer([&] {
         for (int i = 0; i < 600; ++i) {  // wait for the first logged step (at most 60 s)
             std::ifstream f(root + "/run/log.jsonl");

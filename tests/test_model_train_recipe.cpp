@@ -12,12 +12,12 @@
 
 #include "datasets/batch.hpp"
 #include "datasets/pipeline.hpp"
+#include "host/file_io.hpp"
 #include "host/ops/random.hpp"
 #include "host/safetensors.hpp"
 #include "model/io/bundle.hpp"
 #include "model/train/ema.hpp"
 #include "model/train/loop.hpp"
-#include "host/file_io.hpp"
 #include "model/train/pretrainer.hpp"
 #include "model/train/schedule.hpp"
 #include "model/train/train_state.hpp"
@@ -42,13 +42,15 @@ data::Batch two_object_batch() {
     std::vector<data::Sample> s;
     for (int i = 0; i < 2; ++i) {
         data::ObjectData o = data::make_cut_cylinder(0.6, 0.5, data::CylinderCut::Horizontal, rng);
-        s.push_back(data::make_sample(o, data::PipelineOptions::for_assembly(48), data::UpAxis::Y, 3 + i));
+        s.push_back(
+            data::make_sample(o, data::PipelineOptions::for_assembly(48), data::UpAxis::Y, 3 + i));
     }
     return data::collate(s, true);
 }
 }  // namespace
 
-TEST_CASE("flow draws are Philox: the sampler's noise and the training loss match the host Philox") {
+TEST_CASE(
+    "flow draws are Philox: the sampler's noise and the training loss match the host Philox") {
     Device& dev = test::device();
     auto m = zero_velocity_model(dev);
     data::Batch b = two_object_batch();
@@ -129,7 +131,8 @@ TEST_CASE("EMA of the weights: the bias-corrected average in closed form; swap; 
     ema.swap();
     CHECK(ps.get("w")->value.to_host()[1] == doctest::Approx(36.0f));
     for (double bad : {0.0, 1.0, -0.5, 1.5, std::nan("")})
-        CHECK_THROWS_WITH_AS(ParamEma(ps, bad), doctest::Contains("--ema must be in (0, 1)"), Error);
+        CHECK_THROWS_WITH_AS(ParamEma(ps, bad), doctest::Contains("--ema must be in (0, 1)"),
+                             Error);
 }
 
 TEST_CASE("learning-rate schedules: multistep, warm-up, cosine; out-of-range values named") {
@@ -138,7 +141,7 @@ TEST_CASE("learning-rate schedules: multistep, warm-up, cosine; out-of-range val
     c.total_steps = 100;
     CHECK(lr_at(c, 0) == doctest::Approx(1e-3));
     CHECK(lr_at(c, 49) == doctest::Approx(1e-3));
-    CHECK(lr_at(c, 50) == doctest::Approx(5e-4));      // 50 % of the steps
+    CHECK(lr_at(c, 50) == doctest::Approx(5e-4));       // 50 % of the steps
     CHECK(lr_at(c, 95) == doctest::Approx(1e-3 / 32));  // all five milestones passed
     c.warmup_steps = 10;
     CHECK(lr_at(c, 0) == doctest::Approx(1e-4));
@@ -166,7 +169,8 @@ TEST_CASE("learning-rate schedules: multistep, warm-up, cosine; out-of-range val
     refused(x, "--lr-gamma");
     x = c, x.milestones = {10, -3};
     refused(x, "--milestones");
-    CHECK_THROWS_WITH_AS(parse_lr_schedule("linear"), doctest::Contains("multistep or cosine"), Error);
+    CHECK_THROWS_WITH_AS(parse_lr_schedule("linear"), doctest::Contains("multistep or cosine"),
+                         Error);
 }
 
 TEST_CASE("train state: JSON round trip, the keys of older files, bad text named") {
@@ -197,12 +201,16 @@ TEST_CASE("train state: JSON round trip, the keys of older files, bad text named
     CHECK(f1.improve(0.3));
     CHECK(!f1.improve(0.2));  // higher is better
     TrainState old = train_state_from_json(
-        R"({"step":10,"rng":"1 2 3","best_val_chamfer":0.01,"num_points":64,"preset":"tiny","seed":3})", "old");
+        R"({"step":10,"rng":"1 2 3","best_val_chamfer":0.01,"num_points":64,"preset":"tiny","seed":3})",
+        "old");
     CHECK(old.best_val == 0.01);
     CHECK(old.best_metric == "object_chamfer");
-    CHECK(std::isnan(train_state_from_json(R"({"step":1,"best_val_chamfer":1e300})", "x").best_val));
-    CHECK_THROWS_WITH_AS(train_state_from_json("{nope", "f.safetensors"), doctest::Contains("f.safetensors"), Error);
-    CHECK_THROWS_WITH_AS(train_state_from_json(R"({"epoch":1})", "f"), doctest::Contains("no integer 'step'"), Error);
+    CHECK(
+        std::isnan(train_state_from_json(R"({"step":1,"best_val_chamfer":1e300})", "x").best_val));
+    CHECK_THROWS_WITH_AS(train_state_from_json("{nope", "f.safetensors"),
+                         doctest::Contains("f.safetensors"), Error);
+    CHECK_THROWS_WITH_AS(train_state_from_json(R"({"epoch":1})", "f"),
+                         doctest::Contains("no integer 'step'"), Error);
 }
 
 TEST_CASE("rpf train: out-of-range recipe options are refused by name before any work") {
@@ -265,7 +273,9 @@ TEST_CASE("a data root without a validation split: rpf train and rpf pretrain sk
     CHECK(path_exists(root + "/pre/encoder.safetensors"));
 }
 
-TEST_CASE("EMA + warm-up + cosine + logit-normal t: resume is exact, averages in the file, sampled from") {
+TEST_CASE(
+    "EMA + warm-up + cosine + logit-normal t: resume is exact, averages in the file, sampled "
+    "from") {
     test::TempDir tmp("rpf-recipe");
     const std::string root = tmp.path;
     test::write_cylinder_set(root + "/data", 8, 2, 1, 0.2);
@@ -295,11 +305,13 @@ TEST_CASE("EMA + warm-up + cosine + logit-normal t: resume is exact, averages in
     size_t ema_tensors = 0;
     for (const auto& name : sa.names()) {
         auto x = sa.get_f32(name), y = sb.get_f32(name);
-        for (size_t i = 0; i < x.size(); ++i) worst = std::max(worst, double(std::fabs(x[i] - y[i])));
+        for (size_t i = 0; i < x.size(); ++i)
+            worst = std::max(worst, double(std::fabs(x[i] - y[i])));
         if (name.rfind("ema.", 0) == 0) {
             ++ema_tensors;
             auto raw = sa.get_f32(name.substr(4));
-            for (size_t i = 0; i < raw.size(); ++i) ema_vs_raw = std::max(ema_vs_raw, double(std::fabs(raw[i] - x[i])));
+            for (size_t i = 0; i < raw.size(); ++i)
+                ema_vs_raw = std::max(ema_vs_raw, double(std::fabs(raw[i] - x[i])));
         }
     }
     CHECK(worst < 1e-6);
@@ -324,5 +336,6 @@ TEST_CASE("EMA + warm-up + cosine + logit-normal t: resume is exact, averages in
     // Resuming with another --ema is refused.
     o.steps = 6;
     o.ema_decay = 0.9;
-    CHECK_THROWS_WITH_AS(train_flow(dev, o), doctest::Contains("resume with the same --ema"), Error);
+    CHECK_THROWS_WITH_AS(train_flow(dev, o), doctest::Contains("resume with the same --ema"),
+                         Error);
 }

@@ -173,8 +173,7 @@ inline PickleWriter state_dict_pickle(const std::vector<WriterTensor>& tensors, 
         if (shared)
             p.tensor(t.storage_type, t.storage_type, 1, 0, t.shape,
                      std::vector<int64_t>(t.shape.size(), 0));
-        else
-            p.tensor(t.storage_type, std::to_string(i), n, 0, t.shape, row_major_strides(t.shape));
+        else p.tensor(t.storage_type, std::to_string(i), n, 0, t.shape, row_major_strides(t.shape));
     }
     p.setitems();
     if (!bare) p.setitems();

@@ -102,13 +102,16 @@ std::string library_dir() {
 
 std::string default_model(int32_t task) {
     if (task != RPF_TASK_ASSEMBLY && task != RPF_TASK_REGISTRATION)
-        fail(RPF_ERR_INVALID_ARGUMENT, "task " + std::to_string(task) +
-                                           " is not RPF_TASK_ASSEMBLY (0) or RPF_TASK_REGISTRATION (1)");
-    const char* file = task == RPF_TASK_ASSEMBLY ? rpf::kDefaultAssemblyModel : rpf::kDefaultRegistrationModel;
+        fail(RPF_ERR_INVALID_ARGUMENT,
+             "task " + std::to_string(task) +
+                 " is not RPF_TASK_ASSEMBLY (0) or RPF_TASK_REGISTRATION (1)");
+    const char* file =
+        task == RPF_TASK_ASSEMBLY ? rpf::kDefaultAssemblyModel : rpf::kDefaultRegistrationModel;
     std::vector<std::string> dirs;
     if (const auto d = rpf::env::text(rpf::env::Knob::kWeightsDir)) dirs.push_back(*d);
     dirs.push_back(library_dir() + "/" RPF_LIB_TO_DATA);  // installed
-    if (std::string(RPF_LIB_TO_DATA) != "../share/rpf") dirs.push_back(library_dir() + "/../share/rpf");  // build tree
+    if (std::string(RPF_LIB_TO_DATA) != "../share/rpf")
+        dirs.push_back(library_dir() + "/../share/rpf");  // build tree
     try {
         return rpf::find_shipped_model(file, dirs);
     } catch (const rpf::Error& e) {
@@ -122,13 +125,15 @@ template <typename T>
 T read_params(const T* p, const T& defaults, const char* name) {
     if (!p) return defaults;
     if (p->struct_size == 0)
-        fail(RPF_ERR_INVALID_ARGUMENT, std::string(name) + ".struct_size is 0: fill the struct with " +
-                                           name + "_init() first");
+        fail(RPF_ERR_INVALID_ARGUMENT, std::string(name) +
+                                           ".struct_size is 0: fill the struct with " + name +
+                                           "_init() first");
     if (p->struct_size > sizeof(T))
-        fail(RPF_ERR_ABI_MISMATCH, std::string(name) + ".struct_size " + std::to_string(p->struct_size) +
-                                       " is larger than this library's " + std::to_string(sizeof(T)) +
-                                       ": the caller was built against a newer rpf.h (library ABI " +
-                                       std::to_string(RPF_ABI_VERSION) + ")");
+        fail(RPF_ERR_ABI_MISMATCH,
+             std::string(name) + ".struct_size " + std::to_string(p->struct_size) +
+                 " is larger than this library's " + std::to_string(sizeof(T)) +
+                 ": the caller was built against a newer rpf.h (library ABI " +
+                 std::to_string(RPF_ABI_VERSION) + ")");
     if (p->struct_size < sizeof(uint32_t) * 2)
         fail(RPF_ERR_INVALID_ARGUMENT, std::string(name) + ".struct_size " +
                                            std::to_string(p->struct_size) + " is too small");
@@ -172,12 +177,16 @@ namespace {
 
 // Options of the pipeline from the C parameters, checked.
 rpf::AssembleOptions assemble_options(const rpf_model* model, const rpf_assemble_params* params) {
-    const rpf_assemble_params p = read_params(params, default_assemble_params(), "rpf_assemble_params");
+    const rpf_assemble_params p =
+        read_params(params, default_assemble_params(), "rpf_assemble_params");
     if (p.n_hypotheses < 1)
-        fail(RPF_ERR_INVALID_ARGUMENT, "n_hypotheses must be >= 1, got " + std::to_string(p.n_hypotheses));
-    if (p.n_steps < 1) fail(RPF_ERR_INVALID_ARGUMENT, "n_steps must be >= 1, got " + std::to_string(p.n_steps));
+        fail(RPF_ERR_INVALID_ARGUMENT,
+             "n_hypotheses must be >= 1, got " + std::to_string(p.n_hypotheses));
+    if (p.n_steps < 1)
+        fail(RPF_ERR_INVALID_ARGUMENT, "n_steps must be >= 1, got " + std::to_string(p.n_steps));
     if (p.num_points < 0)
-        fail(RPF_ERR_INVALID_ARGUMENT, "num_points must be >= 0 (0: the model's), got " + std::to_string(p.num_points));
+        fail(RPF_ERR_INVALID_ARGUMENT,
+             "num_points must be >= 0 (0: the model's), got " + std::to_string(p.num_points));
     rpf::AssembleOptions o;
     switch (p.integrator) {
         case RPF_INTEGRATOR_EULER: o.integrator = rpf::Integrator::kEuler; break;
@@ -220,12 +229,13 @@ void check_parts_count(const rpf_model* model, int32_t n_parts) {
 void check_finite(const float* v, int64_t n, const std::string& what) {
     for (int64_t i = 0; i < 3 * n; ++i)
         if (!std::isfinite(v[i]))
-            fail(RPF_ERR_BAD_INPUT, what + " has a NaN or infinite coordinate (point " +
-                                        std::to_string(i / 3) + ")");
+            fail(RPF_ERR_BAD_INPUT,
+                 what + " has a NaN or infinite coordinate (point " + std::to_string(i / 3) + ")");
 }
 
 rpf::data::PartMesh part_from_c(const rpf_part& p, const std::string& name) {
-    if (p.n_points <= 0) fail(RPF_ERR_BAD_INPUT, name + " is empty (n_points " + std::to_string(p.n_points) + ")");
+    if (p.n_points <= 0)
+        fail(RPF_ERR_BAD_INPUT, name + " is empty (n_points " + std::to_string(p.n_points) + ")");
     need(p.points, (name + ".points").c_str());
     if (p.n_faces < 0) fail(RPF_ERR_BAD_INPUT, name + " has a negative n_faces");
     if (p.n_faces > 0) need(p.faces, (name + ".faces").c_str());
@@ -247,10 +257,12 @@ rpf::data::ObjectData object_from_points(const float* points, const float* norma
     obj.dataset = obj.key = "input";
     int64_t off = 0;
     for (int32_t p = 0; p < n_parts; ++p) {
-        rpf_part c{points + 3 * off, normals ? normals + 3 * off : nullptr, part_sizes[p], nullptr, 0};
+        rpf_part c{points + 3 * off, normals ? normals + 3 * off : nullptr, part_sizes[p], nullptr,
+                   0};
         if (part_sizes[p] <= 0)
             fail(RPF_ERR_BAD_INPUT, "part " + std::to_string(p) + " is empty (part_sizes[" +
-                                        std::to_string(p) + "] = " + std::to_string(part_sizes[p]) + ")");
+                                        std::to_string(p) + "] = " + std::to_string(part_sizes[p]) +
+                                        ")");
         obj.parts.push_back(part_from_c(c, "part " + std::to_string(p)));
         off += part_sizes[p];
     }
@@ -266,7 +278,8 @@ std::pair<rpf::data::ObjectData, rpf::AssembleOptions> points_call(
     need(out, "out");
     *out = nullptr;
     check_parts_count(model, n_parts);
-    return {object_from_points(points, normals, part_sizes, n_parts), assemble_options(model, params)};
+    return {object_from_points(points, normals, part_sizes, n_parts),
+            assemble_options(model, params)};
 }
 
 rpf_status finish_result(rpf::AssemblyResult&& r, int32_t n_parts, rpf_result** out) {
@@ -323,7 +336,8 @@ rpf_status rpf_device_get_info(int32_t index, rpf_device_info* info) {
     return guard("rpf_device_get_info", RPF_ERR_DEVICE, [&] {
         need(info, "info");
         if (info->struct_size < offsetof(rpf_device_info, name))
-            fail(RPF_ERR_INVALID_ARGUMENT, "info->struct_size " + std::to_string(info->struct_size) +
+            fail(RPF_ERR_INVALID_ARGUMENT, "info->struct_size " +
+                                               std::to_string(info->struct_size) +
                                                " is too small: set it to sizeof(rpf_device_info)");
         if (info->struct_size > sizeof(rpf_device_info))
             fail(RPF_ERR_ABI_MISMATCH, "info->struct_size " + std::to_string(info->struct_size) +
@@ -365,11 +379,13 @@ rpf_status rpf_context_create(const rpf_context_params* params, rpf_context** ou
         rpf_context_params_init(&d);
         const rpf_context_params p = read_params(params, d, "rpf_context_params");
         if (p.abi_version != RPF_ABI_VERSION)
-            fail(RPF_ERR_ABI_MISMATCH, "the caller was built against rpf.h ABI " +
-                                           std::to_string(p.abi_version) + ", this library is ABI " +
-                                           std::to_string(RPF_ABI_VERSION) + " (" +
-                                           rpf_version_string() + ")");
-        if (p.device < -1) fail(RPF_ERR_INVALID_ARGUMENT, "device " + std::to_string(p.device) + " is not -1 or an index");
+            fail(RPF_ERR_ABI_MISMATCH,
+                 "the caller was built against rpf.h ABI " + std::to_string(p.abi_version) +
+                     ", this library is ABI " + std::to_string(RPF_ABI_VERSION) + " (" +
+                     rpf_version_string() + ")");
+        if (p.device < -1)
+            fail(RPF_ERR_INVALID_ARGUMENT,
+                 "device " + std::to_string(p.device) + " is not -1 or an index");
         auto impl = std::make_shared<ContextImpl>();
         impl->dev = std::make_unique<rpf::Device>(p.device);
         impl->device_name = impl->dev->description();
@@ -388,7 +404,8 @@ rpf_status rpf_default_model_path(int32_t task, char* buf, size_t size) {
         need(buf, "buf");
         std::string p = default_model(task);
         if (p.size() + 1 > size)
-            fail(RPF_ERR_INVALID_ARGUMENT, "buf holds " + std::to_string(size) + " bytes, the path needs " +
+            fail(RPF_ERR_INVALID_ARGUMENT, "buf holds " + std::to_string(size) +
+                                               " bytes, the path needs " +
                                                std::to_string(p.size() + 1));
         std::memcpy(buf, p.c_str(), p.size() + 1);
     });
@@ -401,7 +418,9 @@ rpf_status rpf_model_load(rpf_context* ctx, const char* path, rpf_model** out) {
         *out = nullptr;
         std::string file = path ? std::string(path) : default_model(RPF_TASK_ASSEMBLY);
         std::FILE* h = std::fopen(file.c_str(), "rb");
-        if (!h) fail(RPF_ERR_NOT_FOUND, file + ": cannot open the model file (" + std::strerror(errno) + ")");
+        if (!h)
+            fail(RPF_ERR_NOT_FOUND,
+                 file + ": cannot open the model file (" + std::strerror(errno) + ")");
         std::fclose(h);
         std::lock_guard<std::mutex> lock(ctx->impl->mu);
         auto m = std::make_unique<rpf_model>();
@@ -463,7 +482,8 @@ rpf_status rpf_assemble_parts(rpf_model* model, const rpf_part* parts, int32_t n
         check_parts_count(model, n_parts);
         rpf::data::ObjectData obj;
         obj.dataset = obj.key = "input";
-        for (int32_t p = 0; p < n_parts; ++p) obj.parts.push_back(part_from_c(parts[p], "part " + std::to_string(p)));
+        for (int32_t p = 0; p < n_parts; ++p)
+            obj.parts.push_back(part_from_c(parts[p], "part " + std::to_string(p)));
         rpf::AssembleOptions o = assemble_options(model, params);
         std::lock_guard<std::mutex> lock(model->ctx->mu);
         finish_result(rpf::assemble_parts(model->m, obj, o), n_parts, out);
@@ -478,7 +498,8 @@ rpf_status rpf_register_parts(rpf_model* model, const rpf_part* source, const rp
         need(target, "target");
         need(T, "T_target_source");
         if (all) *all = nullptr;
-        rpf::data::PartMesh s = part_from_c(*source, "the source"), t = part_from_c(*target, "the target");
+        rpf::data::PartMesh s = part_from_c(*source, "the source"),
+                            t = part_from_c(*target, "the target");
         rpf::AssembleOptions o = assemble_options(model, params);
         std::lock_guard<std::mutex> lock(model->ctx->mu);
         rpf::AssemblyResult r = rpf::register_pair(model->m, s, t, o);
@@ -515,7 +536,8 @@ rpf_status rpf_result_get_poses_f64(const rpf_result* r, int32_t k, double* out)
         need(out, "out");
         if (k < 0 || size_t(k) >= r->r.hypotheses.size())
             fail(RPF_ERR_INVALID_ARGUMENT, "hypothesis " + std::to_string(k) + " does not exist (" +
-                                               std::to_string(r->r.hypotheses.size()) + " hypotheses)");
+                                               std::to_string(r->r.hypotheses.size()) +
+                                               " hypotheses)");
         const auto& poses = r->r.hypotheses[size_t(k)].poses;
         for (size_t p = 0; p < poses.size(); ++p) {
             auto T = rpf::pose_matrix(poses[p]);
@@ -538,7 +560,9 @@ rpf_status rpf_result_get_poses(const rpf_result* r, int32_t k, float* out) {
     return s;
 }
 
-int32_t rpf_result_warning_count(const rpf_result* r) { return r ? int32_t(r->r.warnings.size()) : 0; }
+int32_t rpf_result_warning_count(const rpf_result* r) {
+    return r ? int32_t(r->r.warnings.size()) : 0;
+}
 const char* rpf_result_warning(const rpf_result* r, int32_t i) {
     if (!r || i < 0 || size_t(i) >= r->r.warnings.size()) return nullptr;
     return r->r.warnings[size_t(i)].c_str();
@@ -585,8 +609,10 @@ rpf_status rpf_velocity(rpf_model* model, rpf_latent* l, const float* x_t, const
         need(x_t, "x_t");
         need(t, "t");
         need(v, "v");
-        if (l->model != model) fail(RPF_ERR_INVALID_ARGUMENT, "the latent was encoded by another model");
-        if (batch < 1) fail(RPF_ERR_INVALID_ARGUMENT, "batch must be >= 1, got " + std::to_string(batch));
+        if (l->model != model)
+            fail(RPF_ERR_INVALID_ARGUMENT, "the latent was encoded by another model");
+        if (batch < 1)
+            fail(RPF_ERR_INVALID_ARGUMENT, "batch must be >= 1, got " + std::to_string(batch));
         std::lock_guard<std::mutex> lock(model->ctx->mu);
         std::vector<float> out = rpf::encoded_velocity(model->m, *l->e, x_t, t, batch);
         std::copy(out.begin(), out.end(), v);

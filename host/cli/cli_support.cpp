@@ -7,8 +7,8 @@
 #include <sstream>
 
 #include "host/error.hpp"
-#include "rpf/rpf.hpp"
 #include "model/io/convert.hpp"
+#include "rpf/rpf.hpp"
 
 namespace rpf::cli {
 
@@ -38,9 +38,11 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
                                                       uint64_t seed, bool raw_weights) {
     SafeTensors st;
     if (is_torch_checkpoint(ckpt))
-        std::fprintf(stderr, "rpf: %s is a PyTorch checkpoint: converting it in memory (official "
-                             "PTv3 config, anchor-free objective; for RPF_base_full_ep2000.ckpt "
-                             "run `rpf convert --anchor-fixed` once)\n", ckpt.c_str());
+        std::fprintf(stderr,
+                     "rpf: %s is a PyTorch checkpoint: converting it in memory (official "
+                     "PTv3 config, anchor-free objective; for RPF_base_full_ep2000.ckpt "
+                     "run `rpf convert --anchor-fixed` once)\n",
+                     ckpt.c_str());
     auto m = load_model(dev, ckpt, &st, !raw_weights);
     // PTv3: no order shuffle at inference (the official encoder shuffles in eval mode too)
     PointEncoder& enc = m->rf->mutable_encoder();
@@ -49,7 +51,8 @@ std::unique_ptr<ModelBundle> load_model_for_inference(Device& dev, const std::st
     if (points_per_object <= 0) {
         points_per_object = m->cfg.num_points;
         if (auto it = st.metadata.find("train_state"); it != st.metadata.end())
-            points_per_object = nlohmann::json::parse(it->second).value("num_points", points_per_object);
+            points_per_object =
+                nlohmann::json::parse(it->second).value("num_points", points_per_object);
     }
     return m;
 }

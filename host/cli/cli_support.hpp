@@ -17,7 +17,7 @@ namespace rpf::cli {
 int parse_or_exit(CLI::App& app, int argc, char** argv);
 // The shipped models, where librpf finds them (rpf_default_model_path): $RPF_WEIGHTS_DIR, then
 // <librpf's folder>/../share/rpf (the build tree and the install tree). Throws naming the file.
-std::string default_checkpoint();          // the assembly model (cylinders-small)
+std::string default_checkpoint();         // the assembly model (cylinders-small)
 std::string shipped_model(int32_t task);  // RPF_TASK_ASSEMBLY or RPF_TASK_REGISTRATION
 
 extern const char* const kDeterministicHelp;

@@ -18,10 +18,14 @@ using namespace rpf::cli;
 namespace {
 
 int cmd_assemble(int argc, char** argv) {
-    CLI::App app{"Assemble a user's unposed parts: poses.json (file -> assembled frame), PLY, preview.png"};
+    CLI::App app{
+        "Assemble a user's unposed parts: poses.json (file -> assembled frame), PLY, preview.png"};
     std::vector<std::string> parts;
     InferOptions o;
-    app.add_option("parts", parts, "part files (.ply .obj .stl .off), any placement and units; or one folder of them")->required();
+    app.add_option(
+           "parts", parts,
+           "part files (.ply .obj .stl .off), any placement and units; or one folder of them")
+        ->required();
     add_infer_options(app, o, "model (default: the shipped cylinders-small weights)");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     data::ObjectData obj = data::load_part_files(parts);  // validated: names the bad file
@@ -32,7 +36,10 @@ int cmd_assemble(int argc, char** argv) {
     api::Model model(ctx, o.ckpt);
     std::vector<rpf_part> cparts;
     for (const auto& p : obj.parts) cparts.push_back(c_part(p));
-    int64_t calls = int64_t(o.steps) * o.generations * (o.integrator == "rk4" ? 4 : o.integrator == "rk2" ? 2 : 1);
+    int64_t calls = int64_t(o.steps) * o.generations *
+                    (o.integrator == "rk4"   ? 4
+                     : o.integrator == "rk2" ? 2
+                                             : 1);
     ProgressBar bar("assemble", calls, "call");
     api::Result res = model.assemble_parts(cparts, infer_params(o, &bar));
     bar.finish();
@@ -45,8 +52,11 @@ int cmd_assemble(int argc, char** argv) {
     for (int32_t k = 0; k < res.count(); ++k) {
         const std::vector<double> T = res.poses(k);
         if (k == 0) best = T;
-        nlohmann::json hj = {{"rank", k + 1}, {"score", res.score(k)},
-                             {"score_meaning", "point-weighted RMS of per-part rigid-fit residuals, file units; lower is better"}};
+        nlohmann::json hj = {
+            {"rank", k + 1},
+            {"score", res.score(k)},
+            {"score_meaning",
+             "point-weighted RMS of per-part rigid-fit residuals, file units; lower is better"}};
         hj["parts"] = nlohmann::json::array();
         data::PartMesh merged;
         merged.name = "assembled";
@@ -56,10 +66,12 @@ int cmd_assemble(int argc, char** argv) {
             data::PartMesh mesh = transform_mesh(obj.parts[p], &T[16 * p]);
             const std::string dir = o.out + "/hypothesis_" + std::to_string(k + 1);
             make_output_dir(dir);
-            data::write_ply(dir + "/" + std::to_string(p) + "_" + file_stem(parts[p]) + ".ply", mesh);
+            data::write_ply(dir + "/" + std::to_string(p) + "_" + file_stem(parts[p]) + ".ply",
+                            mesh);
             const int32_t base = int32_t(merged.num_vertices());
             merged_normals = merged_normals && !mesh.normals.empty();
-            merged.vertices.insert(merged.vertices.end(), mesh.vertices.begin(), mesh.vertices.end());
+            merged.vertices.insert(merged.vertices.end(), mesh.vertices.begin(),
+                                   mesh.vertices.end());
             merged.normals.insert(merged.normals.end(), mesh.normals.begin(), mesh.normals.end());
             for (int32_t f : mesh.faces) merged.faces.push_back(f + base);
         }
@@ -81,12 +93,15 @@ int cmd_assemble(int argc, char** argv) {
         }
         write_preview(o.out + "/preview.png", before, after);
     }
-    std::printf("assembled %zu parts, %d hypothesis(es); best score %.6g; wrote %s/poses.json, %s/assembled_1.ply%s\n",
-                parts.size(), res.count(), res.score(0), o.out.c_str(), o.out.c_str(),
-                o.no_preview ? "" : (", " + o.out + "/preview.png").c_str());
+    std::printf(
+        "assembled %zu parts, %d hypothesis(es); best score %.6g; wrote %s/poses.json, "
+        "%s/assembled_1.ply%s\n",
+        parts.size(), res.count(), res.score(0), o.out.c_str(), o.out.c_str(),
+        o.no_preview ? "" : (", " + o.out + "/preview.png").c_str());
     return 0;
 }
 
 }  // namespace
 
-RPF_COMMAND("assemble", "assemble unposed part files: poses.json, assembled PLY, preview.png", cmd_assemble);
+RPF_COMMAND("assemble", "assemble unposed part files: poses.json, assembled PLY, preview.png",
+            cmd_assemble);

@@ -42,7 +42,8 @@ int inspect_safetensors(const std::string& in, bool as_json) {
     j["elements"] = params;
     j["metadata"] = st.metadata;
     if (as_json) {
-        std::printf("%s\n", j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace).c_str());
+        std::printf("%s\n",
+                    j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace).c_str());
         return 0;
     }
     std::printf("%s: safetensors, %zu tensors, %lld elements\n", in.c_str(), st.tensors.size(),
@@ -66,7 +67,8 @@ int cmd_ckpt(int argc, char** argv) {
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
 
     io::ByteSource src = io::ByteSource::open_file(in);
-    if (io::sniff_torch_format(src) == io::TorchFormat::kUnknown) return inspect_safetensors(in, as_json);
+    if (io::sniff_torch_format(src) == io::TorchFormat::kUnknown)
+        return inspect_safetensors(in, as_json);
     const uint64_t bytes = src.size();
     io::TorchFile f(std::move(src));
     const CheckpointListing L = list_checkpoint(f);
@@ -82,8 +84,8 @@ int cmd_ckpt(int argc, char** argv) {
     for (const auto& [name, t] : L.state) params += t->numel();
 
     if (as_json) {
-        nlohmann::json j = {{"file", in}, {"format", zip ? "torch zip" : "torch legacy"},
-                            {"bytes", bytes}};
+        nlohmann::json j = {
+            {"file", in}, {"format", zip ? "torch zip" : "torch legacy"}, {"bytes", bytes}};
         if (zip) j["archive"] = f.archive_name(), j["records"] = f.records().size();
         if (f.version() >= 0) j["version"] = f.version();
         nlohmann::json e = nlohmann::json::object();
@@ -94,7 +96,8 @@ int cmd_ckpt(int argc, char** argv) {
         if (!L.lightning_version.empty()) j["pytorch-lightning_version"] = L.lightning_version;
         nlohmann::json sd = nlohmann::json::array();
         for (const auto& [name, t] : L.state)
-            sd.push_back({{"name", name}, {"dtype", t->dtype.empty() ? t->torch_dtype : t->dtype},
+            sd.push_back({{"name", name},
+                          {"dtype", t->dtype.empty() ? t->torch_dtype : t->dtype},
                           {"shape", t->shape}});
         j["state_dict"] = sd;
         j["elements"] = params;
@@ -109,23 +112,24 @@ int cmd_ckpt(int argc, char** argv) {
         } else {
             j["convert_error"] = plan_error;
         }
-        std::printf("%s\n", j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace).c_str());
+        std::printf("%s\n",
+                    j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace).c_str());
         return 0;
     }
     std::printf("%s: PyTorch checkpoint (%s", in.c_str(), zip ? "ZIP" : "legacy format");
-    if (zip) std::printf(", folder '%s', %zu records", f.archive_name().c_str(), f.records().size());
+    if (zip)
+        std::printf(", folder '%s', %zu records", f.archive_name().c_str(), f.records().size());
     if (f.version() >= 0) std::printf(", version %lld", (long long)f.version());
     std::printf(", %llu bytes)\nentries:\n", (unsigned long long)bytes);
     for (const auto& [k, d] : L.entries) std::printf("  %-28s %s\n", k.c_str(), d.c_str());
-    std::printf("state_dict%s: %zu tensors, %lld elements\n", L.bare_state_dict ? " (the root)" : "",
-                L.state.size(), (long long)params);
+    std::printf("state_dict%s: %zu tensors, %lld elements\n",
+                L.bare_state_dict ? " (the root)" : "", L.state.size(), (long long)params);
     for (const auto& [name, t] : L.state)
-        std::printf("  %-64s %-4s %s\n", name.c_str(), (t->dtype.empty() ? t->torch_dtype : t->dtype).c_str(),
+        std::printf("  %-64s %-4s %s\n", name.c_str(),
+                    (t->dtype.empty() ? t->torch_dtype : t->dtype).c_str(),
                     dims_text(t->shape).c_str());
-    if (plan_error.empty())
-        std::printf("converts as: %s\n", plan_summary(p).c_str());
-    else
-        std::printf("does not convert: %s\n", plan_error.c_str());
+    if (plan_error.empty()) std::printf("converts as: %s\n", plan_summary(p).c_str());
+    else std::printf("does not convert: %s\n", plan_error.c_str());
     if (L.foreign_globals.empty()) {
         std::printf("foreign globals: none\n");
     } else {

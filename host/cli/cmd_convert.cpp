@@ -14,23 +14,24 @@
 using namespace rpf;
 using namespace rpf::cli;
 
-
 namespace {
 
 int cmd_convert(int argc, char** argv) {
     CLI::App app{"Convert an official RPF checkpoint (.ckpt) to an rpf-cl model or encoder file"};
     std::string in, out, encoder_config;
     bool anchor_fixed = false, no_crc = false;
-    app.add_option("input", in, "RPF_base_full_anchorfree_ep2000.ckpt, RPF_base_full_ep2000.ckpt "
-                                "(with --anchor-fixed) or RPF_base_pretrain_ep600.ckpt")
+    app.add_option("input", in,
+                   "RPF_base_full_anchorfree_ep2000.ckpt, RPF_base_full_ep2000.ckpt "
+                   "(with --anchor-fixed) or RPF_base_pretrain_ep600.ckpt")
         ->required();
     app.add_option("--out", out, "output safetensors file (written atomically)")->required();
     app.add_option("--encoder-config", encoder_config,
                    "JSON of PTv3 constructor arguments (enc_num_head, enc_patch_size, "
                    "dec_num_head, dec_patch_size, grid_size, order, ...) for an encoder other "
                    "than the released one (default: the official ptv3_object.yaml)");
-    app.add_flag("--anchor-fixed", anchor_fixed,
-                 "the anchor-fixed objective (v1.0: RPF_base_full_ep2000.ckpt); default anchor-free");
+    app.add_flag(
+        "--anchor-fixed", anchor_fixed,
+        "the anchor-fixed objective (v1.0: RPF_base_full_ep2000.ckpt); default anchor-free");
     app.add_flag("--no-crc", no_crc, "skip the CRC-32 check of the storages");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     RPF_CHECK(in != out, out, ": the output would overwrite the input");
@@ -54,4 +55,5 @@ int cmd_convert(int argc, char** argv) {
 
 }  // namespace
 
-RPF_COMMAND("convert", "official RPF checkpoint (.ckpt) -> rpf-cl model or encoder file", cmd_convert);
+RPF_COMMAND("convert", "official RPF checkpoint (.ckpt) -> rpf-cl model or encoder file",
+            cmd_convert);

@@ -4,10 +4,10 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
-#include "host/cli/cli_support.hpp"
-#include "host/cli/command.hpp"
 #include <cstdio>
 #include <map>
+#include "host/cli/cli_support.hpp"
+#include "host/cli/command.hpp"
 
 #include "host/safetensors.hpp"
 #include "model/io/convert.hpp"
@@ -24,10 +24,13 @@ int cmd_export(int argc, char** argv) {
     bool raw_weights = false;
     app.add_option("--ckpt", in, "training checkpoint (e.g. DIR/best.safetensors)")->required();
     app.add_option("--out", out, "weights file to write")->required();
-    app.add_option("--dtype", dtype, "f32 | f16 (half the size; loads back as float)")->capture_default_str();
-    app.add_flag("--raw-weights", raw_weights, "ship the trained weights, not their EMA (when the checkpoint has one)");
-    app.add_option("--task", task, "assembly | registration: what the model is for (__metadata__ \"task\"; "
-                                   "rpf register and rpf assemble refuse a model of the other task)")
+    app.add_option("--dtype", dtype, "f32 | f16 (half the size; loads back as float)")
+        ->capture_default_str();
+    app.add_flag("--raw-weights", raw_weights,
+                 "ship the trained weights, not their EMA (when the checkpoint has one)");
+    app.add_option("--task", task,
+                   "assembly | registration: what the model is for (__metadata__ \"task\"; "
+                   "rpf register and rpf assemble refuse a model of the other task)")
         ->check(CLI::IsMember({"assembly", "registration"}));
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     RPF_CHECK(dtype == "f32" || dtype == "f16", "export: --dtype must be f32 or f16, got ", dtype);
@@ -71,7 +74,9 @@ int cmd_export(int argc, char** argv) {
     }
     write_safetensors(out, keep, meta);
     std::printf("wrote %s: %zu tensors (%s%s)\n", out.c_str(), keep.size(), dtype.c_str(),
-                averaged ? (", " + std::to_string(averaged) + " of them the EMA of the weights").c_str() : "");
+                averaged
+                    ? (", " + std::to_string(averaged) + " of them the EMA of the weights").c_str()
+                    : "");
     return 0;
 }
 

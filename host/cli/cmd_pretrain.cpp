@@ -48,7 +48,8 @@ int cmd_pretrain(int argc, char** argv) {
     app.add_option("--workers", o.workers, "data loader threads")->capture_default_str();
     app.add_option("--val-every", o.val_every, "validate every N steps (0: at the end only)")
         ->capture_default_str();
-    app.add_option("--val-limit", o.val_limit, "validation objects per dataset (0: the whole split)")
+    app.add_option("--val-limit", o.val_limit,
+                   "validation objects per dataset (0: the whole split)")
         ->capture_default_str();
     app.add_option("--ckpt-every", o.ckpt_every, "write DIR/last.safetensors every N steps")
         ->capture_default_str();

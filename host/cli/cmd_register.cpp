@@ -21,14 +21,17 @@ using namespace rpf::cli;
 namespace {
 
 int cmd_register(int argc, char** argv) {
-    CLI::App app{"Register two scans or parts: T_target_source in registration.json, the moved source as PLY, preview.png"};
+    CLI::App app{
+        "Register two scans or parts: T_target_source in registration.json, the moved source as "
+        "PLY, preview.png"};
     std::string source, target;
     InferOptions o;
     app.add_option("source", source, "the part or scan to move (.ply .obj .stl .off)")->required();
     app.add_option("target", target, "the part or scan that stays (the anchor)")->required();
     bool refine = false;
     add_infer_options(app, o, "model (default: the shipped pairs-small weights)");
-    app.add_flag("--refine", refine, "refine every hypothesis by point-to-plane ICP on the full scans");
+    app.add_flag("--refine", refine,
+                 "refine every hypothesis by point-to-plane ICP on the full scans");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     // read both files before the model, so a bad file is named first
     data::PartMesh src = data::read_part_file(source), tgt = data::read_part_file(target);
@@ -49,7 +52,8 @@ int cmd_register(int argc, char** argv) {
         try {
             o.ckpt = shipped_model(RPF_TASK_REGISTRATION);
         } catch (const std::exception& e) {
-            throw Error(std::string(e.what()) + ". The registration model is not installed yet: pass "
+            throw Error(std::string(e.what()) +
+                        ". The registration model is not installed yet: pass "
                         "one with --ckpt (any `rpf train` checkpoint, e.g. the shipped "
                         "cylinders-small.safetensors)");
         }
@@ -57,7 +61,10 @@ int cmd_register(int argc, char** argv) {
 
     api::Context ctx(o.device);
     api::Model model(ctx, o.ckpt);
-    int64_t calls = int64_t(o.steps) * o.generations * (o.integrator == "rk4" ? 4 : o.integrator == "rk2" ? 2 : 1);
+    int64_t calls = int64_t(o.steps) * o.generations *
+                    (o.integrator == "rk4"   ? 4
+                     : o.integrator == "rk2" ? 2
+                                             : 1);
     ProgressBar bar("register", calls, "call");
     api::AssembleParams params = infer_params(o, &bar);
     params.refine = refine ? 1 : 0;
@@ -70,13 +77,18 @@ int cmd_register(int argc, char** argv) {
     const std::vector<double> best = reg.all.poses(0);  // [0] source -> target (double precision)
     j["T_target_source"] = matrix_json(best.data());
     j["overlap"] = reg.all.overlap(0);
-    j["overlap_meaning"] = "share of source points within 2 % of the target's bounding-box diagonal of a target point; higher is better (the ranking)";
+    j["overlap_meaning"] =
+        "share of source points within 2 % of the target's bounding-box diagonal of a target "
+        "point; higher is better (the ranking)";
     j["score"] = reg.all.score(0);
-    j["score_meaning"] = "point-weighted RMS of the flow's rigid-fit residuals, file units; lower is better";
+    j["score_meaning"] =
+        "point-weighted RMS of the flow's rigid-fit residuals, file units; lower is better";
     j["refined"] = refine;
     j["hypotheses"] = nlohmann::json::array();
     for (int32_t k = 0; k < reg.all.count(); ++k)
-        j["hypotheses"].push_back({{"rank", k + 1}, {"overlap", reg.all.overlap(k)}, {"score", reg.all.score(k)},
+        j["hypotheses"].push_back({{"rank", k + 1},
+                                   {"overlap", reg.all.overlap(k)},
+                                   {"score", reg.all.score(k)},
                                    {"T_target_source", matrix_json(reg.all.poses(k).data())}});
     j["source"] = source;
     j["target"] = target;
@@ -88,16 +100,22 @@ int cmd_register(int argc, char** argv) {
     data::write_ply(o.out + "/source_in_target.ply", transform_mesh(src, best.data()));
     data::atomic_write_file(o.out + "/registration.json", j.dump(2) + "\n");
     if (!o.no_preview) {
-        std::vector<std::vector<float>> before = {preview_points(src, 6000, o.seed), preview_points(tgt, 6000, o.seed + 1)};
-        std::vector<std::vector<float>> after = {transform_points(before[0], best.data()), before[1]};
+        std::vector<std::vector<float>> before = {preview_points(src, 6000, o.seed),
+                                                  preview_points(tgt, 6000, o.seed + 1)};
+        std::vector<std::vector<float>> after = {transform_points(before[0], best.data()),
+                                                 before[1]};
         write_preview(o.out + "/preview.png", before, after);
     }
-    std::printf("registered %s to %s; overlap %.3f; wrote %s/registration.json, %s/source_in_target.ply%s\n",
-                source.c_str(), target.c_str(), reg.all.overlap(0), o.out.c_str(), o.out.c_str(),
-                o.no_preview ? "" : (", " + o.out + "/preview.png").c_str());
+    std::printf(
+        "registered %s to %s; overlap %.3f; wrote %s/registration.json, "
+        "%s/source_in_target.ply%s\n",
+        source.c_str(), target.c_str(), reg.all.overlap(0), o.out.c_str(), o.out.c_str(),
+        o.no_preview ? "" : (", " + o.out + "/preview.png").c_str());
     return 0;
 }
 
 }  // namespace
 
-RPF_COMMAND("register", "register two scans: T_target_source (registration.json), moved PLY, preview.png", cmd_register);
+RPF_COMMAND("register",
+            "register two scans: T_target_source (registration.json), moved PLY, preview.png",
+            cmd_register);

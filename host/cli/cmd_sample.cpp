@@ -2,10 +2,10 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <cstdio>
 #include "host/cli/cli_support.hpp"
 #include "host/cli/command.hpp"
 #include "host/strings.hpp"
-#include <cstdio>
 
 #include "datasets/loader.hpp"
 #include "model/train/trainer.hpp"
@@ -27,23 +27,30 @@ int cmd_sample(int argc, char** argv) {
     app.add_option("--data", data, "data root")->required();
     app.add_option("--split", split, "train | val")->capture_default_str();
     app.add_option("--datasets", datasets, "comma-separated dataset names (default: all)");
-    app.add_option("--steps", steps, "ODE steps, in [1, 10000] (official config: 50)")->capture_default_str();
+    app.add_option("--steps", steps, "ODE steps, in [1, 10000] (official config: 50)")
+        ->capture_default_str();
     app.add_option("--integrator", integrator, "euler | rk2 | rk4")->capture_default_str();
-    app.add_option("--generations", generations, "K generations per object, in [1, 100] (best-of-K reported too)")->capture_default_str();
+    app.add_option("--generations", generations,
+                   "K generations per object, in [1, 100] (best-of-K reported too)")
+        ->capture_default_str();
     app.add_option("--batch-size", batch, "objects per batch, in [1, 4096]")->capture_default_str();
-    app.add_option("--num-points", num_points, "points per object (default: the checkpoint's training value)");
+    app.add_option("--num-points", num_points,
+                   "points per object (default: the checkpoint's training value)");
     app.add_option("--limit", limit, "evaluate the first N objects only");
     app.add_option("--seed", seed, "seed of the noise")->capture_default_str();
     app.add_flag("--deterministic", deterministic, kDeterministicHelp);
     app.add_flag("--raw-weights", raw_weights,
-                 "sample from the trained weights even when the checkpoint holds their EMA (default: the EMA)");
+                 "sample from the trained weights even when the checkpoint holds their EMA "
+                 "(default: the EMA)");
     app.add_option("--on-bad-object", on_bad, "skip | fail")->capture_default_str();
     app.add_flag("--json", json, "print one JSON object");
-    app.add_flag("--official-metrics", official, "reproduce the official evaluator's quirks (see model/eval/metrics.hpp)");
+    app.add_flag("--official-metrics", official,
+                 "reproduce the official evaluator's quirks (see model/eval/metrics.hpp)");
     app.add_option("--device", device, "OpenCL device index");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
     RPF_CHECK(steps >= 1 && steps <= 10000, "--steps must be in [1, 10000], got ", steps);
-    RPF_CHECK(generations >= 1 && generations <= 100, "--generations must be in [1, 100], got ", generations);
+    RPF_CHECK(generations >= 1 && generations <= 100, "--generations must be in [1, 100], got ",
+              generations);
     RPF_CHECK(batch >= 1 && batch <= 4096, "--batch-size must be in [1, 4096], got ", batch);
     RPF_CHECK(num_points == 0 || (num_points >= 8 && num_points <= 1000000),
               "--num-points must be in [8, 1000000] (or 0: the checkpoint's), got ", num_points);
@@ -76,15 +83,19 @@ int cmd_sample(int argc, char** argv) {
     mc.anchor_free = m->objective.anchor_free;
     EvalResult r = evaluate_flow(*m->rf, m->objective, loader, sc, mc, limit, true);
     if (json) {
-        nlohmann::json j = {{"part_accuracy", r.mean.part_accuracy},
-                            {"rotation_error_deg", r.mean.rotation_error_deg},
-                            {"translation_error", r.mean.translation_error},
-                            {"object_chamfer", r.mean.object_chamfer},
-                            {"recall_5deg", r.mean.rotation_recall.empty() ? 0.0 : r.mean.rotation_recall[0]},
-                            {"recall_1cm", r.mean.translation_recall.empty() ? 0.0 : r.mean.translation_recall[0]},
-                            {"objects", r.objects}, {"generations", generations}, {"steps", steps},
-                            {"integrator", integrator}, {"official_metrics", official},
-                            {"seconds", r.seconds}};
+        nlohmann::json j = {
+            {"part_accuracy", r.mean.part_accuracy},
+            {"rotation_error_deg", r.mean.rotation_error_deg},
+            {"translation_error", r.mean.translation_error},
+            {"object_chamfer", r.mean.object_chamfer},
+            {"recall_5deg", r.mean.rotation_recall.empty() ? 0.0 : r.mean.rotation_recall[0]},
+            {"recall_1cm", r.mean.translation_recall.empty() ? 0.0 : r.mean.translation_recall[0]},
+            {"objects", r.objects},
+            {"generations", generations},
+            {"steps", steps},
+            {"integrator", integrator},
+            {"official_metrics", official},
+            {"seconds", r.seconds}};
         if (generations > 1) {
             nlohmann::json b;
             for (auto& [k, v] : metric_fields(r.best_of_n, mc)) b[k] = v;
@@ -100,7 +111,8 @@ int cmd_sample(int argc, char** argv) {
         for (auto& [k, v] : metric_fields(r.mean, mc)) std::printf("  %-28s %.6g\n", k.c_str(), v);
         if (generations > 1) {
             std::printf("best of %d:\n", generations);
-            for (auto& [k, v] : metric_fields(r.best_of_n, mc)) std::printf("  %-28s %.6g\n", k.c_str(), v);
+            for (auto& [k, v] : metric_fields(r.best_of_n, mc))
+                std::printf("  %-28s %.6g\n", k.c_str(), v);
         }
     }
     return 0;

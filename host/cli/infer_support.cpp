@@ -14,8 +14,10 @@ void add_infer_options(CLI::App& app, InferOptions& o, const std::string& ckpt_h
     app.add_option("--out", o.out, "output folder")->required();
     app.add_option("--steps", o.steps, "ODE steps")->capture_default_str();
     app.add_option("--integrator", o.integrator, "euler | rk2 | rk4")->capture_default_str();
-    app.add_option("--generations", o.generations, "K hypotheses, ranked best first")->capture_default_str();
-    app.add_option("--num-points", o.num_points, "points sampled over all parts (default: the checkpoint's)");
+    app.add_option("--generations", o.generations, "K hypotheses, ranked best first")
+        ->capture_default_str();
+    app.add_option("--num-points", o.num_points,
+                   "points sampled over all parts (default: the checkpoint's)");
     app.add_option("--seed", o.seed, "seed of the sampling and the noise")->capture_default_str();
     app.add_flag("--deterministic", o.deterministic, kDeterministicHelp);
     app.add_option("--device", o.device, "OpenCL device index");
@@ -61,7 +63,8 @@ void print_warnings(const rpf::api::Result& r) {
 
 nlohmann::json matrix_json(const double* T) {
     nlohmann::json rows = nlohmann::json::array();
-    for (int i = 0; i < 4; ++i) rows.push_back({T[4 * i], T[4 * i + 1], T[4 * i + 2], T[4 * i + 3]});
+    for (int i = 0; i < 4; ++i)
+        rows.push_back({T[4 * i], T[4 * i + 1], T[4 * i + 2], T[4 * i + 3]});
     return rows;
 }
 
@@ -70,11 +73,13 @@ data::PartMesh transform_mesh(const data::PartMesh& in, const double* T) {
     for (size_t v = 0; v < m.num_vertices(); ++v) {
         const double x[3] = {in.vertices[v * 3], in.vertices[v * 3 + 1], in.vertices[v * 3 + 2]};
         for (int i = 0; i < 3; ++i)
-            m.vertices[v * 3 + i] = float(T[4 * i] * x[0] + T[4 * i + 1] * x[1] + T[4 * i + 2] * x[2] + T[4 * i + 3]);
+            m.vertices[v * 3 + i] =
+                float(T[4 * i] * x[0] + T[4 * i + 1] * x[1] + T[4 * i + 2] * x[2] + T[4 * i + 3]);
         if (!m.normals.empty()) {
             const double n[3] = {in.normals[v * 3], in.normals[v * 3 + 1], in.normals[v * 3 + 2]};
             for (int i = 0; i < 3; ++i)
-                m.normals[v * 3 + i] = float(T[4 * i] * n[0] + T[4 * i + 1] * n[1] + T[4 * i + 2] * n[2]);
+                m.normals[v * 3 + i] =
+                    float(T[4 * i] * n[0] + T[4 * i + 1] * n[1] + T[4 * i + 2] * n[2]);
         }
     }
     return m;
@@ -87,6 +92,8 @@ void make_output_dir(const std::string& dir) {
               ec ? " (" + ec.message() + ")" : std::string());
 }
 
-std::string file_stem(const std::string& path) { return std::filesystem::path(path).stem().string(); }
+std::string file_stem(const std::string& path) {
+    return std::filesystem::path(path).stem().string();
+}
 
 }  // namespace rpf::cli

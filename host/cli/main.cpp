@@ -19,7 +19,8 @@ static void print_usage() {
     auto cmds = rpf::cli::command_registry();
     std::sort(cmds.begin(), cmds.end(),
               [](const auto& a, const auto& b) { return a.name < b.name; });
-    std::printf("rpf: Rectified Point Flow on OpenCL\n\nusage: rpf <command> [options]\n\ncommands:\n");
+    std::printf(
+        "rpf: Rectified Point Flow on OpenCL\n\nusage: rpf <command> [options]\n\ncommands:\n");
     for (const auto& c : cmds) std::printf("  %-12s %s\n", c.name.c_str(), c.summary.c_str());
     std::printf("\n`rpf <command> --help` describes a command's options.\n");
 }

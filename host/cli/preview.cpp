@@ -16,9 +16,9 @@ namespace rpf::cli {
 namespace {
 
 // Distinct, print-friendly colours (Tableau 10), cycled for more parts.
-constexpr uint8_t kPalette[10][3] = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40},
-                                     {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127},
-                                     {188, 189, 34}, {23, 190, 207}};
+constexpr uint8_t kPalette[10][3] = {
+    {31, 119, 180}, {255, 127, 14},  {44, 160, 44},   {214, 39, 40},  {148, 103, 189},
+    {140, 86, 75},  {227, 119, 194}, {127, 127, 127}, {188, 189, 34}, {23, 190, 207}};
 
 // View: azimuth 35 degrees about the up axis (y), elevation 25 degrees; screen x right, y up.
 struct View {
@@ -67,8 +67,9 @@ void draw_panel(PreviewImage& img, int x0, int size, const std::vector<std::vect
         for (size_t i = 0; i + 2 < parts[p].size(); i += 3) {
             double q[3];
             v.apply(&parts[p][i], q);
-            const double sx = size / 2.0 + (q[0] - cx) * scale, sy = size / 2.0 - (q[1] - cy) * scale;
-            const float z = float(-(q[2] - lo[2]) / zr);  // nearer (larger q[2]) = smaller z
+            const double sx = size / 2.0 + (q[0] - cx) * scale,
+                         sy = size / 2.0 - (q[1] - cy) * scale;
+            const float z = float(-(q[2] - lo[2]) / zr);    // nearer (larger q[2]) = smaller z
             const double shade = 0.55 + 0.45 * double(-z);  // nearer is brighter
             const int ix = int(std::lround(sx)), iy = int(std::lround(sy));
             for (int dy = -radius; dy <= radius; ++dy)
@@ -114,7 +115,8 @@ std::string encode_png(const PreviewImage& img) {
     png_set_write_fn(
         png, &out,
         [](png_structp p, png_bytep data, png_size_t n) {
-            static_cast<std::string*>(png_get_io_ptr(p))->append(reinterpret_cast<const char*>(data), n);
+            static_cast<std::string*>(png_get_io_ptr(p))
+                ->append(reinterpret_cast<const char*>(data), n);
         },
         nullptr);
     png_set_IHDR(png, info, png_uint_32(img.width), png_uint_32(img.height), 8, PNG_COLOR_TYPE_RGB,
@@ -143,7 +145,8 @@ std::vector<float> transform_points(const std::vector<float>& pts, const double 
     std::vector<float> out(pts.size());
     for (size_t i = 0; i + 2 < pts.size(); i += 3)
         for (int r = 0; r < 3; ++r)
-            out[i + r] = float(T[4 * r] * pts[i] + T[4 * r + 1] * pts[i + 1] + T[4 * r + 2] * pts[i + 2] + T[4 * r + 3]);
+            out[i + r] = float(T[4 * r] * pts[i] + T[4 * r + 1] * pts[i + 1] +
+                               T[4 * r + 2] * pts[i + 2] + T[4 * r + 3]);
     return out;
 }
 

@@ -18,7 +18,8 @@ struct PreviewImage {
 
 // parts_before / parts_after: per part, points (n, 3) in one world frame per panel.
 PreviewImage render_preview(const std::vector<std::vector<float>>& parts_before,
-                            const std::vector<std::vector<float>>& parts_after, int panel_size = 480);
+                            const std::vector<std::vector<float>>& parts_after,
+                            int panel_size = 480);
 std::string encode_png(const PreviewImage& img);
 // Points to draw for a part: its vertices (point sets), or `count` points sampled uniformly on
 // its surface (meshes; seeded, so the picture is reproducible).

@@ -83,7 +83,8 @@ std::vector<uint8_t> ByteSource::read_vec(uint64_t offset, size_t n, const char*
 AtomicFile::AtomicFile(const std::string& path) : path_(path), tmp_(temp_path_beside(path)) {
     fd_ = ::open(tmp_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
     if (fd_ < 0)
-        throw Error(path + ": cannot create temporary file '" + tmp_ + "': " + std::strerror(errno));
+        throw Error(path + ": cannot create temporary file '" + tmp_ +
+                    "': " + std::strerror(errno));
 }
 
 AtomicFile::~AtomicFile() {

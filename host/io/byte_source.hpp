@@ -43,8 +43,8 @@ private:
 };
 
 // Writes a file atomically as it streams: the bytes go to temp_path_beside(path)
-// (host/file_io.hpp), are fsync'd, then renamed over `path`. On any error (including an exception thrown
-// between open and commit) the temporary file is removed and `path` is left as it was.
+// (host/file_io.hpp), are fsync'd, then renamed over `path`. On any error (including an exception
+// thrown between open and commit) the temporary file is removed and `path` is left as it was.
 class AtomicFile {
 public:
     explicit AtomicFile(const std::string& path);

@@ -37,11 +37,11 @@ namespace {
 
 bool is_storage_type(const std::string& name) {
     static const char* const kNames[] = {
-        "FloatStorage", "DoubleStorage", "HalfStorage", "BFloat16Storage", "LongStorage",
-        "IntStorage", "ShortStorage", "CharStorage", "ByteStorage", "BoolStorage",
-        "ComplexFloatStorage", "ComplexDoubleStorage", "QInt8Storage", "QUInt8Storage",
-        "QInt32Storage", "QUInt4x2Storage", "QUInt2x4Storage", "UntypedStorage",
-        "Float8_e4m3fnStorage", "Float8_e5m2Storage"};
+        "FloatStorage",    "DoubleStorage",  "HalfStorage",          "BFloat16Storage",
+        "LongStorage",     "IntStorage",     "ShortStorage",         "CharStorage",
+        "ByteStorage",     "BoolStorage",    "ComplexFloatStorage",  "ComplexDoubleStorage",
+        "QInt8Storage",    "QUInt8Storage",  "QInt32Storage",        "QUInt4x2Storage",
+        "QUInt2x4Storage", "UntypedStorage", "Float8_e4m3fnStorage", "Float8_e5m2Storage"};
     for (const char* n : kNames)
         if (name == n) return true;
     return false;
@@ -49,9 +49,10 @@ bool is_storage_type(const std::string& name) {
 
 bool is_dtype(const std::string& name) {
     static const char* const kNames[] = {
-        "float32", "float", "float64", "double", "float16", "half", "bfloat16", "int64", "long",
-        "int32", "int", "int16", "short", "int8", "uint8", "bool", "complex64", "complex128",
-        "uint16", "uint32", "uint64", "float8_e4m3fn", "float8_e5m2"};
+        "float32",  "float",  "float64", "double",        "float16",    "half",
+        "bfloat16", "int64",  "long",    "int32",         "int",        "int16",
+        "short",    "int8",   "uint8",   "bool",          "complex64",  "complex128",
+        "uint16",   "uint32", "uint64",  "float8_e4m3fn", "float8_e5m2"};
     for (const char* n : kNames)
         if (name == n) return true;
     return false;
@@ -173,7 +174,8 @@ bool utf8_to_latin1(const std::string& in, std::string& out) {
             ++i;
         } else if ((c & 0xE0) == 0xC0 && i + 1 < in.size() &&
                    (static_cast<unsigned char>(in[i + 1]) & 0xC0) == 0x80) {
-            const uint32_t cp = ((c & 0x1Fu) << 6) | (static_cast<unsigned char>(in[i + 1]) & 0x3Fu);
+            const uint32_t cp =
+                ((c & 0x1Fu) << 6) | (static_cast<unsigned char>(in[i + 1]) & 0x3Fu);
             if (cp > 0xFF) return false;
             out.push_back(static_cast<char>(cp));
             i += 2;
@@ -231,7 +233,10 @@ std::string PickleDoc::describe(uint32_t id) const {
             return "str '" + s + "'";
         }
         case PyKind::Bytes: return "bytes of length " + std::to_string(o.s.size());
-        case PyKind::Tuple: case PyKind::List: case PyKind::Set: case PyKind::FrozenSet:
+        case PyKind::Tuple:
+        case PyKind::List:
+        case PyKind::Set:
+        case PyKind::FrozenSet:
             return std::string(py_kind_name(o.kind)) + " of " + std::to_string(o.items.size()) +
                    " items";
         case PyKind::Dict: return "dict of " + std::to_string(o.items.size() / 2) + " items";
@@ -378,8 +383,8 @@ private:
             return make_int(static_cast<int64_t>(v));
         }
         const bool neg = p[k - 1] & 0x80;
-        return make_str(PyKind::BigInt, std::string(neg ? "-" : "") + "<" +
-                                            std::to_string(8 * k) + "-bit integer>");
+        return make_str(PyKind::BigInt, std::string(neg ? "-" : "") + "<" + std::to_string(8 * k) +
+                                            "-bit integer>");
     }
     uint32_t int_from_text(std::string s, bool bool_form) {
         if (!s.empty() && s.back() == 'L') s.pop_back();
@@ -424,7 +429,9 @@ private:
                 case 'b': out.push_back('\b'); break;
                 case 'f': out.push_back('\f'); break;
                 case 'v': out.push_back('\v'); break;
-                case '\\': case '\'': case '"': out.push_back(e); break;
+                case '\\':
+                case '\'':
+                case '"': out.push_back(e); break;
                 case 'x': {
                     int h1 = i + 1 < l.size() - 1 ? hexval(l[i + 1]) : -1;
                     int h2 = i + 2 < l.size() - 1 ? hexval(l[i + 2]) : -1;
@@ -436,8 +443,8 @@ private:
                 default:
                     if (e >= '0' && e <= '7') {
                         int v = e - '0';
-                        for (int k = 0; k < 2 && i + 1 < l.size() - 1 && l[i + 1] >= '0' &&
-                                        l[i + 1] <= '7';
+                        for (int k = 0;
+                             k < 2 && i + 1 < l.size() - 1 && l[i + 1] >= '0' && l[i + 1] <= '7';
                              ++k)
                             v = v * 8 + (l[++i] - '0');
                         out.push_back(static_cast<char>(v & 0xFF));
@@ -501,8 +508,8 @@ private:
         const bool g = ck == PyKind::Global;
         const std::string mod = g ? obj(callee).s : std::string();
         const std::string nm = g ? obj(callee).name : std::string();
-        if (obj(args).kind != PyKind::Tuple) fail("call arguments are ", doc_.describe(args),
-                                                 ", not a tuple");
+        if (obj(args).kind != PyKind::Tuple)
+            fail("call arguments are ", doc_.describe(args), ", not a tuple");
         const std::vector<uint32_t> a = obj(args).items;
         if (g && mod == "collections" && nm == "OrderedDict" && kwargs == kNoObject) {
             uint32_t d = make(PyKind::Dict);
@@ -535,7 +542,8 @@ private:
             if (!utf8_to_latin1(obj(a[0]).s, bytes)) fail("_codecs.encode: not latin-1 text");
             return make_str(PyKind::Bytes, std::move(bytes));
         }
-        const bool builtin = g && (mod == "builtins" || mod == "__builtin__") && kwargs == kNoObject;
+        const bool builtin =
+            g && (mod == "builtins" || mod == "__builtin__") && kwargs == kNoObject;
         if (builtin && nm == "bytes" && a.empty()) return make_str(PyKind::Bytes, "");
         if (builtin && (nm == "set" || nm == "frozenset") && a.size() <= 1) {
             std::vector<uint32_t> items;
@@ -575,8 +583,8 @@ private:
                 return false;
             }
             case '(':
-                if (marks_.size() >= lim_.max_marks) fail("more than ", lim_.max_marks,
-                                                          " nested MARKs (limit)");
+                if (marks_.size() >= lim_.max_marks)
+                    fail("more than ", lim_.max_marks, " nested MARKs (limit)");
                 marks_.push_back(stack_.size());
                 return true;
             case '0':
@@ -585,9 +593,14 @@ private:
                 else fail("stack underflow");
                 return true;
             case '1': pop_mark(); return true;
-            case '2': { uint32_t t = top(); push(t); return true; }
+            case '2': {
+                uint32_t t = top();
+                push(t);
+                return true;
+            }
             case 'N': push(make(PyKind::None)); return true;
-            case 0x88: case 0x89: {
+            case 0x88:
+            case 0x89: {
                 uint32_t id = make(PyKind::Bool);
                 obj(id).i = op_ == 0x88;
                 push(id);
@@ -598,8 +611,16 @@ private:
             case 'J': push(make_int(static_cast<int32_t>(le(4)))); return true;
             case 'K': push(make_int(static_cast<int64_t>(le(1)))); return true;
             case 'M': push(make_int(static_cast<int64_t>(le(2)))); return true;
-            case 0x8a: { const uint64_t k = length(1, false); push(int_from_le_bytes(take(k), k)); return true; }
-            case 0x8b: { const uint64_t k = length(4, true); push(int_from_le_bytes(take(k), k)); return true; }
+            case 0x8a: {
+                const uint64_t k = length(1, false);
+                push(int_from_le_bytes(take(k), k));
+                return true;
+            }
+            case 0x8b: {
+                const uint64_t k = length(4, true);
+                push(int_from_le_bytes(take(k), k));
+                return true;
+            }
             case 'F': {
                 std::string s = line();
                 double v = 0;
@@ -637,7 +658,9 @@ private:
             case 0x98: top(); return true;  // READONLY_BUFFER: no effect on a value
             case ')': push(make(PyKind::Tuple)); return true;
             case 't': push(make_seq(PyKind::Tuple, pop_mark())); return true;
-            case 0x85: case 0x86: case 0x87: {
+            case 0x85:
+            case 0x86:
+            case 0x87: {
                 const size_t k = op_ - 0x84;
                 std::vector<uint32_t> items(k);
                 for (size_t j = k; j-- > 0;) items[j] = pop();
@@ -655,8 +678,16 @@ private:
             }
             case 0x8f: push(make(PyKind::Set)); return true;
             case 0x91: push(make_seq(PyKind::FrozenSet, pop_mark())); return true;
-            case 'a': { uint32_t v = pop(); append(top(), {v}); return true; }
-            case 'e': { std::vector<uint32_t> v = pop_mark(); append(top(), v); return true; }
+            case 'a': {
+                uint32_t v = pop();
+                append(top(), {v});
+                return true;
+            }
+            case 'e': {
+                std::vector<uint32_t> v = pop_mark();
+                append(top(), v);
+                return true;
+            }
             case 's': {
                 uint32_t v = pop(), k = pop();
                 setitems(top(), {k, v});
@@ -746,9 +777,12 @@ private:
                 push(make_seq(PyKind::PersistentId, {pid}));
                 return true;
             }
-            case 0x82: fail("extension registry code ", le(1), " (copyreg extensions are not supported)");
-            case 0x83: fail("extension registry code ", le(2), " (copyreg extensions are not supported)");
-            case 0x84: fail("extension registry code ", le(4), " (copyreg extensions are not supported)");
+            case 0x82:
+                fail("extension registry code ", le(1), " (copyreg extensions are not supported)");
+            case 0x83:
+                fail("extension registry code ", le(2), " (copyreg extensions are not supported)");
+            case 0x84:
+                fail("extension registry code ", le(4), " (copyreg extensions are not supported)");
             default: fail("unknown opcode (not pickle data, or corrupt)");
         }
     }
@@ -757,8 +791,7 @@ private:
         PyObject& o = obj(target);
         if (o.kind == PyKind::List || o.kind == PyKind::Object)
             o.items.insert(o.items.end(), v.begin(), v.end());
-        else
-            fail("APPEND to ", doc_.describe(target));
+        else fail("APPEND to ", doc_.describe(target));
     }
     void setitems(uint32_t target, const std::vector<uint32_t>& kv) {
         PyObject& o = obj(target);

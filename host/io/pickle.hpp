@@ -32,7 +32,18 @@
 namespace rpf::io {
 
 enum class PyKind : uint8_t {
-    None, Bool, Int, BigInt, Float, Str, Bytes, Tuple, List, Dict, Set, FrozenSet,
+    None,
+    Bool,
+    Int,
+    BigInt,
+    Float,
+    Str,
+    Bytes,
+    Tuple,
+    List,
+    Dict,
+    Set,
+    FrozenSet,
     Global,        // a class or function name: module, name
     PersistentId,  // persistent_load(pid): items[0] is the pid
     Object,        // an inert call or instance: callee, args, state, items (APPEND), kv (SETITEM)
@@ -44,19 +55,19 @@ constexpr uint32_t kNoObject = 0xFFFFFFFFu;
 
 struct PyObject {
     PyKind kind = PyKind::None;
-    bool ordered = false;           // Dict built from collections.OrderedDict
-    int64_t i = 0;                  // Bool, Int
-    double f = 0;                   // Float
-    std::string s;                  // Str, Bytes (raw bytes), BigInt (description), Global module
-    std::string name;               // Global name; Object/Tensor: the callee's qualified name
-    std::vector<uint32_t> items;    // Tuple/List/Set elements; Dict: k0, v0, k1, v1, ...;
-                                    // Object: APPENDed items; PersistentId: {pid}
-    std::vector<uint32_t> kv;       // Object: SETITEM pairs
-    uint32_t callee = kNoObject;    // Object/Tensor: what was called (usually a Global)
-    uint32_t args = kNoObject;      // Object/Tensor: the argument tuple
-    uint32_t kwargs = kNoObject;    // Object: NEWOBJ_EX keyword arguments
-    uint32_t state = kNoObject;     // Object/Dict/Tensor: BUILD state
-    uint64_t offset = 0;            // byte offset of the opcode that made it
+    bool ordered = false;         // Dict built from collections.OrderedDict
+    int64_t i = 0;                // Bool, Int
+    double f = 0;                 // Float
+    std::string s;                // Str, Bytes (raw bytes), BigInt (description), Global module
+    std::string name;             // Global name; Object/Tensor: the callee's qualified name
+    std::vector<uint32_t> items;  // Tuple/List/Set elements; Dict: k0, v0, k1, v1, ...;
+                                  // Object: APPENDed items; PersistentId: {pid}
+    std::vector<uint32_t> kv;     // Object: SETITEM pairs
+    uint32_t callee = kNoObject;  // Object/Tensor: what was called (usually a Global)
+    uint32_t args = kNoObject;    // Object/Tensor: the argument tuple
+    uint32_t kwargs = kNoObject;  // Object: NEWOBJ_EX keyword arguments
+    uint32_t state = kNoObject;   // Object/Dict/Tensor: BUILD state
+    uint64_t offset = 0;          // byte offset of the opcode that made it
 };
 
 struct PickleLimits {
@@ -64,7 +75,7 @@ struct PickleLimits {
     uint64_t max_memo = 1u << 21;
     uint64_t max_stack = 1u << 21;
     uint64_t max_marks = 1u << 16;
-    uint64_t max_line = 1u << 20;     // text opcodes (protocol 0)
+    uint64_t max_line = 1u << 20;  // text opcodes (protocol 0)
 };
 
 class PickleDoc {
@@ -72,7 +83,7 @@ public:
     const PyObject& at(uint32_t id) const;
     size_t size() const { return objects_.size(); }
     uint32_t root() const { return root_; }
-    int protocol() const { return protocol_; }  // highest PROTO seen (0 if none)
+    int protocol() const { return protocol_; }    // highest PROTO seen (0 if none)
     uint64_t end_offset() const { return end_; }  // just after STOP
     const std::string& source() const { return source_; }
 

@@ -15,14 +15,14 @@ namespace rpf::io {
 namespace {
 
 // The legacy format starts with pickle.dumps(0x1950a86a20f9469cfc6c, protocol=2).
-constexpr uint8_t kLegacyMagic[] = {0x80, 0x02, 0x8a, 0x0a, 0x6c, 0xfc, 0x9c, 0x46,
-                                    0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19};
+constexpr uint8_t kLegacyMagic[] = {0x80, 0x02, 0x8a, 0x0a, 0x6c, 0xfc, 0x9c,
+                                    0x46, 0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19};
 
 struct DtypeName {
     const char* storage;  // torch.<X>Storage
     const char* dtype;    // torch.<dtype> (first alias)
     const char* alias;
-    const char* st;       // safetensors
+    const char* st;  // safetensors
     size_t size;
 };
 constexpr DtypeName kDtypes[] = {
@@ -136,10 +136,12 @@ TorchFile::TorchFile(ByteSource src, const TorchLimits& limits)
         const size_t n = static_cast<size_t>(std::min<uint64_t>(src_.size(), 512));
         src_.read(0, h, n, "magic");
         if (n >= 262 && std::memcmp(h + 257, "ustar", 5) == 0)
-            throw Error(label() + ": a tar archive (the torch.save format of PyTorch < 0.4), "
-                                  "not supported: load and re-save it with a recent PyTorch");
-        throw Error(label() + ": not a PyTorch checkpoint (neither a ZIP archive nor the legacy "
-                              "torch.save format)");
+            throw Error(label() +
+                        ": a tar archive (the torch.save format of PyTorch < 0.4), "
+                        "not supported: load and re-save it with a recent PyTorch");
+        throw Error(label() +
+                    ": not a PyTorch checkpoint (neither a ZIP archive nor the legacy "
+                    "torch.save format)");
     }
     resolve(limits);
     crc_done_.assign(storages_.size(), 0);
@@ -151,7 +153,8 @@ void TorchFile::open_zip(const TorchLimits& limits) {
     for (const ZipEntry& e : zip_->entries()) {
         records_.push_back(e.name);
         const size_t slash = e.name.find('/');
-        if (slash != std::string::npos && e.name.compare(slash, std::string::npos, "/data.pkl") == 0) {
+        if (slash != std::string::npos &&
+            e.name.compare(slash, std::string::npos, "/data.pkl") == 0) {
             RPF_CHECK(pkl == nullptr, label(), ": two pickles, '", pkl ? pkl->name : "", "' and '",
                       e.name, "' (not a torch.save archive)");
             pkl = &e;
@@ -162,8 +165,9 @@ void TorchFile::open_zip(const TorchLimits& limits) {
         for (const auto& r : records_)
             RPF_CHECK(r.size() < 14 || r.compare(r.size() - 14, 14, "/constants.pkl") != 0, label(),
                       ": a TorchScript archive (torch.jit.save), not a checkpoint");
-        throw Error(label() + ": a ZIP archive without '<archive>/data.pkl': not a torch.save "
-                              "checkpoint");
+        throw Error(label() +
+                    ": a ZIP archive without '<archive>/data.pkl': not a torch.save "
+                    "checkpoint");
     }
     const std::string pre = archive_ + "/";
     for (const char* v : {"version", ".data/version"})
@@ -263,16 +267,18 @@ void TorchFile::open_legacy(const TorchLimits& limits) {
 int TorchFile::storage_for(uint32_t pid_obj, uint64_t at) {
     const std::string where = label() + ": pickle byte " + std::to_string(at);
     const PyObject& p = doc_.at(pid_obj);
-    RPF_CHECK(p.kind == PyKind::PersistentId, where, ": tensor storage is ",
-              doc_.describe(pid_obj), ", not a persistent id");
+    RPF_CHECK(p.kind == PyKind::PersistentId, where, ": tensor storage is ", doc_.describe(pid_obj),
+              ", not a persistent id");
     const uint32_t tid = p.items[0];
     const PyObject& t = doc_.at(tid);
     const bool legacy = format_ == TorchFormat::kLegacy;
     const size_t want = legacy ? 6 : 5;
     RPF_CHECK(t.kind == PyKind::Tuple && t.items.size() == want && doc_.is_str(t.items[0]) &&
                   doc_.at(t.items[0]).s == "storage",
-              where, ": persistent id is ", doc_.describe(tid), ", expected ('storage', type, key, "
-              "location, numel", legacy ? ", view" : "", ")");
+              where, ": persistent id is ", doc_.describe(tid),
+              ", expected ('storage', type, key, "
+              "location, numel",
+              legacy ? ", view" : "", ")");
     const PyObject& ty = doc_.at(t.items[1]);
     RPF_CHECK(ty.kind == PyKind::Global && ty.s == "torch" && ty.name.size() > 7 &&
                   ty.name.compare(ty.name.size() - 7, 7, "Storage") == 0,
@@ -304,8 +310,8 @@ int TorchFile::storage_for(uint32_t pid_obj, uint64_t at) {
             const PyObject& v = doc_.at(view);
             int64_t off = 0, n = 0;
             RPF_CHECK(v.kind == PyKind::Tuple && v.items.size() == 3 && doc_.is_str(v.items[0]) &&
-                          int_of(doc_, v.items[1], off) && int_of(doc_, v.items[2], n) && off >= 0 &&
-                          n >= 0 && off <= numel && n <= numel - off,
+                          int_of(doc_, v.items[1], off) && int_of(doc_, v.items[2], n) &&
+                          off >= 0 && n >= 0 && off <= numel && n <= numel - off,
                       where, ": storage view of '", key, "' is not inside it");
             key = doc_.at(v.items[0]).s;
             s.data_offset += static_cast<uint64_t>(off) * s.elem_size;
@@ -381,14 +387,15 @@ void TorchFile::resolve(const TorchLimits& limits) {
                   ", not a tuple of ints");
         RPF_CHECK(t.shape.size() == t.stride.size(), where, ": size ", shape_text(t.shape),
                   " and stride ", shape_text(t.stride), " differ in length");
-        RPF_CHECK(static_cast<int>(t.shape.size()) <= limits.max_ndim, where, ": ",
-                  t.shape.size(), " dimensions (limit ", limits.max_ndim, ")");
+        RPF_CHECK(static_cast<int>(t.shape.size()) <= limits.max_ndim, where, ": ", t.shape.size(),
+                  " dimensions (limit ", limits.max_ndim, ")");
         // Extent inside the storage, in 128-bit arithmetic (sizes and strides are int64).
         __int128 last = t.offset, numel = 1;
         bool empty = false;
         for (size_t i = 0; i < t.shape.size(); ++i) {
-            RPF_CHECK(t.shape[i] >= 0 && t.stride[i] >= 0, where, ": negative size or stride (size ",
-                      shape_text(t.shape), ", stride ", shape_text(t.stride), ")");
+            RPF_CHECK(t.shape[i] >= 0 && t.stride[i] >= 0, where,
+                      ": negative size or stride (size ", shape_text(t.shape), ", stride ",
+                      shape_text(t.stride), ")");
             if (t.shape[i] == 0) empty = true;
             numel *= t.shape[i];
             RPF_CHECK(numel <= (static_cast<__int128>(1) << 62), where, ": size ",
@@ -527,9 +534,10 @@ StTensor TorchFile::read(const TorchTensor& t, bool floats_to_f32, const std::st
               " is not supported (F32, F64, F16, BF16, I64, I32, I16, I8, U8, BOOL are)");
     out.shape = t.shape;
     const double limit = max_expansion_ * static_cast<double>(src_.size()) + (1 << 20);
-    RPF_CHECK(static_cast<double>(t.numel()) * static_cast<double>(st_dtype_size(out.dtype)) <= limit,
-              label(), ": ", what, ": ", t.numel(), " elements from a file of ", src_.size(),
-              " bytes (its strides repeat elements beyond the limit)");
+    RPF_CHECK(
+        static_cast<double>(t.numel()) * static_cast<double>(st_dtype_size(out.dtype)) <= limit,
+        label(), ": ", what, ": ", t.numel(), " elements from a file of ", src_.size(),
+        " bytes (its strides repeat elements beyond the limit)");
     out.data.resize(static_cast<size_t>(t.numel()) * st_dtype_size(out.dtype));
     read_into(t, floats_to_f32, out.data.data(), what);
     return out;

@@ -48,26 +48,26 @@ struct TorchLimits {
 
 struct TorchStorage {
     std::string key;
-    std::string dtype;        // safetensors dtype name ("F32", ...); "" when unsupported
-    std::string torch_type;   // "FloatStorage", "UntypedStorage", ...
-    std::string location;     // "cpu", "cuda:0", ...
+    std::string dtype;       // safetensors dtype name ("F32", ...); "" when unsupported
+    std::string torch_type;  // "FloatStorage", "UntypedStorage", ...
+    std::string location;    // "cpu", "cuda:0", ...
     size_t elem_size = 1;
-    int64_t numel = 0;        // in elements of the storage type (bytes for UntypedStorage)
-    uint64_t data_offset = 0; // first byte in the file
-    uint64_t nbytes = 0;      // numel * elem_size
+    int64_t numel = 0;                // in elements of the storage type (bytes for UntypedStorage)
+    uint64_t data_offset = 0;         // first byte in the file
+    uint64_t nbytes = 0;              // numel * elem_size
     const ZipEntry* entry = nullptr;  // its ZIP record (CRC), null for legacy files
 };
 
 struct TorchTensor {
     int storage = -1;
-    std::string dtype;               // safetensors name; "" when unsupported
-    std::string torch_dtype;         // for messages when unsupported
+    std::string dtype;        // safetensors name; "" when unsupported
+    std::string torch_dtype;  // for messages when unsupported
     size_t elem_size = 1;
     std::vector<int64_t> shape, stride;
-    int64_t offset = 0;              // in elements
-    uint64_t pickle_offset = 0;      // byte of the rebuild call in the pickle
+    int64_t offset = 0;          // in elements
+    uint64_t pickle_offset = 0;  // byte of the rebuild call in the pickle
     int64_t numel() const;
-    bool contiguous() const;         // row-major dense (dims of size 1 ignored)
+    bool contiguous() const;  // row-major dense (dims of size 1 ignored)
 };
 
 class TorchFile {
@@ -78,9 +78,9 @@ public:
     const std::string& label() const { return src_.label(); }
     uint64_t file_size() const { return src_.size(); }
     TorchFormat format() const { return format_; }
-    const std::string& archive_name() const { return archive_; }   // ZIP: the folder
+    const std::string& archive_name() const { return archive_; }          // ZIP: the folder
     const std::vector<std::string>& records() const { return records_; }  // ZIP entry names
-    int64_t version() const { return version_; }                   // -1 if absent
+    int64_t version() const { return version_; }                          // -1 if absent
     const PickleDoc& doc() const { return doc_; }
     uint32_t root() const { return doc_.root(); }
 

@@ -133,7 +133,8 @@ ZipArchive::ZipArchive(ByteSource src, const ZipLimits& limits) : src_(std::move
               window, " bytes)");
     const uint8_t* e = &tail[eocd_at];
     const uint64_t eocd_off = size - window + static_cast<uint64_t>(eocd_at);
-    uint64_t disk = le16(e + 4), cd_disk = le16(e + 6), n_disk = le16(e + 8), n_total = le16(e + 10);
+    uint64_t disk = le16(e + 4), cd_disk = le16(e + 6), n_disk = le16(e + 8),
+             n_total = le16(e + 10);
     uint64_t cd_size = le32(e + 12), cd_off = le32(e + 16);
     uint64_t cd_limit = eocd_off;  // the central directory ends before this
 
@@ -164,8 +165,8 @@ ZipArchive::ZipArchive(ByteSource src, const ZipLimits& limits) : src_(std::move
               ": multi-disk ZIP archives are not supported");
     RPF_CHECK(n_total <= limits.max_entries, L, ": ", n_total, " entries (limit ",
               limits.max_entries, ")");
-    RPF_CHECK(cd_size <= limits.max_central_directory_bytes, L, ": central directory of ",
-              cd_size, " bytes (limit ", limits.max_central_directory_bytes, ")");
+    RPF_CHECK(cd_size <= limits.max_central_directory_bytes, L, ": central directory of ", cd_size,
+              " bytes (limit ", limits.max_central_directory_bytes, ")");
     RPF_CHECK(cd_off <= cd_limit && cd_size <= cd_limit - cd_off, L, ": central directory [",
               cd_off, ", +", cd_size, ") does not end before offset ", cd_limit,
               " (truncated or corrupt)");
@@ -270,8 +271,8 @@ void ZipArchive::check_crc(const ZipEntry& e, const void* data, size_t n) const 
 
 std::vector<uint8_t> ZipArchive::read(const ZipEntry& e, uint64_t max_bytes) const {
     require_stored(e);
-    RPF_CHECK(e.size <= max_bytes, label(), ": entry '", e.name, "' has ", e.size,
-              " bytes (limit ", max_bytes, ")");
+    RPF_CHECK(e.size <= max_bytes, label(), ": entry '", e.name, "' has ", e.size, " bytes (limit ",
+              max_bytes, ")");
     std::vector<uint8_t> v = src_.read_vec(e.data_offset, e.size, "entry data");
     check_crc(e, v.data(), v.size());
     return v;

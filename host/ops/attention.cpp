@@ -46,8 +46,10 @@ AttnParams attn_params(const Device& dev, int64_t D) {
     if (env::text(env::Knob::kAttnQv)) p.qv = env::is(env::Knob::kAttnQv, "2") ? 2 : 1;
     p.nqb = std::clamp<int64_t>(512 / D, 1, 8);
     p.nkb = std::clamp<int64_t>(256 / D, 1, 4);
-    if (auto it = kp.attn_nqb.find(static_cast<int>(D)); it != kp.attn_nqb.end()) p.nqb = it->second;
-    if (auto it = kp.attn_nkb.find(static_cast<int>(D)); it != kp.attn_nkb.end()) p.nkb = it->second;
+    if (auto it = kp.attn_nqb.find(static_cast<int>(D)); it != kp.attn_nqb.end())
+        p.nqb = it->second;
+    if (auto it = kp.attn_nkb.find(static_cast<int>(D)); it != kp.attn_nkb.end())
+        p.nkb = it->second;
     p.nkf = D <= 64 ? 2 : 1;
     const int64_t row_bytes = (D + 3) / 4 * 16;
     p.tk = 32;
@@ -64,8 +66,7 @@ struct Rows {
 Rows rows_of(const char* op, const char* arg, const Tensor& t, int64_t T, int64_t width) {
     check_dtype(op, arg, t, DType::F32);
     check_shape(op, arg, t, {T, width});
-    RPF_CHECK(t.strides()[1] == 1, op, ": ", arg, " needs unit column stride, got ",
-              t.describe());
+    RPF_CHECK(t.strides()[1] == 1, op, ": ", arg, " needs unit column stride, got ", t.describe());
     const int64_t rs = T == 1 ? width : t.strides()[0];
     RPF_CHECK(rs >= width, op, ": ", arg, " rows overlap (row stride ", rs, " < ", width, ")");
     // the largest element index the kernels form
@@ -97,9 +98,9 @@ Geometry geometry(const char* op, const Tensor& q, const AttnSegments& seg, int 
 
 // -w: PoCL warns that float16 arguments change the ABI without AVX-512 (harmless, inlined).
 std::string options(const Geometry& g, const AttnParams& p) {
-    return detail::concat_message("-w -DHEAD_DIM=", g.D, " -DVW=", p.vw, " -DQV=", p.qv, " -DNQB=", p.nqb,
-                                  " -DNKB=", p.nkb, " -DNKF=", p.nkf, " -DWG=", p.wg, " -DTK=",
-                                  p.tk);
+    return detail::concat_message("-w -DHEAD_DIM=", g.D, " -DVW=", p.vw, " -DQV=", p.qv,
+                                  " -DNQB=", p.nqb, " -DNKB=", p.nkb, " -DNKF=", p.nkf,
+                                  " -DWG=", p.wg, " -DTK=", p.tk);
 }
 
 AttnVariant pick(const Device& dev, AttnVariant v) {
@@ -127,8 +128,8 @@ bool gpu_fits(const Device& dev, cl_kernel k, const AttnParams& p) {
 }
 
 // Global/local sizes for `per` rows per work-item (CPU) or per work-group (GPU).
-void grid(const AttnSegments& seg, const Geometry& g, AttnVariant v, int64_t per_cpu,
-          int64_t wg, size_t global[3], size_t local[3]) {
+void grid(const AttnSegments& seg, const Geometry& g, AttnVariant v, int64_t per_cpu, int64_t wg,
+          size_t global[3], size_t local[3]) {
     if (v == AttnVariant::kCpu) {
         global[0] = static_cast<size_t>((seg.max_len + per_cpu - 1) / per_cpu);
         local[0] = 1;
@@ -191,9 +192,8 @@ AttnSegments attention_segments(const Tensor& cu_seqlens) {
     return validate_segments(cu_seqlens.device(), cu_seqlens.to_host_i32(), " (device)");
 }
 
-void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v,
-                        const AttnSegments& seg, int heads, float scale, Tensor& o, Tensor& lse,
-                        AttnVariant variant) {
+void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const AttnSegments& seg,
+                        int heads, float scale, Tensor& o, Tensor& lse, AttnVariant variant) {
     const char* op = "attention_fwd";
     const Geometry g = geometry(op, q, seg, heads);
     const int64_t W = g.H * g.D;
@@ -233,9 +233,9 @@ AttentionOut attention_fwd(const Tensor& q, const Tensor& k, const Tensor& v,
 }
 
 void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const Tensor& o,
-                        const Tensor& lse, const Tensor& dout, const AttnSegments& seg,
-                        int heads, float scale, Tensor& dq, Tensor& dk, Tensor& dv,
-                        float beta_acc, AttnVariant variant) {
+                        const Tensor& lse, const Tensor& dout, const AttnSegments& seg, int heads,
+                        float scale, Tensor& dq, Tensor& dk, Tensor& dv, float beta_acc,
+                        AttnVariant variant) {
     const char* op = "attention_bwd";
     const Geometry g = geometry(op, q, seg, heads);
     const int64_t W = g.H * g.D;
@@ -265,8 +265,8 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
     // D_i = rowsum(dO * O), (T, H)
     Tensor dd = Tensor::empty(dev, {g.T, g.H});
     cl_kernel kd = dev.kernel("attention", "attention_bwd_dot", opt);
-    set_kernel_args(kd, rdo.buf, rdo.off, rdo.rs, ro.buf, ro.off, ro.rs,
-                    as_int(g.T), H, dd.buffer());
+    set_kernel_args(kd, rdo.buf, rdo.off, rdo.rs, ro.buf, ro.off, ro.rs, as_int(g.T), H,
+                    dd.buffer());
     const size_t gd[2] = {static_cast<size_t>(g.T), static_cast<size_t>(g.H)};
     dev.launch(kd, 2, gd, nullptr);
 
@@ -279,15 +279,14 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
         set_kernel_args(kf, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
                         rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(),
                         seg.cu.buffer(), rdk.buf, rdk.off, rdk.rs, rdv.buf, rdv.off, rdv.rs,
-                        dqp.buffer(), as_int(g.T), H, as_int(G), scale,
-                        beta_acc);
+                        dqp.buffer(), as_int(g.T), H, as_int(G), scale, beta_acc);
         const size_t gf[3] = {static_cast<size_t>(G), static_cast<size_t>(seg.count),
                               static_cast<size_t>(g.H)};
         const size_t lf[3] = {1, 1, 1};
         dev.launch(kf, 3, gf, lf);
         cl_kernel ks = dev.kernel("attention", "attention_bwd_dq_sum", opt);
-        set_kernel_args(ks, dqp.buffer(), as_int(g.T), as_int(W),
-                        as_int(G), rdq.buf, rdq.off, rdq.rs, scale, beta_acc);
+        set_kernel_args(ks, dqp.buffer(), as_int(g.T), as_int(W), as_int(G), rdq.buf, rdq.off,
+                        rdq.rs, scale, beta_acc);
         const size_t gs[2] = {static_cast<size_t>(g.T), static_cast<size_t>(W)};
         dev.launch(ks, 2, gs, nullptr);
         return;
@@ -295,20 +294,19 @@ void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const
 
     const bool cpu = var == AttnVariant::kCpu;
     size_t global[3], local[3];
-    cl_kernel kq = dev.kernel("attention", cpu ? "attention_bwd_dq_cpu" : "attention_bwd_dq_gpu",
-                              opt);
+    cl_kernel kq =
+        dev.kernel("attention", cpu ? "attention_bwd_dq_cpu" : "attention_bwd_dq_gpu", opt);
     set_kernel_args(kq, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
-                    rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(),
-                    seg.cu.buffer(), rdq.buf, rdq.off, rdq.rs, H, scale, beta_acc);
+                    rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(), seg.cu.buffer(),
+                    rdq.buf, rdq.off, rdq.rs, H, scale, beta_acc);
     grid(seg, g, var, prm.vw * prm.nqb, prm.wg, global, local);
     dev.launch(kq, 3, global, local);
 
-    cl_kernel kkv = dev.kernel("attention",
-                               cpu ? "attention_bwd_dkv_cpu" : "attention_bwd_dkv_gpu", opt);
+    cl_kernel kkv =
+        dev.kernel("attention", cpu ? "attention_bwd_dkv_cpu" : "attention_bwd_dkv_gpu", opt);
     set_kernel_args(kkv, rq.buf, rq.off, rq.rs, rk.buf, rk.off, rk.rs, rv.buf, rv.off, rv.rs,
-                    rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(),
-                    seg.cu.buffer(), rdk.buf, rdk.off, rdk.rs, rdv.buf, rdv.off, rdv.rs, H,
-                    scale, beta_acc);
+                    rdo.buf, rdo.off, rdo.rs, lse.buffer(), lse_off, dd.buffer(), seg.cu.buffer(),
+                    rdk.buf, rdk.off, rdk.rs, rdv.buf, rdv.off, rdv.rs, H, scale, beta_acc);
     grid(seg, g, var, prm.vw * prm.nkb, prm.wg, global, local);
     dev.launch(kkv, 3, global, local);
 }
@@ -328,22 +326,21 @@ namespace {
 int64_t packed_width(const char* op, const Tensor& qkv, int heads) {
     check_dtype(op, "qkv", qkv, DType::F32);
     check_nonempty(op, "qkv", qkv);
-    RPF_CHECK(qkv.ndim() == 2 && qkv.size(1) % 3 == 0, op,
-              ": qkv must be (T, 3*H*D), got ", qkv.describe());
+    RPF_CHECK(qkv.ndim() == 2 && qkv.size(1) % 3 == 0, op, ": qkv must be (T, 3*H*D), got ",
+              qkv.describe());
     (void)heads;
     return qkv.size(1) / 3;
 }
 }  // namespace
 
-AttentionOut attention_qkv_fwd(const Tensor& qkv, const AttnSegments& seg, int heads,
-                               float scale) {
+AttentionOut attention_qkv_fwd(const Tensor& qkv, const AttnSegments& seg, int heads, float scale) {
     const int64_t W = packed_width("attention_qkv_fwd", qkv, heads);
     return attention_fwd(qkv.narrow(1, 0, W), qkv.narrow(1, W, W), qkv.narrow(1, 2 * W, W), seg,
                          heads, scale);
 }
 
-Tensor attention_qkv_bwd(const Tensor& qkv, const Tensor& o, const Tensor& lse,
-                         const Tensor& dout, const AttnSegments& seg, int heads, float scale) {
+Tensor attention_qkv_bwd(const Tensor& qkv, const Tensor& o, const Tensor& lse, const Tensor& dout,
+                         const AttnSegments& seg, int heads, float scale) {
     const int64_t W = packed_width("attention_qkv_bwd", qkv, heads);
     Tensor dqkv = Tensor::empty(qkv.device(), {qkv.size(0), 3 * W});
     Tensor dq = dqkv.narrow(1, 0, W), dk = dqkv.narrow(1, W, W), dv = dqkv.narrow(1, 2 * W, W);

@@ -50,8 +50,8 @@ struct AttentionOut {
 AttentionOut attention_fwd(const Tensor& q, const Tensor& k, const Tensor& v,
                            const AttnSegments& seg, int heads, float scale);
 // o (T, H*D) with unit column stride, lse (T, H) contiguous.
-void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v,
-                        const AttnSegments& seg, int heads, float scale, Tensor& o, Tensor& lse,
+void attention_fwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const AttnSegments& seg,
+                        int heads, float scale, Tensor& o, Tensor& lse,
                         AttnVariant variant = AttnVariant::kAuto);
 
 struct AttentionGrads {
@@ -64,14 +64,13 @@ AttentionGrads attention_bwd(const Tensor& q, const Tensor& k, const Tensor& v, 
 // dq, dk, dv: (T, H*D) views with unit column stride (e.g. the blocks of a packed (T, 3*H*D)
 // gradient), written as d = beta_acc * d + grad (beta_acc 0 never reads d).
 void attention_bwd_into(const Tensor& q, const Tensor& k, const Tensor& v, const Tensor& o,
-                        const Tensor& lse, const Tensor& dout, const AttnSegments& seg,
-                        int heads, float scale, Tensor& dq, Tensor& dk, Tensor& dv,
-                        float beta_acc = 0.0f, AttnVariant variant = AttnVariant::kAuto);
+                        const Tensor& lse, const Tensor& dout, const AttnSegments& seg, int heads,
+                        float scale, Tensor& dq, Tensor& dk, Tensor& dv, float beta_acc = 0.0f,
+                        AttnVariant variant = AttnVariant::kAuto);
 
 // Packed forms: qkv (T, 3*H*D) as above; the gradient is returned packed the same way.
-AttentionOut attention_qkv_fwd(const Tensor& qkv, const AttnSegments& seg, int heads,
-                               float scale);
-Tensor attention_qkv_bwd(const Tensor& qkv, const Tensor& o, const Tensor& lse,
-                         const Tensor& dout, const AttnSegments& seg, int heads, float scale);
+AttentionOut attention_qkv_fwd(const Tensor& qkv, const AttnSegments& seg, int heads, float scale);
+Tensor attention_qkv_bwd(const Tensor& qkv, const Tensor& o, const Tensor& lse, const Tensor& dout,
+                         const AttnSegments& seg, int heads, float scale);
 
 }  // namespace rpf::ops

@@ -1,8 +1,9 @@
 // What every host/ops wrapper shares (include only from host/ops/*.cpp and host/autograd*):
 // the argument checks that open each wrapper and the builders of GemmArgs from tensors and
 // strided views, so that no caller fills its fields one by one. (The checked conversion of
-// sizes, offsets and strides to the kernels' 32-bit cl_int, rpf::as_int, is in cl_check.hpp.) (In rpf::ops itself, not a nested
-// `detail`, which would hide rpf::detail::concat_message from the ops files.)
+// sizes, offsets and strides to the kernels' 32-bit cl_int, rpf::as_int, is in cl_check.hpp.) (In
+// rpf::ops itself, not a nested `detail`, which would hide rpf::detail::concat_message from the ops
+// files.)
 #pragma once
 #include <cstdint>
 

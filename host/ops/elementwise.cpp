@@ -140,7 +140,8 @@ Tensor scale(const Tensor& x, float alpha, float beta) {
     Tensor y = Tensor::empty(dev, x.shape());
     cl_kernel k = dev.kernel("elementwise", "scale_fwd");
     cl_int n = as_int(y.numel());
-    set_kernel_args(k, xc.buffer(), as_int(xc.offset()), y.buffer(), as_int(y.offset()), n, alpha, beta);
+    set_kernel_args(k, xc.buffer(), as_int(xc.offset()), y.buffer(), as_int(y.offset()), n, alpha,
+                    beta);
     dev.launch1d(k, vec8_items(n));
     return y;
 }
@@ -193,9 +194,9 @@ Tensor row_scale_add(const Tensor& y, const Tensor& h, const Tensor& m) {
     Tensor hc = h.contiguous(), mc = m.contiguous();
     Tensor yc = y.defined() ? y.contiguous() : hc;
     cl_kernel k = dev.kernel("elementwise", "row_scale_add");
-    set_kernel_args(k, yc.buffer(), as_int(yc.offset()), cl_int{y.defined() ? 1 : 0},
-                    hc.buffer(), as_int(hc.offset()), mc.buffer(), as_int(mc.offset()),
-                    out.buffer(), as_int(out.offset()), as_int(rows), as_int(cols));
+    set_kernel_args(k, yc.buffer(), as_int(yc.offset()), cl_int{y.defined() ? 1 : 0}, hc.buffer(),
+                    as_int(hc.offset()), mc.buffer(), as_int(mc.offset()), out.buffer(),
+                    as_int(out.offset()), as_int(rows), as_int(cols));
     size_t g[2] = {static_cast<size_t>(cols), static_cast<size_t>(rows)};
     dev.launch(k, 2, g, nullptr);
     return out;

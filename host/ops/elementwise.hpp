@@ -22,7 +22,7 @@ inline Tensor mul(const Tensor& a, const Tensor& b) { return binary(Binary::kMul
 Tensor sum_to_shape(const Tensor& grad, const Shape& shape);
 void sum_to_shape_into(const Tensor& grad, Tensor& out, float beta);
 
-void axpy_(Tensor& y, float alpha, const Tensor& x);      // y += alpha * x (same numel, contiguous)
+void axpy_(Tensor& y, float alpha, const Tensor& x);  // y += alpha * x (same numel, contiguous)
 Tensor scale(const Tensor& x, float alpha, float beta = 0);  // alpha * x + beta
 
 Tensor activation_fwd(Act act, const Tensor& x);

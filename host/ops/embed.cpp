@@ -13,8 +13,8 @@ namespace {
 cl_int block_ld(const char* op, const char* arg, const Tensor& t, int64_t rows, int64_t width) {
     check_dtype(op, arg, t, DType::F32);
     check_shape(op, arg, t, {rows, width});
-    RPF_CHECK(t.strides()[1] == 1 || width == 1, op, ": ", arg,
-              " needs unit column stride, got ", t.describe());
+    RPF_CHECK(t.strides()[1] == 1 || width == 1, op, ": ", arg, " needs unit column stride, got ",
+              t.describe());
     return as_int(rows == 1 ? width : t.strides()[0]);
 }
 void check_cfg(const char* op, const TimestepEmbedConfig& cfg) {
@@ -49,8 +49,8 @@ Tensor timestep_embedding_fwd(const Tensor& t, const TimestepEmbedConfig& cfg) {
     return out;
 }
 
-void timestep_embedding_bwd_into(const Tensor& t, const Tensor& dy,
-                                 const TimestepEmbedConfig& cfg, Tensor& dt) {
+void timestep_embedding_bwd_into(const Tensor& t, const Tensor& dy, const TimestepEmbedConfig& cfg,
+                                 Tensor& dt) {
     const char* op = "timestep_embedding_bwd";
     check_in(op, "t", t);
     RPF_CHECK(t.ndim() == 1, op, ": t must be (B,), got ", t.describe());

@@ -9,10 +9,10 @@ namespace rpf::ops {
 
 struct TimestepEmbedConfig {
     int dim = 256;
-    bool flip_sin_to_cos = true;       // [cos, sin] instead of [sin, cos]
+    bool flip_sin_to_cos = true;        // [cos, sin] instead of [sin, cos]
     float downscale_freq_shift = 0.0f;  // freq_k = exp(-ln(max_period) k / (dim/2 - shift))
     float max_period = 10000.0f;
-    float scale = 1.0f;                 // multiplies the argument
+    float scale = 1.0f;  // multiplies the argument
 };
 // t (B,) -> (B, dim).
 Tensor timestep_embedding_fwd(const Tensor& t, const TimestepEmbedConfig& cfg = {});
@@ -20,8 +20,8 @@ void timestep_embedding_fwd_into(const Tensor& t, const TimestepEmbedConfig& cfg
 // dt (B,) from dy (B, dim) (unit column stride).
 Tensor timestep_embedding_bwd(const Tensor& t, const Tensor& dy,
                               const TimestepEmbedConfig& cfg = {});
-void timestep_embedding_bwd_into(const Tensor& t, const Tensor& dy,
-                                 const TimestepEmbedConfig& cfg, Tensor& dt);
+void timestep_embedding_bwd_into(const Tensor& t, const Tensor& dy, const TimestepEmbedConfig& cfg,
+                                 Tensor& dt);
 
 // x (R, d) -> (R, d * (include_input + 2 * n_freq)), layout p, sin(f0 p), cos(f0 p), sin(f1 p)...
 int64_t nerf_width(int64_t d, int n_freq = 10, bool include_input = true);

@@ -111,8 +111,8 @@ Tensor scatter_add_rows(const Tensor& src, const IndexCsr& csr) {
 
 Tensor scatter_add_rows(const Tensor& src, const Tensor& idx, int64_t n_out) {
     check_rows("scatter_add_rows", "src", src);
-    RPF_CHECK(idx.defined() && idx.numel() == src.size(0), "scatter_add_rows: idx ",
-              idx.describe(), " must have one entry per row of src ", src.describe());
+    RPF_CHECK(idx.defined() && idx.numel() == src.size(0), "scatter_add_rows: idx ", idx.describe(),
+              " must have one entry per row of src ", src.describe());
     return scatter_add_rows(src, index_csr(idx, n_out));
 }
 
@@ -126,8 +126,8 @@ void check_segments(const char* op, const Tensor& offsets, const Tensor& perm) {
 }
 }  // namespace
 
-void segment_reduce_into(const Tensor& x, const Tensor& offsets, SegReduce red,
-                         const Tensor& perm, Tensor& y, Tensor* argmax, float beta) {
+void segment_reduce_into(const Tensor& x, const Tensor& offsets, SegReduce red, const Tensor& perm,
+                         Tensor& y, Tensor* argmax, float beta) {
     const char* op = "segment_reduce";
     check_rows(op, "x", x);
     check_segments(op, offsets, perm);
@@ -148,10 +148,9 @@ void segment_reduce_into(const Tensor& x, const Tensor& offsets, SegReduce red,
     int64_t am_off = is_max ? argmax->offset() : 0;
     cl_kernel k = dev.kernel("gather_scatter", "segment_reduce");
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), as_int(x.size(0)), pc.buffer(),
-                    as_int(pc.offset()), static_cast<cl_int>(has_perm), as_int(n_pos),
-                    oc.buffer(), as_int(oc.offset()), as_int(nseg), as_int(c),
-                    static_cast<cl_int>(red), y.buffer(), as_int(y.offset()), am, as_int(am_off),
-                    beta);
+                    as_int(pc.offset()), static_cast<cl_int>(has_perm), as_int(n_pos), oc.buffer(),
+                    as_int(oc.offset()), as_int(nseg), as_int(c), static_cast<cl_int>(red),
+                    y.buffer(), as_int(y.offset()), am, as_int(am_off), beta);
     dev.launch1d(k, static_cast<size_t>(nseg * c));
 }
 
@@ -175,14 +174,14 @@ void segment_reduce_bwd_into(const Tensor& dy, const Tensor& offsets, SegReduce 
     check_dtype(op, "dy", dy, DType::F32);
     check_segments(op, offsets, perm);
     int64_t nseg = offsets.size(0) - 1;
-    RPF_CHECK(dy.ndim() >= 1 && dy.size(0) == nseg, op, ": dy ", dy.describe(), " must have ",
-              nseg, " rows (one per segment)");
+    RPF_CHECK(dy.ndim() >= 1 && dy.size(0) == nseg, op, ": dy ", dy.describe(), " must have ", nseg,
+              " rows (one per segment)");
     check_dtype(op, "dx", dx, DType::F32);
     RPF_CHECK(dx.is_contiguous() && dx.ndim() == dy.ndim(), op, ": dx ", dx.describe(),
               " must be contiguous with the rank of dy ", dy.describe());
     for (int d = 1; d < dy.ndim(); ++d)
-        RPF_CHECK(dx.size(d) == dy.size(d), op, ": dx ", dx.describe(), " and dy ",
-                  dy.describe(), " differ in row shape");
+        RPF_CHECK(dx.size(d) == dy.size(d), op, ": dx ", dx.describe(), " and dy ", dy.describe(),
+                  " differ in row shape");
     bool is_max = red == SegReduce::kMax;
     if (is_max) {
         check_dtype(op, "argmax", argmax, DType::I32);
@@ -205,8 +204,8 @@ void segment_reduce_bwd_into(const Tensor& dy, const Tensor& offsets, SegReduce 
     dev.launch1d(k, static_cast<size_t>(n_pos * c));
 }
 
-Tensor segment_reduce_bwd(const Tensor& dy, const Tensor& offsets, SegReduce red,
-                          int64_t n_rows, const Tensor& argmax, const Tensor& perm) {
+Tensor segment_reduce_bwd(const Tensor& dy, const Tensor& offsets, SegReduce red, int64_t n_rows,
+                          const Tensor& argmax, const Tensor& perm) {
     check_dtype("segment_reduce_bwd", "dy", dy, DType::F32);
     RPF_CHECK(dy.ndim() >= 1, "segment_reduce_bwd: dy must have a row dimension");
     Tensor dx = Tensor::empty(dy.device(), with_rows(dy, n_rows));

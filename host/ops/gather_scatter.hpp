@@ -10,15 +10,15 @@ namespace rpf::ops {
 // ---- gather: out[r] = src[idx[r]]; src (N, C...) contiguous rows, idx (M,) i32.
 // An index outside [0, N) gives a zero row (the device cannot throw; use index_csr to
 // validate indices on the host).
-Tensor gather_rows(const Tensor& src, const Tensor& idx);      // (M, C...); src may have 0 rows
+Tensor gather_rows(const Tensor& src, const Tensor& idx);  // (M, C...); src may have 0 rows
 void gather_rows_into(const Tensor& src, const Tensor& idx, Tensor& out);
 
 // ---- CSR of the sources of every destination: for destination d, perm[offsets[d] ..
 // offsets[d+1]) lists the m with idx[m] == d in ascending order. Built on the host (reads idx
 // back); throws naming the op when an index is outside [0, n_out). Reusable across calls.
 struct IndexCsr {
-    Tensor perm;      // (M,) i32
-    Tensor offsets;   // (n_out + 1,) i32
+    Tensor perm;     // (M,) i32
+    Tensor offsets;  // (n_out + 1,) i32
     int64_t n_out = 0;
 };
 IndexCsr index_csr(const Tensor& idx, int64_t n_out);
@@ -40,12 +40,12 @@ struct SegmentOut {
 SegmentOut segment_reduce(const Tensor& x, const Tensor& offsets, SegReduce op,
                           const Tensor& perm = Tensor());
 // y (S, C...) contiguous; argmax required for max; sum/mean: y = beta * y + result.
-void segment_reduce_into(const Tensor& x, const Tensor& offsets, SegReduce op,
-                         const Tensor& perm, Tensor& y, Tensor* argmax, float beta = 0.0f);
+void segment_reduce_into(const Tensor& x, const Tensor& offsets, SegReduce op, const Tensor& perm,
+                         Tensor& y, Tensor* argmax, float beta = 0.0f);
 // dx (n_rows, C...): the gradient of every row (zero for rows in no segment). With perm, each
 // row may appear at most once (a permutation or an injective selection, as PTv3's orders are).
-Tensor segment_reduce_bwd(const Tensor& dy, const Tensor& offsets, SegReduce op,
-                          int64_t n_rows, const Tensor& argmax, const Tensor& perm = Tensor());
+Tensor segment_reduce_bwd(const Tensor& dy, const Tensor& offsets, SegReduce op, int64_t n_rows,
+                          const Tensor& argmax, const Tensor& perm = Tensor());
 void segment_reduce_bwd_into(const Tensor& dy, const Tensor& offsets, SegReduce op,
                              const Tensor& argmax, const Tensor& perm, Tensor& dx);
 

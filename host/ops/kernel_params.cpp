@@ -11,12 +11,12 @@
 // the device reports a last-level cache under 8 MiB (a launch's A and B slices must stay in it).
 #include "host/ops/kernel_params.hpp"
 
+#include <unistd.h>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <mutex>
 #include <sstream>
-#include <unistd.h>
 
 #include "host/program_cache.hpp"
 
@@ -35,8 +35,8 @@ DeviceTraits query_traits(const Device& dev) {
     t.vendor = d.vendor;
     t.compute_units = static_cast<int>(d.compute_units);
     cl_uint w = 0;
-    if (clGetDeviceInfo(d.device_id, CL_DEVICE_NATIVE_VECTOR_WIDTH_FLOAT, sizeof w, &w,
-                        nullptr) == CL_SUCCESS)
+    if (clGetDeviceInfo(d.device_id, CL_DEVICE_NATIVE_VECTOR_WIDTH_FLOAT, sizeof w, &w, nullptr) ==
+        CL_SUCCESS)
         t.native_float = static_cast<int>(w);
     cl_ulong c = 0;
     if (clGetDeviceInfo(d.device_id, CL_DEVICE_GLOBAL_MEM_CACHE_SIZE, sizeof c, &c, nullptr) ==

@@ -25,8 +25,7 @@ void reduce(const Tensor& a, const Tensor* b, int mode, float alpha, Tensor& out
     set_kernel_args(k2, partials.buffer(), out.buffer(), as_int(out.offset()), alpha);
     dev.launch1d(k2, 1);
 }
-void check_pair(const char* op, const char* an, const Tensor& a, const char* bn,
-                const Tensor& b) {
+void check_pair(const char* op, const char* an, const Tensor& a, const char* bn, const Tensor& b) {
     check_in(op, an, a);
     check_in(op, bn, b);
     check_same_device(op, a, b);
@@ -82,8 +81,8 @@ void mse_loss_bwd_into(const Tensor& pred, const Tensor& target, const Tensor& d
     Tensor pc = pred.contiguous(), tc = target.contiguous();
     cl_kernel k = dev.kernel("loss", "mse_bwd");
     set_kernel_args(k, pc.buffer(), as_int(pc.offset()), tc.buffer(), as_int(tc.offset()),
-                    dloss.buffer(), as_int(dloss.offset()), dpred.buffer(),
-                    as_int(dpred.offset()), as_int(pred.numel()));
+                    dloss.buffer(), as_int(dloss.offset()), dpred.buffer(), as_int(dpred.offset()),
+                    as_int(pred.numel()));
     dev.launch1d(k, static_cast<size_t>(pred.numel()));
 }
 

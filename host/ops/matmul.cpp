@@ -1,6 +1,6 @@
 // Host wrappers of cl_kernels/matmul.cl: argument checks, the CPU/GPU variant choice, B
-// packing into a pooled scratch buffer (kept per weight until it is written), K chunking for the CPU kernel, and the Tensor-level
-// matmul / linear forward and backward built on gemm().
+// packing into a pooled scratch buffer (kept per weight until it is written), K chunking for the
+// CPU kernel, and the Tensor-level matmul / linear forward and backward built on gemm().
 #include "host/ops/matmul.hpp"
 
 #include "host/derived_cache.hpp"
@@ -49,8 +49,8 @@ int64_t cpu_panel_chunk(const KernelParams& kp, int64_t kc, int nr, int64_t pane
     int64_t p = env::integer_or(env::Knob::kGemmNc, 0) / nr;
     if (p <= 0) p = std::max<int64_t>(16, ((kp.gemm_slice_bytes / 4) / kc / nr) / 16 * 16);
     if (p >= panels) return panels;
-    int64_t n = (panels + p - 1) / p;                  // launches
-    return ((panels + n - 1) / n + 15) / 16 * 16;       // near-equal, multiple of the local size
+    int64_t n = (panels + p - 1) / p;              // launches
+    return ((panels + n - 1) / n + 15) / 16 * 16;  // near-equal, multiple of the local size
 }
 
 // A size or stride of the call as the kernels' int (checked; rpf::as_int).
@@ -154,13 +154,13 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
         for (int64_t k0 = 0; k0 < g.k; k0 += kc) {
             int64_t k1 = std::min(g.k, k0 + kc);
             set_kernel_args(kr, a_mem, (cl_long)a_off, gemm_int("a_rs", a_rs),
-                            gemm_int("a_ks", a_ks), (cl_long)a_bs, packed->mem(), gemm_int("panel size", ps),
-                            (cl_long)bp_bs, g.c, (cl_long)g.c_off, gemm_int("c_rs", g.c_rs),
-                            (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
+                            gemm_int("a_ks", a_ks), (cl_long)a_bs, packed->mem(),
+                            gemm_int("panel size", ps), (cl_long)bp_bs, g.c, (cl_long)g.c_off,
+                            gemm_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
                             (cl_int)(g.bias != nullptr), pre, (cl_long)g.pre_off,
-                            (cl_int)(g.pre != nullptr), gemm_int("m", g.m), gemm_int("n", g.n), gemm_int("p0", p0),
-                            gemm_int("k0", k0), gemm_int("k1", k1), g.alpha, g.beta, (cl_int)(k0 == 0),
-                            (cl_int)(k1 == g.k), (cl_int)g.act);
+                            (cl_int)(g.pre != nullptr), gemm_int("m", g.m), gemm_int("n", g.n),
+                            gemm_int("p0", p0), gemm_int("k0", k0), gemm_int("k1", k1), g.alpha,
+                            g.beta, (cl_int)(k0 == 0), (cl_int)(k1 == g.k), (cl_int)g.act);
             dev.launch(kr, 3, global, local);
         }
     }
@@ -220,15 +220,14 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool trans_a, bool trans_b) {
     check_same_device("matmul", a, b);
     RPF_CHECK(va.cols == vb.rows, "matmul: inner sizes differ: a ", a.describe(),
               trans_a ? " (transposed)" : "", ", b ", b.describe(), trans_b ? " (transposed)" : "");
-    RPF_CHECK(b.ndim() == 2 || va.batch == vb.batch, "matmul: batch sizes differ: a ",
-              a.describe(), ", b ", b.describe());
+    RPF_CHECK(b.ndim() == 2 || va.batch == vb.batch, "matmul: batch sizes differ: a ", a.describe(),
+              ", b ", b.describe());
     RPF_CHECK(a.ndim() == 3 || b.ndim() == 2, "matmul: 2-D a with 3-D b is not supported: a ",
               a.describe(), ", b ", b.describe());
     Device& dev = a.device();
     Shape os = a.ndim() == 3 ? Shape{va.batch, va.rows, vb.cols} : Shape{va.rows, vb.cols};
     Tensor out = Tensor::empty(dev, os);
-    GemmArgs g = gemm_args(va.rows, vb.cols, va.cols,
-                           {a.buffer(), a.offset(), va.rs, va.cs, va.bs},
+    GemmArgs g = gemm_args(va.rows, vb.cols, va.cols, {a.buffer(), a.offset(), va.rs, va.cs, va.bs},
                            {b.buffer(), b.offset(), vb.rs, vb.cs, vb.bs},
                            {out.buffer(), out.offset(), vb.cols, 1, va.rows * vb.cols});
     g.batch = va.batch;
@@ -264,8 +263,8 @@ Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct 
     Tensor bc;
     if (bias.defined()) {
         check_dtype("linear_fwd", "bias", bias, DType::F32);
-        RPF_CHECK(bias.ndim() == 1 && bias.size(0) == n, "linear_fwd: bias must be (", n,
-                  "), got ", bias.describe());
+        RPF_CHECK(bias.ndim() == 1 && bias.size(0) == n, "linear_fwd: bias must be (", n, "), got ",
+                  bias.describe());
         check_same_device("linear_fwd", x, bias);
         bc = bias.contiguous();
     }
@@ -290,8 +289,10 @@ Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct 
 void sum_rows_into(const Tensor& x, Tensor& out, float beta) {
     check_dtype("sum_rows", "x", x, DType::F32);
     check_nonempty("sum_rows", "x", x);
-    RPF_CHECK(x.ndim() == 2 && x.strides()[1] == 1, "sum_rows: x must be 2-D with unit column "
-              "stride, got ", x.describe());
+    RPF_CHECK(x.ndim() == 2 && x.strides()[1] == 1,
+              "sum_rows: x must be 2-D with unit column "
+              "stride, got ",
+              x.describe());
     RPF_CHECK(out.ndim() == 1 && out.size(0) == x.size(1) && out.is_contiguous(),
               "sum_rows: out must be contiguous (", x.size(1), "), got ", out.describe());
     check_same_device("sum_rows", x, out);
@@ -310,8 +311,8 @@ Tensor linear_bwd(const Tensor& x, const Tensor& w, const Tensor& dy, Tensor* dw
     int64_t n = w.size(0), k = w.size(1);
     Tensor x2 = rows_of("linear_bwd", "x", x, k);
     Tensor dy2 = rows_of("linear_bwd", "dy", dy, n);
-    RPF_CHECK(x2.size(0) == dy2.size(0), "linear_bwd: x ", x.describe(), " and dy ",
-              dy.describe(), " have different row counts");
+    RPF_CHECK(x2.size(0) == dy2.size(0), "linear_bwd: x ", x.describe(), " and dy ", dy.describe(),
+              " have different row counts");
     check_same_device("linear_bwd", x, w);
     check_same_device("linear_bwd", x, dy);
     Device& dev = x.device();
@@ -326,8 +327,7 @@ Tensor linear_bwd(const Tensor& x, const Tensor& w, const Tensor& dy, Tensor* dw
     }
     if (dw) {
         check_dtype("linear_bwd", "dw", *dw, DType::F32);
-        RPF_CHECK(dw->ndim() == 2 && dw->size(0) == n && dw->size(1) == k &&
-                      dw->strides()[1] == 1,
+        RPF_CHECK(dw->ndim() == 2 && dw->size(0) == n && dw->size(1) == k && dw->strides()[1] == 1,
                   "linear_bwd: dw must be (", n, ", ", k, ") with unit column stride, got ",
                   dw->describe());
         // dw (N, K) = grad_beta * dw + dy^T (N, M) @ x (M, K)

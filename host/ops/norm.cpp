@@ -1,6 +1,6 @@
 // Host wrappers of cl_kernels/norm.cl: LayerNorm, AdaLN modulation, QK-norm, BatchNorm1d.
-// Column reductions run as norm_grad_partials/batch_norm_stat_partials (fixed 64-row chunks) followed by
-// norm_partials_finish, so results do not depend on the device or its work-group size.
+// Column reductions run as norm_grad_partials/batch_norm_stat_partials (fixed 64-row chunks)
+// followed by norm_partials_finish, so results do not depend on the device or its work-group size.
 #include "host/ops/norm.hpp"
 
 #include <cmath>
@@ -41,9 +41,8 @@ Partials grad_partials(Device& dev, RowBlock x, RowBlock dy, cl_mem a, cl_int a_
     cl_mem pdy = want_dy ? p.dy.buffer() : p.xdy.buffer();
     set_kernel_args(k, x.buf, x.off, x.ld, dy.buf, dy.off, dy.ld, a, a_off, b, b_off,
                     static_cast<cl_int>(mode), static_cast<cl_int>(head_dim),
-                    static_cast<cl_int>(heads), p.xdy.buffer(), pdy,
-                    static_cast<cl_int>(want_dy), as_int(groups), as_int(group_rows), as_int(c),
-                    as_int(p.nchunk));
+                    static_cast<cl_int>(heads), p.xdy.buffer(), pdy, static_cast<cl_int>(want_dy),
+                    as_int(groups), as_int(group_rows), as_int(c), as_int(p.nchunk));
     dev.launch1d(k, static_cast<size_t>(groups * p.nchunk * c));
     return p;
 }
@@ -69,7 +68,6 @@ void accumulate(Device& dev, const Tensor& in, Tensor& out, float beta) {
 }  // namespace
 
 // ---------------------------------------------------------------- LayerNorm
-
 
 void layer_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& beta, float eps,
                          LayerNormOut& out) {
@@ -110,9 +108,9 @@ LayerNormOut layer_norm_fwd(const Tensor& x, const Tensor& gamma, const Tensor& 
     return out;
 }
 
-void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
-                         const Tensor& rstd, const Tensor& gamma, Tensor& dx, Tensor* dgamma,
-                         Tensor* dbeta, float beta_acc) {
+void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
+                         const Tensor& gamma, Tensor& dx, Tensor* dgamma, Tensor* dbeta,
+                         float beta_acc) {
     const char* op = "layer_norm_bwd";
     check_in(op, "x", x);
     check_shape(op, "dy", dy, x.shape());
@@ -132,9 +130,9 @@ void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
     Tensor gc = affine ? gamma.contiguous() : xc;
     cl_kernel k = dev.kernel("norm", "layer_norm_bwd_dx");
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), dyc.buffer(), as_int(dyc.offset()),
-                    mc.buffer(), as_int(mc.offset()), rc.buffer(), as_int(rc.offset()),
-                    gc.buffer(), as_int(gc.offset()), dx.buffer(), as_int(dx.offset()),
-                    as_int(rows), as_int(c), static_cast<cl_int>(affine));
+                    mc.buffer(), as_int(mc.offset()), rc.buffer(), as_int(rc.offset()), gc.buffer(),
+                    as_int(gc.offset()), dx.buffer(), as_int(dx.offset()), as_int(rows), as_int(c),
+                    static_cast<cl_int>(affine));
     dev.launch1d(k, static_cast<size_t>(rows));
     if (dgamma || dbeta) {
         Partials p = grad_partials(dev, {xc.buffer(), as_int(xc.offset()), as_int(c)},
@@ -145,8 +143,7 @@ void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
             finish(dev, p.xdy, p.nchunk, c, 1, dgamma->buffer(), dgamma->offset(), c, 1.0f,
                    beta_acc);
         if (dbeta)
-            finish(dev, p.dy, p.nchunk, c, 1, dbeta->buffer(), dbeta->offset(), c, 1.0f,
-                   beta_acc);
+            finish(dev, p.dy, p.nchunk, c, 1, dbeta->buffer(), dbeta->offset(), c, 1.0f, beta_acc);
     }
 }
 
@@ -241,8 +238,8 @@ void check_qk(const char* op, const Tensor& x, const Tensor& gamma) {
     check_in(op, "x", x);
     check_in(op, "gamma", gamma);
     RPF_CHECK(gamma.ndim() == 2, op, ": gamma must be (H, D), got ", gamma.describe());
-    RPF_CHECK(x.ndim() == 2 && x.size(1) == gamma.size(0) * gamma.size(1), op, ": x ",
-              x.describe(), " must be (T, H*D) for gamma ", gamma.describe());
+    RPF_CHECK(x.ndim() == 2 && x.size(1) == gamma.size(0) * gamma.size(1), op, ": x ", x.describe(),
+              " must be (T, H*D) for gamma ", gamma.describe());
     (void)row_block(op, "x", x);
 }
 }  // namespace
@@ -279,8 +276,7 @@ void qk_norm_bwd_into(const Tensor& x, const Tensor& gamma, const Tensor& dy, Te
     check_dtype(op, "dx", dx, DType::F32);
     check_param_grad(op, "dgamma", dgamma, gamma.shape());
     Device& dev = x.device();
-    RowBlock xb = row_block(op, "x", x), db = row_block(op, "dy", dy),
-             ob = row_block(op, "dx", dx);
+    RowBlock xb = row_block(op, "x", x), db = row_block(op, "dy", dy), ob = row_block(op, "dx", dx);
     Tensor gc = gamma.contiguous();
     int64_t t = x.size(0), h = gamma.size(0), d = gamma.size(1);
     Tensor rinv = Tensor::empty(dev, {t, h});
@@ -308,14 +304,15 @@ Tensor qk_norm_bwd(const Tensor& x, const Tensor& gamma, const Tensor& dy, Tenso
 // ---------------------------------------------------------------- BatchNorm1d
 
 void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& beta,
-                         Tensor& running_mean, Tensor& running_var, bool training,
-                         float momentum, float eps, BatchNormOut& out) {
+                         Tensor& running_mean, Tensor& running_var, bool training, float momentum,
+                         float eps, BatchNormOut& out) {
     const char* op = "batch_norm_fwd";
     check_in(op, "x", x);
     RPF_CHECK(x.ndim() == 2, op, ": x must be (N, C), got ", x.describe());
     int64_t n = x.size(0), c = x.size(1);
     for (auto [arg, t] : {std::pair<const char*, const Tensor*>{"gamma", &gamma},
-                          {"beta", &beta}, {"running_mean", &running_mean},
+                          {"beta", &beta},
+                          {"running_mean", &running_mean},
                           {"running_var", &running_var}}) {
         check_dtype(op, arg, *t, DType::F32);
         check_shape(op, arg, *t, {c});
@@ -381,9 +378,9 @@ BatchNormOut batch_norm_fwd(const Tensor& x, const Tensor& gamma, const Tensor& 
     return out;
 }
 
-void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
-                         const Tensor& rstd, const Tensor& gamma, bool training, Tensor& dx,
-                         Tensor* dgamma, Tensor* dbeta, float beta_acc) {
+void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
+                         const Tensor& gamma, bool training, Tensor& dx, Tensor* dgamma,
+                         Tensor* dbeta, float beta_acc) {
     const char* op = "batch_norm_bwd";
     check_in(op, "x", x);
     RPF_CHECK(x.ndim() == 2, op, ": x must be (N, C), got ", x.describe());
@@ -413,8 +410,8 @@ void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
     cl_kernel k = dev.kernel("norm", "batch_norm_bwd_dx");
     set_kernel_args(k, xc.buffer(), as_int(xc.offset()), dyc.buffer(), as_int(dyc.offset()),
                     mc.buffer(), m_off, rc.buffer(), r_off, gc.buffer(), as_int(gc.offset()),
-                    sum_dy.buffer(), sum_dyxh.buffer(), dx.buffer(), as_int(dx.offset()),
-                    as_int(c), as_int(n), static_cast<cl_int>(training));
+                    sum_dy.buffer(), sum_dyxh.buffer(), dx.buffer(), as_int(dx.offset()), as_int(c),
+                    as_int(n), static_cast<cl_int>(training));
     size_t g[2] = {vec8_items(c), static_cast<size_t>(n)};
     dev.launch(k, 2, g);
 }

@@ -21,9 +21,9 @@ void layer_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& bet
 // dx (x.shape()); dgamma/dbeta (C) accumulated when non-null (affine only).
 Tensor layer_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
                       const Tensor& gamma, Tensor* dgamma, Tensor* dbeta, float beta_acc = 0.0f);
-void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
-                         const Tensor& rstd, const Tensor& gamma, Tensor& dx, Tensor* dgamma,
-                         Tensor* dbeta, float beta_acc = 0.0f);
+void layer_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
+                         const Tensor& gamma, Tensor& dx, Tensor* dgamma, Tensor* dbeta,
+                         float beta_acc = 0.0f);
 
 // ---- AdaLN modulation: y = xhat * (1 + scale[b]) + shift[b] for the N rows of object b.
 // xhat (B, N, C) contiguous; scale, shift (B, C) with unit column stride (row stride free,
@@ -48,8 +48,7 @@ void adaln_modulate_bwd_into(const Tensor& xhat, const Tensor& scale, const Tens
 constexpr float kQkNormEps = 1e-6f;
 Tensor qk_norm_fwd(const Tensor& x, const Tensor& gamma, float eps = kQkNormEps);  // contiguous
 // out (T, H*D) with unit column stride; may be x itself (in-place).
-void qk_norm_fwd_into(const Tensor& x, const Tensor& gamma, Tensor& out,
-                      float eps = kQkNormEps);
+void qk_norm_fwd_into(const Tensor& x, const Tensor& gamma, Tensor& out, float eps = kQkNormEps);
 // dx (T, H*D) contiguous; dgamma (H, D) accumulated when non-null.
 Tensor qk_norm_bwd(const Tensor& x, const Tensor& gamma, const Tensor& dy, Tensor* dgamma,
                    float beta_acc = 0.0f, float eps = kQkNormEps);
@@ -73,15 +72,15 @@ BatchNormOut batch_norm_fwd(const Tensor& x, const Tensor& gamma, const Tensor& 
                             float momentum, float eps);
 // Same into given contiguous outputs.
 void batch_norm_fwd_into(const Tensor& x, const Tensor& gamma, const Tensor& beta,
-                         Tensor& running_mean, Tensor& running_var, bool training,
-                         float momentum, float eps, BatchNormOut& out);
+                         Tensor& running_mean, Tensor& running_var, bool training, float momentum,
+                         float eps, BatchNormOut& out);
 // dx (N, C); dgamma/dbeta (C) accumulated when non-null. `training` as in the forward; mean
 // and rstd are the forward's out.mean/out.rstd.
 Tensor batch_norm_bwd(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
                       const Tensor& gamma, bool training, Tensor* dgamma, Tensor* dbeta,
                       float beta_acc = 0.0f);
-void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean,
-                         const Tensor& rstd, const Tensor& gamma, bool training, Tensor& dx,
-                         Tensor* dgamma, Tensor* dbeta, float beta_acc = 0.0f);
+void batch_norm_bwd_into(const Tensor& x, const Tensor& dy, const Tensor& mean, const Tensor& rstd,
+                         const Tensor& gamma, bool training, Tensor& dx, Tensor* dgamma,
+                         Tensor* dbeta, float beta_acc = 0.0f);
 
 }  // namespace rpf::ops

@@ -8,24 +8,27 @@
 
 namespace rpf::ops {
 
-void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWConfig& cfg,
-                float lr, int64_t step) {
-    for (const Tensor* t : {static_cast<const Tensor*>(&p), &g, static_cast<const Tensor*>(&m), static_cast<const Tensor*>(&v)}) {
+void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWConfig& cfg, float lr,
+                int64_t step) {
+    for (const Tensor* t : {static_cast<const Tensor*>(&p), &g, static_cast<const Tensor*>(&m),
+                            static_cast<const Tensor*>(&v)}) {
         check_dtype("adamw_step", "tensor", *t, DType::F32);
-        RPF_CHECK(t->is_contiguous() && t->numel() == p.numel(), "adamw_step: param ",
-                  p.describe(), ", grad ", g.describe(), ", moments ", m.describe(), "/",
-                  v.describe(), " must be contiguous and equal in size");
+        RPF_CHECK(t->is_contiguous() && t->numel() == p.numel(), "adamw_step: param ", p.describe(),
+                  ", grad ", g.describe(), ", moments ", m.describe(), "/", v.describe(),
+                  " must be contiguous and equal in size");
     }
     RPF_CHECK(step >= 1, "adamw_step: step must be >= 1, got ", step);
     if (p.numel() == 0) return;
     Device& dev = p.device();
     cl_kernel k = dev.kernel("optim", "adamw_step");
-    float bc1 = static_cast<float>(1.0 - std::pow(static_cast<double>(cfg.beta1), static_cast<double>(step)));
-    float bc2 = static_cast<float>(1.0 - std::pow(static_cast<double>(cfg.beta2), static_cast<double>(step)));
+    float bc1 = static_cast<float>(
+        1.0 - std::pow(static_cast<double>(cfg.beta1), static_cast<double>(step)));
+    float bc2 = static_cast<float>(
+        1.0 - std::pow(static_cast<double>(cfg.beta2), static_cast<double>(step)));
     cl_int n = as_int(p.numel());
     set_kernel_args(k, p.buffer(), as_int(p.offset()), g.buffer(), as_int(g.offset()), m.buffer(),
-                    as_int(m.offset()), v.buffer(), as_int(v.offset()), n, lr, cfg.beta1,
-                    cfg.beta2, cfg.eps, cfg.weight_decay, bc1, bc2);
+                    as_int(m.offset()), v.buffer(), as_int(v.offset()), n, lr, cfg.beta1, cfg.beta2,
+                    cfg.eps, cfg.weight_decay, bc1, bc2);
     dev.launch1d(k, vec8_items(n));
     derived_cache::written(p.buffer());  // the packed copies of this weight are stale now
 }
@@ -57,7 +60,8 @@ double clip_grad_norm(std::vector<Tensor*>& grads, double max_norm) {
     if (coef < 1.0) {
         for (Tensor* g : grads) {
             if (!g || !g->defined() || g->numel() == 0) continue;
-            RPF_CHECK(g->is_contiguous(), "clip_grad_norm: gradient ", g->describe(), " must be contiguous");
+            RPF_CHECK(g->is_contiguous(), "clip_grad_norm: gradient ", g->describe(),
+                      " must be contiguous");
             Device& dev = g->device();
             cl_kernel k = dev.kernel("optim", "clip_grad_norm_scale");
             cl_int n = as_int(g->numel());

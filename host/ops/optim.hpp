@@ -18,8 +18,8 @@ struct AdamWConfig {
 
 // One AdamW step on p with gradient g and moments m, v (all contiguous, same numel); `step` is
 // the 1-based step count used for bias correction.
-void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWConfig& cfg,
-                float lr, int64_t step);
+void adamw_step(Tensor& p, const Tensor& g, Tensor& m, Tensor& v, const AdamWConfig& cfg, float lr,
+                int64_t step);
 
 double sum_of_squares(const Tensor& x);  // deterministic for a given device and size
 // Returns the total norm before clipping; scales every grad by max_norm/(norm+1e-6) if < 1.

@@ -14,15 +14,15 @@ void check_out(const char* op, const Tensor& t) {
     check_dtype(op, "out", t, DType::F32);
     RPF_CHECK(t.is_contiguous(), op, ": out must be contiguous, got ", t.describe());
 }
-void draw(const char* op, const char* kname, Tensor& out, uint64_t seed, uint64_t offset,
-          float a, float b) {
+void draw(const char* op, const char* kname, Tensor& out, uint64_t seed, uint64_t offset, float a,
+          float b) {
     check_out(op, out);
     if (out.numel() == 0) return;
     Device& dev = out.device();
     cl_kernel k = dev.kernel("random", kname);
     cl_int n = as_int(out.numel());
-    set_kernel_args(k, out.buffer(), as_int(out.offset()), n, lo32(seed), hi32(seed),
-                    lo32(offset), hi32(offset), a, b);
+    set_kernel_args(k, out.buffer(), as_int(out.offset()), n, lo32(seed), hi32(seed), lo32(offset),
+                    hi32(offset), a, b);
     dev.launch1d(k, philox_blocks(n));
     derived_cache::written(out.buffer());  // out may be a weight being (re)initialized
 }

@@ -117,8 +117,7 @@ GridCoords grid_coords(const Tensor& coord, float grid_size) {
     Tensor part = Tensor::empty(dev, {ch.count, 7});
     Tensor stats = Tensor::empty(dev, {8});
     cl_kernel k1 = kern(dev, "grid_minmax_partial");
-    set_kernel_args(k1, c.buffer(), as_int(c.offset()), as_int(n), as_int(ch.size),
-                    part.buffer());
+    set_kernel_args(k1, c.buffer(), as_int(c.offset()), as_int(n), as_int(ch.size), part.buffer());
     dev.launch1d(k1, static_cast<size_t>(ch.count), 1);
     cl_kernel k2 = kern(dev, "grid_minmax_final");
     set_kernel_args(k2, part.buffer(), as_int(ch.count), grid_size, stats.buffer());
@@ -154,8 +153,8 @@ Tensor encode_curves(const Tensor& grid, const Tensor& object, int depth,
     const char* op = "encode_curve";
     check_grid(op, grid);
     check_i32_vector(op, "object", object, grid.size(0));
-    RPF_CHECK(depth >= 0 && depth <= kMaxSerializeDepth, op, ": depth ", depth,
-              " is outside [0, ", kMaxSerializeDepth, "]");
+    RPF_CHECK(depth >= 0 && depth <= kMaxSerializeDepth, op, ": depth ", depth, " is outside [0, ",
+              kMaxSerializeDepth, "]");
     RPF_CHECK(!rows.empty(), op, ": no order rows");
     Device& dev = grid.device();
     const int64_t n = grid.size(0), r = static_cast<int64_t>(rows.size());
@@ -231,8 +230,7 @@ SortResult radix_sort_rows(const Tensor& keys, int significant_bits) {
                             static_cast<cl_ulong>(p == 0 ? bad_mask : 0), counts.buffer(),
                             bad.buffer());
             launch2d(dev, kh, static_cast<size_t>(ch.count), static_cast<size_t>(rows), ch.local);
-            set_kernel_args(ks1, counts.buffer(), as_int(ch.count), totals.buffer(),
-                            as_int(rows));
+            set_kernel_args(ks1, counts.buffer(), as_int(ch.count), totals.buffer(), as_int(rows));
             launch2d(dev, ks1, 256, static_cast<size_t>(rows), 0);
             set_kernel_args(ks2, totals.buffer(), as_int(rows));
             dev.launch1d(ks2, static_cast<size_t>(rows));
@@ -258,9 +256,9 @@ SortResult radix_sort_stable(const Tensor& keys, int significant_bits) {
     RPF_CHECK(keys.ndim() == 1, "radix_sort: keys must be (N) i64, got ", keys.describe());
     const int64_t n = keys.size(0);
     Tensor k2 = keys.contiguous();
-    SortResult r = radix_sort_rows(n == 0 ? Tensor::empty(keys.device(), {1, 0}, DType::I64)
-                                          : k2.view({1, n}),
-                                   significant_bits);
+    SortResult r =
+        radix_sort_rows(n == 0 ? Tensor::empty(keys.device(), {1, 0}, DType::I64) : k2.view({1, n}),
+                        significant_bits);
     r.keys = r.keys.view({n});
     r.order = r.order.view({n});
     r.inverse = r.inverse.view({n});
@@ -290,10 +288,10 @@ namespace {
 std::vector<int64_t> object_counts_of(const char* op, const std::vector<int32_t>& obj) {
     std::vector<int64_t> counts;
     for (size_t i = 0; i < obj.size(); ++i) {
-        RPF_CHECK(obj[i] >= 0 && obj[i] < (1 << 24), op, ": object index ", obj[i], " at point ",
-                  i, " is outside [0, 2^24)");
-        RPF_CHECK(i == 0 || obj[i] >= obj[i - 1], op, ": object index decreases at point ", i,
-                  " (", obj[i - 1], " then ", obj[i],
+        RPF_CHECK(obj[i] >= 0 && obj[i] < (1 << 24), op, ": object index ", obj[i], " at point ", i,
+                  " is outside [0, 2^24)");
+        RPF_CHECK(i == 0 || obj[i] >= obj[i - 1], op, ": object index decreases at point ", i, " (",
+                  obj[i - 1], " then ", obj[i],
                   "); the points of each object must be contiguous, objects in increasing order");
         if (static_cast<size_t>(obj[i]) >= counts.size()) counts.resize(obj[i] + 1, 0);
         counts[obj[i]]++;

@@ -24,8 +24,8 @@ std::vector<CurveOrder> default_curve_orders();
 constexpr int kMaxSerializeDepth = 16;
 
 struct GridCoords {
-    Tensor grid;     // (N, 3) i32
-    int depth = 0;   // bit_length(max g) over all points and axes
+    Tensor grid;               // (N, 3) i32
+    int depth = 0;             // bit_length(max g) over all points and axes
     float min[3] = {0, 0, 0};  // the batch-global per-axis minimum that was subtracted
     int max_g = 0;             // max g over all points and axes
 };
@@ -129,12 +129,12 @@ Tensor neighbour_table_inner3(const Tensor& nbr5);
 //   coarse.rows[k] = fine.rows[coarse_perm[k]] (identity: same row kinds as `fine`).
 // `orders` is the stage's order list: it must hold the same order kinds as fine.rows (checked).
 struct Pooling {
-    Tensor cluster;   // (N_fine) i32 cluster id of every fine point (pooling_inverse)
-    Tensor idx_ptr;   // (M+1) i32 CSR offsets over `indices`
-    Tensor indices;   // (N_fine) i32 = fine.order[0] (fine points grouped by cluster)
-    Tensor head;      // (M) i32 fine index of each cluster's head point (indices[idx_ptr[m]])
-    Tensor grid;      // (M,3) i32 = fine grid[head] >> s
-    Tensor object;    // (M) i32 = fine object[head]
+    Tensor cluster;        // (N_fine) i32 cluster id of every fine point (pooling_inverse)
+    Tensor idx_ptr;        // (M+1) i32 CSR offsets over `indices`
+    Tensor indices;        // (N_fine) i32 = fine.order[0] (fine points grouped by cluster)
+    Tensor head;           // (M) i32 fine index of each cluster's head point (indices[idx_ptr[m]])
+    Tensor grid;           // (M,3) i32 = fine grid[head] >> s
+    Tensor object;         // (M) i32 = fine object[head]
     int64_t clusters = 0;  // M
     Serialization coarse;  // depth = fine.depth - s
 };

@@ -38,8 +38,8 @@ ConvDims check_conv(const char* op, const Tensor& x, const Tensor& nbr, const Te
     RPF_CHECK(w.size(-1) == d.cin && wk == d.koff && d.cout >= 1 && d.cin >= 1, op, ": w ",
               w.describe(), " does not fit x ", x.describe(), " and nbr ", nbr.describe(),
               " (want (Cout, ", d.koff, ", ", d.cin, "))");
-    RPF_CHECK(d.n_src >= 1 || d.n_dst == 0, op, ": x ", x.describe(),
-              " has no rows but nbr ", nbr.describe(), " has");
+    RPF_CHECK(d.n_src >= 1 || d.n_dst == 0, op, ": x ", x.describe(), " has no rows but nbr ",
+              nbr.describe(), " has");
     check_same_device(op, x, nbr);
     check_same_device(op, x, w);
     if (bias.defined()) {
@@ -60,8 +60,8 @@ Tensor weight_kc_cout(const Tensor& wc, int64_t cout, int64_t kc, int64_t cpad) 
     Device& dev = wc.device();
     Tensor wk = Tensor::empty(dev, {kc, cpad});
     cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_pad_w");
-    set_kernel_args(k, wc.buffer(), as_int(wc.offset()), as_int(cout),
-                    as_int(kc), as_int(cpad), wk.buffer());
+    set_kernel_args(k, wc.buffer(), as_int(wc.offset()), as_int(cout), as_int(kc), as_int(cpad),
+                    wk.buffer());
     dev.launch1d(k, static_cast<size_t>(kc));
     return wk;
 }
@@ -71,20 +71,18 @@ Tensor weight_k_cout_cin(const Tensor& wc, int64_t cout, int64_t koff, int64_t c
     Device& dev = wc.device();
     Tensor wt = Tensor::empty(dev, {koff * cout, cin});
     cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_relayout_w");
-    set_kernel_args(k, wc.buffer(), as_int(wc.offset()), as_int(cout),
-                    as_int(koff), as_int(cin), wt.buffer());
+    set_kernel_args(k, wc.buffer(), as_int(wc.offset()), as_int(cout), as_int(koff), as_int(cin),
+                    wt.buffer());
     dev.launch1d(k, static_cast<size_t>(koff * cout));
     return wt;
 }
 
-void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDims& d,
-                  int64_t row0, int64_t rows, cl_mem col) {
+void im2col_chunk(Device& dev, const Tensor& xc, const Tensor& nc, const ConvDims& d, int64_t row0,
+                  int64_t rows, cl_mem col) {
     cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_im2col");
-    set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
-                    as_int(d.n_src), as_int(d.cin), nc.buffer(),
-                    as_int(nc.offset()), as_int(d.koff),
-                    as_int(row0), as_int(rows), col,
-                    cl_int{0});
+    set_kernel_args(k, xc.buffer(), as_int(xc.offset()), as_int(d.n_src), as_int(d.cin),
+                    nc.buffer(), as_int(nc.offset()), as_int(d.koff), as_int(row0), as_int(rows),
+                    col, cl_int{0});
     dev.launch1d(k, static_cast<size_t>(rows * d.koff));
 }
 
@@ -133,8 +131,9 @@ int64_t dw_splits(int64_t work_items, int64_t n) {
 }  // namespace
 
 int64_t sparse_conv_chunk_rows(int64_t width, int64_t rows) {
-    const int64_t r = env::integer_or(
-        env::Knob::kSpconvChunkRows, std::max<int64_t>(256, (int64_t(8) << 20) / std::max<int64_t>(width, 1)));
+    const int64_t r =
+        env::integer_or(env::Knob::kSpconvChunkRows,
+                        std::max<int64_t>(256, (int64_t(8) << 20) / std::max<int64_t>(width, 1)));
     return std::max<int64_t>(1, std::min(r, rows));
 }
 
@@ -198,8 +197,8 @@ Tensor sparse_conv_row_order(const Tensor& nbr, int64_t n_src) {
     return radix_sort_stable(keys, static_cast<int>(koff)).order;
 }
 
-void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
-                          const Tensor& bias, Tensor& y, const Tensor& row_order) {
+void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w, const Tensor& bias,
+                          Tensor& y, const Tensor& row_order) {
     const char* op = "sparse_conv_fwd";
     ConvDims d = check_conv(op, x, nbr, w, bias);
     check_dtype(op, "y", y, DType::F32);
@@ -219,18 +218,13 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
         Tensor zrow = Tensor::zeros(dev, {d.cin});
         Tensor ro = row_order.defined() ? row_order.contiguous() : Tensor();
         cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_fwd_nt");
-        set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
-                        as_int(d.n_src), as_int(d.cin), nc.buffer(),
-                        as_int(nc.offset()), as_int(d.koff),
-                        wc.buffer(), as_int(wc.offset()),
-                        bc.defined() ? bc.buffer() : wc.buffer(),
-                        as_int(bc.defined() ? bc.offset() : 0),
-                        as_int(bc.defined()), y.buffer(),
-                        as_int(y.offset()), as_int(d.cout),
-                        as_int(d.n_dst), zrow.buffer(),
+        set_kernel_args(k, xc.buffer(), as_int(xc.offset()), as_int(d.n_src), as_int(d.cin),
+                        nc.buffer(), as_int(nc.offset()), as_int(d.koff), wc.buffer(),
+                        as_int(wc.offset()), bc.defined() ? bc.buffer() : wc.buffer(),
+                        as_int(bc.defined() ? bc.offset() : 0), as_int(bc.defined()), y.buffer(),
+                        as_int(y.offset()), as_int(d.cout), as_int(d.n_dst), zrow.buffer(),
                         ro.defined() ? ro.buffer() : zrow.buffer(),
-                        as_int(ro.defined() ? ro.offset() : 0),
-                        as_int(ro.defined() ? 1 : 0));
+                        as_int(ro.defined() ? ro.offset() : 0), as_int(ro.defined() ? 1 : 0));
         size_t g[2] = {static_cast<size_t>((d.n_dst + kNtMr - 1) / kNtMr),
                        static_cast<size_t>((d.cout + kNtNr - 1) / kNtNr)};
         dev.launch(k, 2, g, nullptr);
@@ -240,24 +234,19 @@ void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
         const int64_t cpad = (d.cout + 15) / 16 * 16;
         Tensor wp = Tensor::empty(dev, {cpad * kc});  // panels, once per call
         cl_kernel kw = dev.kernel("sparse_conv", "sparse_conv_pack_w");
-        set_kernel_args(kw, wc.buffer(), as_int(wc.offset()),
-                        as_int(d.cout), as_int(kc), wp.buffer());
+        set_kernel_args(kw, wc.buffer(), as_int(wc.offset()), as_int(d.cout), as_int(kc),
+                        wp.buffer());
         dev.launch1d(kw, static_cast<size_t>(cpad / 16 * kc));
         Tensor zrow = Tensor::zeros(dev, {d.cin});
         Tensor ro = row_order.defined() ? row_order.contiguous() : Tensor();
         cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_fwd_direct");
-        set_kernel_args(k, xc.buffer(), as_int(xc.offset()),
-                        as_int(d.n_src), as_int(d.cin), nc.buffer(),
-                        as_int(nc.offset()), as_int(d.koff),
-                        wp.buffer(),
+        set_kernel_args(k, xc.buffer(), as_int(xc.offset()), as_int(d.n_src), as_int(d.cin),
+                        nc.buffer(), as_int(nc.offset()), as_int(d.koff), wp.buffer(),
                         bc.defined() ? bc.buffer() : wp.buffer(),
-                        as_int(bc.defined() ? bc.offset() : 0),
-                        as_int(bc.defined()), y.buffer(),
-                        as_int(y.offset()), as_int(d.cout),
-                        as_int(d.n_dst), zrow.buffer(),
+                        as_int(bc.defined() ? bc.offset() : 0), as_int(bc.defined()), y.buffer(),
+                        as_int(y.offset()), as_int(d.cout), as_int(d.n_dst), zrow.buffer(),
                         ro.defined() ? ro.buffer() : zrow.buffer(),
-                        as_int(ro.defined() ? ro.offset() : 0),
-                        as_int(ro.defined() ? 1 : 0));
+                        as_int(ro.defined() ? ro.offset() : 0), as_int(ro.defined() ? 1 : 0));
         size_t g[2] = {static_cast<size_t>(cpad / 16),
                        static_cast<size_t>((d.n_dst + kFwMr - 1) / kFwMr)};
         size_t l[2] = {1, 16};
@@ -328,16 +317,18 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
     }
     Tensor xc = x.contiguous(), nc = nbr.contiguous(), wc = w.contiguous();
 
-    if (dw && dw_via_gemm(d.cin)) {  // dw (Cout, KC) = grad_beta * dw + sum over chunks of dy^T @ im2col(x)
+    if (dw && dw_via_gemm(
+                  d.cin)) {  // dw (Cout, KC) = grad_beta * dw + sum over chunks of dy^T @ im2col(x)
         const int64_t chunk = sparse_conv_chunk_rows(kc, d.n_dst);
         auto col = dev.pool().alloc(static_cast<size_t>(chunk * kc) * sizeof(float));
         for (int64_t r0 = 0; r0 < d.n_dst; r0 += chunk) {
             const int64_t rows = std::min(chunk, d.n_dst - r0);
             im2col_chunk(dev, xc, nc, d, r0, rows, col->mem());
             // dw (Cout, KC) (+)= dy[r0:r0+rows]^T (Cout, rows) @ col (rows, KC)
-            gemm(dev, gemm_args(d.cout, kc, rows, transposed(gemm_operand(dyc.narrow(0, r0, rows))),
-                                gemm_rows(col->mem(), 0, kc), gemm_rows(dw->buffer(), dw->offset(), kc),
-                                r0 == 0 ? grad_beta : 1.0f));
+            gemm(dev,
+                 gemm_args(d.cout, kc, rows, transposed(gemm_operand(dyc.narrow(0, r0, rows))),
+                           gemm_rows(col->mem(), 0, kc), gemm_rows(dw->buffer(), dw->offset(), kc),
+                           r0 == 0 ? grad_beta : 1.0f));
         }
     } else if (dw) {  // direct: present neighbours only, split-N partials, fixed-order reduce
         const int64_t tiles = (d.cout + kDwMr - 1) / kDwMr * ((d.cin + 15) / 16);
@@ -346,20 +337,17 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         const int64_t numel = d.cout * kc;
         auto partial = dev.pool().alloc(static_cast<size_t>(splits * numel) * sizeof(float));
         cl_kernel kp = dev.kernel("sparse_conv", "sparse_conv_dw_partial");
-        set_kernel_args(kp, xc.buffer(), as_int(xc.offset()),
-                        as_int(d.n_src), as_int(d.cin), nc.buffer(),
-                        as_int(nc.offset()), as_int(d.koff),
-                        dyc.buffer(), as_int(dyc.offset()),
-                        as_int(d.cout), as_int(d.n_dst),
-                        as_int(rps), partial->mem());
+        set_kernel_args(kp, xc.buffer(), as_int(xc.offset()), as_int(d.n_src), as_int(d.cin),
+                        nc.buffer(), as_int(nc.offset()), as_int(d.koff), dyc.buffer(),
+                        as_int(dyc.offset()), as_int(d.cout), as_int(d.n_dst), as_int(rps),
+                        partial->mem());
         size_t g[3] = {static_cast<size_t>(tiles), static_cast<size_t>(d.koff),
                        static_cast<size_t>(splits)};
         size_t l[3] = {16, 1, 1};
         dev.launch(kp, 3, g, l);
         cl_kernel kr = dev.kernel("sparse_conv", "sparse_conv_dw_reduce");
-        set_kernel_args(kr, partial->mem(), as_int(splits),
-                        as_int(numel), dw->buffer(), as_int(dw->offset()),
-                        grad_beta);
+        set_kernel_args(kr, partial->mem(), as_int(splits), as_int(numel), dw->buffer(),
+                        as_int(dw->offset()), grad_beta);
         dev.launch1d(kr, static_cast<size_t>(numel));
     }
     if (db) sum_rows_into(dyc, *db, grad_beta);
@@ -371,18 +359,15 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         const int64_t cpad = (d.cin + 15) / 16 * 16;
         Tensor wq = Tensor::empty(dev, {cpad * d.koff * d.cout});
         cl_kernel kw = dev.kernel("sparse_conv", "sparse_conv_pack_wt");
-        set_kernel_args(kw, wc.buffer(), as_int(wc.offset()),
-                        as_int(d.cout), as_int(d.koff),
+        set_kernel_args(kw, wc.buffer(), as_int(wc.offset()), as_int(d.cout), as_int(d.koff),
                         as_int(d.cin), wq.buffer());
         dev.launch1d(kw, static_cast<size_t>(cpad / 16 * d.koff * d.cout));
         Tensor zrow = Tensor::zeros(dev, {d.cout});
         cl_kernel k = dev.kernel("sparse_conv", "sparse_conv_dx_direct");
-        set_kernel_args(k, dyc.buffer(), as_int(dyc.offset()),
-                        as_int(d.cout), csr->offsets.buffer(),
-                        as_int(csr->offsets.offset()), ridx.buffer(),
-                        as_int(ridx.offset()), as_int(d.koff),
-                        wq.buffer(), dx.buffer(), as_int(dx.offset()),
-                        as_int(d.cin), as_int(d.n_src), zrow.buffer());
+        set_kernel_args(k, dyc.buffer(), as_int(dyc.offset()), as_int(d.cout),
+                        csr->offsets.buffer(), as_int(csr->offsets.offset()), ridx.buffer(),
+                        as_int(ridx.offset()), as_int(d.koff), wq.buffer(), dx.buffer(),
+                        as_int(dx.offset()), as_int(d.cin), as_int(d.n_src), zrow.buffer());
         size_t g[2] = {static_cast<size_t>(cpad / 16),
                        static_cast<size_t>((d.n_src + kFwMr - 1) / kFwMr)};
         size_t l[2] = {1, 16};
@@ -395,12 +380,10 @@ Tensor sparse_conv_bwd(const Tensor& x, const Tensor& nbr, const SparseConvCsr* 
         cl_kernel kg = dev.kernel("sparse_conv", "sparse_conv_gather_t");
         for (int64_t r0 = 0; r0 < d.n_src; r0 += chunk) {
             const int64_t rows = std::min(chunk, d.n_src - r0);
-            set_kernel_args(kg, dyc.buffer(), as_int(dyc.offset()),
-                            as_int(d.cout), csr->offsets.buffer(),
-                            as_int(csr->offsets.offset()), ridx.buffer(),
-                            as_int(ridx.offset()), as_int(d.koff),
-                            as_int(r0), as_int(rows), s->mem(),
-                            cl_int{0});
+            set_kernel_args(kg, dyc.buffer(), as_int(dyc.offset()), as_int(d.cout),
+                            csr->offsets.buffer(), as_int(csr->offsets.offset()), ridx.buffer(),
+                            as_int(ridx.offset()), as_int(d.koff), as_int(r0), as_int(rows),
+                            s->mem(), cl_int{0});
             dev.launch1d(kg, static_cast<size_t>(rows * d.koff));
             // dx[r0:r0+rows] = S (rows, K*Cout) @ wt (K*Cout, Cin)
             gemm(dev, gemm_args(rows, d.cin, width, gemm_rows(s->mem(), 0, width), gemm_operand(wt),

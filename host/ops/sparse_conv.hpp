@@ -34,8 +34,8 @@ SparseConvCsr sparse_conv_transpose(const Tensor& nbr /* (N_dst, K) i32 */, int6
 // sum runs in the same order), the GEMM variant ignores it.
 Tensor sparse_conv_fwd(const Tensor& x, const Tensor& nbr, const Tensor& w, const Tensor& bias,
                        const Tensor& row_order = Tensor());
-void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w,
-                          const Tensor& bias, Tensor& y /* (N_dst, Cout) contiguous */,
+void sparse_conv_fwd_into(const Tensor& x, const Tensor& nbr, const Tensor& w, const Tensor& bias,
+                          Tensor& y /* (N_dst, Cout) contiguous */,
                           const Tensor& row_order = Tensor());
 
 // Rows of nbr (N, K) stably sorted by their presence mask (bit k: nbr[i, k] in [0, n_src)),

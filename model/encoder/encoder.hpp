@@ -15,9 +15,9 @@
 namespace rpf {
 
 struct EncoderInputs {
-    Tensor coords;   // (T, 3) unposed condition points (`pointclouds`, flattened)
-    Tensor normals;  // (T, 3)
-    ops::AttnSegments part_segments;    // (P+1,) offsets of the parts
+    Tensor coords;                    // (T, 3) unposed condition points (`pointclouds`, flattened)
+    Tensor normals;                   // (T, 3)
+    ops::AttnSegments part_segments;  // (P+1,) offsets of the parts
     ops::AttnSegments object_segments;  // (B+1,) offsets of the objects
     int64_t batch = 0, points = 0;
 };
@@ -28,7 +28,7 @@ public:
     // (T, out_dim) features in the input point order.
     virtual ag::Var encode(ag::Tape& tape, const EncoderInputs& in) const = 0;
     virtual int out_dim() const = 0;
-    virtual std::string kind() const = 0;      // "mlp", "ptv3"
+    virtual std::string kind() const = 0;         // "mlp", "ptv3"
     virtual std::string config_json() const = 0;  // stored in checkpoints
     // Train/eval mode (BatchNorm statistics, DropPath); encoders without such layers ignore it.
     virtual void set_training(bool) {}

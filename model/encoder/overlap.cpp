@@ -75,14 +75,10 @@ OverlapCounts count_overlap(const float* logits, const uint8_t* labels, size_t n
     for (size_t i = 0; i < n; ++i) {
         const bool pred = overlap_probability(logits[i]) > 0.5f;
         const bool pos = labels[i] != 0;
-        if (pred && pos)
-            ++c.tp;
-        else if (pred)
-            ++c.fp;
-        else if (pos)
-            ++c.fn;
-        else
-            ++c.tn;
+        if (pred && pos) ++c.tp;
+        else if (pred) ++c.fp;
+        else if (pos) ++c.fn;
+        else ++c.tn;
     }
     return c;
 }

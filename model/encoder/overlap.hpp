@@ -39,7 +39,7 @@ constexpr int kOverlapHeadHidden = 16;  // overlap_head_intermediate_dim (offici
 //   overlap_head.0.weight (16, C), overlap_head.0.bias (16)  Xavier-uniform, zero bias
 //   overlap_head.2.weight (1, 16), overlap_head.2.bias (1)   Xavier-uniform, zero bias
 class OverlapHead {
-  public:
+public:
     OverlapHead(Device& dev, ag::ParamStore& params, int in_dim, uint64_t seed,
                 const std::string& prefix = "");
     // feats (T, C) -> logits (T, 1).
@@ -47,7 +47,7 @@ class OverlapHead {
     int in_dim() const { return in_dim_; }
     static std::vector<std::string> param_names(const std::string& prefix = "");
 
-  private:
+private:
     ag::ParamStore& params_;
     int in_dim_;
     std::string prefix_;

@@ -49,10 +49,8 @@ void solve_wide(const Eigen::MatrixXd& c, std::vector<int>& col4row) {
             min_val = lowest;
             RPF_CHECK(min_val < inf && best >= 0, "linear_sum_assignment: infeasible cost matrix");
             const int j = remaining[best];
-            if (row4col[j] < 0)
-                sink = j;
-            else
-                i = row4col[j];
+            if (row4col[j] < 0) sink = j;
+            else i = row4col[j];
             in_cols[j] = 1;
             remaining[best] = remaining[--n_remaining];
         }

@@ -172,15 +172,13 @@ PartSlices slice_parts(const std::vector<int>& ppp, int n_points) {
         off += ppp[p];
         if (ppp[p] > 0) s.valid.push_back(int(p));
     }
-    RPF_CHECK(off == n_points, "evaluate_object: points_per_part sums to ", off, " but N = ",
-              n_points);
+    RPF_CHECK(off == n_points, "evaluate_object: points_per_part sums to ", off,
+              " but N = ", n_points);
     RPF_CHECK(!s.valid.empty(), "evaluate_object: no part has points");
     return s;
 }
 
-Points3d rows_of(const Points3d& pts, int begin, int count) {
-    return pts.middleRows(begin, count);
-}
+Points3d rows_of(const Points3d& pts, int begin, int count) { return pts.middleRows(begin, count); }
 
 }  // namespace
 
@@ -333,8 +331,7 @@ ObjectMetrics evaluate_object(const ObjectEvalInput& in, const MetricsConfig& cf
 }
 
 std::vector<ObjectMetrics> evaluate_batch(const float* cond, const float* gt, const float* pred,
-                                          int batch, int num_points,
-                                          const int32_t* points_per_part,
+                                          int batch, int num_points, const int32_t* points_per_part,
                                           const uint8_t* anchor_parts, const float* scales,
                                           int max_parts, const MetricsConfig& cfg,
                                           const BatchPoses* poses) {

@@ -29,8 +29,8 @@ public:
 
 private:
     struct Node {
-        int begin, end;     // range in order_
-        int left, right;    // children (-1: leaf)
+        int begin, end;   // range in order_
+        int left, right;  // children (-1: leaf)
         int axis;
         double split;
     };
@@ -111,9 +111,9 @@ struct MetricsConfig {
     // apply that transform to the whole prediction before object CD and part accuracy (§12.2).
     // RE/TE never use it. Anchor-fixed mode: false.
     bool anchor_free = true;
-    double part_accuracy_threshold = 0.01;                         // CD, file units squared
-    std::vector<double> rotation_recall_deg = {5.0, 10.0};         // mean RE <= value
-    std::vector<double> translation_recall = {0.01, 0.05};         // mean TE <= value, file units
+    double part_accuracy_threshold = 0.01;                  // CD, file units squared
+    std::vector<double> rotation_recall_deg = {5.0, 10.0};  // mean RE <= value
+    std::vector<double> translation_recall = {0.01, 0.05};  // mean TE <= value, file units
     std::vector<double> overlap_thresholds = {0.001, 0.002, 0.005, 0.01, 0.02};  // file units
     IcpOptions icp;
 
@@ -125,19 +125,19 @@ struct MetricsConfig {
 // Frames as in §2: cond = `pointclouds` (INPUT), gt = `pointclouds_gt` and pred = the sample
 // (both NORM, normalised); metrics are reported in file units (multiplied by `scale`).
 struct ObjectEvalInput {
-    Points3d cond, gt, pred;              // (N, 3) each
-    std::vector<int> points_per_part;     // (P,), 0 = padding; sums to N
-    std::vector<uint8_t> anchor_parts;    // (P,)
-    double scale = 1;                     // `scales`
-    std::vector<PartPose> poses;          // (P,) Kabsch cond -> pred; empty: fitted here
+    Points3d cond, gt, pred;            // (N, 3) each
+    std::vector<int> points_per_part;   // (P,), 0 = padding; sums to N
+    std::vector<uint8_t> anchor_parts;  // (P,)
+    double scale = 1;                   // `scales`
+    std::vector<PartPose> poses;        // (P,) Kabsch cond -> pred; empty: fitted here
 };
 
 struct ObjectMetrics {
     // Headline metrics (§12), file units.
-    double part_accuracy = 0;       // fraction of parts matched with CD < threshold
-    double object_chamfer = 0;      // CD over all N points (after anchor alignment)
-    double rotation_error_deg = 0;  // mean over non-anchor parts (see Q3)
-    double translation_error = 0;   // mean over non-anchor parts (see Q3, Q4)
+    double part_accuracy = 0;                // fraction of parts matched with CD < threshold
+    double object_chamfer = 0;               // CD over all N points (after anchor alignment)
+    double rotation_error_deg = 0;           // mean over non-anchor parts (see Q3)
+    double translation_error = 0;            // mean over non-anchor parts (see Q3, Q4)
     std::vector<double> rotation_recall;     // (cfg.rotation_recall_deg,) 0 or 1 per object
     std::vector<double> translation_recall;  // (cfg.translation_recall,)
     // Part rigidity (paper appendix): Kabsch-align each predicted part onto its GT part (index
@@ -146,11 +146,11 @@ struct ObjectMetrics {
     // Object values are means over all valid parts, anchor included.
     double rigidity_rmse = 0;
     double rigidity_relative_rmse = 0;
-    std::vector<double> overlap_ratio;       // (cfg.overlap_thresholds,)
-    double object_scale = 0;                 // D, file units
+    std::vector<double> overlap_ratio;  // (cfg.overlap_thresholds,)
+    double object_scale = 0;            // D, file units
     // Per part (P,), in part order; padding parts hold -1 / 0.
-    std::vector<int> matched_part;           // GT part p -> predicted part (Hungarian)
-    std::vector<double> part_chamfer;        // CD(GT p, pred matched_part[p])
+    std::vector<int> matched_part;                // GT part p -> predicted part (Hungarian)
+    std::vector<double> part_chamfer;             // CD(GT p, pred matched_part[p])
     std::vector<double> part_rotation_error_deg;  // 0 for the anchor (not evaluated)
     std::vector<double> part_translation_error;
     std::vector<double> part_rigidity_rmse;

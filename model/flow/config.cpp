@@ -9,7 +9,8 @@ FlowConfig flow_preset(const std::string& name) {
     FlowConfig c;
     if (name == "official") return c;
     if (name == "small") {
-        c.in_dim = 32, c.embed_dim = 128, c.num_layers = 4, c.num_heads = 2, c.num_points = 1000;  // head_dim 64
+        c.in_dim = 32, c.embed_dim = 128, c.num_layers = 4, c.num_heads = 2,
+        c.num_points = 1000;  // head_dim 64
         return c;
     }
     if (name == "tiny") {

@@ -10,7 +10,7 @@ struct FlowConfig {
     int in_dim = 64;      // per-point feature width from the encoder
     int embed_dim = 512;  // transformer width
     int num_layers = 6;
-    int num_heads = 8;    // head_dim = embed_dim / num_heads
+    int num_heads = 8;  // head_dim = embed_dim / num_heads
     int out_dim = 3;
     int num_points = 5000;  // points per object the preset is meant for
     int head_dim() const { return embed_dim / num_heads; }

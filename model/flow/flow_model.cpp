@@ -25,15 +25,17 @@ void make_flow_layout_tensors(Device& dev, const FlowLayout& L, FlowInputs& in) 
             n += c;
             total += c;
             part_cu.push_back(static_cast<int32_t>(total));
-            int anchor = b < static_cast<int64_t>(L.anchor_parts.size()) &&
-                                 p < L.anchor_parts[b].size() ? L.anchor_parts[b][p] : 0;
+            int anchor =
+                b < static_cast<int64_t>(L.anchor_parts.size()) && p < L.anchor_parts[b].size()
+                    ? L.anchor_parts[b][p]
+                    : 0;
             for (int64_t i = 0; i < c; ++i) {
                 onehot.push_back(anchor ? 0.0f : 1.0f);
                 onehot.push_back(anchor ? 1.0f : 0.0f);
             }
         }
-        RPF_CHECK(n == L.points, "flow layout: object ", b, " has ", n, " points in its parts, the batch has ",
-                  L.points, " per object");
+        RPF_CHECK(n == L.points, "flow layout: object ", b, " has ", n,
+                  " points in its parts, the batch has ", L.points, " per object");
         obj_cu.push_back(static_cast<int32_t>(total));
     }
     in.part_segments = ops::attention_segments(dev, part_cu);
@@ -80,7 +82,8 @@ FlowModel::FlowModel(Device& dev, const FlowConfig& cfg, ag::ParamStore& ps, uin
         std::string pre = "transformer_layers." + std::to_string(l) + ".";
         for (const char* br : {"self", "global"}) {
             std::string b = pre + br;
-            add_linear(dev, ps, rng, b + "_prenorm.timestep_embedder.linear_1", kTimeChannels, C, true);
+            add_linear(dev, ps, rng, b + "_prenorm.timestep_embedder.linear_1", kTimeChannels, C,
+                       true);
             add_linear(dev, ps, rng, b + "_prenorm.timestep_embedder.linear_2", C, C, true);
             add_linear(dev, ps, rng, b + "_prenorm.linear", C, 2 * C, true);
             add_linear(dev, ps, rng, b + "_qkv_proj", C, 3 * C, false);
@@ -110,12 +113,13 @@ ag::Var FlowModel::adaln_mod(ag::Tape& tape, const std::string& pre, const ag::V
 }
 
 ag::Var FlowModel::attention_block(ag::Tape& tape, const std::string& pre, const ag::Var& h,
-                                   const ag::Var& temb, const ops::AttnSegments& seg,
-                                   int64_t B, int64_t N) const {
+                                   const ag::Var& temb, const ops::AttnSegments& seg, int64_t B,
+                                   int64_t N) const {
     const int64_t C = cfg_.embed_dim;
     ag::Var mod = adaln_mod(tape, pre + "_prenorm", temb);
     ag::Var x = ag::adaln(tape, ag::view(tape, h, {B, N, C}), mod);
-    ag::Var qkv = ag::linear(tape, ag::view(tape, x, {B * N, C}), p(pre + "_qkv_proj.weight"), nullptr);
+    ag::Var qkv =
+        ag::linear(tape, ag::view(tape, x, {B * N, C}), p(pre + "_qkv_proj.weight"), nullptr);
     qkv = ag::qk_norm_packed(tape, qkv, p(pre + "_q_norm.gamma"), p(pre + "_k_norm.gamma"),
                              cfg_.num_heads);
     ag::Var o = ag::attention(tape, qkv, seg, cfg_.num_heads);
@@ -152,7 +156,8 @@ ag::Var FlowModel::forward(ag::Tape& tape, const FlowInputs& in) const {
     Tensor scale_obj = ops::nerf_encoding_fwd(in.scales.contiguous().view({B, 1}), kMultires, true);
     encs.narrow(1, 3 * w3, w1).copy_from(ops::gather_rows(scale_obj, point_object));
     ag::Var x = ag::concat_cols(tape, {in.features, ag::constant(encs)});
-    ag::Var h = ag::linear(tape, x, p("encoding_manager.emb_proj.weight"), p("encoding_manager.emb_proj.bias"));
+    ag::Var h = ag::linear(tape, x, p("encoding_manager.emb_proj.weight"),
+                           p("encoding_manager.emb_proj.bias"));
     // anchor_part_emb[is_anchor] as one-hot (T, 2) @ E (2, C)
     ag::Var anchor = ag::matmul(tape, ag::constant(in.anchor_onehot), p("anchor_part_emb.weight"));
     h = ag::add(tape, h, anchor);

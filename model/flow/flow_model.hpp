@@ -24,7 +24,7 @@ struct FlowInputs {
     Tensor anchor_onehot;  // (T, 2): [1,0] non-anchor point, [0,1] anchor point
     ops::AttnSegments part_segments;    // (P+1,) int32 offsets of the valid parts over T
     ops::AttnSegments object_segments;  // (B+1,) int32 offsets of the objects over T (= b*N)
-    Tensor point_object;   // (T,) int32 object index of every point (made from B, N if absent)
+    Tensor point_object;  // (T,) int32 object index of every point (made from B, N if absent)
     int64_t batch = 0, points = 0;  // B and N
 };
 
@@ -34,7 +34,8 @@ struct FlowLayout {
     std::vector<std::vector<int64_t>> points_per_part;  // per object, the valid parts' counts
     std::vector<std::vector<int>> anchor_parts;         // per object, 1 for anchor parts
 };
-// Fills part_segments, object_segments, anchor_onehot and point_object; throws if counts don't sum to N.
+// Fills part_segments, object_segments, anchor_onehot and point_object; throws if counts don't sum
+// to N.
 void make_flow_layout_tensors(Device& dev, const FlowLayout& layout, FlowInputs& in);
 
 class FlowModel {
@@ -47,7 +48,7 @@ public:
 
     const FlowConfig& config() const { return cfg_; }
     static constexpr int kTimeChannels = 256;  // diffusers Timesteps(num_channels=256)
-    static constexpr int kMultires = 10;        // NeRF frequencies 2^0 .. 2^9
+    static constexpr int kMultires = 10;       // NeRF frequencies 2^0 .. 2^9
     static int embed_input_dim(int in_dim) { return in_dim + 3 * 63 + 21; }
 
 private:

@@ -53,7 +53,8 @@ std::vector<float> sample_timesteps(Device& dev, ops::RngStream& rng, const Flow
     auto clamp = [&](double v) { return static_cast<float>(std::min(1.0, std::max(o.t_min, v))); };
     if (o.t_sampling == TimeSampling::kUShaped) {
         const std::vector<float> u = rng.uniform(dev, {B}, -1.0f, 1.0f).to_host();
-        for (int64_t b = 0; b < B; ++b) t[b] = static_cast<float>(t_u_shaped(u[b], o.u_shape_a, o.t_min));
+        for (int64_t b = 0; b < B; ++b)
+            t[b] = static_cast<float>(t_u_shaped(u[b], o.u_shape_a, o.t_min));
     } else if (o.t_sampling == TimeSampling::kUniform) {
         const std::vector<float> u = rng.uniform(dev, {B}).to_host();
         for (int64_t b = 0; b < B; ++b) t[b] = clamp(u[b]);
@@ -202,7 +203,9 @@ double RectifiedFlow::loss(const DeviceBatch& db, const FlowObjective& obj, ops:
 }
 
 int64_t velocity_calls(const SamplerConfig& sc) {
-    const int per = sc.integrator == Integrator::kEuler ? 1 : sc.integrator == Integrator::kRk2 ? 2 : 4;
+    const int per = sc.integrator == Integrator::kEuler ? 1
+                    : sc.integrator == Integrator::kRk2 ? 2
+                                                        : 4;
     return int64_t(sc.steps) * per;
 }
 
@@ -236,8 +239,9 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
     RPF_CHECK(sc.steps >= 1, "sampler: steps must be >= 1, got ", sc.steps);
     RPF_CHECK(sc.generations >= 1, "sampler: generations must be >= 1, got ", sc.generations);
     const int64_t B = db.flow.batch, N = db.flow.points, T = B * N;
-    RPF_CHECK(sc.noise.empty() || sc.noise.size() == size_t(sc.generations), "sampler: ",
-              sc.noise.size(), " noise arrays given for ", sc.generations, " generations");
+    RPF_CHECK(sc.noise.empty() || sc.noise.size() == size_t(sc.generations),
+              "sampler: ", sc.noise.size(), " noise arrays given for ", sc.generations,
+              " generations");
     for (const auto& e : sc.noise)
         RPF_CHECK(e.size() == size_t(T) * 3, "sampler: a noise array has ", e.size() / 3,
                   " points, the batch has ", T);
@@ -261,7 +265,8 @@ std::vector<std::vector<float>> RectifiedFlow::sample(const DeviceBatch& db,
     std::vector<std::vector<float>> out;
     for (int k = 0; k < sc.generations; ++k) {
         // generation k: the given noise, else N(0, I) of RngStream(seed), drawn in turn
-        std::vector<float> x = sc.noise.empty() ? rng.normal(dev_, {T, 3}).to_host() : sc.noise[size_t(k)];
+        std::vector<float> x =
+            sc.noise.empty() ? rng.normal(dev_, {T, 3}).to_host() : sc.noise[size_t(k)];
         x = integrate_flow(vel, std::move(x), sc.steps, sc.integrator, reset_anchor);
         out.push_back(std::move(x));
     }

@@ -32,11 +32,11 @@ TimeSampling parse_time_sampling(const std::string& s);  // "u_shaped", "logit_n
 std::string time_sampling_name(TimeSampling t);
 
 struct FlowObjective {
-    bool anchor_free = true;   // official default since v1.1
+    bool anchor_free = true;  // official default since v1.1
     TimeSampling t_sampling = TimeSampling::kUShaped;
-    double u_shape_a = 4.0;    // u_shaped: a
+    double u_shape_a = 4.0;                    // u_shaped: a
     double logit_mean = 0.0, logit_std = 1.0;  // logit_normal
-    double t_min = 0.01;       // clamp (PR #17)
+    double t_min = 0.01;                       // clamp (PR #17)
 };
 // Refuses values outside their ranges (a > 0, std > 0, t_min in [0, 1)), naming the option.
 void check_objective(const FlowObjective& o);
@@ -50,9 +50,9 @@ std::vector<float> sample_timesteps(Device& dev, ops::RngStream& rng, const Flow
 
 struct SamplerConfig {
     Integrator integrator = Integrator::kEuler;
-    int steps = 50;        // official config value (README says 20)
-    int generations = 1;   // K
-    uint64_t seed = 0;     // generation k starts from N(0, I) of RngStream(seed), drawn in turn
+    int steps = 50;       // official config value (README says 20)
+    int generations = 1;  // K
+    uint64_t seed = 0;    // generation k starts from N(0, I) of RngStream(seed), drawn in turn
     // Optional initial noise x_1 per generation ((T, 3) each, K of them); empty: drawn from seed.
     std::vector<std::vector<float>> noise;
     // Optional hook after every flow-model call (done, total calls); it may throw to stop.
@@ -70,9 +70,9 @@ std::vector<float> integrate_flow(const VelocityFn& v, std::vector<float> x, int
 
 // Device tensors of one batch, shared by training and sampling.
 struct DeviceBatch {
-    FlowInputs flow;      // features left empty (filled by the encoder)
+    FlowInputs flow;  // features left empty (filled by the encoder)
     EncoderInputs enc;
-    Tensor x0;            // (T, 3) pointclouds_gt
+    Tensor x0;                              // (T, 3) pointclouds_gt
     std::vector<float> host_x0, host_cond;  // (T, 3)
     std::vector<uint8_t> anchor_points;     // (T,)
 };

@@ -31,8 +31,9 @@ std::vector<AssemblyHypothesis> rank_assembly_hypotheses(
         }
         hyps.push_back(std::move(h));
     }
-    std::stable_sort(hyps.begin(), hyps.end(),
-                     [](const AssemblyHypothesis& a, const AssemblyHypothesis& c) { return a.score < c.score; });
+    std::stable_sort(
+        hyps.begin(), hyps.end(),
+        [](const AssemblyHypothesis& a, const AssemblyHypothesis& c) { return a.score < c.score; });
     return hyps;
 }
 

@@ -10,11 +10,11 @@
 namespace rpf {
 
 struct AssemblyHypothesis {
-    double score = 0;                     // file units, lower is better
-    double overlap = -1;                  // registration: share of source points on the target
-                                          // (higher is better); -1 for assembly
-    int generation = 0;                   // index into the sampled generations
-    std::vector<data::RigidPose> poses;   // (P,) file -> assembled, column vectors
+    double score = 0;                    // file units, lower is better
+    double overlap = -1;                 // registration: share of source points on the target
+                                         // (higher is better); -1 for assembly
+    int generation = 0;                  // index into the sampled generations
+    std::vector<data::RigidPose> poses;  // (P,) file -> assembled, column vectors
 };
 
 // sample: the pipeline output for the parts (eval/assembly mode); batch: collate({sample});

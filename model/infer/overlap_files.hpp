@@ -15,8 +15,8 @@ struct PartOverlap {
     double mean_probability = 0, fraction_above_half = 0;
 };
 struct OverlapFilesOptions {
-    int num_points = 0;  // over all parts; 0: the checkpoint's training value
-    uint64_t seed = 0;   // surface sampling and the PTv3 order shuffle
+    int num_points = 0;          // over all parts; 0: the checkpoint's training value
+    uint64_t seed = 0;           // surface sampling and the PTv3 order shuffle
     bool deterministic = false;  // PTv3: no order shuffle (OverlapModel::set_deterministic)
 };
 // Loads the parts as `rpf assemble` does (data::load_part_files, the assembly pipeline), runs

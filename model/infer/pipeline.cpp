@@ -7,8 +7,8 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
-#include "host/error.hpp"
 #include "datasets/normals.hpp"
+#include "host/error.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/infer/registration.hpp"
 
@@ -30,7 +30,8 @@ std::string not_a_flow_model(const SafeTensors& st) {
     bool dit = false, encoder = false, overlap = false;
     for (const auto& [name, t] : st.tensors) {
         if (name.find("transformer_layers.") != std::string::npos) dit = true;
-        if (name.rfind("encoder.", 0) == 0 || name.rfind("feature_extractor.", 0) == 0) encoder = true;
+        if (name.rfind("encoder.", 0) == 0 || name.rfind("feature_extractor.", 0) == 0)
+            encoder = true;
         if (name.find("overlap") != std::string::npos) overlap = true;
     }
     if (dit) return "";
@@ -101,14 +102,19 @@ data::ObjectData parts_from_arrays(const float* points, const float* normals,
     int64_t voff = 0, foff = 0;
     for (int p = 0; p < n_parts; ++p) {
         const int64_t n = part_sizes[p];
-        if (n < 0) throw data::DataError("parts", "", "part " + std::to_string(p) + " has a negative size (" + std::to_string(n) + ")");
+        if (n < 0)
+            throw data::DataError(
+                "parts", "",
+                "part " + std::to_string(p) + " has a negative size (" + std::to_string(n) + ")");
         data::PartMesh part;
         part.name = std::to_string(p);
         part.vertices.assign(points + 3 * voff, points + 3 * (voff + n));
         if (normals) part.normals.assign(normals + 3 * voff, normals + 3 * (voff + n));
         if (faces && face_counts) {
             const int64_t f = face_counts[p];
-            if (f < 0) throw data::DataError("parts", "", "part " + std::to_string(p) + " has a negative face count");
+            if (f < 0)
+                throw data::DataError("parts", "",
+                                      "part " + std::to_string(p) + " has a negative face count");
             part.faces.assign(faces + 3 * foff, faces + 3 * (foff + f));
             foff += f;
         }
@@ -126,14 +132,16 @@ std::vector<std::string> task_warnings(const InferenceModel& m, int n_parts, boo
     // (issue 15) the anchor of an anchor-fixed model stays where it is given; in a registration
     // that is the target, which is what the caller wants
     if (!registration && !m.bundle->objective.anchor_free)
-        w.push_back(m.path + " is an anchor-fixed model: the anchor (the largest part) is kept where "
+        w.push_back(m.path +
+                    " is an anchor-fixed model: the anchor (the largest part) is kept where "
                     "it is and the other parts are placed relative to it; give the anchor in its "
                     "assembled place, or use an anchor-free model");
     if (m.task.empty()) return w;
     if (registration && m.task != "registration")
         w.push_back(m.path + " was trained for '" + m.task +
                     "', not pairwise registration: the poses may be poor (a registration model: "
-                    "model/weights/" + kDefaultRegistrationModel + ")");
+                    "model/weights/" +
+                    kDefaultRegistrationModel + ")");
     if (!registration && m.task == "registration" && n_parts > 2)
         w.push_back(m.path + " was trained for pairwise registration; assembling " +
                     std::to_string(n_parts) + " parts with it may give poor poses");
@@ -159,7 +167,8 @@ SamplerConfig sampler_config(const AssembleOptions& o) {
 }
 
 data::PipelineOptions pipeline_options(const InferenceModel& m, const AssembleOptions& o) {
-    data::PipelineOptions po = data::PipelineOptions::for_assembly(o.num_points > 0 ? o.num_points : m.num_points);
+    data::PipelineOptions po =
+        data::PipelineOptions::for_assembly(o.num_points > 0 ? o.num_points : m.num_points);
     po.anchor_free = m.bundle->objective.anchor_free;
     po.anchor_part = o.anchor_part;
     return po;
@@ -213,8 +222,8 @@ std::vector<float> encoded_velocity(InferenceModel& m, EncodedParts& e, const fl
     const int64_t N = e.sample.num_points;
     RPF_CHECK(batch <= (int64_t(1) << 31) / (N * 3), "velocity: batch ", batch, " is too large");
     for (int64_t i = 0; i < batch; ++i)
-        RPF_CHECK(std::isfinite(t[i]) && t[i] >= 0.f && t[i] <= 1.f, "velocity: t[", i, "] = ",
-                  t[i], " is outside [0, 1]");
+        RPF_CHECK(std::isfinite(t[i]) && t[i] >= 0.f && t[i] <= 1.f, "velocity: t[", i,
+                  "] = ", t[i], " is outside [0, 1]");
     for (int64_t i = 0; i < batch * N * 3; ++i)
         RPF_CHECK(std::isfinite(x_t[i]), "velocity: x_t has a non-finite value at point ", i / 3);
     RectifiedFlow& rf = *m.bundle->rf;
@@ -294,7 +303,8 @@ AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
     // own extents ~1.06x. Anchor-fixed models keep the anchor where it lies in the object frame,
     // so they keep the union's centre and scale, as `rpf assemble` does.
     if (m.bundle->objective.anchor_free)
-        po.extent = std::max(part_extent(obj.parts[0]), part_extent(obj.parts[1])) / kPairExtentRatio;
+        po.extent =
+            std::max(part_extent(obj.parts[0]), part_extent(obj.parts[1])) / kPairExtentRatio;
     auto e = encode_with(m, obj, o, po, true);
     AssemblyResult r = sample_and_rank(m, *e, o);
     // into the target's frame: T_target_source = T_target^-1 T_source (both into the common frame)
@@ -308,7 +318,8 @@ AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
                 rel.R[3 * i + j] = acc;
             }
             double acc = 0;
-            for (int k = 0; k < 3; ++k) acc += t.R[3 * k + i] * (s.t[k] - t.t[k]);  // Rt^T (ts - tt)
+            for (int k = 0; k < 3; ++k)
+                acc += t.R[3 * k + i] * (s.t[k] - t.t[k]);  // Rt^T (ts - tt)
             rel.t[i] = acc;
         }
         h.poses = {rel, data::RigidPose()};
@@ -321,7 +332,9 @@ AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
         h.overlap = overlap_score(src, tgt, h.poses[0], default_overlap_tau(tgt));
     }
     std::stable_sort(r.hypotheses.begin(), r.hypotheses.end(),
-                     [](const AssemblyHypothesis& a, const AssemblyHypothesis& b) { return a.overlap > b.overlap; });
+                     [](const AssemblyHypothesis& a, const AssemblyHypothesis& b) {
+                         return a.overlap > b.overlap;
+                     });
     return r;
 }
 

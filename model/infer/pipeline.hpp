@@ -43,14 +43,14 @@ struct InferenceModel {
 InferenceModel load_inference_model(Device& dev, const std::string& path);
 
 struct AssembleOptions {
-    int num_points = 0;      // N sampled over all parts; <= 0: the model's num_points
-    int steps = 50;          // ODE steps (official config value)
+    int num_points = 0;  // N sampled over all parts; <= 0: the model's num_points
+    int steps = 50;      // ODE steps (official config value)
     Integrator integrator = Integrator::kEuler;
-    int hypotheses = 1;      // K generations, ranked best first
-    uint64_t seed = 0;       // every random draw (point sampling, noise, PTv3 order shuffle)
+    int hypotheses = 1;          // K generations, ranked best first
+    uint64_t seed = 0;           // every random draw (point sampling, noise, PTv3 order shuffle)
     bool deterministic = false;  // PTv3: the serialization orders unshuffled
-    int anchor_part = -1;    // -1: the part with the most points (official)
-    bool refine = false;     // registration: point-to-plane ICP of every hypothesis on the full parts
+    int anchor_part = -1;        // -1: the part with the most points (official)
+    bool refine = false;  // registration: point-to-plane ICP of every hypothesis on the full parts
     // Optional initial noise x_1 per hypothesis, (N, 3) each in the model frame; empty: from seed.
     std::vector<std::vector<float>> noise;
     // Called after every flow-model call (done, total); it may throw to stop the call.
@@ -74,12 +74,12 @@ data::ObjectData parts_from_arrays(const float* points, const float* normals,
 
 // The parts after the pipeline and the encoder: everything a sampler needs, computed once.
 struct EncodedParts {
-    data::Sample sample;   // model-frame points and the transforms back to the caller's frame
-    data::Batch batch;     // collate({sample})
+    data::Sample sample;  // model-frame points and the transforms back to the caller's frame
+    data::Batch batch;    // collate({sample})
     DeviceBatch db;
-    ag::Var feats;         // (N, C) encoder features
+    ag::Var feats;  // (N, C) encoder features
     std::vector<std::string> warnings;
-    std::map<int64_t, DeviceBatch> tiled;       // batch size B -> the object repeated B times
+    std::map<int64_t, DeviceBatch> tiled;  // batch size B -> the object repeated B times
     std::map<int64_t, ag::Var> tiled_feats;
 };
 std::unique_ptr<EncodedParts> encode_parts(InferenceModel& m, const data::ObjectData& parts,
@@ -97,12 +97,12 @@ AssemblyResult assemble_parts(InferenceModel& m, const data::ObjectData& parts,
 
 // Pairwise registration: the target is part 0 and the anchor (as pairs are trained), the source
 // is posed against it; for anchor-free models the model frame's scale comes from the parts' own
-// extents, not from their union (their placement is unknown). Each hypothesis has two poses in the target's frame:
-// [0] T_target_source (source -> target), [1] the identity. o.anchor_part is ignored. Point
-// sets without normals get PCA normals (16 neighbours, oriented toward the origin of their frame:
-// the sensor of a scan), as the registration pairs are trained. Hypotheses are ranked by their
-// overlap (the share of source points within 2 % of the target's diagonal of a target point,
-// higher first); with o.refine each is refined by ICP first (model/infer/registration.hpp).
+// extents, not from their union (their placement is unknown). Each hypothesis has two poses in the
+// target's frame: [0] T_target_source (source -> target), [1] the identity. o.anchor_part is
+// ignored. Point sets without normals get PCA normals (16 neighbours, oriented toward the origin of
+// their frame: the sensor of a scan), as the registration pairs are trained. Hypotheses are ranked
+// by their overlap (the share of source points within 2 % of the target's diagonal of a target
+// point, higher first); with o.refine each is refined by ICP first (model/infer/registration.hpp).
 AssemblyResult register_pair(InferenceModel& m, const data::PartMesh& source,
                              const data::PartMesh& target, const AssembleOptions& o);
 

@@ -38,8 +38,8 @@ namespace {
 template <typename T>
 BatchPoses fit_part_poses_impl(const T* src, const T* tgt, int batch, int num_points,
                                const int32_t* points_per_part, int max_parts) {
-    RPF_CHECK(batch >= 0 && num_points > 0 && max_parts > 0, "fit_part_poses: bad shape (B=",
-              batch, ", N=", num_points, ", P=", max_parts, ")");
+    RPF_CHECK(batch >= 0 && num_points > 0 && max_parts > 0, "fit_part_poses: bad shape (B=", batch,
+              ", N=", num_points, ", P=", max_parts, ")");
     BatchPoses out;
     out.batch = batch;
     out.max_parts = max_parts;
@@ -52,19 +52,21 @@ BatchPoses fit_part_poses_impl(const T* src, const T* tgt, int batch, int num_po
                       " has a negative point count (", ppp[p], ")");
             total += ppp[p];
         }
-        RPF_CHECK(total == num_points, "fit_part_poses: object ", b,
-                  ": points_per_part sums to ", total, " but N = ", num_points);
+        RPF_CHECK(total == num_points, "fit_part_poses: object ", b, ": points_per_part sums to ",
+                  total, " but N = ", num_points);
         long offset = 0;
         for (int p = 0; p < max_parts; ++p) {
             const int n = ppp[p];
             if (n == 0) continue;
             const size_t base = (size_t(b) * num_points + offset) * 3;
-            const Points3d s = Eigen::Map<const Eigen::Matrix<T, Eigen::Dynamic, 3,
-                                                              Eigen::RowMajor>>(src + base, n, 3)
-                                   .template cast<double>();
-            const Points3d g = Eigen::Map<const Eigen::Matrix<T, Eigen::Dynamic, 3,
-                                                              Eigen::RowMajor>>(tgt + base, n, 3)
-                                   .template cast<double>();
+            const Points3d s =
+                Eigen::Map<const Eigen::Matrix<T, Eigen::Dynamic, 3, Eigen::RowMajor>>(src + base,
+                                                                                       n, 3)
+                    .template cast<double>();
+            const Points3d g =
+                Eigen::Map<const Eigen::Matrix<T, Eigen::Dynamic, 3, Eigen::RowMajor>>(tgt + base,
+                                                                                       n, 3)
+                    .template cast<double>();
             try {
                 out.at(b, p) = kabsch(s, g);
             } catch (const Error& e) {

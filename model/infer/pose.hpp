@@ -18,8 +18,8 @@ using Points3d = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
 struct PartPose {
     Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
     Eigen::Vector3d t = Eigen::Vector3d::Zero();
-    double rmse = 0;      // sqrt(mean_i |R src_i + t - tgt_i|^2), in the units of the inputs
-    int num_points = 0;   // 0 marks a padding part (identity pose)
+    double rmse = 0;     // sqrt(mean_i |R src_i + t - tgt_i|^2), in the units of the inputs
+    int num_points = 0;  // 0 marks a padding part (identity pose)
     bool valid() const { return num_points > 0; }
 };
 
@@ -28,7 +28,7 @@ struct PartPose {
 //   if det(R) < 0: negate the last row of V^T and recompute R = V U^T;  t = mu_t - R mu_s.
 // src and tgt are (M, 3) with index correspondence, M >= 1. Throws rpf::Error on a size
 // mismatch, M == 0 or a non-finite coordinate.
-PartPose kabsch(const Eigen::Ref<const Points3d>& src,  // (M, 3)
+PartPose kabsch(const Eigen::Ref<const Points3d>& src,   // (M, 3)
                 const Eigen::Ref<const Points3d>& tgt);  // (M, 3)
 
 // Per-part poses of a batch (fit_transformations): src = `pointclouds` (the condition, INPUT
@@ -42,8 +42,8 @@ struct BatchPoses {
     const PartPose& at(int b, int p) const { return poses[size_t(b) * max_parts + p]; }
     PartPose& at(int b, int p) { return poses[size_t(b) * max_parts + p]; }
 };
-BatchPoses fit_part_poses(const float* src,              // (B, N, 3)
-                          const float* tgt,              // (B, N, 3)
+BatchPoses fit_part_poses(const float* src,  // (B, N, 3)
+                          const float* tgt,  // (B, N, 3)
                           int batch, int num_points,
                           const int32_t* points_per_part,  // (B, max_parts)
                           int max_parts = 64);

@@ -13,7 +13,8 @@ namespace {
 
 void check_part(const std::vector<float>& p, const char* what) {
     RPF_CHECK(p.size() >= 3 && p.size() % 3 == 0, "registration: the ", what, " has no points");
-    for (float v : p) RPF_CHECK(std::isfinite(v), "registration: the ", what, " has a non-finite coordinate");
+    for (float v : p)
+        RPF_CHECK(std::isfinite(v), "registration: the ", what, " has a non-finite coordinate");
 }
 
 Eigen::Matrix3d rot(const data::RigidPose& p) {
@@ -31,8 +32,8 @@ double default_overlap_tau(const std::vector<float>& target) {
     return d > 0 ? 0.02 * d : 1e-6;
 }
 
-double overlap_score(const std::vector<float>& source, const std::vector<float>& target, const data::RigidPose& pose,
-                     double tau) {
+double overlap_score(const std::vector<float>& source, const std::vector<float>& target,
+                     const data::RigidPose& pose, double tau) {
     check_part(source, "source");
     check_part(target, "target");
     RPF_CHECK(tau > 0 && std::isfinite(tau), "overlap_score: tau must be positive, got ", tau);
@@ -42,7 +43,8 @@ double overlap_score(const std::vector<float>& source, const std::vector<float>&
     size_t hit = 0;
     const size_t n = source.size() / 3;
     for (size_t i = 0; i < n; ++i) {
-        const Eigen::Vector3d p = R * Eigen::Vector3d(source[3 * i], source[3 * i + 1], source[3 * i + 2]) + t;
+        const Eigen::Vector3d p =
+            R * Eigen::Vector3d(source[3 * i], source[3 * i + 1], source[3 * i + 2]) + t;
         const double q[3] = {p[0], p[1], p[2]};
         double d2;
         if (grid.nearest(q, tau, &d2) >= 0) ++hit;
@@ -51,14 +53,18 @@ double overlap_score(const std::vector<float>& source, const std::vector<float>&
 }
 
 RefineResult refine_icp(const std::vector<float>& source, const std::vector<float>& target,
-                     const std::vector<float>& target_normals, const data::RigidPose& init, const RefineOptions& opt) {
+                        const std::vector<float>& target_normals, const data::RigidPose& init,
+                        const RefineOptions& opt) {
     check_part(source, "source");
     check_part(target, "target");
     RPF_CHECK(target_normals.empty() || target_normals.size() == target.size(),
-              "refine_icp: the target has ", target.size() / 3, " points but ", target_normals.size() / 3, " normals");
-    RPF_CHECK(!opt.scales.empty() && opt.iterations >= 1, "refine_icp: needs at least one scale and one iteration");
+              "refine_icp: the target has ", target.size() / 3, " points but ",
+              target_normals.size() / 3, " normals");
+    RPF_CHECK(!opt.scales.empty() && opt.iterations >= 1,
+              "refine_icp: needs at least one scale and one iteration");
     const double origin[3] = {0, 0, 0};
-    const std::vector<float> nrm = target_normals.empty() ? data::estimate_normals(target, 16, origin) : target_normals;
+    const std::vector<float> nrm =
+        target_normals.empty() ? data::estimate_normals(target, 16, origin) : target_normals;
     const double base = opt.max_distance > 0 ? opt.max_distance : default_overlap_tau(target);
     double top = 0;
     for (double s : opt.scales) top = std::max(top, s);
@@ -74,13 +80,16 @@ RefineResult refine_icp(const std::vector<float>& source, const std::vector<floa
             Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
             size_t used = 0;
             for (size_t i = 0; i < n; ++i) {
-                const Eigen::Vector3d p = R * Eigen::Vector3d(source[3 * i], source[3 * i + 1], source[3 * i + 2]) + t;
+                const Eigen::Vector3d p =
+                    R * Eigen::Vector3d(source[3 * i], source[3 * i + 1], source[3 * i + 2]) + t;
                 const double q3[3] = {p[0], p[1], p[2]};
                 double d2;
                 const int64_t j = grid.nearest(q3, dist, &d2);
                 if (j < 0) continue;
-                const Eigen::Vector3d q(target[3 * size_t(j)], target[3 * size_t(j) + 1], target[3 * size_t(j) + 2]);
-                const Eigen::Vector3d nn(nrm[3 * size_t(j)], nrm[3 * size_t(j) + 1], nrm[3 * size_t(j) + 2]);
+                const Eigen::Vector3d q(target[3 * size_t(j)], target[3 * size_t(j) + 1],
+                                        target[3 * size_t(j) + 2]);
+                const Eigen::Vector3d nn(nrm[3 * size_t(j)], nrm[3 * size_t(j) + 1],
+                                         nrm[3 * size_t(j) + 2]);
                 const double r = nn.dot(p - q);
                 double w = 1;
                 if (opt.robust) {
@@ -102,7 +111,8 @@ RefineResult refine_icp(const std::vector<float>& source, const std::vector<floa
             if (!x.allFinite()) break;
             const Eigen::Vector3d w = x.head<3>();
             const double ang = w.norm();
-            const Eigen::Matrix3d dR = ang > 0 ? Eigen::AngleAxisd(ang, w / ang).toRotationMatrix() : Eigen::Matrix3d::Identity();
+            const Eigen::Matrix3d dR = ang > 0 ? Eigen::AngleAxisd(ang, w / ang).toRotationMatrix()
+                                               : Eigen::Matrix3d::Identity();
             R = dR * R;
             t = dR * t + x.tail<3>();
             if (ang < opt.tolerance && x.tail<3>().norm() < opt.tolerance * dist) break;
@@ -114,7 +124,8 @@ RefineResult refine_icp(const std::vector<float>& source, const std::vector<floa
     size_t hit = 0;
     double sq = 0;
     for (size_t i = 0; i < n; ++i) {
-        const Eigen::Vector3d p = R * Eigen::Vector3d(source[3 * i], source[3 * i + 1], source[3 * i + 2]) + t;
+        const Eigen::Vector3d p =
+            R * Eigen::Vector3d(source[3 * i], source[3 * i + 1], source[3 * i + 2]) + t;
         const double q3[3] = {p[0], p[1], p[2]};
         double d2;
         if (grid.nearest(q3, base, &d2) >= 0) {

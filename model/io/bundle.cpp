@@ -57,12 +57,10 @@ std::unique_ptr<ModelBundle> create_model_with_encoder(Device& dev, const FlowCo
 }
 
 std::string objective_json(const FlowObjective& o) {
-    nlohmann::json j = {{"anchor_free", o.anchor_free},
-                        {"timestep_sampling", time_sampling_name(o.t_sampling)},
-                        {"u_shape_a", o.u_shape_a},
-                        {"logit_mean", o.logit_mean},
-                        {"logit_std", o.logit_std},
-                        {"t_min", o.t_min}};
+    nlohmann::json j = {
+        {"anchor_free", o.anchor_free}, {"timestep_sampling", time_sampling_name(o.t_sampling)},
+        {"u_shape_a", o.u_shape_a},     {"logit_mean", o.logit_mean},
+        {"logit_std", o.logit_std},     {"t_min", o.t_min}};
     return j.dump();
 }
 
@@ -80,7 +78,8 @@ std::set<std::string> apply_ema(const SafeTensors& st, ag::ParamStore& params, b
         RPF_CHECK(t.shape == p->value.shape(), st.source, ": tensor '", e, "' has shape ",
                   shape_str(t.shape), ", the model expects ", shape_str(p->value.shape()));
         std::vector<float> v = st_to_f32(t, st.source + ": " + e);
-        for (float x : v) RPF_CHECK(std::isfinite(x), st.source, ": tensor '", e, "' holds NaN or Inf");
+        for (float x : v)
+            RPF_CHECK(std::isfinite(x), st.source, ": tensor '", e, "' holds NaN or Inf");
         p->value.write_host(v);
     }
     return names;
@@ -141,8 +140,7 @@ std::unique_ptr<ModelBundle> load_model_from(Device& dev, SafeTensors st, SafeTe
 }
 
 void save_model(const std::string& path, ModelBundle& m, ag::AdamW* opt,
-                const std::string& train_state_json,
-                const std::map<std::string, StTensor>& extra) {
+                const std::string& train_state_json, const std::map<std::string, StTensor>& extra) {
     CheckpointExtras ex;
     ex.encoder_json = m.encoder_json;
     ex.train_state_json = train_state_json;

@@ -4,8 +4,8 @@
 #include <memory>
 #include <string>
 
-#include "model/io/checkpoint.hpp"
 #include "model/flow/rectified_flow.hpp"
+#include "model/io/checkpoint.hpp"
 
 namespace rpf {
 

@@ -8,8 +8,10 @@
 namespace rpf {
 
 std::string flow_config_json(const FlowConfig& c) {
-    nlohmann::json j = {{"in_dim", c.in_dim}, {"embed_dim", c.embed_dim},
-                        {"num_layers", c.num_layers}, {"num_heads", c.num_heads},
+    nlohmann::json j = {{"in_dim", c.in_dim},
+                        {"embed_dim", c.embed_dim},
+                        {"num_layers", c.num_layers},
+                        {"num_heads", c.num_heads},
                         {"out_dim", c.out_dim}};
     return j.dump();
 }
@@ -29,7 +31,8 @@ FlowConfig flow_config_from_json(const std::string& text, const std::string& sou
         c.num_heads = j.at("num_heads").get<int>();
         if (j.contains("out_dim")) c.out_dim = j["out_dim"].get<int>();
     } catch (const std::exception& e) {
-        throw Error(source + ": __metadata__ config lacks in_dim/embed_dim/num_layers/num_heads: " + e.what());
+        throw Error(source + ": __metadata__ config lacks in_dim/embed_dim/num_layers/num_heads: " +
+                    e.what());
     }
     RPF_CHECK(c.in_dim > 0 && c.embed_dim > 0 && c.num_layers > 0 && c.num_heads > 0 &&
                   c.embed_dim % c.num_heads == 0,
@@ -63,18 +66,22 @@ FlowConfig infer_flow_config(const SafeTensors& st) {
         if (n.compare(0, pre.size(), pre) != 0) continue;
         int idx = 0;
         size_t i = pre.size();
-        for (; i < n.size() && n[i] >= '0' && n[i] <= '9' && idx < 100000; ++i) idx = idx * 10 + (n[i] - '0');
+        for (; i < n.size() && n[i] >= '0' && n[i] <= '9' && idx < 100000; ++i)
+            idx = idx * 10 + (n[i] - '0');
         RPF_CHECK(i > pre.size() && i < n.size() && n[i] == '.', st.source, ": tensor '", name,
                   "' does not name a layer (transformer_layers.<index>.*)");
         layers = std::max(layers, idx + 1);
     }
     c.num_layers = layers;
     const StTensor* g = find_tensor(st, "transformer_layers.0.self_q_norm.gamma");
-    RPF_CHECK(g && g->shape.size() == 2, st.source, ": cannot infer num_heads (no transformer_layers.0.self_q_norm.gamma of shape (heads, head_dim))");
+    RPF_CHECK(g && g->shape.size() == 2, st.source,
+              ": cannot infer num_heads (no transformer_layers.0.self_q_norm.gamma of shape "
+              "(heads, head_dim))");
     c.num_heads = static_cast<int>(g->shape[0]);
     const StTensor* out = find_tensor(st, "final_mlp.4.weight");
     if (out && out->shape.size() == 2) c.out_dim = static_cast<int>(out->shape[0]);
-    RPF_CHECK(c.in_dim > 0 && layers > 0, st.source, ": cannot infer the flow config from the shapes");
+    RPF_CHECK(c.in_dim > 0 && layers > 0, st.source,
+              ": cannot infer the flow config from the shapes");
     return c;
 }
 
@@ -92,8 +99,10 @@ void save_checkpoint(const std::string& path, const ag::ParamStore& params, cons
         const auto& p = ps[i];
         tensors[p->name] = st_from_f32(p->value.shape(), p->value.to_host());
         if (ex.optimizer) {
-            tensors["optimizer.exp_avg." + p->name] = st_from_f32(p->value.shape(), ex.optimizer->moment1(i).to_host());
-            tensors["optimizer.exp_avg_sq." + p->name] = st_from_f32(p->value.shape(), ex.optimizer->moment2(i).to_host());
+            tensors["optimizer.exp_avg." + p->name] =
+                st_from_f32(p->value.shape(), ex.optimizer->moment1(i).to_host());
+            tensors["optimizer.exp_avg_sq." + p->name] =
+                st_from_f32(p->value.shape(), ex.optimizer->moment2(i).to_host());
         }
     }
     for (const auto& [name, t] : ex.buffers) tensors[name] = t;
@@ -139,8 +148,8 @@ void load_parameters(const SafeTensors& st, ag::ParamStore& params, bool strict,
         for (const auto& [name, t] : st.tensors) {
             if (used.count(name) || also_known.count(name) || name.rfind("optimizer.", 0) == 0)
                 continue;
-            throw Error(st.source + ": unexpected tensor '" + name + "' (shape " + shape_str(t.shape) +
-                        ") that the model does not have");
+            throw Error(st.source + ": unexpected tensor '" + name + "' (shape " +
+                        shape_str(t.shape) + ") that the model does not have");
         }
 }
 

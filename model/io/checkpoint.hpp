@@ -24,8 +24,8 @@ FlowConfig checkpoint_flow_config(const SafeTensors& st);
 struct CheckpointExtras {
     std::string encoder_json;  // "" for weights-only files
     std::string train_state_json;
-    std::string objective_json;  // {"anchor_free":..}
-    std::string task;            // __metadata__ "task": "assembly" | "registration" ("" : none)
+    std::string objective_json;      // {"anchor_free":..}
+    std::string task;                // __metadata__ "task": "assembly" | "registration" ("" : none)
     ag::AdamW* optimizer = nullptr;  // moments saved when non-null
     // Non-parameter state saved as is (the PTv3 encoder's BatchNorm running statistics).
     std::map<std::string, StTensor> buffers;
@@ -39,7 +39,6 @@ void save_checkpoint(const std::string& path, const ag::ParamStore& params, cons
 // in `also_known` (e.g. encoder buffers, loaded separately) are an error too when `strict`.
 // Restores optimizer moments when `optimizer` is non-null and present.
 void load_parameters(const SafeTensors& st, ag::ParamStore& params, bool strict,
-                     ag::AdamW* optimizer = nullptr,
-                     const std::set<std::string>& also_known = {});
+                     ag::AdamW* optimizer = nullptr, const std::set<std::string>& also_known = {});
 
 }  // namespace rpf

@@ -19,7 +19,9 @@ namespace {
 using Layout = std::vector<std::pair<std::string, std::vector<int64_t>>>;
 using Shapes = std::map<std::string, std::vector<int64_t>>;
 
-bool starts_with(const std::string& s, const std::string& p) { return s.compare(0, p.size(), p) == 0; }
+bool starts_with(const std::string& s, const std::string& p) {
+    return s.compare(0, p.size(), p) == 0;
+}
 
 std::string dims(const std::vector<int64_t>& s) {
     std::string out = "[";
@@ -73,10 +75,11 @@ std::string describe_value(const io::TorchFile& f, uint32_t id) {
 // The PTv3 constructor keywords an --encoder-config may give. Structural ones must agree with
 // the shapes; the rest complete them. Others of the constructor are accepted only with their
 // default value (what this port implements).
-const char* const kShapeKeys[] = {"in_channels", "enc_depths", "enc_channels", "dec_depths",
-                                  "dec_channels", "mlp_ratio"};
-const char* const kConfigKeys[] = {"enc_num_head", "enc_patch_size", "dec_num_head",
-                                   "dec_patch_size", "grid_size", "order", "stride", "drop_path"};
+const char* const kShapeKeys[] = {"in_channels", "enc_depths",   "enc_channels",
+                                  "dec_depths",  "dec_channels", "mlp_ratio"};
+const char* const kConfigKeys[] = {"enc_num_head",   "enc_patch_size", "dec_num_head",
+                                   "dec_patch_size", "grid_size",      "order",
+                                   "stride",         "drop_path"};
 
 }  // namespace
 
@@ -174,8 +177,9 @@ CheckpointListing list_checkpoint(const io::TorchFile& f) {
         std::string keys;
         for (size_t k = 0; k < L.entries.size() && k < 8; ++k)
             keys += (k ? ", " : "") + L.entries[k].first;
-        RPF_CHECK(all_tensors, L.source, ": no 'state_dict' entry (top-level keys: ",
-                  keys.empty() ? "none" : keys, "); not a Lightning checkpoint or a state_dict");
+        RPF_CHECK(all_tensors, L.source,
+                  ": no 'state_dict' entry (top-level keys: ", keys.empty() ? "none" : keys,
+                  "); not a Lightning checkpoint or a state_dict");
         sd = root;
         L.bare_state_dict = true;
     }
@@ -269,11 +273,13 @@ Ptv3Config ptv3_config_from_shapes(const Shapes& shapes, const std::string& pref
         }
         RPF_CHECK(j.is_object(), js, ": must be a JSON object of PTv3 constructor arguments");
         const std::map<std::string, nlohmann::json> defaults = {
-            {"qkv_bias", true}, {"qk_scale", nullptr}, {"attn_drop", 0.0}, {"proj_drop", 0.0},
-            {"pre_norm", true}, {"shuffle_orders", true}, {"enable_rpe", false},
-            {"enable_flash", true}, {"upcast_attention", false}, {"upcast_softmax", false},
-            {"cls_mode", false}, {"pdnorm_bn", false}, {"pdnorm_ln", false},
-            {"use_object_level_block", true}};
+            {"qkv_bias", true},          {"qk_scale", nullptr},
+            {"attn_drop", 0.0},          {"proj_drop", 0.0},
+            {"pre_norm", true},          {"shuffle_orders", true},
+            {"enable_rpe", false},       {"enable_flash", true},
+            {"upcast_attention", false}, {"upcast_softmax", false},
+            {"cls_mode", false},         {"pdnorm_bn", false},
+            {"pdnorm_ln", false},        {"use_object_level_block", true}};
         for (auto it = j.begin(); it != j.end(); ++it) {
             const std::string& k = it.key();
             bool known = k.rfind("pdnorm_", 0) == 0 || k == "_target_" || k == "pc_feat_dim";
@@ -284,7 +290,8 @@ Ptv3Config ptv3_config_from_shapes(const Shapes& shapes, const std::string& pref
                           " is not supported (this port implements ", d->second.dump(), ")");
                 known = true;
             }
-            RPF_CHECK(known, js, ": unknown key '", k, "' (PTv3 constructor names: in_channels, "
+            RPF_CHECK(known, js, ": unknown key '", k,
+                      "' (PTv3 constructor names: in_channels, "
                       "enc_depths, enc_channels, enc_num_head, enc_patch_size, dec_depths, "
                       "dec_channels, dec_num_head, dec_patch_size, mlp_ratio, grid_size, order)");
         }
@@ -299,8 +306,9 @@ Ptv3Config ptv3_config_from_shapes(const Shapes& shapes, const std::string& pref
             agree("dec_channels", c.dec_channels);
             agree("dec_depths", c.dec_depths);
             if (j.contains("in_channels"))
-                RPF_CHECK(j["in_channels"].get<int>() == c.in_channels, js, ": in_channels = ",
-                          j["in_channels"].dump(), " but the shapes give ", c.in_channels);
+                RPF_CHECK(j["in_channels"].get<int>() == c.in_channels, js,
+                          ": in_channels = ", j["in_channels"].dump(), " but the shapes give ",
+                          c.in_channels);
             if (j.contains("mlp_ratio"))
                 RPF_CHECK(std::fabs(j["mlp_ratio"].get<double>() - c.mlp_ratio) < 1e-9, js,
                           ": mlp_ratio = ", j["mlp_ratio"].dump(), " but the shapes give ",
@@ -361,8 +369,8 @@ void check_layout(const CheckpointListing& L, const std::string& prefix, const L
                   dims(t->shape), ") that the official ", what, " of this config does not have");
         RPF_CHECK(t->shape == *it->second, L.source, ": tensor '", name, "' has shape ",
                   dims(t->shape), ", the ", what, " of this config expects ", dims(*it->second));
-        const bool count = name.size() > 20 &&
-                           name.compare(name.size() - 20, 20, ".num_batches_tracked") == 0;
+        const bool count =
+            name.size() > 20 && name.compare(name.size() - 20, 20, ".num_batches_tracked") == 0;
         const std::string& dt = t->dtype;
         RPF_CHECK(!dt.empty(), L.source, ": tensor '", name, "': dtype ", t->torch_dtype,
                   " is not supported");
@@ -378,8 +386,9 @@ void check_layout(const CheckpointListing& L, const std::string& prefix, const L
     for (const auto& [n, s] : layout) {
         bool have = false;
         for (const auto& e : L.state) have |= e.first == prefix + n;
-        RPF_CHECK(have, L.source, ": missing tensor '", prefix, n, "' (shape ", dims(s), ") of the ",
-                  what, "; ", layout.size() - found, " of its ", layout.size(), " tensors are missing");
+        RPF_CHECK(have, L.source, ": missing tensor '", prefix, n, "' (shape ", dims(s),
+                  ") of the ", what, "; ", layout.size() - found, " of its ", layout.size(),
+                  " tensors are missing");
     }
 }
 
@@ -409,8 +418,10 @@ CheckpointPlan plan_conversion(const io::TorchFile& f, const ConvertOptions& o) 
         has_enc |= starts_with(name, "encoder.");
     }
     std::string first;
-    for (size_t k = 0; k < L.state.size() && k < 4; ++k) first += (k ? ", " : "") + L.state[k].first;
-    RPF_CHECK(has_flow || has_enc, src, ": not an RPF checkpoint: the state_dict holds neither "
+    for (size_t k = 0; k < L.state.size() && k < 4; ++k)
+        first += (k ? ", " : "") + L.state[k].first;
+    RPF_CHECK(has_flow || has_enc, src,
+              ": not an RPF checkpoint: the state_dict holds neither "
               "flow_model.* (a full model) nor encoder.* (a pretrained encoder); first keys: ",
               first.empty() ? "none" : first);
     p.anchor_free = !o.anchor_fixed;
@@ -438,22 +449,21 @@ CheckpointPlan plan_conversion(const io::TorchFile& f, const ConvertOptions& o) 
                   ": flow model width ", p.flow.embed_dim, " with ", p.flow.num_heads, " heads");
         RPF_CHECK(p.flow.in_dim == C, src, ": the PTv3 encoder gives ", C,
                   " features per point, the flow model (flow_model.encoding_manager.emb_proj) "
-                  "takes ", p.flow.in_dim);
+                  "takes ",
+                  p.flow.in_dim);
         check_layout(L, "flow_model.", official_dit_layout(p.flow), "PointCloudDiT");
         check_layout(L, "feature_extractor.encoder.", official_ptv3_layout(p.ptv3), "PTv3 encoder");
         // The overlap head (built by default, unused by the flow model): checked, then dropped.
         check_layout(L, "feature_extractor.", official_overlap_layout(C), "overlap head", true,
                      "feature_extractor.encoder.");
         for (const auto& [name, t] : L.state) {
-            if (starts_with(name, "flow_model."))
-                p.outputs.push_back({name.substr(11), t, name});
+            if (starts_with(name, "flow_model.")) p.outputs.push_back({name.substr(11), t, name});
             else if (starts_with(name, "feature_extractor.encoder."))
                 p.outputs.push_back({name, t, name});
-            else
-                p.dropped.push_back(name);
+            else p.dropped.push_back(name);
         }
-        nlohmann::json enc = {{"kind", "ptv3"}, {"prefix", "feature_extractor.encoder."},
-                              {"config", ptv3_json}};
+        nlohmann::json enc = {
+            {"kind", "ptv3"}, {"prefix", "feature_extractor.encoder."}, {"config", ptv3_json}};
         FlowObjective obj;
         obj.anchor_free = p.anchor_free;
         p.metadata = {{"config", flow_config_json(p.flow)},
@@ -464,7 +474,8 @@ CheckpointPlan plan_conversion(const io::TorchFile& f, const ConvertOptions& o) 
     } else {
         p.kind = CheckpointKind::kPretrain;
         Layout all;
-        for (const auto& e : official_ptv3_layout(p.ptv3)) all.push_back({"encoder." + e.first, e.second});
+        for (const auto& e : official_ptv3_layout(p.ptv3))
+            all.push_back({"encoder." + e.first, e.second});
         for (const auto& e : official_overlap_layout(C)) all.push_back(e);
         check_layout(L, "", all, "PointCloudEncoder (pretraining)");
         for (const auto& [name, t] : L.state) p.outputs.push_back({name, t, name});
@@ -497,12 +508,11 @@ void convert_to_file(const io::TorchFile& f, const CheckpointPlan& p, const std:
         entries.push_back({o.name, io::TorchFile::output_dtype(*o.tensor, true), o.tensor->shape});
         by_name[o.name] = &o;
     }
-    write_safetensors_streamed(out, std::move(entries), p.metadata,
-                               [&](const StEntry& e, uint8_t* dst, size_t) {
-                                   const CheckpointPlan::Out* o = by_name.at(e.name);
-                                   f.read_into(*o->tensor, true, dst,
-                                               "tensor '" + o->source_name + "'");
-                               });
+    write_safetensors_streamed(
+        out, std::move(entries), p.metadata, [&](const StEntry& e, uint8_t* dst, size_t) {
+            const CheckpointPlan::Out* o = by_name.at(e.name);
+            f.read_into(*o->tensor, true, dst, "tensor '" + o->source_name + "'");
+        });
     f.release_cache();
 }
 

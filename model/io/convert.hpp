@@ -47,7 +47,7 @@ enum class CheckpointKind { kFullModel, kPretrain };
 struct CheckpointListing {
     std::string source;
     std::vector<std::pair<std::string, std::string>> entries;  // top-level key, description
-    bool bare_state_dict = false;  // the root is the state_dict itself
+    bool bare_state_dict = false;                              // the root is the state_dict itself
     int64_t epoch = -1, global_step = -1;
     std::string lightning_version;
     std::vector<std::pair<std::string, const io::TorchTensor*>> state;  // file order
@@ -62,7 +62,7 @@ CheckpointListing list_checkpoint(const io::TorchFile& f);
 struct CheckpointPlan {
     CheckpointListing listing;
     CheckpointKind kind = CheckpointKind::kFullModel;
-    FlowConfig flow;   // full model only
+    FlowConfig flow;  // full model only
     Ptv3Config ptv3;
     std::string ptv3_origin;  // where heads, patch sizes, grid and orders came from
     bool anchor_free = true;

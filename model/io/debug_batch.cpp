@@ -30,7 +30,8 @@ FlowInputs flow_inputs_from_batch(Device& dev, const SafeTensors& b) {
               shape_str(xt.shape));
     const int64_t B = xt.shape[0], N = xt.shape[1], T = B * N;
     const StTensor& pppt = b.get("points_per_part");
-    RPF_CHECK(pppt.shape.size() == 2 && pppt.shape[0] == B, src, ": points_per_part must be (B, P)");
+    RPF_CHECK(pppt.shape.size() == 2 && pppt.shape[0] == B, src,
+              ": points_per_part must be (B, P)");
     auto ppp = b.get_i64("points_per_part");
     auto anchor = b.get_bool("anchor_indices");
     RPF_CHECK(static_cast<int64_t>(anchor.size()) == T, src, ": anchor_indices must be (B, N)");
@@ -44,7 +45,8 @@ FlowInputs flow_inputs_from_batch(Device& dev, const SafeTensors& b) {
         for (int64_t p = 0; p < P; ++p) {
             const int64_t c = ppp[i * P + p];
             if (c == 0) continue;
-            RPF_CHECK(c > 0 && start + c <= N, src, ": object ", i, " points_per_part exceeds N=", N);
+            RPF_CHECK(c > 0 && start + c <= N, src, ": object ", i,
+                      " points_per_part exceeds N=", N);
             counts.push_back(c);
             anc.push_back(anchor[i * N + start] ? 1 : 0);
             start += c;

@@ -130,12 +130,9 @@ size_t load_encoder_weights(const SafeTensors& st, ag::ParamStore& params) {
     for (const auto& p : params.all()) {
         const std::string& n = p->name;
         std::vector<std::string> names;
-        if (n.rfind("encoder.", 0) == 0)
-            names = {n, fe + n};
-        else if (n.rfind(fe + "encoder.", 0) == 0)
-            names = {n, n.substr(fe.size())};
-        else
-            continue;
+        if (n.rfind("encoder.", 0) == 0) names = {n, fe + n};
+        else if (n.rfind(fe + "encoder.", 0) == 0) names = {n, n.substr(fe.size())};
+        else continue;
         const StTensor* t = nullptr;
         for (const auto& c : names)
             if (st.contains(c)) {

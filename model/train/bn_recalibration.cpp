@@ -32,8 +32,7 @@ StTensor f32_like(const StTensor& t, const std::vector<double>& v) {
 }  // namespace
 
 BnRecalibration recalibrate_batch_norm(Device& dev, PointEncoder& enc,
-                                       const std::function<bool(data::Batch&)>& next,
-                                       int batches) {
+                                       const std::function<bool(data::Batch&)>& next, int batches) {
     BnRecalibration r;
     std::map<std::string, StTensor> saved = enc.buffers();
     bool any = false;
@@ -118,7 +117,8 @@ void BnRecalibrator::run(Device& dev, PointEncoder& enc, int64_t step, const cha
     loader_->start_epoch(uint64_t(step));
     BnRecalibration r = recalibrate_batch_norm(
         dev, enc, [&](data::Batch& b) { return loader_->next(b); }, batches_);
-    std::fprintf(stderr, "\n%s: BatchNorm statistics recomputed over %d batches (%lld points, %.1f s)\n",
+    std::fprintf(stderr,
+                 "\n%s: BatchNorm statistics recomputed over %d batches (%lld points, %.1f s)\n",
                  who, r.batches, (long long)r.points, r.seconds);
 }
 

@@ -16,8 +16,8 @@
 namespace rpf {
 
 struct BnRecalibration {
-    int batches = 0;        // batches averaged (0: the encoder has no BatchNorm, nothing done)
-    int64_t points = 0;     // points seen
+    int batches = 0;     // batches averaged (0: the encoder has no BatchNorm, nothing done)
+    int64_t points = 0;  // points seen
     double seconds = 0;
 };
 
@@ -26,8 +26,7 @@ struct BnRecalibration {
 // the unbiased batch variances are averaged, as PyTorch's running_var update uses. The
 // encoder's training/deterministic flags and num_batches_tracked are restored.
 BnRecalibration recalibrate_batch_norm(Device& dev, PointEncoder& enc,
-                                       const std::function<bool(data::Batch&)>& next,
-                                       int batches);
+                                       const std::function<bool(data::Batch&)>& next, int batches);
 
 // What the training loops use: `batches` batches of the training split, augmented as in
 // training, from a stream of their own (seeded from `lo.seed`, epoch = the step), so the

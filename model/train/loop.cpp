@@ -49,7 +49,8 @@ std::vector<std::shared_ptr<data::Dataset>> open_training_split(
     return ds;
 }
 
-data::LoaderOptions training_loader_options(int batch_size, uint64_t seed, int workers, int num_points) {
+data::LoaderOptions training_loader_options(int batch_size, uint64_t seed, int workers,
+                                            int num_points) {
     data::LoaderOptions lo;
     lo.batch_size = batch_size;
     lo.seed = seed;
@@ -86,11 +87,12 @@ std::unique_ptr<std::ofstream> open_training_log(const std::string& out_dir, boo
     return log;
 }
 
-LoopResult run_training_loop(const LoopOptions& o, data::DataLoader& train,
-                             ag::ParamStore& params, ag::AdamW& adamw, TrainState& state,
-                             std::ostream& log, const LoopHooks& h) {
+LoopResult run_training_loop(const LoopOptions& o, data::DataLoader& train, ag::ParamStore& params,
+                             ag::AdamW& adamw, TrainState& state, std::ostream& log,
+                             const LoopHooks& h) {
     RPF_CHECK(o.log_every >= 1, o.name, ": --log-every must be >= 1");
-    RPF_CHECK(h.step && h.lr && h.save_checkpoint, o.name, ": the loop needs step, lr and save hooks");
+    RPF_CHECK(h.step && h.lr && h.save_checkpoint, o.name,
+              ": the loop needs step, lr and save hooks");
     StopOnSignal stop;
     TrainingStream batches(train, state.step);
     ProgressBar bar(o.name.substr(o.name.find(' ') + 1), o.steps, "step");
@@ -99,7 +101,8 @@ LoopResult run_training_loop(const LoopOptions& o, data::DataLoader& train,
                  cpu_before = state.cpu_seconds;
     auto account = [&]() {
         state.wall_seconds =
-            wall_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            wall_before +
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         state.cpu_seconds = cpu_before + (process_cpu_seconds() - cpu0);
     };
     auto save = [&]() {
@@ -116,18 +119,24 @@ LoopResult run_training_loop(const LoopOptions& o, data::DataLoader& train,
         batches.next(b);
         params.zero_grad();
         StepResult sr = h.step(b, state.step);
-        RPF_CHECK(std::isfinite(sr.loss), o.name, ": loss became ", sr.loss, " at step ", state.step,
-                  " (lower --lr); the last checkpoint is intact");
+        RPF_CHECK(std::isfinite(sr.loss), o.name, ": loss became ", sr.loss, " at step ",
+                  state.step, " (lower --lr); the last checkpoint is intact");
         const float lr = h.lr(state.step);
         const double gnorm = adamw.step(lr, o.clip);
         if (h.after_update) h.after_update();
         ++state.step;
-        r.loss_ema = state.step == start + 1 ? sr.loss : kLossEma * r.loss_ema + (1 - kLossEma) * sr.loss;
+        r.loss_ema =
+            state.step == start + 1 ? sr.loss : kLossEma * r.loss_ema + (1 - kLossEma) * sr.loss;
         if (state.step % o.log_every == 0 || state.step == o.steps) {
             account();
-            nlohmann::json j = {{"step", state.step}, {"epoch", batches.epoch()}, {"loss", sr.loss},
-                                {"loss_ema", r.loss_ema}, {"lr", lr}, {"grad_norm", gnorm},
-                                {"steps_per_s", bar.rate()}, {"wall_s", state.wall_seconds},
+            nlohmann::json j = {{"step", state.step},
+                                {"epoch", batches.epoch()},
+                                {"loss", sr.loss},
+                                {"loss_ema", r.loss_ema},
+                                {"lr", lr},
+                                {"grad_norm", gnorm},
+                                {"steps_per_s", bar.rate()},
+                                {"wall_s", state.wall_seconds},
                                 {"cpu_s", state.cpu_seconds}};
             for (auto it = sr.log.begin(); it != sr.log.end(); ++it) j[it.key()] = it.value();
             log << j.dump() << "\n";
@@ -138,7 +147,8 @@ LoopResult run_training_loop(const LoopOptions& o, data::DataLoader& train,
             std::snprintf(extra, sizeof(extra), "loss %.4f lr %.2g", r.loss_ema, lr);
             bar.update(state.step, extra);
         }
-        const bool val_now = o.val_every > 0 && state.step % o.val_every == 0 && state.step < o.steps;
+        const bool val_now =
+            o.val_every > 0 && state.step % o.val_every == 0 && state.step < o.steps;
         if (val_now) {
             if (h.before_validation) h.before_validation();
             validate();

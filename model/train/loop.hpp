@@ -43,7 +43,7 @@ struct LoopOptions {
     int64_t ckpt_every = 100;  // 0: only at the end
     int64_t val_every = 0;     // 0: only at the end
     int64_t log_every = 10;
-    double clip = 0;           // gradient-norm clipping (0: off)
+    double clip = 0;  // gradient-norm clipping (0: off)
     bool progress = true;
 };
 
@@ -100,7 +100,8 @@ std::vector<std::shared_ptr<data::Dataset>> open_training_split(
 
 // The training stream's loader: shuffled by (seed, epoch), whole batches only, the training
 // pipeline (random scale, global and per-part rotations, as the official runs).
-data::LoaderOptions training_loader_options(int batch_size, uint64_t seed, int workers, int num_points);
+data::LoaderOptions training_loader_options(int batch_size, uint64_t seed, int workers,
+                                            int num_points);
 
 // Seconds of CPU time used by this process (user + system).
 double process_cpu_seconds();

@@ -95,8 +95,8 @@ nlohmann::json overlap_eval_json(const OverlapEval& r) {
         {"predicted_rate", v.predicted_rate},
         {"objects", r.objects},
         {"points", v.points},
-        {"counts", {{"tp", r.counts.tp}, {"fp", r.counts.fp}, {"tn", r.counts.tn},
-                    {"fn", r.counts.fn}}}};
+        {"counts",
+         {{"tp", r.counts.tp}, {"fp", r.counts.fp}, {"tn", r.counts.tn}, {"fn", r.counts.fn}}}};
     for (const auto& [name, c] : r.per_dataset) {
         const OverlapMetrics dm = overlap_metrics(c);
         j["per_dataset"][name] = {{"f1", dm.f1},
@@ -133,7 +133,8 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     if ((o.resume || o.require_resume) && path_exists(last)) {
         m = load_overlap_model(dev, last, &resume_st);
         auto it = resume_st.metadata.find("train_state");
-        RPF_CHECK(it != resume_st.metadata.end(), last, ": not a training checkpoint (no train_state)");
+        RPF_CHECK(it != resume_st.metadata.end(), last,
+                  ": not a training checkpoint (no train_state)");
         state = train_state_from_json(it->second, last);
         state.best_metric = "f1";
         if (state.num_points <= 0) state.num_points = o.num_points;
@@ -147,20 +148,23 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     }
     state.preset = m->spec.preset;
     if (state.num_points <= 0)
-        state.num_points = flow_preset(m->spec.preset.empty() ? "small" : m->spec.preset).num_points;
+        state.num_points =
+            flow_preset(m->spec.preset.empty() ? "small" : m->spec.preset).num_points;
     const int num_points = state.num_points;
     // The schedule follows the command line (the same command resumes exactly); the stored
     // period is informational.
     const int64_t period =
         o.restart_period > 0 ? o.restart_period : std::max<int64_t>(1, o.steps / 6);
-    state.recipe = {{"restart_period", period}, {"lr", o.lr},           {"weight_decay", o.weight_decay},
-                    {"batch", o.batch_size},    {"overlap_tau", o.overlap_tau}, {"clip", o.clip}};
+    state.recipe = {{"restart_period", period},       {"lr", o.lr},
+                    {"weight_decay", o.weight_decay}, {"batch", o.batch_size},
+                    {"overlap_tau", o.overlap_tau},   {"clip", o.clip}};
 
     ag::AdamW opt(m->params, ops::AdamWConfig{o.lr, 0.9f, 0.999f, 1e-8f, o.weight_decay});
     if (resumed) load_parameters(resume_st, m->params, false, &opt);
     resume_st = SafeTensors();
 
-    data::LoaderOptions lo = training_loader_options(o.batch_size, state.seed, o.workers, num_points);
+    data::LoaderOptions lo =
+        training_loader_options(o.batch_size, state.seed, o.workers, num_points);
     lo.pipeline.compute_overlap = true;
     lo.pipeline.overlap_tau = tau;
     data::DataLoader train(open_split(o, "train"), lo);
@@ -171,8 +175,8 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
     std::unique_ptr<data::DataLoader> val =
         open_validation(o.data_root, o.datasets, o.on_bad, vo, "rpf pretrain");
 
-    BnRecalibrator recal(*m->encoder, [&] { return open_split(o, "train"); }, lo,
-                         o.bn_recalibrate);
+    BnRecalibrator recal(
+        *m->encoder, [&] { return open_split(o, "train"); }, lo, o.bn_recalibrate);
 
     auto log = open_training_log(o.out_dir, resumed, "rpf pretrain");
     std::fprintf(stderr,
@@ -221,17 +225,20 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
                 if (it.key() != "counts") j["val_" + it.key()] = it.value();
             *log << j.dump() << "\n";
             log->flush();
-            std::fprintf(stderr,
-                         "\nrpf pretrain: step %lld validation: loss %.4f accuracy %.4f precision %.4f "
-                         "recall %.4f F1 %.4f (%d objects, %.1f%% positive)\n",
-                         (long long)state.step, r.loss, r.metrics.accuracy, r.metrics.precision,
-                         r.metrics.recall, r.metrics.f1, r.objects, 100.0 * r.metrics.positive_rate);
+            std::fprintf(
+                stderr,
+                "\nrpf pretrain: step %lld validation: loss %.4f accuracy %.4f precision %.4f "
+                "recall %.4f F1 %.4f (%d objects, %.1f%% positive)\n",
+                (long long)state.step, r.loss, r.metrics.accuracy, r.metrics.precision,
+                r.metrics.recall, r.metrics.f1, r.objects, 100.0 * r.metrics.positive_rate);
             for (const auto& [name, c] : r.per_dataset) {
                 const OverlapMetrics dm = overlap_metrics(c);
-                std::fprintf(stderr, "    %s: F1 %.4f precision %.4f recall %.4f (%.1f%% positive)\n",
-                             name.c_str(), dm.f1, dm.precision, dm.recall, 100.0 * dm.positive_rate);
+                std::fprintf(
+                    stderr, "    %s: F1 %.4f precision %.4f recall %.4f (%.1f%% positive)\n",
+                    name.c_str(), dm.f1, dm.precision, dm.recall, 100.0 * dm.positive_rate);
             }
-            if (state.improve(r.metrics.f1)) save_overlap_model(best_path, *m, nullptr, to_json(state));
+            if (state.improve(r.metrics.f1))
+                save_overlap_model(best_path, *m, nullptr, to_json(state));
         };
     hooks.save_checkpoint = [&] { save_overlap_model(last, *m, &opt, to_json(state)); };
     hooks.finish = [&] {
@@ -239,7 +246,8 @@ PretrainSummary pretrain_encoder(Device& dev, const PretrainOptions& o) {
         sum.encoder_path = enc_path;
     };
 
-    const LoopOptions lopt{"rpf pretrain", o.steps, o.ckpt_every, o.val_every, o.log_every, o.clip, o.progress};
+    const LoopOptions lopt{"rpf pretrain", o.steps, o.ckpt_every, o.val_every,
+                           o.log_every,    o.clip,  o.progress};
     m->set_training(true);
     LoopResult lr = run_training_loop(lopt, train, m->params, opt, state, *log, hooks);
     sum.steps_done = lr.steps_done;

@@ -27,7 +27,7 @@ struct OverlapEval {
     OverlapCounts counts;
     OverlapMetrics metrics;  // over every point of the evaluated objects (micro average)
     std::map<std::string, OverlapCounts> per_dataset;  // the same counts, dataset by dataset
-    double loss = 0;         // BCE, mean over every point
+    double loss = 0;                                   // BCE, mean over every point
     int objects = 0;
     double seconds = 0;
 };
@@ -60,15 +60,16 @@ struct PretrainOptions {
     int val_limit = 100;    // validation objects PER DATASET (0: the whole split)
     int64_t ckpt_every = 100;
     int64_t log_every = 10;
-    bool resume = true;                    // continue from DIR/last.safetensors when it exists
-    bool require_resume = false;           // --resume: fail when there is nothing to resume
+    bool resume = true;           // continue from DIR/last.safetensors when it exists
+    bool require_resume = false;  // --resume: fail when there is nothing to resume
     // normalized (default): tau in the frame the labels are computed in; official: the
     // official unit mix-up, right only for data in about unit-size file units
     // (datasets/README.md, "Overlap labels and the tau unit mismatch").
     std::string overlap_tau = "normalized";
     std::string on_bad = "fail";
     // Training batches over which the BatchNorm running statistics are recomputed before each
-    // validation and at the end (model/train/bn_recalibration.hpp); 0: off (the official behaviour).
+    // validation and at the end (model/train/bn_recalibration.hpp); 0: off (the official
+    // behaviour).
     int bn_recalibrate = 32;
     bool progress = true;
 };

@@ -13,18 +13,20 @@ LrSchedule parse_lr_schedule(const std::string& s) {
     throw Error("--lr-schedule must be multistep or cosine, got '" + s + "'");
 }
 
-std::string lr_schedule_name(LrSchedule s) { return s == LrSchedule::kCosine ? "cosine" : "multistep"; }
+std::string lr_schedule_name(LrSchedule s) {
+    return s == LrSchedule::kCosine ? "cosine" : "multistep";
+}
 
 void check_lr_schedule(const LrScheduleConfig& c) {
-    RPF_CHECK(std::isfinite(c.base) && c.base >= 0 && c.base <= 1, "--lr must be in [0, 1], got ", c.base);
+    RPF_CHECK(std::isfinite(c.base) && c.base >= 0 && c.base <= 1, "--lr must be in [0, 1], got ",
+              c.base);
     RPF_CHECK(c.total_steps >= 1, "--steps must be >= 1, got ", c.total_steps);
     RPF_CHECK(c.warmup_steps >= 0 && c.warmup_steps < c.total_steps,
               "--warmup-steps must be in [0, --steps), got ", c.warmup_steps, " with --steps ",
               c.total_steps);
     RPF_CHECK(std::isfinite(c.gamma) && c.gamma > 0 && c.gamma <= 1,
               "--lr-gamma must be in (0, 1], got ", c.gamma);
-    for (int64_t m : c.milestones)
-        RPF_CHECK(m > 0, "--milestones must be positive steps, got ", m);
+    for (int64_t m : c.milestones) RPF_CHECK(m > 0, "--milestones must be positive steps, got ", m);
     RPF_CHECK(std::isfinite(c.min_lr) && c.min_lr >= 0 && c.min_lr <= c.base,
               "--min-lr must be in [0, --lr], got ", c.min_lr);
 }
@@ -39,7 +41,8 @@ float lr_at(const LrScheduleConfig& c, int64_t step) {
     }
     std::vector<int64_t> ms = c.milestones;
     if (ms.empty())
-        for (double f : {0.5, 0.6, 0.7, 0.8, 0.9}) ms.push_back(static_cast<int64_t>(f * c.total_steps));
+        for (double f : {0.5, 0.6, 0.7, 0.8, 0.9})
+            ms.push_back(static_cast<int64_t>(f * c.total_steps));
     float lr = c.base;
     for (int64_t m : ms)
         if (step >= m) lr *= c.gamma;

@@ -9,7 +9,8 @@ namespace rpf {
 
 bool TrainState::improve(double value) {
     if (!std::isfinite(value)) return false;
-    const bool better = std::isnan(best_val) || (lower_is_better() ? value < best_val : value > best_val);
+    const bool better =
+        std::isnan(best_val) || (lower_is_better() ? value < best_val : value > best_val);
     if (better) best_val = value;
     return better;
 }

@@ -11,16 +11,16 @@
 namespace rpf {
 
 struct TrainState {
-    int64_t step = 0;            // optimizer steps done
-    uint64_t seed = 0;           // --seed of the run
-    int num_points = 0;          // points per object in training (inference reads it)
-    std::string preset;          // the preset the run was created with
+    int64_t step = 0;    // optimizer steps done
+    uint64_t seed = 0;   // --seed of the run
+    int num_points = 0;  // points per object in training (inference reads it)
+    std::string preset;  // the preset the run was created with
     // Best validation score so far and its name ("object_chamfer": lower is better; "f1":
     // higher is better); NaN before the first validation.
     std::string best_metric;
     double best_val = std::numeric_limits<double>::quiet_NaN();
     double wall_seconds = 0, cpu_seconds = 0;  // spent in the loop, summed over resumed runs
-    int64_t ema_updates = 0;     // EMA of the weights: averaged steps (0: none)
+    int64_t ema_updates = 0;                   // EMA of the weights: averaged steps (0: none)
     double ema_decay = 0;
     nlohmann::json recipe = nlohmann::json::object();  // the run's settings (informational)
 

@@ -7,20 +7,20 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <functional>
 
 #include "host/file_io.hpp"
 #include "host/progress.hpp"
-#include "model/train/bn_recalibration.hpp"
-#include "model/io/bundle.hpp"
-#include "model/infer/pose.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
-#include "model/train/run_support.hpp"
+#include "model/infer/pose.hpp"
+#include "model/io/bundle.hpp"
 #include "model/io/convert.hpp"
-#include "model/train/ema.hpp"
 #include "model/io/encoder_checkpoint.hpp"
+#include "model/train/bn_recalibration.hpp"
+#include "model/train/ema.hpp"
+#include "model/train/run_support.hpp"
 
 namespace rpf {
 
@@ -30,7 +30,8 @@ namespace {
 // the training draws and the same at every validation.
 constexpr uint64_t kValSeedOffset = 12345;
 
-std::vector<std::shared_ptr<data::Dataset>> open_split(const TrainOptions& o, const std::string& split) {
+std::vector<std::shared_ptr<data::Dataset>> open_split(const TrainOptions& o,
+                                                       const std::string& split) {
     return open_training_split(o.data_root, o.datasets, o.on_bad, split);
 }
 
@@ -69,21 +70,26 @@ nlohmann::json recipe_json(const TrainOptions& o) {
 void check_train_options(const TrainOptions& o) {
     RPF_CHECK(!o.out_dir.empty(), "train: --out is required");
     RPF_CHECK(o.steps >= 1, "train: --steps must be >= 1, got ", o.steps);
-    RPF_CHECK(o.batch_size >= 1 && o.batch_size <= 4096, "train: --batch-size must be in [1, 4096], got ",
-              o.batch_size);
+    RPF_CHECK(o.batch_size >= 1 && o.batch_size <= 4096,
+              "train: --batch-size must be in [1, 4096], got ", o.batch_size);
     RPF_CHECK(o.num_points == 0 || (o.num_points >= 8 && o.num_points <= 1000000),
-              "train: --num-points must be in [8, 1000000] (or 0: the preset's), got ", o.num_points);
-    RPF_CHECK(std::isfinite(o.clip) && o.clip >= 0, "train: --clip must be >= 0 (0: off), got ", o.clip);
+              "train: --num-points must be in [8, 1000000] (or 0: the preset's), got ",
+              o.num_points);
+    RPF_CHECK(std::isfinite(o.clip) && o.clip >= 0, "train: --clip must be >= 0 (0: off), got ",
+              o.clip);
     RPF_CHECK(o.ema_decay == 0 || (o.ema_decay > 0 && o.ema_decay < 1),
               "train: --ema must be in (0, 1) (e.g. 0.999), got ", o.ema_decay);
     RPF_CHECK(o.val_every >= 0 && o.ckpt_every >= 0 && o.save_every >= 0 && o.log_every >= 1,
               "train: --val-every, --ckpt-every and --save-every must be >= 0, --log-every >= 1");
     RPF_CHECK(o.val_limit >= 1, "train: --val-limit must be >= 1, got ", o.val_limit);
-    RPF_CHECK(o.val_steps >= 1 && o.val_steps <= 10000, "train: --val-steps must be in [1, 10000], got ",
-              o.val_steps);
-    RPF_CHECK(o.workers >= 0 && o.workers <= 64, "train: --workers must be in [0, 64], got ", o.workers);
-    RPF_CHECK(o.encoder_hidden >= 1, "train: --encoder-hidden must be >= 1, got ", o.encoder_hidden);
-    RPF_CHECK(o.bn_recalibrate >= 0, "train: --bn-recalibrate must be >= 0, got ", o.bn_recalibrate);
+    RPF_CHECK(o.val_steps >= 1 && o.val_steps <= 10000,
+              "train: --val-steps must be in [1, 10000], got ", o.val_steps);
+    RPF_CHECK(o.workers >= 0 && o.workers <= 64, "train: --workers must be in [0, 64], got ",
+              o.workers);
+    RPF_CHECK(o.encoder_hidden >= 1, "train: --encoder-hidden must be >= 1, got ",
+              o.encoder_hidden);
+    RPF_CHECK(o.bn_recalibrate >= 0, "train: --bn-recalibrate must be >= 0, got ",
+              o.bn_recalibrate);
     RPF_CHECK(o.task == "assembly" || o.task == "registration",
               "train: --task must be assembly or registration, got '", o.task, "'");
     check_lr_schedule(schedule_of(o));
@@ -132,7 +138,8 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     check_train_options(o);
     mkdir(o.out_dir.c_str(), 0755);
     RPF_CHECK(path_exists(o.out_dir), "train: cannot create output folder ", o.out_dir);
-    const std::string last = o.out_dir + "/last.safetensors", best_path = o.out_dir + "/best.safetensors";
+    const std::string last = o.out_dir + "/last.safetensors",
+                      best_path = o.out_dir + "/best.safetensors";
 
     FlowConfig cfg = flow_preset(o.preset);
     if (o.num_points > 0) cfg.num_points = o.num_points;
@@ -146,11 +153,13 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     if (o.resume && path_exists(last)) {
         m = load_model(dev, last, &resume_st, /*ema_weights=*/false);
         auto it = resume_st.metadata.find("train_state");
-        RPF_CHECK(it != resume_st.metadata.end(), last, ": not a training checkpoint (no train_state)");
+        RPF_CHECK(it != resume_st.metadata.end(), last,
+                  ": not a training checkpoint (no train_state)");
         state = train_state_from_json(it->second, last);
         state.best_metric = "object_chamfer";
         if (state.seed != o.seed)
-            std::fprintf(stderr, "rpf train: %s was trained with --seed %llu; continuing with its seed\n",
+            std::fprintf(stderr,
+                         "rpf train: %s was trained with --seed %llu; continuing with its seed\n",
                          last.c_str(), (unsigned long long)state.seed);
         cfg = m->cfg;
         if (state.num_points > 0) cfg.num_points = state.num_points;
@@ -166,9 +175,9 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         EncoderCheckpointInfo info = encoder_checkpoint_info(est);
         RPF_CHECK(o.encoder.empty() || o.encoder == info.kind, o.encoder_ckpt, " holds a ",
                   info.kind, " encoder, but --encoder ", o.encoder, " was given");
-        RPF_CHECK(info.out_dim == cfg.in_dim, o.encoder_ckpt, ": the ", info.kind, " encoder gives ",
-                  info.out_dim, " features per point, the ", o.preset, " preset expects ", cfg.in_dim,
-                  " (pretrain with the same --preset)");
+        RPF_CHECK(info.out_dim == cfg.in_dim, o.encoder_ckpt, ": the ", info.kind,
+                  " encoder gives ", info.out_dim, " features per point, the ", o.preset,
+                  " preset expects ", cfg.in_dim, " (pretrain with the same --preset)");
         m = create_model_with_encoder(dev, cfg, flow_encoder_json(est), o.anchor_free, o.seed);
     } else if (o.encoder == "ptv3") {
         nlohmann::json ej = {{"kind", "ptv3"}};
@@ -185,8 +194,8 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         }
         m = create_model_with_encoder(dev, cfg, ej.dump(), o.anchor_free, o.seed);
     } else {
-        RPF_CHECK(o.encoder.empty() || o.encoder == "mlp", "train: --encoder must be mlp or ptv3, got '",
-                  o.encoder, "'");
+        RPF_CHECK(o.encoder.empty() || o.encoder == "mlp",
+                  "train: --encoder must be mlp or ptv3, got '", o.encoder, "'");
         m = create_model(dev, cfg, o.encoder_hidden, o.anchor_free, o.seed);
     }
     // The objective's timestep sampling follows the command line (also on resume: the same
@@ -204,8 +213,9 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         std::fprintf(stderr, "rpf train: %zu encoder tensors from %s\n", n, o.encoder_ckpt.c_str());
     }
     if (o.freeze_encoder) {
-        RPF_CHECK(resumed || !o.encoder_ckpt.empty() || !o.init_ckpt.empty(),
-                  "train: --freeze-encoder needs trained encoder weights (--encoder-ckpt or --init)");
+        RPF_CHECK(
+            resumed || !o.encoder_ckpt.empty() || !o.init_ckpt.empty(),
+            "train: --freeze-encoder needs trained encoder weights (--encoder-ckpt or --init)");
         int64_t frozen = 0;
         for (auto& p : m->params.all())
             if (p->name.rfind("encoder.", 0) == 0 || p->name.rfind("feature_extractor.", 0) == 0) {
@@ -230,7 +240,8 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
                       state.ema_decay, "; resume with the same --ema");
             ema->load(resume_st, state.ema_updates);
         } else if (ema && state.step > 0) {
-            std::fprintf(stderr, "rpf train: %s has no weight average; --ema starts it at step %lld\n",
+            std::fprintf(stderr,
+                         "rpf train: %s has no weight average; --ema starts it at step %lld\n",
                          last.c_str(), (long long)state.step);
         } else if (!ema && state.ema_updates > 0) {
             throw Error(last + " averages its weights (--ema " + std::to_string(state.ema_decay) +
@@ -240,7 +251,8 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     resume_st = SafeTensors();
     const LrScheduleConfig sched = schedule_of(o);
 
-    data::LoaderOptions lo = training_loader_options(o.batch_size, state.seed, o.workers, cfg.num_points);
+    data::LoaderOptions lo =
+        training_loader_options(o.batch_size, state.seed, o.workers, cfg.num_points);
     lo.pipeline.anchor_free = m->objective.anchor_free;
     data::DataLoader train(open_split(o, "train"), lo);
     RPF_CHECK(train.num_batches() > 0, "train: the training split has ", train.size(),
@@ -253,27 +265,31 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     vs.steps = o.val_steps;
     vs.seed = state.seed + kValSeedOffset;
 
-    BnRecalibrator recal(m->rf->encoder(), [&] { return open_split(o, "train"); }, lo,
-                         o.freeze_encoder ? 0 : o.bn_recalibrate);  // frozen: keep its statistics
+    BnRecalibrator recal(
+        m->rf->encoder(), [&] { return open_split(o, "train"); }, lo,
+        o.freeze_encoder ? 0 : o.bn_recalibrate);  // frozen: keep its statistics
 
     auto log = open_training_log(o.out_dir, resumed, "rpf train");
-    std::fprintf(stderr, "rpf train: %s preset (%lld parameters), %zu training objects, batch %d, "
-                 "%d points, %s, lr %.3g %s%s, t %s%s, device %s%s\n", o.preset.c_str(),
-                 (long long)m->params.num_parameters(), train.size(), o.batch_size, cfg.num_points,
-                 m->objective.anchor_free ? "anchor-free" : "anchor-fixed", o.lr,
-                 o.lr_schedule.c_str(),
-                 o.warmup_steps ? (" after " + std::to_string(o.warmup_steps) + " warm-up steps").c_str() : "",
-                 time_sampling_name(m->objective.t_sampling).c_str(),
-                 ema ? (", EMA " + std::to_string(o.ema_decay)).c_str() : "",
-                 dev.description().c_str(),
-                 resumed ? (", resuming at step " + std::to_string(state.step)).c_str() : "");
+    std::fprintf(
+        stderr,
+        "rpf train: %s preset (%lld parameters), %zu training objects, batch %d, "
+        "%d points, %s, lr %.3g %s%s, t %s%s, device %s%s\n",
+        o.preset.c_str(), (long long)m->params.num_parameters(), train.size(), o.batch_size,
+        cfg.num_points, m->objective.anchor_free ? "anchor-free" : "anchor-fixed", o.lr,
+        o.lr_schedule.c_str(),
+        o.warmup_steps ? (" after " + std::to_string(o.warmup_steps) + " warm-up steps").c_str()
+                       : "",
+        time_sampling_name(m->objective.t_sampling).c_str(),
+        ema ? (", EMA " + std::to_string(o.ema_decay)).c_str() : "", dev.description().c_str(),
+        resumed ? (", resuming at step " + std::to_string(state.step)).c_str() : "");
 
     auto checkpoint = [&](const std::string& path) {
         if (ema) {
             state.ema_updates = ema->updates();
             state.ema_decay = ema->decay();
         }
-        save_model(path, *m, &opt, to_json(state), ema ? ema->tensors() : std::map<std::string, StTensor>{});
+        save_model(path, *m, &opt, to_json(state),
+                   ema ? ema->tensors() : std::map<std::string, StTensor>{});
     };
     // Validation, BatchNorm recalibration and best.safetensors see the averaged weights.
     auto with_served_weights = [&](const std::function<void()>& f) {
@@ -300,25 +316,30 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
     hooks.lr = [&](int64_t step) { return lr_at(sched, step); };
     if (ema) hooks.after_update = [&] { ema->update(); };
     hooks.before_validation = [&] {
-        with_served_weights([&] { recal.run(dev, m->rf->mutable_encoder(), state.step, "rpf train"); });
+        with_served_weights(
+            [&] { recal.run(dev, m->rf->mutable_encoder(), state.step, "rpf train"); });
     };
     if (val)
         hooks.validate = [&] {
             EvalResult r;
-            with_served_weights([&] {
-                r = evaluate_flow(*m->rf, m->objective, *val, vs, mc, o.val_limit, false);
-            });
+            with_served_weights(
+                [&] { r = evaluate_flow(*m->rf, m->objective, *val, vs, mc, o.val_limit, false); });
             ++sum.validations;
             sum.last_val_part_accuracy = r.mean.part_accuracy;
             sum.last_val_chamfer = r.mean.object_chamfer;
-            nlohmann::json j = {{"step", state.step}, {"val_part_accuracy", r.mean.part_accuracy},
+            nlohmann::json j = {{"step", state.step},
+                                {"val_part_accuracy", r.mean.part_accuracy},
                                 {"val_object_chamfer", r.mean.object_chamfer},
                                 {"val_rotation_error_deg", r.mean.rotation_error_deg},
-                                {"val_objects", r.objects}, {"val_weights", ema ? "ema" : "raw"},
-                                {"wall_s", state.wall_seconds}, {"cpu_s", state.cpu_seconds}};
+                                {"val_objects", r.objects},
+                                {"val_weights", ema ? "ema" : "raw"},
+                                {"wall_s", state.wall_seconds},
+                                {"cpu_s", state.cpu_seconds}};
             *log << j.dump() << "\n";
             log->flush();
-            std::fprintf(stderr, "\nrpf train: step %lld validation%s: part accuracy %.4f, object chamfer %.6f (%d objects)\n",
+            std::fprintf(stderr,
+                         "\nrpf train: step %lld validation%s: part accuracy %.4f, object chamfer "
+                         "%.6f (%d objects)\n",
                          (long long)state.step, ema ? " (EMA weights)" : "", r.mean.part_accuracy,
                          r.mean.object_chamfer, r.objects);
             if (state.improve(r.mean.object_chamfer)) checkpoint(best_path);

@@ -13,8 +13,8 @@
 
 #include "datasets/dataset.hpp"
 #include "datasets/loader.hpp"
-#include "model/flow/config.hpp"
 #include "model/eval/metrics.hpp"
+#include "model/flow/config.hpp"
 #include "model/flow/rectified_flow.hpp"
 #include "model/train/loop.hpp"
 #include "model/train/schedule.hpp"
@@ -34,29 +34,30 @@ struct TrainOptions {
     bool anchor_free = true;
     int64_t steps = 1000;
     int batch_size = 8;
-    int num_points = 0;          // 0: the preset's num_points
+    int num_points = 0;  // 0: the preset's num_points
     float lr = 1e-4f;
     std::string lr_schedule = "multistep";  // official; or "cosine"
     int64_t warmup_steps = 0;               // linear warm-up before either schedule
     std::vector<int64_t> milestones;  // steps; empty: 50/60/70/80/90 % of `steps` (the official
                                       // [1000,1200,1400,1600,1800] of 2000 epochs, scaled)
     float lr_gamma = 0.5f;
-    float min_lr = 0.0f;              // cosine: the floor
+    float min_lr = 0.0f;  // cosine: the floor
     double clip = 0.5;
-    double ema_decay = 0;             // EMA of the weights (model/train/ema.hpp); 0: off (official)
+    double ema_decay = 0;  // EMA of the weights (model/train/ema.hpp); 0: off (official)
     // Timestep sampling (official: u_shaped, a 4, clamp 0.01); anchor_free is taken from above.
     FlowObjective objective;
     uint64_t seed = 0;
     int workers = 1;
-    int64_t val_every = 0;       // 0: only at the end
-    int val_limit = 32;          // validation objects
-    int val_steps = 20;          // Euler steps for validation sampling
+    int64_t val_every = 0;  // 0: only at the end
+    int val_limit = 32;     // validation objects
+    int val_steps = 20;     // Euler steps for validation sampling
     int64_t ckpt_every = 100;
     int64_t log_every = 10;
-    int64_t save_every = 0;      // also keep DIR/step-<S>.safetensors every N steps (0: never)
-    bool resume = true;          // continue from DIR/last.safetensors when it exists
-    std::string init_ckpt;       // start from these weights (fine-tuning)
-    std::string encoder_ckpt;    // pretrained encoder weights (`rpf pretrain` DIR/encoder.safetensors)
+    int64_t save_every = 0;  // also keep DIR/step-<S>.safetensors every N steps (0: never)
+    bool resume = true;      // continue from DIR/last.safetensors when it exists
+    std::string init_ckpt;   // start from these weights (fine-tuning)
+    std::string
+        encoder_ckpt;  // pretrained encoder weights (`rpf pretrain` DIR/encoder.safetensors)
     // Keep the (pretrained) encoder fixed: its parameters take no gradient and no AdamW update,
     // and it runs in eval mode (v1.0's frozen encoder; v1.1, the default here, fine-tunes it).
     bool freeze_encoder = false;

@@ -70,13 +70,15 @@ void write_ply_points(const fs::path& file, const float* pts, int64_t n) {
       << "\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
     char buf[128];
     for (int64_t i = 0; i < n; ++i) {
-        std::snprintf(buf, sizeof buf, "%.9g %.9g %.9g\n", pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]);
+        std::snprintf(buf, sizeof buf, "%.9g %.9g %.9g\n", pts[3 * i], pts[3 * i + 1],
+                      pts[3 * i + 2]);
         f << buf;
     }
 }
 
 // A safetensors file with one tensor and the given metadata (a model file of the wrong kind).
-void write_safetensors(const fs::path& file, const std::string& tensor, const nlohmann::json& meta) {
+void write_safetensors(const fs::path& file, const std::string& tensor,
+                       const nlohmann::json& meta) {
     nlohmann::json h;
     h["__metadata__"] = meta;
     h[tensor] = {{"dtype", "F32"}, {"shape", {2, 2}}, {"data_offsets", {0, 16}}};
@@ -119,7 +121,8 @@ std::vector<double> rows16(const nlohmann::json& m) {
 
 TEST_CASE("capi: versions, statuses, devices") {
     CHECK(rpf_abi_version() == RPF_ABI_VERSION);
-    CHECK(std::string(rpf_version_string()).find("ABI " + std::to_string(RPF_ABI_VERSION)) != std::string::npos);
+    CHECK(std::string(rpf_version_string()).find("ABI " + std::to_string(RPF_ABI_VERSION)) !=
+          std::string::npos);
     CHECK(std::string(rpf_status_name(RPF_ERR_BAD_INPUT)) == "RPF_ERR_BAD_INPUT");
     CHECK(std::string(rpf_status_name(12345)) == "RPF_ERR_UNKNOWN");
     CHECK(rpf_last_error() != nullptr);
@@ -168,7 +171,8 @@ TEST_CASE("capi: contexts, ABI mismatch and parameter structs") {
     } old{offsetof(rpf_assemble_params, integrator), 1, 2};
     full.seed = 0;  // Old has no seed: the default (0)
     rpf_result *a = nullptr, *b = nullptr;
-    REQUIRE(rpf_assemble(model().get(), pa.points.data(), nullptr, pa.sizes.data(), 2, &full, &a) == RPF_OK);
+    REQUIRE(rpf_assemble(model().get(), pa.points.data(), nullptr, pa.sizes.data(), 2, &full, &a) ==
+            RPF_OK);
     REQUIRE(rpf_assemble(model().get(), pa.points.data(), nullptr, pa.sizes.data(), 2,
                          reinterpret_cast<const rpf_assemble_params*>(&old), &b) == RPF_OK);
     rpf::api::Result ra(a), rb(b);
@@ -176,7 +180,8 @@ TEST_CASE("capi: contexts, ABI mismatch and parameter structs") {
     rpf_assemble_params zero;
     std::memset(&zero, 0, sizeof zero);
     rpf_result* r = nullptr;
-    CHECK(rpf_assemble(model().get(), pa.points.data(), nullptr, pa.sizes.data(), 2, &zero, &r) == RPF_ERR_INVALID_ARGUMENT);
+    CHECK(rpf_assemble(model().get(), pa.points.data(), nullptr, pa.sizes.data(), 2, &zero, &r) ==
+          RPF_ERR_INVALID_ARGUMENT);
     CHECK(last_error().find("struct_size is 0") != std::string::npos);
 }
 
@@ -205,30 +210,61 @@ TEST_CASE("capi: bad input gives a status and a message naming the problem") {
     bad_int.integrator = 7;
     bad_np.num_points = -5;
     std::vector<Case> cases = {
-        {"NULL model", RPF_ERR_INVALID_ARGUMENT, "model is NULL", [&] { return rpf_assemble(nullptr, P, nullptr, S, 2, &ok, &r); }},
-        {"NULL out", RPF_ERR_INVALID_ARGUMENT, "out is NULL", [&] { return rpf_assemble(m, P, nullptr, S, 2, &ok, nullptr); }},
-        {"NULL points", RPF_ERR_INVALID_ARGUMENT, "points is NULL", [&] { return rpf_assemble(m, nullptr, nullptr, S, 2, &ok, &r); }},
-        {"NULL sizes", RPF_ERR_INVALID_ARGUMENT, "part_sizes is NULL", [&] { return rpf_assemble(m, P, nullptr, nullptr, 2, &ok, &r); }},
-        {"zero parts", RPF_ERR_BAD_INPUT, "at least 2 parts", [&] { return rpf_assemble(m, P, nullptr, S, 0, &ok, &r); }},
-        {"one part", RPF_ERR_BAD_INPUT, "at least 2 parts are needed, got 1", [&] { return rpf_assemble(m, P, nullptr, S, 1, &ok, &r); }},
-        {"negative parts", RPF_ERR_BAD_INPUT, "got -3", [&] { return rpf_assemble(m, P, nullptr, S, -3, &ok, &r); }},
-        {"65 parts", RPF_ERR_BAD_INPUT, "more than the model takes (64)", [&] { return rpf_assemble(m, many.data(), nullptr, many_sizes.data(), 65, &ok, &r); }},
-        {"empty part", RPF_ERR_BAD_INPUT, "part 1 is empty", [&] { return rpf_assemble(m, P, nullptr, empty_sizes.data(), 3, &ok, &r); }},
-        {"NaN point", RPF_ERR_BAD_INPUT, "part 1 has a NaN or infinite coordinate (point 10)", [&] { return rpf_assemble(m, nan_pts.data(), nullptr, S, 2, &ok, &r); }},
-        {"Inf point", RPF_ERR_BAD_INPUT, "part 0 has a NaN or infinite coordinate (point 1)", [&] { return rpf_assemble(m, inf_pts.data(), nullptr, S, 2, &ok, &r); }},
-        {"NaN normal", RPF_ERR_BAD_INPUT, "part 1's normals has a NaN", [&] { return rpf_assemble(m, P, nan_pts.data(), S, 2, &ok, &r); }},
-        {"0 hypotheses", RPF_ERR_INVALID_ARGUMENT, "n_hypotheses must be >= 1", [&] { return rpf_assemble(m, P, nullptr, S, 2, &bad_k, &r); }},
-        {"0 steps", RPF_ERR_INVALID_ARGUMENT, "n_steps must be >= 1", [&] { return rpf_assemble(m, P, nullptr, S, 2, &bad_steps, &r); }},
-        {"bad integrator", RPF_ERR_INVALID_ARGUMENT, "integrator 7", [&] { return rpf_assemble(m, P, nullptr, S, 2, &bad_int, &r); }},
-        {"negative num_points", RPF_ERR_INVALID_ARGUMENT, "num_points must be >= 0", [&] { return rpf_assemble(m, P, nullptr, S, 2, &bad_np, &r); }},
-        {"register: empty source", RPF_ERR_BAD_INPUT, "the source is empty", [&] { float T[16]; return rpf_register(m, P, 0, P, 50, &ok, T, nullptr); }},
-        {"register: NULL target", RPF_ERR_INVALID_ARGUMENT, "the target.points is NULL", [&] { float T[16]; return rpf_register(m, P, 50, nullptr, 50, &ok, T, nullptr); }},
-        {"register: NULL T", RPF_ERR_INVALID_ARGUMENT, "T_target_source is NULL", [&] { return rpf_register(m, P, 50, P, 50, &ok, nullptr, nullptr); }},
-        {"mesh: face out of range", RPF_ERR_BAD_INPUT, "vertex index 99", [&] {
+        {"NULL model", RPF_ERR_INVALID_ARGUMENT, "model is NULL",
+         [&] { return rpf_assemble(nullptr, P, nullptr, S, 2, &ok, &r); }},
+        {"NULL out", RPF_ERR_INVALID_ARGUMENT, "out is NULL",
+         [&] { return rpf_assemble(m, P, nullptr, S, 2, &ok, nullptr); }},
+        {"NULL points", RPF_ERR_INVALID_ARGUMENT, "points is NULL",
+         [&] { return rpf_assemble(m, nullptr, nullptr, S, 2, &ok, &r); }},
+        {"NULL sizes", RPF_ERR_INVALID_ARGUMENT, "part_sizes is NULL",
+         [&] { return rpf_assemble(m, P, nullptr, nullptr, 2, &ok, &r); }},
+        {"zero parts", RPF_ERR_BAD_INPUT, "at least 2 parts",
+         [&] { return rpf_assemble(m, P, nullptr, S, 0, &ok, &r); }},
+        {"one part", RPF_ERR_BAD_INPUT, "at least 2 parts are needed, got 1",
+         [&] { return rpf_assemble(m, P, nullptr, S, 1, &ok, &r); }},
+        {"negative parts", RPF_ERR_BAD_INPUT, "got -3",
+         [&] { return rpf_assemble(m, P, nullptr, S, -3, &ok, &r); }},
+        {"65 parts", RPF_ERR_BAD_INPUT, "more than the model takes (64)",
+         [&] { return rpf_assemble(m, many.data(), nullptr, many_sizes.data(), 65, &ok, &r); }},
+        {"empty part", RPF_ERR_BAD_INPUT, "part 1 is empty",
+         [&] { return rpf_assemble(m, P, nullptr, empty_sizes.data(), 3, &ok, &r); }},
+        {"NaN point", RPF_ERR_BAD_INPUT, "part 1 has a NaN or infinite coordinate (point 10)",
+         [&] { return rpf_assemble(m, nan_pts.data(), nullptr, S, 2, &ok, &r); }},
+        {"Inf point", RPF_ERR_BAD_INPUT, "part 0 has a NaN or infinite coordinate (point 1)",
+         [&] { return rpf_assemble(m, inf_pts.data(), nullptr, S, 2, &ok, &r); }},
+        {"NaN normal", RPF_ERR_BAD_INPUT, "part 1's normals has a NaN",
+         [&] { return rpf_assemble(m, P, nan_pts.data(), S, 2, &ok, &r); }},
+        {"0 hypotheses", RPF_ERR_INVALID_ARGUMENT, "n_hypotheses must be >= 1",
+         [&] { return rpf_assemble(m, P, nullptr, S, 2, &bad_k, &r); }},
+        {"0 steps", RPF_ERR_INVALID_ARGUMENT, "n_steps must be >= 1",
+         [&] { return rpf_assemble(m, P, nullptr, S, 2, &bad_steps, &r); }},
+        {"bad integrator", RPF_ERR_INVALID_ARGUMENT, "integrator 7",
+         [&] { return rpf_assemble(m, P, nullptr, S, 2, &bad_int, &r); }},
+        {"negative num_points", RPF_ERR_INVALID_ARGUMENT, "num_points must be >= 0",
+         [&] { return rpf_assemble(m, P, nullptr, S, 2, &bad_np, &r); }},
+        {"register: empty source", RPF_ERR_BAD_INPUT, "the source is empty",
+         [&] {
+             float T[16];
+             return rpf_register(m, P, 0, P, 50, &ok, T, nullptr);
+         }},
+        {"register: NULL target", RPF_ERR_INVALID_ARGUMENT, "the target.points is NULL",
+         [&] {
+             float T[16];
+             return rpf_register(m, P, 50, nullptr, 50, &ok, T, nullptr);
+         }},
+        {"register: NULL T", RPF_ERR_INVALID_ARGUMENT, "T_target_source is NULL",
+         [&] { return rpf_register(m, P, 50, P, 50, &ok, nullptr, nullptr); }},
+        {"mesh: face out of range", RPF_ERR_BAD_INPUT, "vertex index 99",
+         [&] {
              const int32_t f[3] = {0, 1, 99};
              rpf_part parts[2] = {{P, nullptr, 50, f, 1}, {P + 150, nullptr, 50, f, 1}};
-             return rpf_assemble_parts(m, parts, 2, &ok, &r); }},
-        {"result: NULL", RPF_ERR_INVALID_ARGUMENT, "result is NULL", [&] { float o[32]; return rpf_result_get_poses(nullptr, 0, o); }},
+             return rpf_assemble_parts(m, parts, 2, &ok, &r);
+         }},
+        {"result: NULL", RPF_ERR_INVALID_ARGUMENT, "result is NULL",
+         [&] {
+             float o[32];
+             return rpf_result_get_poses(nullptr, 0, o);
+         }},
     };
     for (const auto& c : cases) {
         CAPTURE(c.what);
@@ -258,7 +294,8 @@ TEST_CASE("capi: model files: missing, corrupt, of the wrong kind") {
     CHECK(rpf_model_load(ctx().get(), corrupt.c_str(), &m) == RPF_ERR_BAD_MODEL);
     CHECK(last_error().find(corrupt.string()) != std::string::npos);
     const fs::path enc = t.path / "encoder.safetensors";
-    write_safetensors(enc, "encoder.mlp.0.weight", {{"encoder", R"({"kind":"mlp","out_dim":2,"hidden":2})"}});
+    write_safetensors(enc, "encoder.mlp.0.weight",
+                      {{"encoder", R"({"kind":"mlp","out_dim":2,"hidden":2})"}});
     CHECK(rpf_model_load(ctx().get(), enc.c_str(), &m) == RPF_ERR_BAD_MODEL);
     CHECK(last_error().find("not a flow model") != std::string::npos);
     CHECK(last_error().find("rpf pretrain") != std::string::npos);
@@ -269,7 +306,8 @@ TEST_CASE("capi: model files: missing, corrupt, of the wrong kind") {
     CHECK(m == nullptr);
     CHECK(rpf_model_load(nullptr, nullptr, &m) == RPF_ERR_INVALID_ARGUMENT);
     char small[4];
-    CHECK(rpf_default_model_path(RPF_TASK_ASSEMBLY, small, sizeof small) == RPF_ERR_INVALID_ARGUMENT);
+    CHECK(rpf_default_model_path(RPF_TASK_ASSEMBLY, small, sizeof small) ==
+          RPF_ERR_INVALID_ARGUMENT);
     CHECK(rpf_default_model_path(7, small, sizeof small) == RPF_ERR_INVALID_ARGUMENT);
     char buf[4096];
     REQUIRE(rpf_default_model_path(RPF_TASK_ASSEMBLY, buf, sizeof buf) == RPF_OK);
@@ -283,7 +321,8 @@ TEST_CASE("capi: model files: missing, corrupt, of the wrong kind") {
 
 TEST_CASE("capi: the last error is per thread") {
     rpf_result* r = nullptr;
-    CHECK(rpf_assemble(nullptr, nullptr, nullptr, nullptr, 2, nullptr, &r) == RPF_ERR_INVALID_ARGUMENT);
+    CHECK(rpf_assemble(nullptr, nullptr, nullptr, nullptr, 2, nullptr, &r) ==
+          RPF_ERR_INVALID_ARGUMENT);
     const std::string mine = last_error();
     std::string theirs;
     std::thread th([&] {
@@ -343,7 +382,8 @@ TEST_CASE("capi: deterministic, seeded, progress and abort") {
     CHECK(k2.score(0) <= k2.score(1));
     cnt.stop_at = 3;
     rpf_result* r = nullptr;
-    CHECK(rpf_assemble(m.get(), pa.points.data(), nullptr, pa.sizes.data(), 2, &p, &r) == RPF_ERR_ABORTED);
+    CHECK(rpf_assemble(m.get(), pa.points.data(), nullptr, pa.sizes.data(), 2, &p, &r) ==
+          RPF_ERR_ABORTED);
     CHECK(cnt.calls == 3);
     CHECK(r == nullptr);
     CHECK(last_error().find("progress callback") != std::string::npos);
@@ -399,12 +439,14 @@ TEST_CASE("capi: a sampler of the caller's own over rpf_encode / rpf_velocity / 
     p.noise = noise.data();
     rpf::api::Result lib = m.assemble(pa.points, pa.sizes, p);
     auto theirs = lib.poses(0);
-    for (size_t i = 0; i < mine.size(); ++i) CHECK(mine[i] == doctest::Approx(theirs[i]).epsilon(1e-6));
+    for (size_t i = 0; i < mine.size(); ++i)
+        CHECK(mine[i] == doctest::Approx(theirs[i]).epsilon(1e-6));
     CHECK(score == doctest::Approx(lib.score(0)).epsilon(1e-9));
 
     std::vector<float> v(size_t(N) * 3);
     const float bad_t = 1.5f;
-    CHECK(rpf_velocity(m.get(), lat.get(), x.data(), &bad_t, 1, v.data()) == RPF_ERR_INVALID_ARGUMENT);
+    CHECK(rpf_velocity(m.get(), lat.get(), x.data(), &bad_t, 1, v.data()) ==
+          RPF_ERR_INVALID_ARGUMENT);
     CHECK(last_error().find("outside [0, 1]") != std::string::npos);
     const float t0 = 0.5f;
     CHECK(rpf_velocity(m.get(), lat.get(), x.data(), &t0, 0, v.data()) == RPF_ERR_INVALID_ARGUMENT);
@@ -412,7 +454,8 @@ TEST_CASE("capi: a sampler of the caller's own over rpf_encode / rpf_velocity / 
     nan_x[7] = NAN;
     CHECK(rpf_fit_poses(lat.get(), nan_x.data(), v.data(), nullptr) == RPF_ERR_BAD_INPUT);
     rpf::api::Model other(ctx());
-    CHECK(rpf_velocity(other.get(), lat.get(), x.data(), &t0, 1, v.data()) == RPF_ERR_INVALID_ARGUMENT);
+    CHECK(rpf_velocity(other.get(), lat.get(), x.data(), &t0, 1, v.data()) ==
+          RPF_ERR_INVALID_ARGUMENT);
     CHECK(last_error().find("another model") != std::string::npos);
 }
 
@@ -422,11 +465,12 @@ TEST_CASE("capi: the CLI and the C API give the same poses (assemble, register)"
     write_ply_points(t.path / "a.ply", pa.points.data(), 140);
     write_ply_points(t.path / "b.ply", pa.points.data() + 3 * 140, 140);
     const std::string cli = RPF_CLI;
-    const std::string args = " --steps 3 --seed 8 --generations 2 --no-preview --ckpt " +
-                             std::string(RPF_SHIPPED_MODEL);
+    const std::string args =
+        " --steps 3 --seed 8 --generations 2 --no-preview --ckpt " + std::string(RPF_SHIPPED_MODEL);
     const std::string out = (t.path / "asm").string();
-    REQUIRE(std::system((cli + " assemble " + (t.path / "a.ply").string() + " " + (t.path / "b.ply").string() +
-                         " --out " + out + args + " > /dev/null 2>&1").c_str()) == 0);
+    REQUIRE(std::system((cli + " assemble " + (t.path / "a.ply").string() + " " +
+                         (t.path / "b.ply").string() + " --out " + out + args + " > /dev/null 2>&1")
+                            .c_str()) == 0);
     nlohmann::json j = nlohmann::json::parse(std::ifstream(out + "/poses.json"));
     AssembleParams p = quick(3, 8);
     p.n_hypotheses = 2;
@@ -435,20 +479,24 @@ TEST_CASE("capi: the CLI and the C API give the same poses (assemble, register)"
     REQUIRE(j["hypotheses"].size() == 2);
     for (int k = 0; k < 2; ++k) {
         auto T = r.poses(k);
-        CHECK(j["hypotheses"][k]["score"].get<double>() == doctest::Approx(r.score(k)).epsilon(1e-12));
+        CHECK(j["hypotheses"][k]["score"].get<double>() ==
+              doctest::Approx(r.score(k)).epsilon(1e-12));
         for (int part = 0; part < 2; ++part) {
             auto file = rows16(j["hypotheses"][k]["parts"][part]["transform"]);
-            for (int i = 0; i < 16; ++i) CHECK(file[size_t(i)] == doctest::Approx(T[size_t(16 * part + i)]).epsilon(1e-12));
+            for (int i = 0; i < 16; ++i)
+                CHECK(file[size_t(i)] == doctest::Approx(T[size_t(16 * part + i)]).epsilon(1e-12));
         }
     }
 
     const std::string reg = (t.path / "reg").string();
-    REQUIRE(std::system((cli + " register " + (t.path / "a.ply").string() + " " + (t.path / "b.ply").string() +
-                         " --out " + reg + args + " > /dev/null 2>&1").c_str()) == 0);
+    REQUIRE(std::system((cli + " register " + (t.path / "a.ply").string() + " " +
+                         (t.path / "b.ply").string() + " --out " + reg + args + " > /dev/null 2>&1")
+                            .c_str()) == 0);
     nlohmann::json rj = nlohmann::json::parse(std::ifstream(reg + "/registration.json"));
     float T[16];
     rpf_result* all = nullptr;
-    REQUIRE(rpf_register(m.get(), pa.points.data(), 140, pa.points.data() + 3 * 140, 140, &p, T, &all) == RPF_OK);
+    REQUIRE(rpf_register(m.get(), pa.points.data(), 140, pa.points.data() + 3 * 140, 140, &p, T,
+                         &all) == RPF_OK);
     rpf::api::Result ra(all);
     auto file = rows16(rj["T_target_source"]);
     auto best = ra.poses(0);
@@ -496,7 +544,8 @@ std::vector<double> mul4(const std::vector<double>& A, const std::vector<double>
     std::vector<double> C(16, 0.0);
     for (int i = 0; i < 4; ++i)
         for (int j = 0; j < 4; ++j)
-            for (int k = 0; k < 4; ++k) C[size_t(4 * i + j)] += A[size_t(4 * i + k)] * B[size_t(4 * k + j)];
+            for (int k = 0; k < 4; ++k)
+                C[size_t(4 * i + j)] += A[size_t(4 * i + k)] * B[size_t(4 * k + j)];
     return C;
 }
 std::vector<double> translation(double x, double y, double z) {
@@ -526,12 +575,14 @@ TEST_CASE("capi: poses are in the parts' own frames (anchor-free: moving a part 
     const AssembleParams p = quick(3, 4);
     auto A = m.assemble(pa.points, pa.sizes, p).poses(0);
     auto B = m.assemble(all.points, all.sizes, p).poses(0);
-    const std::vector<double> Dinv = translation(-d[0], -d[1], -d[2]), D = translation(d[0], d[1], d[2]);
+    const std::vector<double> Dinv = translation(-d[0], -d[1], -d[2]),
+                              D = translation(d[0], d[1], d[2]);
     for (int part = 0; part < 2; ++part) {
         const std::vector<double> Ai(A.begin() + 16 * part, A.begin() + 16 * (part + 1));
         auto expect = mul4(mul4(D, Ai), Dinv);
         for (int i = 0; i < 16; ++i)
-            CHECK(B[size_t(16 * part + i)] == doctest::Approx(expect[size_t(i)]).epsilon(1e-4).scale(1.0));
+            CHECK(B[size_t(16 * part + i)] ==
+                  doctest::Approx(expect[size_t(i)]).epsilon(1e-4).scale(1.0));
     }
     // normals given (unit, arbitrary but fixed): estimated ones would face the origin, which moves
     std::vector<float> nrm(size_t(160) * 3);
@@ -540,10 +591,12 @@ TEST_CASE("capi: poses are in the parts' own frames (anchor-free: moving a part 
         nrm[i] = float(std::cos(a)), nrm[i + 1] = 0.f, nrm[i + 2] = float(std::sin(a));
     }
     auto reg = [&](const std::vector<float>& src, const std::vector<float>& tgt) {
-        const rpf_part s{src.data(), nrm.data(), 160, nullptr, 0}, t{tgt.data(), nrm.data(), 160, nullptr, 0};
+        const rpf_part s{src.data(), nrm.data(), 160, nullptr, 0},
+            t{tgt.data(), nrm.data(), 160, nullptr, 0};
         return m.register_parts(s, t, p).all.poses(0);
     };
-    const std::vector<float> src(pa.points.begin() + 3 * 160, pa.points.end()), tgt(pa.points.begin(), pa.points.begin() + 3 * 160);
+    const std::vector<float> src(pa.points.begin() + 3 * 160, pa.points.end()),
+        tgt(pa.points.begin(), pa.points.begin() + 3 * 160);
     const std::vector<float> src_moved(moved.points.begin() + 3 * 160, moved.points.end());
     std::vector<float> tgt_moved = tgt;
     for (size_t i = 0; i < tgt_moved.size(); ++i) tgt_moved[i] += float(d[i % 3]);
@@ -556,4 +609,3 @@ TEST_CASE("capi: poses are in the parts' own frames (anchor-free: moving a part 
         CHECK(Tt[size_t(i)] == doctest::Approx(et[size_t(i)]).epsilon(1e-4).scale(1.0));
     }
 }
-

@@ -32,8 +32,8 @@ void probabilities(const Vec& q, const Vec& k, int b, int n, int h, int H, int D
 }
 }  // namespace
 
-void attention_fwd(const Vec& q, const Vec& k, const Vec& v, const std::vector<int32_t>& cu,
-                   int H, int D, double scale, Vec* o, Vec* lse) {
+void attention_fwd(const Vec& q, const Vec& k, const Vec& v, const std::vector<int32_t>& cu, int H,
+                   int D, double scale, Vec* o, Vec* lse) {
     const int T = cu.back();
     const size_t W = size_t(H) * D;
     o->assign(size_t(T) * W, 0.0);

@@ -13,7 +13,7 @@ using Vec = std::vector<double>;
 void attention_fwd(const Vec& q, const Vec& k, const Vec& v, const std::vector<int32_t>& cu,
                    int heads, int head_dim, double scale, Vec* o, Vec* lse);
 void attention_bwd(const Vec& q, const Vec& k, const Vec& v, const Vec& dout,
-                   const std::vector<int32_t>& cu, int heads, int head_dim, double scale,
-                   Vec* dq, Vec* dk, Vec* dv);
+                   const std::vector<int32_t>& cu, int heads, int head_dim, double scale, Vec* dq,
+                   Vec* dk, Vec* dv);
 
 }  // namespace rpf::ref

@@ -55,8 +55,9 @@ Vec segment_reduce_bwd(const Vec& dy, int c, const Idx& offsets, const Idx& perm
             int row = perm.empty() ? p : perm[p];
             for (int j = 0; j < c; ++j) {
                 double g = dy[size_t(s) * c + j];
-                double v = mode == 0 ? g : mode == 1 ? g / len
-                                                     : (argmax[size_t(s) * c + j] == row ? g : 0.0);
+                double v = mode == 0   ? g
+                           : mode == 1 ? g / len
+                                       : (argmax[size_t(s) * c + j] == row ? g : 0.0);
                 dx[size_t(row) * c + j] += v;
             }
         }

@@ -28,8 +28,8 @@ double bce_with_logits(const std::vector<double>& x, const std::vector<double>& 
     return s / double(x.size());
 }
 
-std::vector<double> bce_with_logits_grad(const std::vector<double>& x,
-                                         const std::vector<double>& y, double dloss) {
+std::vector<double> bce_with_logits_grad(const std::vector<double>& x, const std::vector<double>& y,
+                                         double dloss) {
     std::vector<double> g(x.size());
     for (size_t i = 0; i < x.size(); ++i)
         g[i] = (1.0 / (1.0 + std::exp(-x[i])) - y[i]) / double(x.size()) * dloss;

@@ -71,8 +71,8 @@ Vec adaln_modulate_fwd(const Vec& x, const Vec& scale, const Vec& shift, int b, 
     return y;
 }
 
-void adaln_modulate_bwd(const Vec& x, const Vec& scale, const Vec& dy, int b, int n, int c,
-                        Vec* dx, Vec* dscale, Vec* dshift) {
+void adaln_modulate_bwd(const Vec& x, const Vec& scale, const Vec& dy, int b, int n, int c, Vec* dx,
+                        Vec* dscale, Vec* dshift) {
     dx->assign(x.size(), 0.0);
     dscale->assign(size_t(b) * c, 0.0);
     dshift->assign(size_t(b) * c, 0.0);
@@ -140,9 +140,8 @@ void column_stats(const Vec& x, int n, int c, Vec* mean, Vec* var) {
 }
 }  // namespace
 
-Vec batch_norm_fwd(const Vec& x, int n, int c, const Vec& gamma, const Vec& beta,
-                   Vec& running_mean, Vec& running_var, bool training, double momentum,
-                   double eps) {
+Vec batch_norm_fwd(const Vec& x, int n, int c, const Vec& gamma, const Vec& beta, Vec& running_mean,
+                   Vec& running_var, bool training, double momentum, double eps) {
     Vec mean, var;
     if (training) {
         column_stats(x, n, c, &mean, &var);

@@ -17,8 +17,8 @@ Vec layer_norm_bwd(const Vec& x, const Vec& dy, int rows, int c, const Vec& gamm
 
 // x (b, n, c); scale, shift (b, c) contiguous.
 Vec adaln_modulate_fwd(const Vec& x, const Vec& scale, const Vec& shift, int b, int n, int c);
-void adaln_modulate_bwd(const Vec& x, const Vec& scale, const Vec& dy, int b, int n, int c,
-                        Vec* dx, Vec* dscale, Vec* dshift);
+void adaln_modulate_bwd(const Vec& x, const Vec& scale, const Vec& dy, int b, int n, int c, Vec* dx,
+                        Vec* dscale, Vec* dshift);
 
 // x (t, h*d) contiguous; gamma (h, d).
 Vec qk_norm_fwd(const Vec& x, const Vec& gamma, int t, int h, int d, double eps);
@@ -27,9 +27,8 @@ void qk_norm_bwd(const Vec& x, const Vec& gamma, const Vec& dy, int t, int h, in
 
 // x (n, c). Train: batch stats (biased variance), running stats updated in place (unbiased).
 // Eval: running stats. mean_used/rstd_used (c) returned when non-null.
-Vec batch_norm_fwd(const Vec& x, int n, int c, const Vec& gamma, const Vec& beta,
-                   Vec& running_mean, Vec& running_var, bool training, double momentum,
-                   double eps);
+Vec batch_norm_fwd(const Vec& x, int n, int c, const Vec& gamma, const Vec& beta, Vec& running_mean,
+                   Vec& running_var, bool training, double momentum, double eps);
 void batch_norm_bwd(const Vec& x, const Vec& dy, int n, int c, const Vec& gamma,
                     const Vec& running_mean, const Vec& running_var, bool training, double eps,
                     Vec* dx, Vec* dgamma, Vec* dbeta);

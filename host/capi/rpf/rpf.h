@@ -55,37 +55,39 @@ extern "C" {
 /* ---- statuses ---------------------------------------------------------------------------- */
 typedef int32_t rpf_status;
 #define RPF_OK 0
-#define RPF_ERR_INVALID_ARGUMENT 1 /* a NULL pointer, a count or option out of range, an
-                                      uninitialised parameter struct (struct_size 0) */
-#define RPF_ERR_BAD_INPUT 2        /* the points: fewer than 2 or more parts than the model
-                                      takes, an empty part, NaN/Inf, zero extent, bad faces */
-#define RPF_ERR_NOT_FOUND 3        /* a file that does not exist (the model, the default model) */
-#define RPF_ERR_BAD_MODEL 4        /* a model file that is corrupt or not a flow model */
-#define RPF_ERR_DEVICE 5           /* OpenCL: no device, a failed call or kernel build */
-#define RPF_ERR_OUT_OF_MEMORY 6    /* host or device memory */
-#define RPF_ERR_ABI_MISMATCH 7     /* the caller was built against another rpf.h ABI */
-#define RPF_ERR_ABORTED 8          /* the progress callback asked to stop */
-#define RPF_ERR_INTERNAL 9         /* anything else: a bug, please report it */
+#define RPF_ERR_INVALID_ARGUMENT                            \
+    1 /* a NULL pointer, a count or option out of range, an \
+         uninitialised parameter struct (struct_size 0) */
+#define RPF_ERR_BAD_INPUT                                                                \
+    2                           /* the points: fewer than 2 or more parts than the model \
+                                   takes, an empty part, NaN/Inf, zero extent, bad faces */
+#define RPF_ERR_NOT_FOUND 3     /* a file that does not exist (the model, the default model) */
+#define RPF_ERR_BAD_MODEL 4     /* a model file that is corrupt or not a flow model */
+#define RPF_ERR_DEVICE 5        /* OpenCL: no device, a failed call or kernel build */
+#define RPF_ERR_OUT_OF_MEMORY 6 /* host or device memory */
+#define RPF_ERR_ABI_MISMATCH 7  /* the caller was built against another rpf.h ABI */
+#define RPF_ERR_ABORTED 8       /* the progress callback asked to stop */
+#define RPF_ERR_INTERNAL 9      /* anything else: a bug, please report it */
 
 /* "RPF_OK", "RPF_ERR_BAD_INPUT", ...; "RPF_ERR_UNKNOWN" for other values. Never NULL. */
 RPF_API const char* rpf_status_name(rpf_status status);
 
 /* ---- versions and errors ----------------------------------------------------------------- */
-RPF_API uint32_t rpf_abi_version(void);          /* == RPF_ABI_VERSION of the library's header */
-RPF_API const char* rpf_version_string(void);    /* "rpf-cl 0.1.0 (ABI 1)" */
+RPF_API uint32_t rpf_abi_version(void);       /* == RPF_ABI_VERSION of the library's header */
+RPF_API const char* rpf_version_string(void); /* "rpf-cl 0.1.0 (ABI 1)" */
 /* This thread's last failure message ("" when none yet). Never NULL; valid until this thread's
    next failing call. */
 RPF_API const char* rpf_last_error(void);
 
 /* ---- devices ----------------------------------------------------------------------------- */
 typedef struct rpf_device_info {
-    uint32_t struct_size;      /* set by the caller: sizeof(rpf_device_info) */
-    int32_t index;             /* as rpf_context_params.device takes it */
+    uint32_t struct_size; /* set by the caller: sizeof(rpf_device_info) */
+    int32_t index;        /* as rpf_context_params.device takes it */
     int32_t is_gpu, is_cpu;
-    int32_t is_default;        /* the device a context with .device = -1 uses */
+    int32_t is_default; /* the device a context with .device = -1 uses */
     uint32_t compute_units;
     uint64_t global_mem_bytes;
-    char name[128];            /* NUL-terminated, truncated if longer */
+    char name[128]; /* NUL-terminated, truncated if longer */
     char platform[128];
 } rpf_device_info;
 /* The number of OpenCL devices (0 when there is no platform: not an error). */
@@ -100,9 +102,9 @@ typedef struct rpf_latent rpf_latent;
 
 typedef struct rpf_context_params {
     uint32_t struct_size;
-    uint32_t abi_version;      /* RPF_ABI_VERSION of the caller's header (set by the init macro) */
-    int32_t device;            /* -1: as the CLI picks (RPF_DEVICE, else the first GPU, else
-                                  the first CPU); else an index of rpf_device_get_info */
+    uint32_t abi_version; /* RPF_ABI_VERSION of the caller's header (set by the init macro) */
+    int32_t device;       /* -1: as the CLI picks (RPF_DEVICE, else the first GPU, else
+                             the first CPU); else an index of rpf_device_get_info */
 } rpf_context_params;
 
 RPF_API void rpf_context_params_init_v(rpf_context_params* p, uint32_t struct_size,
@@ -148,19 +150,19 @@ RPF_API const char* rpf_model_task(const rpf_model* model);
 typedef int32_t (*rpf_progress_fn)(int64_t done, int64_t total, void* user_data);
 
 #define RPF_INTEGRATOR_EULER 0
-#define RPF_INTEGRATOR_RK2 1   /* Heun */
+#define RPF_INTEGRATOR_RK2 1 /* Heun */
 #define RPF_INTEGRATOR_RK4 2
 
 typedef struct rpf_assemble_params {
     uint32_t struct_size;
-    int32_t n_hypotheses;      /* K generations, ranked best first (default 1) */
-    int32_t n_steps;           /* ODE steps (default 50, the official value) */
-    int32_t integrator;        /* RPF_INTEGRATOR_* (default Euler) */
-    int32_t num_points;        /* points sampled over all parts; 0: the model's (default) */
-    int32_t deterministic;     /* PTv3 encoders: 1 = serialization orders unshuffled (default 0) */
-    uint64_t seed;             /* every random draw: sampling, noise, order shuffle (default 0) */
-    rpf_progress_fn progress;  /* NULL: none (default) */
-    void* user_data;           /* passed to progress */
+    int32_t n_hypotheses;     /* K generations, ranked best first (default 1) */
+    int32_t n_steps;          /* ODE steps (default 50, the official value) */
+    int32_t integrator;       /* RPF_INTEGRATOR_* (default Euler) */
+    int32_t num_points;       /* points sampled over all parts; 0: the model's (default) */
+    int32_t deterministic;    /* PTv3 encoders: 1 = serialization orders unshuffled (default 0) */
+    uint64_t seed;            /* every random draw: sampling, noise, order shuffle (default 0) */
+    rpf_progress_fn progress; /* NULL: none (default) */
+    void* user_data;          /* passed to progress */
     /* Optional initial noise x_1 (n_hypotheses x N x 3 floats, model frame, N = the points the
        call samples: num_points or rpf_model_num_points); NULL: drawn from seed (default). */
     const float* noise;
@@ -182,10 +184,10 @@ RPF_API rpf_status rpf_assemble(rpf_model* model, const float* points, const flo
    part's surface is sampled in proportion to its area, as `rpf assemble` does with mesh files;
    if any part has no faces, all are sampled as point sets (the official rule). */
 typedef struct rpf_part {
-    const float* points;       /* n_points x 3 (the vertices of a mesh) */
-    const float* normals;      /* n_points x 3 or NULL */
+    const float* points;  /* n_points x 3 (the vertices of a mesh) */
+    const float* normals; /* n_points x 3 or NULL */
     int64_t n_points;
-    const int32_t* faces;      /* n_faces x 3 vertex indices into this part's points, or NULL */
+    const int32_t* faces; /* n_faces x 3 vertex indices into this part's points, or NULL */
     int64_t n_faces;
 } rpf_part;
 RPF_API rpf_status rpf_assemble_parts(rpf_model* model, const rpf_part* parts, int32_t n_parts,
@@ -195,17 +197,16 @@ RPF_API rpf_status rpf_assemble_parts(rpf_model* model, const rpf_part* parts, i
    T_target_source (row-major 4x4) maps the source points into the target's frame. all (may be
    NULL): every hypothesis, best first, each with 2 poses: [0] = T_target_source, [1] = identity
    (the target's frame). */
-RPF_API rpf_status rpf_register(rpf_model* model, const float* src, int64_t n_src,
-                                const float* tgt, int64_t n_tgt,
-                                const rpf_assemble_params* params, float T_target_source[16],
-                                rpf_result** all);
+RPF_API rpf_status rpf_register(rpf_model* model, const float* src, int64_t n_src, const float* tgt,
+                                int64_t n_tgt, const rpf_assemble_params* params,
+                                float T_target_source[16], rpf_result** all);
 RPF_API rpf_status rpf_register_parts(rpf_model* model, const rpf_part* source,
                                       const rpf_part* target, const rpf_assemble_params* params,
                                       float T_target_source[16], rpf_result** all);
 
 /* ---- results ----------------------------------------------------------------------------- */
-RPF_API int32_t rpf_result_count(const rpf_result* r);    /* hypotheses, best first; 0 if NULL */
-RPF_API int32_t rpf_result_n_parts(const rpf_result* r);  /* 0 if NULL */
+RPF_API int32_t rpf_result_count(const rpf_result* r);   /* hypotheses, best first; 0 if NULL */
+RPF_API int32_t rpf_result_n_parts(const rpf_result* r); /* 0 if NULL */
 /* Hypothesis k's score: the point-weighted RMS of the per-part rigid-fit residuals, in the
    caller's units; lower is better (assembly results are ranked by it). NaN if r is NULL or k is
    out of range. */
@@ -222,7 +223,7 @@ RPF_API rpf_status rpf_result_get_poses_f64(const rpf_result* r, int32_t k, doub
 RPF_API int32_t rpf_result_num_points(const rpf_result* r);
 /* Warnings for the user (e.g. a model trained for another task); valid while r lives. */
 RPF_API int32_t rpf_result_warning_count(const rpf_result* r);
-RPF_API const char* rpf_result_warning(const rpf_result* r, int32_t i);  /* NULL if out of range */
+RPF_API const char* rpf_result_warning(const rpf_result* r, int32_t i); /* NULL if out of range */
 RPF_API void rpf_result_free(rpf_result* r);
 
 /* ---- for tools that drive their own sampler ---------------------------------------------- */
@@ -232,7 +233,7 @@ RPF_API void rpf_result_free(rpf_result* r);
 RPF_API rpf_status rpf_encode(rpf_model* model, const float* points, const float* normals,
                               const int64_t* part_sizes, int32_t n_parts,
                               const rpf_assemble_params* params, rpf_latent** out);
-RPF_API int64_t rpf_latent_num_points(const rpf_latent* lat);  /* N; 0 if NULL */
+RPF_API int64_t rpf_latent_num_points(const rpf_latent* lat); /* N; 0 if NULL */
 RPF_API int32_t rpf_latent_n_parts(const rpf_latent* lat);
 /* The model-frame condition points (N x 3), the part of each point (N), and 1 for the points of
    the anchor part (N); any output may be NULL. Points are grouped by part in part order. An
@@ -243,8 +244,8 @@ RPF_API rpf_status rpf_latent_get_points(const rpf_latent* lat, float* condition
 /* One batched flow-model call: x_t (batch x N x 3, model frame) at times t (batch), in the
    official convention (t = 1 noise, t = 0 data, x_t = (1 - t) x_0 + t noise); writes the
    velocity v (batch x N x 3), which an Euler sampler uses as x <- x - dt v from t = 1 to 0. */
-RPF_API rpf_status rpf_velocity(rpf_model* model, rpf_latent* lat, const float* x_t,
-                                const float* t, int32_t batch, float* v);
+RPF_API rpf_status rpf_velocity(rpf_model* model, rpf_latent* lat, const float* x_t, const float* t,
+                                int32_t batch, float* v);
 /* Predicted points (N x 3, model frame, the latent's point order) -> the parts' poses in the
    caller's frame (n_parts x 16, as rpf_result_get_poses) and the score (may be NULL). */
 RPF_API rpf_status rpf_fit_poses(const rpf_latent* lat, const float* x0, float* poses,

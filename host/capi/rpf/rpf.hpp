@@ -102,7 +102,8 @@ public:
     }
     std::vector<std::string> warnings() const {
         std::vector<std::string> w;
-        for (int32_t i = 0; i < rpf_result_warning_count(p_); ++i) w.emplace_back(rpf_result_warning(p_, i));
+        for (int32_t i = 0; i < rpf_result_warning_count(p_); ++i)
+            w.emplace_back(rpf_result_warning(p_, i));
         return w;
     }
 };
@@ -165,7 +166,8 @@ public:
         return Latent(l);
     }
     // x_t (batch x N x 3), t (batch) -> v (batch x N x 3)
-    std::vector<float> velocity(Latent& lat, const std::vector<float>& x_t, const std::vector<float>& t) {
+    std::vector<float> velocity(Latent& lat, const std::vector<float>& x_t,
+                                const std::vector<float>& t) {
         std::vector<float> v(x_t.size());
         check(rpf_velocity(p_, lat.get(), x_t.data(), t.data(), int32_t(t.size()), v.data()));
         return v;
@@ -173,7 +175,8 @@ public:
 };
 
 // Predicted points (N x 3, model frame) -> poses (n_parts x 16) and the score.
-inline std::pair<std::vector<float>, double> fit_poses(const Latent& lat, const std::vector<float>& x0) {
+inline std::pair<std::vector<float>, double> fit_poses(const Latent& lat,
+                                                       const std::vector<float>& x0) {
     std::vector<float> poses(size_t(lat.n_parts()) * 16);
     double score = 0;
     check(rpf_fit_poses(lat.get(), x0.data(), poses.data(), &score));

@@ -23,8 +23,8 @@ void check_heads(const std::string& src, const char* prefix, const std::vector<i
                  const std::vector<int>& heads) {
     for (size_t i = 0; i < ch.size(); ++i)
         RPF_CHECK(heads[i] > 0 && ch[i] % heads[i] == 0, src, ": PTv3 config: ", prefix,
-                  "_channels[", i, "] = ", ch[i], " is not a multiple of ", prefix,
-                  "_num_head[", i, "] = ", heads[i], " (head dim = channels / heads)");
+                  "_channels[", i, "] = ", ch[i], " is not a multiple of ", prefix, "_num_head[", i,
+                  "] = ", heads[i], " (head dim = channels / heads)");
 }
 }  // namespace
 
@@ -52,8 +52,8 @@ void validate(const Ptv3Config& c, const std::string& src) {
     for (int ch : c.enc_channels)
         RPF_CHECK(c.mlp_hidden(ch) > 0, src, ": PTv3 config: mlp_ratio ", c.mlp_ratio,
                   " gives an empty MLP for ", ch, " channels");
-    RPF_CHECK(std::isfinite(c.grid_size) && c.grid_size > 0, src, ": PTv3 config: grid_size = ",
-              c.grid_size, " must be positive");
+    RPF_CHECK(std::isfinite(c.grid_size) && c.grid_size > 0, src,
+              ": PTv3 config: grid_size = ", c.grid_size, " must be positive");
     RPF_CHECK(std::isfinite(c.drop_path) && c.drop_path >= 0 && c.drop_path < 1, src,
               ": PTv3 config: drop_path = ", c.drop_path, " must be in [0, 1)");
     RPF_CHECK(!c.order.empty() && c.order.size() <= 4, src, ": PTv3 config: order has ",
@@ -68,8 +68,9 @@ void validate(const Ptv3Config& c, const std::string& src) {
             RPF_CHECK(c.order[j] != o, src, ": PTv3 config: order lists '", o, "' twice");
         has_z |= o == "z";
     }
-    RPF_CHECK(has_z, src, ": PTv3 config: order must include \"z\" (the sparse-conv neighbour "
-                          "table is searched in the z-order row)");
+    RPF_CHECK(has_z, src,
+              ": PTv3 config: order must include \"z\" (the sparse-conv neighbour "
+              "table is searched in the z-order row)");
 }
 
 std::string ptv3_config_to_json(const Ptv3Config& c) {
@@ -104,8 +105,8 @@ Ptv3Config ptv3_config_from_json(const std::string& text, const std::string& src
         try {
             out = j.at(key).get<std::vector<int>>();
         } catch (const std::exception& e) {
-            throw Error(src + ": PTv3 config: '" + key + "' must be a list of integers: " +
-                        e.what());
+            throw Error(src + ": PTv3 config: '" + key +
+                        "' must be a list of integers: " + e.what());
         }
     };
     ints("enc_depths", c.enc_depths);
@@ -122,10 +123,8 @@ Ptv3Config ptv3_config_from_json(const std::string& text, const std::string& src
         if (j.contains("grid_size")) c.grid_size = j["grid_size"].get<double>();
         if (j.contains("drop_path")) c.drop_path = j["drop_path"].get<double>();
         if (j.contains("order")) {
-            if (j["order"].is_string())
-                c.order = {j["order"].get<std::string>()};
-            else
-                c.order = j["order"].get<std::vector<std::string>>();
+            if (j["order"].is_string()) c.order = {j["order"].get<std::string>()};
+            else c.order = j["order"].get<std::vector<std::string>>();
         }
         if (j.contains("stride")) {
             auto st = j["stride"].get<std::vector<int>>();

@@ -25,14 +25,16 @@ struct Ptv3Config {
     double drop_path = 0.3;
 
     int num_stages() const { return static_cast<int>(enc_depths.size()); }
-    int out_channels() const { return dec_channels.empty() ? enc_channels.back() : dec_channels[0]; }
+    int out_channels() const {
+        return dec_channels.empty() ? enc_channels.back() : dec_channels[0];
+    }
     int mlp_hidden(int channels) const { return static_cast<int>(channels * mlp_ratio); }
 };
 
 // Throws rpf::Error "<source>: PTv3 config: <field> ..." on any inconsistency: list lengths
-// (enc_* = stages, dec_* = stages - 1), channels a multiple of the heads (any head dim), positive sizes, known order
-// names including "z" (the neighbour table searches the z row), in_channels 6, drop_path in
-// [0, 1), grid_size > 0.
+// (enc_* = stages, dec_* = stages - 1), channels a multiple of the heads (any head dim), positive
+// sizes, known order names including "z" (the neighbour table searches the z row), in_channels 6,
+// drop_path in [0, 1), grid_size > 0.
 void validate(const Ptv3Config& c, const std::string& source = "ptv3");
 
 std::string ptv3_config_to_json(const Ptv3Config& c);

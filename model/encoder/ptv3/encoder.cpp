@@ -4,9 +4,9 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <cmath>
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -41,8 +41,7 @@ std::vector<int> draw_perm(std::mt19937_64& rng, int n, bool shuffle) {
 
 std::vector<float> linspace(double a, double b, int n) {
     std::vector<float> v(n);
-    for (int i = 0; i < n; ++i)
-        v[i] = static_cast<float>(n == 1 ? a : a + (b - a) * i / (n - 1));
+    for (int i = 0; i < n; ++i) v[i] = static_cast<float>(n == 1 ? a : a + (b - a) * i / (n - 1));
     return v;
 }
 }  // namespace
@@ -247,17 +246,17 @@ ag::Var Ptv3Encoder::block(ag::Tape& t, const ag::Var& x, const ag::Var& x_sp, c
     ag::Var y = ag::add(t, x, h);
 
     h = ag::layer_norm(t, y, p(pre + "norm1.0.weight"), p(pre + "norm1.0.bias"), 1e-5f);
-    h = linear(t, h, pre + "attn.qkv");                 // (N, 3C), original order
+    h = linear(t, h, pre + "attn.qkv");  // (N, 3C), original order
     prof.mark(dev_, "linear+norm");
     if (L.whole_objects) {
-        h = ag::attention(t, h, L.pl.cu, heads);        // one patch per object, any row order
+        h = ag::attention(t, h, L.pl.cu, heads);  // one patch per object, any row order
         prof.mark(dev_, "attention");
     } else {
-        h = ag::gather_rows(t, h, L.order_pad[row]);    // (N', 3C), padded serialized order
+        h = ag::gather_rows(t, h, L.order_pad[row]);  // (N', 3C), padded serialized order
         prof.mark(dev_, "gather");
-        h = ag::attention(t, h, L.pl.cu, heads);        // (N', C)
+        h = ag::attention(t, h, L.pl.cu, heads);  // (N', C)
         prof.mark(dev_, "attention");
-        h = ag::gather_rows(t, h, L.inv_pad[row]);      // (N, C), original order
+        h = ag::gather_rows(t, h, L.inv_pad[row]);  // (N, C), original order
         prof.mark(dev_, "gather");
     }
     h = linear(t, h, pre + "attn.proj");
@@ -276,8 +275,8 @@ ag::Var Ptv3Encoder::block(ag::Tape& t, const ag::Var& x, const ag::Var& x_sp, c
 
 namespace {
 void make_layout(Device& dev, const ops::Serialization& ser, int patch, int rows_needed,
-                 std::vector<Tensor>& order_pad, std::vector<Tensor>& inv_pad,
-                 ops::PatchLayout& pl, bool& whole_objects) {
+                 std::vector<Tensor>& order_pad, std::vector<Tensor>& inv_pad, ops::PatchLayout& pl,
+                 bool& whole_objects) {
     pl = ops::patch_layout(dev, ser.object_counts, patch);
     order_pad.assign(ser.rows.size(), Tensor());
     inv_pad.assign(ser.rows.size(), Tensor());
@@ -316,7 +315,8 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
                   in.part_segments.tokens, " points, the batch has ", T);
         std::vector<int32_t> pcu = in.part_segments.cu.to_host_i32();
         for (size_t q = 0; q + 1 < pcu.size(); ++q)
-            RPF_CHECK(pcu[q + 1] > pcu[q], op, ": part ", q, " has no points (empty parts must be "
+            RPF_CHECK(pcu[q + 1] > pcu[q], op, ": part ", q,
+                      " has no points (empty parts must be "
                       "left out of the part segments)");
     }
     {
@@ -374,12 +374,12 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
         g.nbr.nbr = s == 0 ? ops::neighbour_table_inner3(nbr_stem.nbr)
                            : ops::neighbour_table(g.ser, g.grid, g.object, 3);
         g.enc.patch = cfg_.enc_patch_size[s];
-        make_layout(dev_, g.ser, g.enc.patch, cfg_.enc_depths[s], g.enc.order_pad,
-                    g.enc.inv_pad, g.enc.pl, g.enc.whole_objects);
+        make_layout(dev_, g.ser, g.enc.patch, cfg_.enc_depths[s], g.enc.order_pad, g.enc.inv_pad,
+                    g.enc.pl, g.enc.whole_objects);
         if (s < S - 1) {
             // Decoder stage s gets back the stage-s Point with the pad/unpad/cu_seqlens its
-            // encoder blocks cached (ptv3-encoder.md §2.6, §3.1): the encoder's patch size, whatever
-            // dec_patch_size says (it only reaches flash as max_seqlen).
+            // encoder blocks cached (ptv3-encoder.md §2.6, §3.1): the encoder's patch size,
+            // whatever dec_patch_size says (it only reaches flash as max_seqlen).
             g.dec.patch = cfg_.enc_patch_size[s];
             make_layout(dev_, g.ser, g.dec.patch, cfg_.dec_depths[s], g.dec.order_pad,
                         g.dec.inv_pad, g.dec.pl, g.dec.whole_objects);
@@ -409,8 +409,11 @@ ag::Var Ptv3Encoder::encode(ag::Tape& tape, const EncoderInputs& in) const {
 
     mark("geometry");
     // ---- stem
-    const std::vector<float> enc_dp = linspace(0.0, cfg_.drop_path,
-                                               [&] { int n = 0; for (int d : cfg_.enc_depths) n += d; return n; }());
+    const std::vector<float> enc_dp = linspace(0.0, cfg_.drop_path, [&] {
+        int n = 0;
+        for (int d : cfg_.enc_depths) n += d;
+        return n;
+    }());
     ag::Var x = ag::concat_cols(tape, {ag::constant(in.coords), ag::constant(in.normals)});
     {
         const int c0 = cfg_.enc_channels[0];
@@ -499,8 +502,10 @@ std::map<std::string, StTensor> Ptv3Encoder::buffers() const {
     std::map<std::string, StTensor> out;
     for (const auto& n : bn_names_) {
         const Bn& b = bn_.at(n);
-        out[prefix_ + n + ".running_mean"] = st_from_f32(b.running_mean.shape(), b.running_mean.to_host());
-        out[prefix_ + n + ".running_var"] = st_from_f32(b.running_var.shape(), b.running_var.to_host());
+        out[prefix_ + n + ".running_mean"] =
+            st_from_f32(b.running_mean.shape(), b.running_mean.to_host());
+        out[prefix_ + n + ".running_var"] =
+            st_from_f32(b.running_var.shape(), b.running_var.to_host());
         out[prefix_ + n + ".num_batches_tracked"] = st_from_i64({}, {b.num_batches_tracked});
     }
     return out;
@@ -548,15 +553,17 @@ void Ptv3Encoder::load_weights(const SafeTensors& st) {
     const std::string probe = "embedding.stem.conv.weight";
     std::string file_prefix;
     bool found = false;
-    for (const std::string& cand :
-         {prefix_, std::string(), std::string("encoder."), std::string("feature_extractor.encoder.")})
+    for (const std::string& cand : {prefix_, std::string(), std::string("encoder."),
+                                    std::string("feature_extractor.encoder.")})
         if (st.contains(cand + probe)) {
             file_prefix = cand;
             found = true;
             break;
         }
-    RPF_CHECK(found, st.source, ": no PTv3 encoder weights (no '", probe, "' under the prefixes '', "
-              "'encoder.', 'feature_extractor.encoder.' or '", prefix_, "')");
+    RPF_CHECK(found, st.source, ": no PTv3 encoder weights (no '", probe,
+              "' under the prefixes '', "
+              "'encoder.', 'feature_extractor.encoder.' or '",
+              prefix_, "')");
     std::set<std::string> known;
     for (const auto& name : param_names_) {
         const std::string fname = file_prefix + name;
@@ -601,9 +608,9 @@ std::map<std::string, StTensor> Ptv3Encoder::state_dict() const {
 }
 
 void Ptv3Encoder::save_weights(const std::string& path) const {
-    write_safetensors(path, state_dict(),
-                      {{"config", ptv3_config_to_json(cfg_)}, {"format", "pt"},
-                       {"encoder", config_json()}});
+    write_safetensors(
+        path, state_dict(),
+        {{"config", ptv3_config_to_json(cfg_)}, {"format", "pt"}, {"encoder", config_json()}});
 }
 
 Ptv3Config ptv3_config_from_file(const SafeTensors& st) {

@@ -23,16 +23,16 @@ struct Ptv3Trace {
     struct Stage {
         int64_t points = 0;
         int depth = 0;
-        std::vector<int> rows;             // curve order of each code row (CurveOrder values)
-        std::vector<int64_t> code;         // (R, N) row-major
-        std::vector<int32_t> order;        // (R, N)
-        std::vector<int32_t> nbr;          // (N, 27)
-        std::vector<int32_t> nbr_stem;     // (N, 125), stage 0 only
-        std::vector<int32_t> pad, unpad;   // encoder patch layout
+        std::vector<int> rows;            // curve order of each code row (CurveOrder values)
+        std::vector<int64_t> code;        // (R, N) row-major
+        std::vector<int32_t> order;       // (R, N)
+        std::vector<int32_t> nbr;         // (N, 27)
+        std::vector<int32_t> nbr_stem;    // (N, 125), stage 0 only
+        std::vector<int32_t> pad, unpad;  // encoder patch layout
         std::vector<int32_t> cu_seqlens;
-        std::vector<int32_t> cluster;      // (N_{s-1}) stage s >= 1: pooling_inverse
-        std::vector<int32_t> idx_ptr;      // (N_s + 1)
-        std::vector<float> feat;           // (N_s, C_s) encoder stage output
+        std::vector<int32_t> cluster;  // (N_{s-1}) stage s >= 1: pooling_inverse
+        std::vector<int32_t> idx_ptr;  // (N_s + 1)
+        std::vector<float> feat;       // (N_s, C_s) encoder stage output
     };
     std::vector<Stage> stages;
 };
@@ -71,9 +71,7 @@ public:
     const std::vector<std::string>& parameter_names() const { return param_names_; }
     std::vector<std::string> buffer_names() const;
     // Every state_dict entry (parameters and buffers) with its shape, in state_dict order.
-    const std::vector<std::pair<std::string, Shape>>& state_dict_shapes() const {
-        return entries_;
-    }
+    const std::vector<std::pair<std::string, Shape>>& state_dict_shapes() const { return entries_; }
     int64_t num_parameters() const;
 
     // Buffers by full name (prefix + official name): running_mean/var F32, num_batches_tracked

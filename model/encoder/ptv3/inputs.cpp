@@ -53,8 +53,8 @@ EncoderInputs encoder_inputs_from_host(Device& dev, int64_t B, int64_t N,
 EncoderInputs encoder_inputs_from_batch(Device& dev, const SafeTensors& b) {
     const std::string& src = b.source;
     const StTensor& pc = b.get("pointclouds");
-    RPF_CHECK(pc.shape.size() == 3 && pc.shape[2] == 3, src, ": pointclouds must be (B, N, 3), got ",
-              shape_str(pc.shape));
+    RPF_CHECK(pc.shape.size() == 3 && pc.shape[2] == 3, src,
+              ": pointclouds must be (B, N, 3), got ", shape_str(pc.shape));
     const int64_t B = pc.shape[0], N = pc.shape[1];
     const StTensor& nm = b.get("pointclouds_normals");
     RPF_CHECK(nm.shape == pc.shape, src, ": pointclouds_normals has shape ", shape_str(nm.shape),
