@@ -64,152 +64,145 @@
 #if (KB % KS2) != 0 || (QV != 1 && QV != 2)
 #error "attention.cl: KS2 must divide KB, QV must be 1 or 2"
 #endif
-#define DFULL (D - D % DS)  // head dims covered by full DS sub-blocks; the rest one at a time
-#define DFULL2 (D - D % DS2)
 
 #if VW == 16
 typedef float16 vf;
+typedef int16 vi;
 #define VLOAD vload16
 #define VSTORE vstore16
+#define AS_VF as_float16
+#define AS_VI as_int16
 #elif VW == 8
 typedef float8 vf;
+typedef int8 vi;
 #define VLOAD vload8
 #define VSTORE vstore8
+#define AS_VF as_float8
+#define AS_VI as_int8
 #else
 #error "VW must be 8 or 16"
 #endif
 
 // ================================================================ CPU building blocks
-// x: private vectors over lanes (one per head dim); y: KB rows in global memory, row stride ys.
-
-// s[j] = sum_d x[d] * y[j*ys + d] for j < KB
-inline void att_dot_full(const vf* x, global const float* y, int ys, vf* s) {
-    for (int j0 = 0; j0 < KB; j0 += KS) {
-        vf a[KS];
-#pragma unroll
-        for (int j = 0; j < KS; ++j) a[j] = (vf)(0.0f);
-#pragma unroll 4
-        for (int d = 0; d < D; ++d) {
-            const vf xd = x[d];
-#pragma unroll
-            for (int j = 0; j < KS; ++j) a[j] = fma(xd, (vf)(y[(j0 + j) * ys + d]), a[j]);
-        }
-#pragma unroll
-        for (int j = 0; j < KS; ++j) s[j0 + j] = a[j];
-    }
-}
-
-// the same for j < n < KB
-inline void att_dot_tail(const vf* x, global const float* y, int ys, vf* s, int n) {
-    for (int j = 0; j < n; ++j) {
-        vf a = (vf)(0.0f);
-        for (int d = 0; d < D; ++d) a = fma(x[d], (vf)(y[j * ys + d]), a);
-        s[j] = a;
-    }
-}
-
-// acc[d] += sum_j p[j] * y[j*ys + d] for j < KB
-inline void att_acc_full(vf* acc, const vf* p, global const float* y, int ys) {
-    for (int d0 = 0; d0 < DFULL; d0 += DS) {
-        vf a[DS];
-#pragma unroll
-        for (int i = 0; i < DS; ++i) a[i] = acc[d0 + i];
-#pragma unroll 4
-        for (int j = 0; j < KB; ++j) {
-            const vf pj = p[j];
-#pragma unroll
-            for (int i = 0; i < DS; ++i) a[i] = fma(pj, (vf)(y[j * ys + d0 + i]), a[i]);
-        }
-#pragma unroll
-        for (int i = 0; i < DS; ++i) acc[d0 + i] = a[i];
-    }
-#if DFULL < D
-    for (int d = DFULL; d < D; ++d) {
-        vf a = acc[d];
-#pragma unroll 4
-        for (int j = 0; j < KB; ++j) a = fma(p[j], (vf)(y[j * ys + d]), a);
-        acc[d] = a;
-    }
+// One code path for both pairings: every micro-kernel takes QV lane blocks (x0, x1; x1 unused
+// when QV is 1) and n valid rows of KB (rows past n read row n-1 again; the callers zero their
+// probabilities), always inlined so that QV is a constant in the hot loops.
+#define ATT_INL inline __attribute__((always_inline))
+#if QV == 2
+#define KSQ KS2  // rows per register sub-block of the score loop
+#define DSQ DS2  // head dims per register sub-block of the accumulate loop
+#else
+#define KSQ KS
+#define DSQ DS
 #endif
+#define DFULLQ (D - D % DSQ)  // head dims in full DSQ sub-blocks; the rest one at a time
+#define ATT_SHIFT_MIN 8.0f    // fwd: the running max moves only when a score exceeds it by 2^8
+
+// 2^x for x <= ~8 (scores minus their running max or logsumexp, log2 domain): degree-5 fit of
+// 2^f on [-1/2, 1/2] (relative error 1.6e-7), f = x - rint(x) by the 1.5 * 2^23 rounding
+// trick (t = x + 1.5 * 2^23 holds rint(x) in its low mantissa bits), times 2^rint(x) built in
+// the exponent bits, which an integer max clamps to 0 below 2^-126 (underflow to 0 as exp2
+// does; integer ops leave the FP port to the FMAs). NaN propagates (NaN * 2^n, NaN * 0).
+// 12 vector ops against ~28 in PoCL's exp2().
+ATT_INL vf att_exp2(vf x) {
+    const vf t = x + (vf)(12582912.0f);
+    const vf f = x - (t - (vf)(12582912.0f));
+    vf p = fma(f, (vf)(1.327646663e-3f), (vf)(9.675540961e-3f));
+    p = fma(p, f, (vf)(5.550713465e-2f));
+    p = fma(p, f, (vf)(2.402212024e-1f));
+    p = fma(p, f, (vf)(6.931469440e-1f));
+    p = fma(p, f, (vf)(1.000000119e+0f));
+    // as_int(t) = 0x4B400000 + rint(x) for |x| < 2^22; smaller t (x < -2^22) gives < 0
+    const vi e = max(AS_VI(t) - (vi)(0x4B400000 - 127), (vi)(0));
+    return p * AS_VF(e << 23);
 }
 
-// Two lane blocks at once (QV 2): every broadcast element of y feeds two FMAs, so a score or
-// accumulate step loads (2 + KS2) or (2 + DS2) values per 2*KS2 or 2*DS2 FMAs instead of
-// (1 + KS) per KS. Needs 2 * KS2 + 3 vector registers (AVX-512: 19 of 32).
-// s0[j] = x0 . y_j, s1[j] = x1 . y_j for j < KB
-inline void att_dot_full2(const vf* x0, const vf* x1, global const float* y, int ys, vf* s0,
-                          vf* s1) {
-    for (int j0 = 0; j0 < KB; j0 += KS2) {
-        vf a0[KS2], a1[KS2];
+// s_q[j] += x_q . y_j for the QV lane blocks q and rows j < KB (row j at y + min(j, n-1)*ys):
+// a KSQ-row x QV-block register tile, every broadcast row element shared by the QV blocks.
+ATT_INL void att_dot(const vf* x0, const vf* x1, global const float* y, int ys, int n, vf* s0,
+                     vf* s1) {
 #pragma unroll
-        for (int j = 0; j < KS2; ++j) a0[j] = a1[j] = (vf)(0.0f);
+    for (int j0 = 0; j0 < KB; j0 += KSQ) {
+        vf a0[KSQ], a1[KSQ];
+        global const float* r[KSQ];
+#pragma unroll
+        for (int j = 0; j < KSQ; ++j) {
+            a0[j] = s0[j0 + j];
+            if (QV == 2) a1[j] = s1[j0 + j];
+            r[j] = y + (size_t)min(j0 + j, n - 1) * ys;
+        }
 #pragma unroll 2
         for (int d = 0; d < D; ++d) {
-            const vf xd0 = x0[d], xd1 = x1[d];
+            const vf xd0 = x0[d];
+            const vf xd1 = QV == 2 ? x1[d] : xd0;
 #pragma unroll
-            for (int j = 0; j < KS2; ++j) {
-                const vf yb = (vf)(y[(j0 + j) * ys + d]);
+            for (int j = 0; j < KSQ; ++j) {
+                const vf yb = (vf)(r[j][d]);
                 a0[j] = fma(xd0, yb, a0[j]);
-                a1[j] = fma(xd1, yb, a1[j]);
+                if (QV == 2) a1[j] = fma(xd1, yb, a1[j]);
             }
         }
 #pragma unroll
-        for (int j = 0; j < KS2; ++j) {
+        for (int j = 0; j < KSQ; ++j) {
             s0[j0 + j] = a0[j];
-            s1[j0 + j] = a1[j];
+            if (QV == 2) s1[j0 + j] = a1[j];
         }
     }
 }
 
-// acc0[d] += sum_j p0[j] y_j[d], acc1[d] += sum_j p1[j] y_j[d] for j < KB
-inline void att_acc_full2(vf* acc0, vf* acc1, const vf* p0, const vf* p1, global const float* y,
-                          int ys) {
-    for (int d0 = 0; d0 < DFULL2; d0 += DS2) {
-        vf a0[DS2], a1[DS2];
+// acc_q[d] += sum_{j < KB} p_q[j] * y_j[d] (rows as in att_dot; p_q[j] = 0 for j >= n):
+// a DSQ-dim x QV-block register tile over the KB rows.
+ATT_INL void att_acc(vf* acc0, vf* acc1, const vf* p0, const vf* p1, global const float* y,
+                     int ys, int n) {
+    global const float* r[KB];
 #pragma unroll
-        for (int i = 0; i < DS2; ++i) {
+    for (int j = 0; j < KB; ++j) r[j] = y + (size_t)min(j, n - 1) * ys;
+    for (int d0 = 0; d0 < DFULLQ; d0 += DSQ) {
+        vf a0[DSQ], a1[DSQ];
+#pragma unroll
+        for (int i = 0; i < DSQ; ++i) {
             a0[i] = acc0[d0 + i];
-            a1[i] = acc1[d0 + i];
+            if (QV == 2) a1[i] = acc1[d0 + i];
         }
 #pragma unroll 2
         for (int j = 0; j < KB; ++j) {
-            const vf pj0 = p0[j], pj1 = p1[j];
+            const vf pj0 = p0[j];
+            const vf pj1 = QV == 2 ? p1[j] : pj0;
 #pragma unroll
-            for (int i = 0; i < DS2; ++i) {
-                const vf yb = (vf)(y[j * ys + d0 + i]);
+            for (int i = 0; i < DSQ; ++i) {
+                const vf yb = (vf)(r[j][d0 + i]);
                 a0[i] = fma(pj0, yb, a0[i]);
-                a1[i] = fma(pj1, yb, a1[i]);
+                if (QV == 2) a1[i] = fma(pj1, yb, a1[i]);
             }
         }
 #pragma unroll
-        for (int i = 0; i < DS2; ++i) {
+        for (int i = 0; i < DSQ; ++i) {
             acc0[d0 + i] = a0[i];
-            acc1[d0 + i] = a1[i];
+            if (QV == 2) acc1[d0 + i] = a1[i];
         }
     }
-#if DFULL2 < D
-    for (int d = DFULL2; d < D; ++d) {
-        vf a0 = acc0[d], a1 = acc1[d];
+#if DFULLQ < D
+    for (int d = DFULLQ; d < D; ++d) {
+        vf a0 = acc0[d], a1 = QV == 2 ? acc1[d] : a0;
 #pragma unroll 4
         for (int j = 0; j < KB; ++j) {
-            const vf yb = (vf)(y[j * ys + d]);
+            const vf yb = (vf)(r[j][d]);
             a0 = fma(p0[j], yb, a0);
-            a1 = fma(p1[j], yb, a1);
+            if (QV == 2) a1 = fma(p1[j], yb, a1);
         }
         acc0[d] = a0;
-        acc1[d] = a1;
+        if (QV == 2) acc1[d] = a1;
     }
 #endif
-}
-
-inline void att_acc_tail(vf* acc, const vf* p, global const float* y, int ys, int n) {
-    for (int j = 0; j < n; ++j)
-        for (int d = 0; d < D; ++d) acc[d] = fma(p[j], (vf)(y[j * ys + d]), acc[d]);
 }
 
 // Rows r0 .. r0+VW-1 of a (rows, D) view, times c, transposed into lanes; lanes past n repeat
-// row r0+n-1 (their results are never stored).
+// row r0+n-1 (their results are never stored); n <= 0 gives zeros (a pad block).
 inline void att_load_lanes(global const float* base, int rs, int r0, int n, float c, vf* x) {
+    if (n <= 0) {
+        for (int d = 0; d < D; ++d) x[d] = (vf)(0.0f);
+        return;
+    }
     float tmp[VW];
     for (int d = 0; d < D; ++d) {
         for (int l = 0; l < VW; ++l) tmp[l] = base[(size_t)(r0 + min(l, n - 1)) * rs + d] * c;
@@ -230,26 +223,62 @@ inline void att_store_lanes(global float* base, int rs, int r0, int n, vf c, con
     }
 }
 
-// One online-softmax step over n log2-domain scores s, turned into probabilities in place.
-// The running max m only moves up; acc and l are rescaled only when some lane's max grew.
-inline void att_softmax_step(vf* s, int n, vf* m, vf* l, vf* acc) {
-    vf mx = *m;
-    for (int j = 0; j < n; ++j) mx = fmax(mx, s[j]);
-    if (any(isgreater(mx, *m))) {
-        const vf alpha = exp2(*m - mx);
+// One online-softmax step over the KB log2-domain scores s, given relative to the running
+// reference m (the score loop starts from -m), turned into probabilities in place (0 past n).
+// first: m is set to the block's max. Later blocks move m (and rescale acc, l) only when some
+// lane's score exceeds it by more than 2^ATT_SHIFT_MIN, so probabilities stay below 2^8.
+// Rows past n repeat row n-1, so they never raise the max.
+ATT_INL void att_softmax(vf* s, int n, bool first, vf* m, vf* l, vf* acc) {
+    vf mx = s[0];  // a compare and select: one vmaxps (fmax's NaN rule costs three ops)
+#pragma unroll
+    for (int j = 1; j < KB; ++j) mx = select(mx, s[j], s[j] > mx);
+    if (first) {
+        *m = mx;
+#pragma unroll
+        for (int j = 0; j < KB; ++j) s[j] -= mx;
+    } else if (any(mx > (vf)(ATT_SHIFT_MIN))) {
+        const vf dm = fmax(mx, (vf)(0.0f));  // lanes below their reference keep it
+        const vf alpha = exp2(-dm);
         *l *= alpha;
         for (int d = 0; d < D; ++d) acc[d] *= alpha;
-        *m = mx;
+        *m += dm;
+#pragma unroll
+        for (int j = 0; j < KB; ++j) s[j] -= dm;
     }
     vf sum = (vf)(0.0f);
-    for (int j = 0; j < n; ++j) {
-        s[j] = exp2(s[j] - mx);
-        sum += s[j];
+#pragma unroll
+    for (int j = 0; j < KB; ++j) {
+        const vf p = j < n ? att_exp2(s[j]) : (vf)(0.0f);
+        s[j] = p;
+        sum += p;
     }
     *l += sum;
 }
 
+// QV query blocks b, b+1 against keys j0 .. j0+n-1: scores, softmax, P V.
+ATT_INL void att_fwd_block(vf (*qv)[D], vf (*acc)[D], vf* m, vf* l, int b,
+                           global const float* kr, int k_rs, global const float* vr, int v_rs,
+                           int n, bool first) {
+    vf s[QV][KB];
+    const int b1 = QV == 2 ? b + 1 : b;
+#pragma unroll
+    for (int q = 0; q < QV; ++q) {
+        const vf init = first ? (vf)(0.0f) : -m[b + q];
+#pragma unroll
+        for (int j = 0; j < KB; ++j) s[q][j] = init;
+    }
+    att_dot(qv[b], qv[b1], kr, k_rs, n, s[0], s[QV - 1]);
+#pragma unroll
+    for (int q = 0; q < QV; ++q) att_softmax(s[q], n, first, &m[b + q], &l[b + q], acc[b + q]);
+    att_acc(acc[b], acc[b1], s[0], s[QV - 1], vr, v_rs, n);
+}
+
 // ================================================================ CPU kernels
+// Work-item arrays hold the NQB (NKB, NKF) blocks rounded up to whole groups of QV; a pad
+// block (past the segment) is zero and never stored.
+#define NQBP (QV * ((NQB + QV - 1) / QV))
+#define NKBP (QV * ((NKB + QV - 1) / QV))
+#define NKFP (QV * ((NKF + QV - 1) / QV))
 
 // Grid (ceil(max_seqlen / (NQB*VW)), S, H), local (1, 1, 1).
 kernel void attention_fwd_cpu(global const float* q, int q_off, int q_rs,
@@ -262,51 +291,23 @@ kernel void attention_fwd_cpu(global const float* q, int q_off, int q_rs,
     const int q0 = beg + blk * VW * NQB;
     if (q0 >= end) return;
     const int nb = min(NQB, (end - q0 + VW - 1) / VW);
-    vf qv[NQB][D], acc[NQB][D], m[NQB], l[NQB], s[KB];
-    for (int b = 0; b < nb; ++b) {
+    const int nbp = QV * ((nb + QV - 1) / QV);
+    vf qv[NQBP][D], acc[NQBP][D], m[NQBP], l[NQBP];
+    for (int b = 0; b < nbp; ++b) {
         att_load_lanes(q + q_off + h * D, q_rs, q0 + b * VW, min(VW, end - q0 - b * VW),
                        scale * ATT_LOG2E, qv[b]);
         for (int d = 0; d < D; ++d) acc[b][d] = (vf)(0.0f);
-        m[b] = (vf)(-INFINITY);
-        l[b] = (vf)(0.0f);
+        m[b] = l[b] = (vf)(0.0f);
     }
     global const float* kb = k + k_off + h * D;
     global const float* vb = v + v_off + h * D;
     for (int c0 = beg; c0 < end; c0 += KC) {
         const int c1 = min(c0 + KC, end);
-        int b = 0;
-#if QV == 2
-        for (; b + 1 < nb; b += 2) {  // pairs of query blocks over the full key blocks
-            vf s1[KB];
-            for (int j = c0; j + KB <= c1; j += KB) {
-                att_dot_full2(qv[b], qv[b + 1], kb + (size_t)j * k_rs, k_rs, s, s1);
-                att_softmax_step(s, KB, &m[b], &l[b], acc[b]);
-                att_softmax_step(s1, KB, &m[b + 1], &l[b + 1], acc[b + 1]);
-                att_acc_full2(acc[b], acc[b + 1], s, s1, vb + (size_t)j * v_rs, v_rs);
-            }
-            const int j = c1 - (c1 - c0) % KB;
-            if (j < c1) {
-                const int n = c1 - j;
-                for (int i = b; i < b + 2; ++i) {
-                    att_dot_tail(qv[i], kb + (size_t)j * k_rs, k_rs, s, n);
-                    att_softmax_step(s, n, &m[i], &l[i], acc[i]);
-                    att_acc_tail(acc[i], s, vb + (size_t)j * v_rs, v_rs, n);
-                }
-            }
-        }
-#endif
-        for (; b < nb; ++b) {
-            int j = c0;
-            for (; j + KB <= c1; j += KB) {
-                att_dot_full(qv[b], kb + (size_t)j * k_rs, k_rs, s);
-                att_softmax_step(s, KB, &m[b], &l[b], acc[b]);
-                att_acc_full(acc[b], s, vb + (size_t)j * v_rs, v_rs);
-            }
-            if (j < c1) {
-                const int n = c1 - j;
-                att_dot_tail(qv[b], kb + (size_t)j * k_rs, k_rs, s, n);
-                att_softmax_step(s, n, &m[b], &l[b], acc[b]);
-                att_acc_tail(acc[b], s, vb + (size_t)j * v_rs, v_rs, n);
+        for (int b = 0; b < nbp; b += QV) {
+            for (int j = c0; j < c1; j += KB) {
+                global const float* kr = kb + (size_t)j * k_rs;
+                global const float* vr = vb + (size_t)j * v_rs;
+                att_fwd_block(qv, acc, m, l, b, kr, k_rs, vr, v_rs, min(KB, c1 - j), j == beg);
             }
         }
     }
@@ -332,6 +333,31 @@ kernel void attention_bwd_dot(global const float* dout, int do_off, int do_rs,
     dd[(size_t)t * H + h] = sum;
 }
 
+// dQ for QV query blocks b, b+1 against keys j0 .. j0+n-1: the score loops start from -lse
+// and -D_i, so P = exp2(s) and dS = P (dP - D_i) need no subtraction.
+ATT_INL void att_dq_block(vf (*qv)[D], vf (*dov)[D], vf (*acc)[D], const vf* L2, const vf* Dv,
+                          int b, global const float* kr, int k_rs, global const float* vr,
+                          int v_rs, int n) {
+    vf s[QV][KB], dp[QV][KB];
+    const int b1 = QV == 2 ? b + 1 : b;
+#pragma unroll
+    for (int q = 0; q < QV; ++q) {
+#pragma unroll
+        for (int j = 0; j < KB; ++j) {
+            s[q][j] = -L2[b + q];
+            dp[q][j] = -Dv[b + q];
+        }
+    }
+    att_dot(qv[b], qv[b1], kr, k_rs, n, s[0], s[QV - 1]);
+    att_dot(dov[b], dov[b1], vr, v_rs, n, dp[0], dp[QV - 1]);
+#pragma unroll
+    for (int q = 0; q < QV; ++q) {
+#pragma unroll
+        for (int j = 0; j < KB; ++j) s[q][j] = j < n ? att_exp2(s[q][j]) * dp[q][j] : (vf)(0.0f);
+    }
+    att_acc(acc[b], acc[b1], s[0], s[QV - 1], kr, k_rs, n);
+}
+
 // dQ: queries as lanes, pass over key chunks. Grid as attention_fwd_cpu.
 kernel void attention_bwd_dq_cpu(global const float* q, int q_off, int q_rs,
                                  global const float* k, int k_off, int k_rs,
@@ -345,8 +371,9 @@ kernel void attention_bwd_dq_cpu(global const float* q, int q_off, int q_rs,
     const int q0 = beg + blk * VW * NQB;
     if (q0 >= end) return;
     const int nb = min(NQB, (end - q0 + VW - 1) / VW);
-    vf qv[NQB][D], dov[NQB][D], acc[NQB][D], L2[NQB], Dv[NQB], s[KB], dp[KB];
-    for (int b = 0; b < nb; ++b) {
+    const int nbp = QV * ((nb + QV - 1) / QV);
+    vf qv[NQBP][D], dov[NQBP][D], acc[NQBP][D], L2[NQBP], Dv[NQBP];
+    for (int b = 0; b < nbp; ++b) {
         const int r0 = q0 + b * VW, nq = min(VW, end - r0);
         att_load_lanes(q + q_off + h * D, q_rs, r0, nq, scale * ATT_LOG2E, qv[b]);
         att_load_lanes(dout + do_off + h * D, do_rs, r0, nq, 1.0f, dov[b]);
@@ -354,8 +381,8 @@ kernel void attention_bwd_dq_cpu(global const float* q, int q_off, int q_rs,
         float tl[VW], td[VW];
         for (int i = 0; i < VW; ++i) {
             const size_t r = (size_t)(r0 + min(i, nq - 1)) * H + h;
-            tl[i] = lse[lse_off + r] * ATT_LOG2E;
-            td[i] = dd[r];
+            tl[i] = nq > 0 ? lse[lse_off + r] * ATT_LOG2E : 0.0f;
+            td[i] = nq > 0 ? dd[r] : 0.0f;
         }
         L2[b] = VLOAD(0, tl);
         Dv[b] = VLOAD(0, td);
@@ -364,45 +391,11 @@ kernel void attention_bwd_dq_cpu(global const float* q, int q_off, int q_rs,
     global const float* vb = v + v_off + h * D;
     for (int c0 = beg; c0 < end; c0 += KC) {
         const int c1 = min(c0 + KC, end);
-        int b = 0;
-#if QV == 2
-        for (; b + 1 < nb; b += 2) {  // pairs of query blocks over the full key blocks
-            vf s1[KB], dp1[KB];
-            for (int j = c0; j + KB <= c1; j += KB) {
-                att_dot_full2(qv[b], qv[b + 1], kb + (size_t)j * k_rs, k_rs, s, s1);
-                att_dot_full2(dov[b], dov[b + 1], vb + (size_t)j * v_rs, v_rs, dp, dp1);
-                for (int i = 0; i < KB; ++i) {
-                    s[i] = exp2(s[i] - L2[b]) * (dp[i] - Dv[b]);
-                    s1[i] = exp2(s1[i] - L2[b + 1]) * (dp1[i] - Dv[b + 1]);
-                }
-                att_acc_full2(acc[b], acc[b + 1], s, s1, kb + (size_t)j * k_rs, k_rs);
-            }
-            const int j = c1 - (c1 - c0) % KB;
-            if (j < c1) {
-                const int n = c1 - j;
-                for (int q2 = b; q2 < b + 2; ++q2) {
-                    att_dot_tail(qv[q2], kb + (size_t)j * k_rs, k_rs, s, n);
-                    att_dot_tail(dov[q2], vb + (size_t)j * v_rs, v_rs, dp, n);
-                    for (int i = 0; i < n; ++i) s[i] = exp2(s[i] - L2[q2]) * (dp[i] - Dv[q2]);
-                    att_acc_tail(acc[q2], s, kb + (size_t)j * k_rs, k_rs, n);
-                }
-            }
-        }
-#endif
-        for (; b < nb; ++b) {
-            int j = c0;
-            for (; j + KB <= c1; j += KB) {
-                att_dot_full(qv[b], kb + (size_t)j * k_rs, k_rs, s);
-                att_dot_full(dov[b], vb + (size_t)j * v_rs, v_rs, dp);
-                for (int i = 0; i < KB; ++i) s[i] = exp2(s[i] - L2[b]) * (dp[i] - Dv[b]);
-                att_acc_full(acc[b], s, kb + (size_t)j * k_rs, k_rs);
-            }
-            if (j < c1) {
-                const int n = c1 - j;
-                att_dot_tail(qv[b], kb + (size_t)j * k_rs, k_rs, s, n);
-                att_dot_tail(dov[b], vb + (size_t)j * v_rs, v_rs, dp, n);
-                for (int i = 0; i < n; ++i) s[i] = exp2(s[i] - L2[b]) * (dp[i] - Dv[b]);
-                att_acc_tail(acc[b], s, kb + (size_t)j * k_rs, k_rs, n);
+        for (int b = 0; b < nbp; b += QV) {
+            for (int j = c0; j < c1; j += KB) {
+                global const float* kr = kb + (size_t)j * k_rs;
+                global const float* vr = vb + (size_t)j * v_rs;
+                att_dq_block(qv, dov, acc, L2, Dv, b, kr, k_rs, vr, v_rs, min(KB, c1 - j));
             }
         }
     }
@@ -410,6 +403,46 @@ kernel void attention_bwd_dq_cpu(global const float* q, int q_off, int q_rs,
         const int r0 = q0 + b * VW;
         att_store_lanes(dq + dq_off + h * D, dq_rs, r0, min(VW, end - r0), (vf)(scale), acc[b],
                         beta);
+    }
+}
+
+// dK, dV for QV key blocks b, b+1 against the n query rows at qr / orow (l2, di: their
+// log2-domain lse and D_i): P^T = exp2(s), dS^T = P^T (dP^T - D_i), zero for rows past n;
+// dV += P^T dO, dK += dS^T Q. Leaves dS^T in ds (for the fused backward's dQ).
+ATT_INL void att_dkv_block(vf (*kv)[D], vf (*vv)[D], vf (*dka)[D], vf (*dva)[D], int b,
+                           const float* l2, const float* di, global const float* qr, int q_rs,
+                           global const float* orow, int do_rs, int n, vf (*ds)[KB]) {
+    vf p[QV][KB];
+    const int b1 = QV == 2 ? b + 1 : b;
+#pragma unroll
+    for (int q = 0; q < QV; ++q) {
+#pragma unroll
+        for (int r = 0; r < KB; ++r) {
+            p[q][r] = (vf)(-l2[r]);
+            ds[q][r] = (vf)(-di[r]);
+        }
+    }
+    att_dot(kv[b], kv[b1], qr, q_rs, n, p[0], p[QV - 1]);
+    att_dot(vv[b], vv[b1], orow, do_rs, n, ds[0], ds[QV - 1]);
+#pragma unroll
+    for (int q = 0; q < QV; ++q) {
+#pragma unroll
+        for (int r = 0; r < KB; ++r) {
+            p[q][r] = r < n ? att_exp2(p[q][r]) : (vf)(0.0f);
+            ds[q][r] *= p[q][r];
+        }
+    }
+    att_acc(dva[b], dva[b1], p[0], p[QV - 1], orow, do_rs, n);
+    att_acc(dka[b], dka[b1], ds[0], ds[QV - 1], qr, q_rs, n);
+}
+
+// lse (log2 domain) and D_i of query rows i0 .. i0+KB-1 (rows past n repeat row n-1)
+inline void att_load_rows(global const float* lse, int lse_off, global const float* dd, int i0,
+                          int n, int H, int h, float* l2, float* di) {
+    for (int r = 0; r < KB; ++r) {
+        const size_t x = (size_t)(i0 + min(r, n - 1)) * H + h;
+        l2[r] = lse[lse_off + x] * ATT_LOG2E;
+        di[r] = dd[x];
     }
 }
 
@@ -427,8 +460,9 @@ kernel void attention_bwd_dkv_cpu(global const float* q, int q_off, int q_rs,
     const int k0 = beg + blk * VW * NKB;
     if (k0 >= end) return;
     const int nb = min(NKB, (end - k0 + VW - 1) / VW);
-    vf kv[NKB][D], vv[NKB][D], dka[NKB][D], dva[NKB][D], s[KB], dp[KB];
-    for (int b = 0; b < nb; ++b) {
+    const int nbp = QV * ((nb + QV - 1) / QV);
+    vf kv[NKBP][D], vv[NKBP][D], dka[NKBP][D], dva[NKBP][D], ds[QV][KB];
+    for (int b = 0; b < nbp; ++b) {
         const int r0 = k0 + b * VW, nk = min(VW, end - r0);
         att_load_lanes(k + k_off + h * D, k_rs, r0, nk, scale * ATT_LOG2E, kv[b]);
         att_load_lanes(v + v_off + h * D, v_rs, r0, nk, 1.0f, vv[b]);
@@ -439,70 +473,12 @@ kernel void attention_bwd_dkv_cpu(global const float* q, int q_off, int q_rs,
     float l2[KB], di[KB];
     for (int c0 = beg; c0 < end; c0 += KC) {
         const int c1 = min(c0 + KC, end);
-        int b = 0;
-#if QV == 2
-        for (; b + 1 < nb; b += 2) {  // pairs of key blocks over the full query blocks
-            vf s1[KB], dp1[KB];
+        for (int b = 0; b < nbp; b += QV) {
             for (int i = c0; i < c1; i += KB) {
                 const int n = min(KB, c1 - i);
-                for (int r = 0; r < n; ++r) {
-                    const size_t x = (size_t)(i + r) * H + h;
-                    l2[r] = lse[lse_off + x] * ATT_LOG2E;
-                    di[r] = dd[x];
-                }
-                if (n < KB) {
-                    for (int k2 = b; k2 < b + 2; ++k2) {
-                        att_dot_tail(kv[k2], qb + (size_t)i * q_rs, q_rs, s, n);
-                        att_dot_tail(vv[k2], ob + (size_t)i * do_rs, do_rs, dp, n);
-                        for (int r = 0; r < n; ++r) {
-                            s[r] = exp2(s[r] - l2[r]);
-                            dp[r] = s[r] * (dp[r] - di[r]);
-                        }
-                        att_acc_tail(dva[k2], s, ob + (size_t)i * do_rs, do_rs, n);
-                        att_acc_tail(dka[k2], dp, qb + (size_t)i * q_rs, q_rs, n);
-                    }
-                    continue;
-                }
-                att_dot_full2(kv[b], kv[b + 1], qb + (size_t)i * q_rs, q_rs, s, s1);
-                att_dot_full2(vv[b], vv[b + 1], ob + (size_t)i * do_rs, do_rs, dp, dp1);
-                for (int r = 0; r < KB; ++r) {
-                    s[r] = exp2(s[r] - l2[r]);
-                    dp[r] = s[r] * (dp[r] - di[r]);
-                    s1[r] = exp2(s1[r] - l2[r]);
-                    dp1[r] = s1[r] * (dp1[r] - di[r]);
-                }
-                att_acc_full2(dva[b], dva[b + 1], s, s1, ob + (size_t)i * do_rs, do_rs);
-                att_acc_full2(dka[b], dka[b + 1], dp, dp1, qb + (size_t)i * q_rs, q_rs);
-            }
-        }
-#endif
-        for (; b < nb; ++b) {
-            for (int i = c0; i < c1; i += KB) {
-                const int n = min(KB, c1 - i);
-                for (int r = 0; r < n; ++r) {
-                    const size_t x = (size_t)(i + r) * H + h;
-                    l2[r] = lse[lse_off + x] * ATT_LOG2E;
-                    di[r] = dd[x];
-                }
-                if (n == KB) {
-                    att_dot_full(kv[b], qb + (size_t)i * q_rs, q_rs, s);
-                    att_dot_full(vv[b], ob + (size_t)i * do_rs, do_rs, dp);
-                    for (int r = 0; r < KB; ++r) {
-                        s[r] = exp2(s[r] - l2[r]);
-                        dp[r] = s[r] * (dp[r] - di[r]);
-                    }
-                    att_acc_full(dva[b], s, ob + (size_t)i * do_rs, do_rs);
-                    att_acc_full(dka[b], dp, qb + (size_t)i * q_rs, q_rs);
-                } else {
-                    att_dot_tail(kv[b], qb + (size_t)i * q_rs, q_rs, s, n);
-                    att_dot_tail(vv[b], ob + (size_t)i * do_rs, do_rs, dp, n);
-                    for (int r = 0; r < n; ++r) {
-                        s[r] = exp2(s[r] - l2[r]);
-                        dp[r] = s[r] * (dp[r] - di[r]);
-                    }
-                    att_acc_tail(dva[b], s, ob + (size_t)i * do_rs, do_rs, n);
-                    att_acc_tail(dka[b], dp, qb + (size_t)i * q_rs, q_rs, n);
-                }
+                att_load_rows(lse, lse_off, dd, i, n, H, h, l2, di);
+                att_dkv_block(kv, vv, dka, dva, b, l2, di, qb + (size_t)i * q_rs, q_rs,
+                              ob + (size_t)i * do_rs, do_rs, n, ds);
             }
         }
     }
@@ -527,7 +503,7 @@ kernel void attention_bwd_dkv_cpu(global const float* q, int q_off, int q_rs,
 
 #if KB == VW
 // y[j] lane r = x[r] lane j (r < KB query rows, j < VW key lanes): dS^T for the dQ product.
-inline void att_transpose(const vf* x, vf* y) {
+ATT_INL void att_transpose(const vf* x, vf* y) {
     float t[KB][VW];
 #pragma unroll
     for (int r = 0; r < KB; ++r) VSTORE(x[r], 0, t[r]);
@@ -537,6 +513,30 @@ inline void att_transpose(const vf* x, vf* y) {
 #pragma unroll
         for (int r = 0; r < KB; ++r) c[r] = t[r][j];
         y[j] = VLOAD(0, c);
+    }
+}
+
+// dqv[d] += sum_{j < nk} dpt[j] * K row r0 + j: the QV = 1 form of att_acc over KB = VW rows.
+ATT_INL void att_acc1(vf* acc, const vf* p, global const float* y, int ys, int n) {
+    global const float* r[KB];
+#pragma unroll
+    for (int j = 0; j < KB; ++j) r[j] = y + (size_t)min(j, n - 1) * ys;
+    for (int d0 = 0; d0 < D - D % DS; d0 += DS) {
+        vf a[DS];
+#pragma unroll
+        for (int i = 0; i < DS; ++i) a[i] = acc[d0 + i];
+#pragma unroll 2
+        for (int j = 0; j < KB; ++j) {
+#pragma unroll
+            for (int i = 0; i < DS; ++i) a[i] = fma(p[j], (vf)(r[j][d0 + i]), a[i]);
+        }
+#pragma unroll
+        for (int i = 0; i < DS; ++i) acc[d0 + i] = a[i];
+    }
+    for (int d = D - D % DS; d < D; ++d) {
+        vf a = acc[d];
+        for (int j = 0; j < KB; ++j) a = fma(p[j], (vf)(r[j][d]), a);
+        acc[d] = a;
     }
 }
 
@@ -564,12 +564,13 @@ kernel void attention_bwd_fused_cpu(global const float* q, int q_off, int q_rs,
     global const float* qb = q + q_off + h * D;
     global const float* kb = k + k_off + h * D;
     global const float* ob = dout + do_off + h * D;
-    vf kv[NKF][D], vv[NKF][D], dka[NKF][D], dva[NKF][D], dqv[D], s[KB], dp[KB], dpt[VW];
+    vf kv[NKFP][D], vv[NKFP][D], dka[NKFP][D], dva[NKFP][D], dqv[D], ds[QV][KB], dpt[VW];
     float l2[KB], di[KB];
     for (int kbi = kb0; kbi < kb1; ++kbi) {
         const int k0 = beg + kbi * NKF * VW;
         const int nb = min(NKF, (end - k0 + VW - 1) / VW);
-        for (int b = 0; b < nb; ++b) {
+        const int nbp = QV * ((nb + QV - 1) / QV);
+        for (int b = 0; b < nbp; ++b) {
             const int r0 = k0 + b * VW, nk = min(VW, end - r0);
             att_load_lanes(kb, k_rs, r0, nk, scale * ATT_LOG2E, kv[b]);
             att_load_lanes(v + v_off + h * D, v_rs, r0, nk, 1.0f, vv[b]);
@@ -578,67 +579,18 @@ kernel void attention_bwd_fused_cpu(global const float* q, int q_off, int q_rs,
         const bool first = kbi == kb0;
         for (int i0 = beg; i0 < end; i0 += KB) {
             const int n = min(KB, end - i0);
-            for (int r = 0; r < n; ++r) {
-                const size_t x = (size_t)(i0 + r) * H + h;
-                l2[r] = lse[lse_off + x] * ATT_LOG2E;
-                di[r] = dd[x];
-            }
+            att_load_rows(lse, lse_off, dd, i0, n, H, h, l2, di);
             for (int d = 0; d < D; ++d) dqv[d] = (vf)(0.0f);
             global const float* qi = qb + (size_t)i0 * q_rs;
             global const float* oi = ob + (size_t)i0 * do_rs;
-            int b = 0;
-#if QV == 2
-            if (n == KB) {
-                for (; b + 1 < nb; b += 2) {  // pairs of key blocks
-                    vf s1[KB], dp1[KB];
-                    att_dot_full2(kv[b], kv[b + 1], qi, q_rs, s, s1);
-                    att_dot_full2(vv[b], vv[b + 1], oi, do_rs, dp, dp1);
-                    for (int r = 0; r < KB; ++r) {
-                        s[r] = exp2(s[r] - l2[r]);
-                        dp[r] = s[r] * (dp[r] - di[r]);
-                        s1[r] = exp2(s1[r] - l2[r]);
-                        dp1[r] = s1[r] * (dp1[r] - di[r]);
-                    }
-                    att_acc_full2(dva[b], dva[b + 1], s, s1, oi, do_rs);
-                    att_acc_full2(dka[b], dka[b + 1], dp, dp1, qi, q_rs);
-                    for (int i = 0; i < 2; ++i) {
-                        const int r0 = k0 + (b + i) * VW, nk = min(VW, end - r0);
-                        att_transpose(i ? dp1 : dp, dpt);
-                        if (nk == VW)
-                            att_acc_full(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs);
-                        else
-                            att_acc_tail(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs, nk);
-                    }
+            for (int b = 0; b < nbp; b += QV) {
+                att_dkv_block(kv, vv, dka, dva, b, l2, di, qi, q_rs, oi, do_rs, n, ds);
+                for (int i = 0; i < QV && b + i < nb; ++i) {
+                    const int r0 = k0 + (b + i) * VW, nk = min(VW, end - r0);
+                    att_transpose(ds[i], dpt);
+                    for (int j = nk; j < VW; ++j) dpt[j] = (vf)(0.0f);
+                    att_acc1(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs, nk);
                 }
-            }
-#endif
-            for (; b < nb; ++b) {
-                const int r0 = k0 + b * VW, nk = min(VW, end - r0);
-                if (n == KB) {
-                    att_dot_full(kv[b], qi, q_rs, s);
-                    att_dot_full(vv[b], oi, do_rs, dp);
-                    for (int r = 0; r < KB; ++r) {
-                        s[r] = exp2(s[r] - l2[r]);
-                        dp[r] = s[r] * (dp[r] - di[r]);
-                    }
-                    att_acc_full(dva[b], s, oi, do_rs);
-                    att_acc_full(dka[b], dp, qi, q_rs);
-                } else {
-                    att_dot_tail(kv[b], qi, q_rs, s, n);
-                    att_dot_tail(vv[b], oi, do_rs, dp, n);
-                    for (int r = 0; r < n; ++r) {
-                        s[r] = exp2(s[r] - l2[r]);
-                        dp[r] = s[r] * (dp[r] - di[r]);
-                    }
-                    att_acc_tail(dva[b], s, oi, do_rs, n);
-                    att_acc_tail(dka[b], dp, qi, q_rs, n);
-                    for (int r = n; r < KB; ++r) dp[r] = (vf)(0.0f);
-                }
-                att_transpose(dp, dpt);
-                if (nk == VW)
-                    att_acc_full(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs);
-                else
-                    att_acc_tail(dqv, dpt, kb + (size_t)r0 * k_rs, k_rs, nk);
             }
             if (n == KB) {
                 for (int d = 0; d < D; ++d) {

@@ -77,4 +77,24 @@ inline const std::vector<Attention>& attention() {
     return c;
 }
 
+// Segment lengths just under and over every block of the CPU attention kernels: 16-lane blocks
+// (15, 17), pairs of blocks and key chunks of 32 (31, 33), 64-key fused passes at head dim 128
+// (63, 65), 128 queries per work-item and 128-key fused passes at head dims <= 64 (127, 129),
+// two of those (255, 257); with a 1-token and an empty segment. Run forward and backward by
+// every variant against the reference (tests/test_core_attention.cpp).
+struct AttentionTails {
+    std::vector<int32_t> lens;
+    int heads, head_dim;
+};
+
+inline const std::vector<AttentionTails>& attention_tails() {
+    static const std::vector<AttentionTails> c = {
+        {{15, 17, 31, 33, 1, 127, 129, 0, 255, 257}, 2, 16},
+        {{15, 17, 31, 33, 1, 127, 129, 0, 255, 257}, 2, 64},
+        {{15, 17, 63, 65, 129}, 1, 128},
+        {{31, 33, 127, 129}, 1, 24},
+    };
+    return c;
+}
+
 }  // namespace rpf::cases

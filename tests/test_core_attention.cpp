@@ -37,7 +37,7 @@ const Case kCases[] = {
     {{1}, 2, 16},           {{7}, 3, 64},
     {{40, 1, 52}, 2, 16},   {{93, 0, 1, 7, 412}, 2, 64},
     {{17, 33, 463}, 1, 16}, {{1, 2000, 999, 2000}, 1, 16},
-    {{600, 33}, 1, 64},  // fused backward: 8 key groups of 3 blocks each on the long segment
+    {{600, 33}, 1, 64},  // fused backward: 5 key groups of one 128-key pass on the long segment
 };
 const AttnVariant kVariants[] = {AttnVariant::kCpu, AttnVariant::kCpuFused, AttnVariant::kGpu};
 const char* variant_name(AttnVariant v) {
@@ -281,6 +281,48 @@ TEST_CASE("attention forward and backward at any head dim, all variants") {
         const float scale = 1.0f / std::sqrt(float(D));
         auto qkv = make_qkv(T, H, D, 700 + D);
         auto dout = test::randn(size_t(T) * W, 800 + D);
+        Tensor tqkv = at_offset(dev, {T, 3 * W}, qkv), tdo = at_offset(dev, {T, W}, dout);
+        auto seg = ops::attention_segments(dev, cu);
+        const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
+                  v = columns(qkv, T, 3 * W, 2 * W, W);
+        Vec ro, rl, rdq, rdk, rdv;
+        ref::attention_fwd(q, k, v, cu, H, D, scale, &ro, &rl);
+        ref::attention_bwd(q, k, v, test::to_double(dout), cu, H, D, scale, &rdq, &rdk, &rdv);
+        for (AttnVariant var : kVariants) {
+            CAPTURE(D);
+            CAPTURE(variant_name(var));
+            test::Guarded o(dev, {T, W}), lse(dev, {T, H});
+            ops::attention_fwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
+                                    tqkv.narrow(1, 2 * W, W), seg, H, scale, o.tensor(),
+                                    lse.tensor(), var);
+            RPF_CHECK_CLOSE(o.tensor().to_host(), ro, (Tol{2e-5, 2e-4}), "o");
+            RPF_CHECK_CLOSE(lse.tensor().to_host(), rl, (Tol{2e-5, 1e-5}), "lse");
+            CHECK(o.guards_intact());
+            CHECK(lse.guards_intact());
+            test::Guarded g(dev, {T, 3 * W});
+            Tensor dq = g.tensor().narrow(1, 0, W), dk = g.tensor().narrow(1, W, W),
+                   dv = g.tensor().narrow(1, 2 * W, W);
+            ops::attention_bwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
+                                    tqkv.narrow(1, 2 * W, W), o.tensor(), lse.tensor(), tdo, seg, H,
+                                    scale, dq, dk, dv, 0.0f, var);
+            RPF_CHECK_CLOSE(dq.to_host(), rdq, (Tol{1e-4, 1e-3}), "dq");
+            RPF_CHECK_CLOSE(dk.to_host(), rdk, (Tol{1e-4, 1e-3}), "dk");
+            RPF_CHECK_CLOSE(dv.to_host(), rdv, (Tol{1e-4, 1e-3}), "dv");
+            CHECK(g.guards_intact());
+        }
+    }
+}
+
+// Segments just under and over every block size of the CPU kernels (tests/op_cases.hpp:
+// attention_tails), forward and backward, every variant, at the device's pairing.
+TEST_CASE("attention at segment lengths around every block size, all variants") {
+    Device& dev = test::device();
+    for (const auto& c : cases::attention_tails()) {
+        const auto cu = offsets(c.lens);
+        const int T = cu.back(), H = c.heads, D = c.head_dim, W = H * D;
+        const float scale = 1.0f / std::sqrt(float(D));
+        auto qkv = make_qkv(T, H, D, 1300 + D);
+        auto dout = test::randn(size_t(T) * W, 1400 + D);
         Tensor tqkv = at_offset(dev, {T, 3 * W}, qkv), tdo = at_offset(dev, {T, W}, dout);
         auto seg = ops::attention_segments(dev, cu);
         const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),

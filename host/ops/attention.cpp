@@ -50,7 +50,10 @@ AttnParams attn_params(const Device& dev, int64_t D) {
         p.nqb = it->second;
     if (auto it = kp.attn_nkb.find(static_cast<int>(D)); it != kp.attn_nkb.end())
         p.nkb = it->second;
-    p.nkf = D <= 64 ? 2 : 1;
+    // fused backward: every pass over the queries read-modify-writes a (D, len) dQ partial, so
+    // more key blocks per pass (8 at D <= 64: 128 keys) cut that traffic; private state
+    // 4 * nkf * D vectors (128 KiB of float16 at D 64, as before at D >= 512)
+    p.nkf = std::clamp<int64_t>(512 / D, 1, 8);
     const int64_t row_bytes = (D + 3) / 4 * 16;
     p.tk = 32;
     while (p.tk > 4 && 2 * p.tk * row_bytes > 16384) p.tk /= 2;
