@@ -351,6 +351,23 @@ void Device::launch(cl_kernel k, int dims, const size_t* global, const size_t* l
         if (g[i] == 0) return;  // nothing to do
         if (local && local[i]) g[i] = (g[i] + local[i] - 1) / local[i] * local[i];
     }
+    // CPU drivers (PoCL) compile a work-group function per local size at its first launch; left
+    // to pick (local == nullptr), PoCL takes a divisor of the global size, so every new tensor
+    // size (PTv3's data-dependent voxel counts, another --points) compiled every elementwise
+    // kernel again (the 78 s first call after `rpf devices --warm`). Here: the largest power
+    // of two dividing each global size, 1024 work-items at most over all dims, so a kernel
+    // meets at most 11 local sizes over all shapes, the same for most (sizes N x C share C's).
+    size_t lp[3];
+    if (!local && info_.is_cpu) {
+        size_t budget = info_.max_work_group ? std::min<size_t>(info_.max_work_group, 1024) : 1024;
+        for (int i = 0; i < dims; ++i) {
+            size_t l = 1;
+            while (l * 2 <= budget && g[i] % (l * 2) == 0) l *= 2;
+            lp[i] = l;
+            budget /= l;
+        }
+        local = lp;
+    }
     auto t0 = std::chrono::steady_clock::now();
     if (profile_) clFinish(queue_.get());
     cl_int st =

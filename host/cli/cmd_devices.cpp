@@ -1,10 +1,11 @@
 // `rpf devices`: lists OpenCL platforms and devices with memory and compute units, marking the
 // one rpf would pick by default (RPF_DEVICE, else first GPU, else first CPU). With --warm it
 // fills the program caches of one device ahead of time: every program this device has built
-// before (the manifest beside the program cache) is rebuilt in parallel, then one small
-// forward and backward of the official DiT and of the official PTv3 encoder run on their own
-// threads (and devices), so that the programs and the driver's kernel compiles of a first
-// `rpf sample`, `train` or `assemble` come from the caches. Progress bar; summary at the end.
+// before (the manifest beside the program cache) is rebuilt in parallel, then a forward and
+// backward of the DiT and of the PTv3 encoder of the official and the small preset, at each
+// preset's point count (5000, 1000), run on their own threads (and devices), so that the
+// programs and the driver's kernel compiles (one per work-group size: device.cpp's launch)
+// of a first `rpf sample`, `train` or `assemble` come from the caches. Progress bar; summary.
 #include <CLI/CLI.hpp>
 #include <atomic>
 #include <cstdio>
@@ -32,19 +33,19 @@ std::vector<float> cube_points(int64_t n, uint64_t seed) {
     return v;
 }
 
-// One forward and backward of the official DiT (one layer: the others build no new program)
-// on one object of 256 points in two parts.
-void warm_flow(int device_index) {
+// One forward and backward of a preset's DiT (one layer: the others build no new program) on
+// one object of the preset's point count in two parts.
+void warm_flow(int device_index, const char* preset) {
     Device dev(device_index);
-    FlowConfig cfg = flow_preset("official");
+    FlowConfig cfg = flow_preset(preset);
     cfg.num_layers = 1;
     ag::ParamStore ps;
     FlowModel model(dev, cfg, ps, 1);
-    const int64_t N = 256;
+    const int64_t N = cfg.num_points;
     FlowLayout L;
     L.batch = 1;
     L.points = N;
-    L.points_per_part = {{160, 96}};
+    L.points_per_part = {{N * 5 / 8, N - N * 5 / 8}};
     L.anchor_parts = {{1, 0}};
     FlowInputs in;
     make_flow_layout_tensors(dev, L, in);
@@ -64,13 +65,14 @@ void warm_flow(int device_index) {
     dev.finish();
 }
 
-// One eval-mode forward and backward of the official PTv3 encoder on one object of 512 points.
-void warm_ptv3(int device_index) {
+// One eval-mode forward and backward of a preset's PTv3 encoder on one object of the flow
+// preset's point count.
+void warm_ptv3(int device_index, const char* preset) {
     Device dev(device_index);
     ag::ParamStore ps;
-    Ptv3Encoder enc(dev, ps, ptv3_preset("official"), "", 1);
+    Ptv3Encoder enc(dev, ps, ptv3_preset(preset), "", 1);
     enc.set_training(false);
-    const int64_t N = 512;
+    const int64_t N = flow_preset(preset).num_points;
     EncoderInputs in;
     in.coords = Tensor::from_host(dev, {N, 3}, cube_points(N, 4));
     in.normals = Tensor::from_host(dev, {N, 3}, cube_points(N, 5));
@@ -87,24 +89,26 @@ void warm_ptv3(int device_index) {
 int warm(int device_index, int threads) {
     Device dev(device_index);
     const auto known = dev.known_programs();
-    const int steps = static_cast<int>(known.size()) + 2;
+    const int steps = static_cast<int>(known.size()) + 4;
     ProgressBar bar("warm " + dev.info().name, steps, "programs");
     dev.prebuild(known, threads, [&](int done, int) { bar.update(done, "programs built before"); });
     const int before_compiled = dev.programs_compiled();
     // The model passes: their own devices (contexts) on two threads, errors reported after.
     std::atomic<int> done{static_cast<int>(known.size())};
     std::string errors[2];
-    auto run = [&](int i, void (*fn)(int)) {
-        try {
-            fn(device_index < 0 ? dev.info().index : device_index);
-        } catch (const std::exception& e) {
-            errors[i] = e.what();
+    auto run = [&](int i, void (*fn)(int, const char*)) {
+        for (const char* preset : {"official", "small"}) {
+            try {
+                fn(device_index < 0 ? dev.info().index : device_index, preset);
+            } catch (const std::exception& e) {
+                if (errors[i].empty()) errors[i] = std::string(preset) + ": " + e.what();
+            }
+            ++done;
         }
-        ++done;
     };
     std::thread a(run, 0, warm_flow), b(run, 1, warm_ptv3);
     while (done < steps) {
-        bar.update(done, "DiT and PTv3 forward + backward");
+        bar.update(done, "DiT and PTv3 forward + backward (official, small)");
         std::this_thread::sleep_for(std::chrono::milliseconds(200));
     }
     a.join();
