@@ -54,5 +54,15 @@ grep -q "posix.system" "$tmp/log" || { echo "FAIL: convert does not name the for
 grep -q '"global_step": 287000' "$tmp/inspect.json" && grep -q '"collections.Counter": 1' "$tmp/inspect.json" \
     && grep -q '"embed_dim": 64' "$tmp/inspect.json" \
     || { echo "FAIL: inspect --json lacks the step, the foreign globals or the config"; head -40 "$tmp/inspect.json"; fail=1; }
+# recipe flags out of range (issue 15): refused by name before any work, exit 1, no output folder
+for bad in "--ema 0" "--ema 1" "--ema -0.5" "--lr -1" "--t-sampling bogus" "--warmup-steps 5 --steps 5"; do
+    # shellcheck disable=SC2086
+    "$rpf" train --data "$tmp/in" --out "$tmp/out/train" $bad >"$tmp/stdout" 2>"$tmp/stderr"
+    rc=$?
+    flag=${bad%% *}
+    if [ "$rc" -ne 1 ] || ! grep -qF -- "$flag" "$tmp/stderr" || [ -e "$tmp/out/train" ]; then
+        echo "FAIL rpf train $bad: exit $rc, stderr:"; cat "$tmp/stderr"; fail=1
+    fi
+done
 [ "$fail" -eq 0 ] && echo "cli_ckpt: all checks passed"
 exit "$fail"

@@ -47,7 +47,7 @@ int cmd_train(int argc, char** argv) {
     app.add_option("--min-lr", o.min_lr, "cosine: the final learning rate, in [0, --lr]")
         ->capture_default_str();
     app.add_option("--clip", o.clip, "gradient-norm clipping (0: off)")->capture_default_str();
-    app.add_option(
+    CLI::Option* ema_opt = app.add_option(
         "--ema", o.ema_decay,
         "keep an exponential moving average of the weights with this decay, in (0, 1) "
         "(e.g. 0.999); validation and sampling use it, checkpoints hold it (default: off, "
@@ -105,6 +105,9 @@ int cmd_train(int argc, char** argv) {
     app.add_flag("--no-resume", no_resume, "ignore an existing DIR/last.safetensors");
     app.add_option("--device", device, "OpenCL device index (see rpf devices)");
     if (int rc = parse_or_exit(app, argc, argv)) return rc < 0 ? 0 : rc;
+    // --ema 0 would silently mean "off" (the internal encoding): a given decay must be in (0, 1)
+    RPF_CHECK(ema_opt->count() == 0 || (o.ema_decay > 0 && o.ema_decay < 1),
+              "--ema must be in (0, 1) (e.g. 0.999), got ", o.ema_decay);
     o.datasets = split_list(datasets);
     o.milestones = parse_int_list(milestones, "--milestones");
     o.objective.t_sampling = parse_time_sampling(t_sampling);
