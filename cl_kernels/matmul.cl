@@ -1,7 +1,6 @@
-// GEMM family: C = act(alpha * op(A) * B + beta * C + bias), batched through strides,
-// optionally also storing the pre-activation (for the backward of a fused activation).
-// CPU variant (gemm_cpu): B packed once per call into column panels of NR = NV * VW floats
-// (gemm_pack_b); one work-item holds an MR x NR block of C in registers (explicit floatVW
+// GEMM family: C = alpha * op(A) * B + beta * C + bias, batched through strides.
+// CPU variant (gemm_cpu): B packed into column panels of NR = NV * VW floats (gemm_pack_b; the
+// host keeps a weight's panels until the weight is written, host/derived_cache.hpp); one work-item holds an MR x NR block of C in registers (explicit floatVW
 // vectors, fully unrolled), no barriers and no local memory; K is split over launches by the
 // host (first/last flags) to keep the A and B slices in cache. GPU variant (gemm_gpu):
 // local-memory tiles, reads A and B through their strides. Plus gemm_colsum for bias grads.
@@ -36,20 +35,6 @@ typedef float8 floatv;
 #define VLOAD vload8
 #define VSTORE vstore8
 #endif
-
-// act: 0 none, 1 gelu (erf), 2 silu, 3 relu
-inline floatv gemm_act_v(floatv x, int act) {
-    if (act == 1) return 0.5f * x * (1.0f + erf(x * 0.70710678118654752f));
-    if (act == 2) return x / (1.0f + exp(-x));
-    if (act == 3) return fmax(x, (floatv)0.0f);
-    return x;
-}
-inline float gemm_act_s(float x, int act) {
-    if (act == 1) return rpf_gelu_erf(x);
-    if (act == 2) return rpf_silu(x);
-    if (act == 3) return fmax(x, 0.0f);
-    return x;
-}
 
 #if GEMM_CPU_PROGRAM
 // Packs B (K, N) read through (b_ks, b_ns) strides into panels: Bp[z][p][k][c] with
@@ -97,32 +82,21 @@ __kernel void gemm_pack_a(__global const float* A, long a_off, int a_rs, int a_k
 #endif  // GEMM_CPU_PROGRAM
 
 // Epilogue of one row vector: x = alpha*acc (+ beta*C_old on the first K chunk, + C_old on
-// later chunks), then on the last chunk: bias, the pre-activation stored to pp (when given),
-// and the activation.
-inline floatv gemm_epi_v(floatv acc, __global float* cp, __global const float* bp,
-                         __global float* pp, float alpha, float beta, int first, int last,
-                         int act) {
+// later chunks), then on the last chunk the bias.
+inline floatv gemm_epi_v(floatv acc, __global float* cp, __global const float* bp, float alpha,
+                         float beta, int first, int last) {
     floatv x = alpha * acc;
     if (!first) x += VLOAD(0, cp);
     else if (beta != 0.0f) x += beta * VLOAD(0, cp);
-    if (last) {
-        if (bp) x += VLOAD(0, bp);
-        if (pp) VSTORE(x, 0, pp);
-        x = gemm_act_v(x, act);
-    }
+    if (last && bp) x += VLOAD(0, bp);
     return x;
 }
-inline float gemm_epi_s(float acc, __global float* cp, __global const float* bp,
-                        __global float* pp, float alpha, float beta, int first, int last,
-                        int act) {
+inline float gemm_epi_s(float acc, __global float* cp, __global const float* bp, float alpha,
+                        float beta, int first, int last) {
     float x = alpha * acc;
     if (!first) x += *cp;
     else if (beta != 0.0f) x += beta * *cp;
-    if (last) {
-        if (bp) x += *bp;
-        if (pp) *pp = x;
-        x = gemm_act_s(x, act);
-    }
+    if (last && bp) x += *bp;
     return x;
 }
 
@@ -136,9 +110,8 @@ __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, 
                        __global const float* Bp, int ps, long bp_bs,
                        __global float* C, long c_off, int ldc, long c_bs,
                        __global const float* bias, long bias_off, int has_bias,
-                       __global float* P, long p_off, int has_p,
                        int M, int N, int p0, int k0, int k1, float alpha, float beta,
-                       int first, int last, int act) {
+                       int first, int last) {
     int pj = get_global_id(0) + p0;
     int i0 = get_global_id(1) * MR;
     int z = get_global_id(2);
@@ -191,22 +164,19 @@ __kernel void gemm_cpu(__global const float* A, long a_off, int a_rs, int a_ks, 
 #pragma unroll
     for (int r = 0; r < MR; ++r) {
         if (i0 + r < M) {
-            size_t ro = z * c_bs + (size_t)(i0 + r) * ldc + j0;
-            __global float* cr = C + c_off + ro;
-            __global float* pr = has_p ? P + p_off + ro : 0;
+            __global float* cr = C + c_off + z * c_bs + (size_t)(i0 + r) * ldc + j0;
             if (full_n) {
 #pragma unroll
                 for (int v = 0; v < NV; ++v)
-                    VSTORE(gemm_epi_v(c[r][v], cr + v * VW, bb ? bb + v * VW : 0,
-                                      pr ? pr + v * VW : 0, alpha, beta, first, last, act),
+                    VSTORE(gemm_epi_v(c[r][v], cr + v * VW, bb ? bb + v * VW : 0, alpha, beta,
+                                      first, last),
                            0, cr + v * VW);
             } else {
                 float t[NR];
 #pragma unroll
                 for (int v = 0; v < NV; ++v) VSTORE(c[r][v], v, t);
                 for (int j = 0; j < N - j0; ++j)
-                    cr[j] = gemm_epi_s(t[j], cr + j, bb ? bb + j : 0, pr ? pr + j : 0, alpha,
-                                       beta, first, last, act);
+                    cr[j] = gemm_epi_s(t[j], cr + j, bb ? bb + j : 0, alpha, beta, first, last);
             }
         }
     }
@@ -225,8 +195,7 @@ void gemm_gpu(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs
               __global const float* B, long b_off, int b_ks, int b_ns, long b_bs,
               __global float* C, long c_off, int ldc, long c_bs,
               __global const float* bias, long bias_off, int has_bias,
-              __global float* P, long p_off, int has_p,
-              int M, int N, int K, float alpha, float beta, int act) {
+              int M, int N, int K, float alpha, float beta) {
     __local float As[GK][GT + 1];
     __local float Bs[GK][GT + 1];
     int tx = get_local_id(0), ty = get_local_id(1), z = get_global_id(2);
@@ -267,10 +236,9 @@ void gemm_gpu(__global const float* A, long a_off, int a_rs, int a_ks, long a_bs
         for (int j = 0; j < 4; ++j) {
             int n = n0 + tx + 16 * j;
             if (n >= N) continue;
-            size_t o = z * c_bs + (size_t)m * ldc + n;
-            __global float* cp = C + c_off + o;
-            *cp = gemm_epi_s(acc[i][j], cp, has_bias ? bias + bias_off + n : 0,
-                             has_p ? P + p_off + o : 0, alpha, beta, 1, 1, act);
+            __global float* cp = C + c_off + z * c_bs + (size_t)m * ldc + n;
+            *cp = gemm_epi_s(acc[i][j], cp, has_bias ? bias + bias_off + n : 0, alpha, beta, 1,
+                             1);
         }
     }
 }

@@ -1,6 +1,6 @@
 // GEMM family against the double reference: raw strided gemm() at awkward sizes (1, 7, 93, 513,
-// 5000) with both transposes, general strides, batches, alpha/beta, bias and activations, K
-// split over launches, guard bands and untouched row padding; both kernel variants (CPU and,
+// 5000) with both transposes, general strides, batches, alpha/beta and bias, K split over
+// launches, guard bands and untouched row padding; both kernel variants (CPU and,
 // forced, GPU); Tensor-level matmul; linear forward and backward (reference backward checked
 // by finite differences first, then the device backward against it); the packed-weight cache
 // (a parameter is packed once per write: every write path invalidates it); bad-input errors.
@@ -34,16 +34,13 @@ struct Case {
     bool share_b;   // b_bs = 0
     float alpha, beta;
     bool bias;
-    int act;
-    bool pre = false;  // also store the pre-activation
 };
 
 std::string case_str(const Case& c, ops::GemmVariant v) {
     return detail::concat_message(v == ops::GemmVariant::kGpu ? "gpu" : "cpu", " b", c.batch, " m",
                                   c.m, " n", c.n, " k", c.k, c.ta ? " tA" : "", c.tb ? " tB" : "",
                                   c.a_general ? " genA" : "", c.share_b ? " sharedB" : "", " alpha",
-                                  c.alpha, " beta", c.beta, c.bias ? " bias" : "", " act", c.act,
-                                  c.pre ? " pre" : "");
+                                  c.alpha, " beta", c.beta, c.bias ? " bias" : "");
 }
 
 void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
@@ -120,28 +117,16 @@ void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
     if (c.bias) g.bias = tbias.buffer();
     g.alpha = c.alpha;
     g.beta = c.beta;
-    g.act = static_cast<ops::GemmAct>(c.act);
     g.variant = variant;
-    Guarded pre_out(dev, {c_n});
-    if (c.pre) {
-        g.pre = pre_out.tensor().buffer();
-        g.pre_off = pre_out.tensor().offset();
-    }
     ops::gemm(dev, g);
 
     std::vector<double> ref_c = to_double(hc);
     std::vector<double> no_bias;
     ref::gemm(c.batch, c.m, c.n, c.k, to_double(ha), a_rs, a_ks, a_bs, to_double(hb), b_ks, b_ns,
-              b_bs, ref_c, c_rs, c_bs, c.bias ? to_double(hbias) : no_bias, c.alpha, c.beta, c.act);
-    std::vector<double> ref_pre = to_double(hc);
-    if (c.pre)
-        ref::gemm(c.batch, c.m, c.n, c.k, to_double(ha), a_rs, a_ks, a_bs, to_double(hb), b_ks,
-                  b_ns, b_bs, ref_pre, c_rs, c_bs, c.bias ? to_double(hbias) : no_bias, c.alpha,
-                  c.beta, 0);
+              b_bs, ref_c, c_rs, c_bs, c.bias ? to_double(hbias) : no_bias, c.alpha, c.beta);
     std::vector<float> got = out.tensor().to_host();
-    std::vector<float> got_pre = c.pre ? pre_out.tensor().to_host() : std::vector<float>();
-    std::vector<float> got_data, got_pre_data;
-    std::vector<double> ref_data, ref_pre_data;
+    std::vector<float> got_data;
+    std::vector<double> ref_data;
     bool pad_intact = true;
     for (int64_t z = 0; z < c.batch; ++z)
         for (int64_t i = 0; i < c.m; ++i)
@@ -150,10 +135,6 @@ void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
                 if (j < c.n) {
                     got_data.push_back(got[o]);
                     ref_data.push_back(ref_c[o]);
-                    if (c.pre) {
-                        got_pre_data.push_back(got_pre[o]);
-                        ref_pre_data.push_back(ref_pre[o]);
-                    }
                 } else {
                     uint32_t bits;
                     std::memcpy(&bits, &got[o], 4);
@@ -164,11 +145,9 @@ void run_case(const Case& c, ops::GemmVariant variant, uint64_t seed) {
     Tol tol{1e-5 + 2e-7 * kk * std::fabs(c.alpha), 1e-4};
     std::string what = case_str(c, variant);
     RPF_CHECK_CLOSE(got_data, ref_data, tol, what);
-    if (c.pre) RPF_CHECK_CLOSE(got_pre_data, ref_pre_data, tol, what << " (pre-activation)");
     INFO(what);
     CHECK(pad_intact);
     CHECK(out.guards_intact());
-    CHECK(pre_out.guards_intact());
 }
 
 const ops::GemmVariant kVariants[] = {ops::GemmVariant::kCpu, ops::GemmVariant::kGpu};
@@ -182,8 +161,8 @@ TEST_CASE("gemm: awkward sizes, transposes, strides, both variants") {
     for (auto v : kVariants)
         for (auto& s : sizes)
             for (int t = 0; t < 4; ++t) {
-                Case c{1, s[0],  s[1], s[2], (t & 1) != 0, (t & 2) != 0,
-                       0, false, 1.0f, 0.0f, false,        0};
+                Case c{1, s[0], s[1], s[2], (t & 1) != 0, (t & 2) != 0,
+                       0, false, 1.0f, 0.0f, false};
                 run_case(c, v, seed++);
             }
 }
@@ -191,10 +170,10 @@ TEST_CASE("gemm: awkward sizes, transposes, strides, both variants") {
 TEST_CASE("gemm: general A strides, batches, shared B") {
     uint64_t seed = 100;
     for (auto v : kVariants) {
-        run_case({1, 93, 37, 45, false, false, 1, false, 1.0f, 0.0f, false, 0}, v, seed++);
-        run_case({3, 29, 40, 17, false, false, 0, false, 1.0f, 0.0f, false, 0}, v, seed++);
-        run_case({3, 29, 40, 17, true, true, 0, true, 1.0f, 0.0f, false, 0}, v, seed++);
-        run_case({2, 7, 513, 9, false, true, 1, true, 1.0f, 0.0f, false, 0}, v, seed++);
+        run_case({1, 93, 37, 45, false, false, 1, false, 1.0f, 0.0f, false}, v, seed++);
+        run_case({3, 29, 40, 17, false, false, 0, false, 1.0f, 0.0f, false}, v, seed++);
+        run_case({3, 29, 40, 17, true, true, 0, true, 1.0f, 0.0f, false}, v, seed++);
+        run_case({2, 7, 513, 9, false, true, 1, true, 1.0f, 0.0f, false}, v, seed++);
     }
 }
 
@@ -203,9 +182,9 @@ TEST_CASE("gemm: A read in place through its strides (RPF_GEMM_A=direct)") {
     setenv("RPF_GEMM_A", "direct", 1);
     uint64_t seed = 150;
     try {
-        run_case({2, 29, 40, 17, true, false, 0, false, 1.0f, 0.0f, true, 2},
+        run_case({2, 29, 40, 17, true, false, 0, false, 1.0f, 0.0f, true},
                  ops::GemmVariant::kCpu, seed++);
-        run_case({1, 93, 37, 45, false, true, 1, false, 0.5f, 1.0f, false, 0},
+        run_case({1, 93, 37, 45, false, true, 1, false, 0.5f, 1.0f, false},
                  ops::GemmVariant::kCpu, seed++);
     } catch (...) {
         unsetenv("RPF_GEMM_A");
@@ -214,43 +193,33 @@ TEST_CASE("gemm: A read in place through its strides (RPF_GEMM_A=direct)") {
     unsetenv("RPF_GEMM_A");
 }
 
-TEST_CASE("gemm: alpha, beta accumulate, bias and activation epilogues, K split") {
+TEST_CASE("gemm: alpha, beta accumulate, bias epilogue, K split") {
     uint64_t seed = 200;
     for (auto v : kVariants)
-        for (int act = 0; act < 4; ++act) {
-            run_case({1, 93, 45, 37, false, true, 0, false, 1.0f, 0.0f, true, act}, v, seed++);
-            run_case({2, 13, 40, 29, true, false, 0, false, 0.5f, 1.0f, act % 2 == 0, act}, v,
-                     seed++);
-        }
-    // the pre-activation output, with and without K split
-    for (auto v : kVariants)
-        for (int act = 1; act < 4; ++act) {
-            Case c{1, 93, 45, 37, false, true, 0, false, 1.0f, 0.0f, true, act};
-            c.pre = true;
-            run_case(c, v, seed++);
-            Case d{2, 9, 20, 1025, true, false, 0, false, 0.5f, 1.0f, true, act};
-            d.pre = true;
-            run_case(d, v, seed++);
+        for (bool bias : {false, true}) {
+            run_case({1, 93, 45, 37, false, true, 0, false, 1.0f, 0.0f, bias}, v, seed++);
+            run_case({2, 13, 40, 29, true, false, 0, false, 0.5f, 1.0f, bias}, v, seed++);
+            run_case({2, 9, 20, 1025, true, false, 0, false, 0.5f, 1.0f, bias}, v, seed++);
         }
     // K > 768 makes the CPU variant split K over launches: beta applies on the first chunk only,
-    // bias and activation on the last only.
+    // the bias on the last only.
     for (auto v : kVariants) {
-        run_case({1, 37, 45, 1700, false, false, 0, false, 1.0f, 0.0f, false, 0}, v, seed++);
-        run_case({1, 37, 45, 1700, true, true, 0, false, -0.7f, 0.5f, true, 1}, v, seed++);
-        run_case({2, 9, 20, 1025, false, true, 0, false, 1.0f, 1.0f, true, 2}, v, seed++);
+        run_case({1, 37, 45, 1700, false, false, 0, false, 1.0f, 0.0f, false}, v, seed++);
+        run_case({1, 37, 45, 1700, true, true, 0, false, -0.7f, 0.5f, true}, v, seed++);
+        run_case({2, 9, 20, 1025, false, true, 0, false, 1.0f, 1.0f, true}, v, seed++);
     }
     // ... and with K chunks of ~570, N is split into launches of 768 columns as well.
-    run_case({1, 9, 1601, 1700, false, true, 0, false, 1.0f, 0.5f, true, 1}, ops::GemmVariant::kCpu,
+    run_case({1, 9, 1601, 1700, false, true, 0, false, 1.0f, 0.5f, true}, ops::GemmVariant::kCpu,
              seed++);
 }
 
 TEST_CASE("gemm: the AVX-512 register block (float16, 12x32) computes the same") {
     // Forced on any CPU device through RPF_GEMM_VW; on AVX2 it spills (slow to build and run)
-    // but must be exact. One case covers batch, partial tiles, K split, beta, bias and GELU.
+    // but must be exact. One case covers batch, partial tiles, K split, beta and bias.
     setenv("RPF_GEMM_VW", "16", 1);
     uint64_t seed = 250;
     try {
-        run_case({2, 25, 70, 1100, false, true, 0, true, 0.5f, 1.0f, true, 1},
+        run_case({2, 25, 70, 1100, false, true, 0, true, 0.5f, 1.0f, true},
                  ops::GemmVariant::kCpu, seed++);
     } catch (...) {
         unsetenv("RPF_GEMM_VW");
@@ -283,7 +252,7 @@ TEST_CASE("matmul on tensors: transposes, views and batches") {
         int64_t b_ks = c.tb ? 1 : n, b_ns = c.tb ? k : 1;
         std::vector<double> ref(batch * m * n, 0.0), none;
         ref::gemm(batch, m, n, k, to_double(ha), a_rs, a_ks, m * k, to_double(hb), b_ks, b_ns,
-                  db == 3 ? k * n : 0, ref, n, m * n, none, 1.0, 0.0, 0);
+                  db == 3 ? k * n : 0, ref, n, m * n, none, 1.0, 0.0);
         Shape want = da == 3 ? Shape{batch, m, n} : Shape{m, n};
         CHECK(out.shape() == want);
         RPF_CHECK_CLOSE(out.to_host(), ref, (Tol{1e-5, 1e-4}),
@@ -299,33 +268,27 @@ TEST_CASE("matmul on tensors: transposes, views and batches") {
     CHECK(r1 == r2);
 }
 
-TEST_CASE("linear forward with bias and activation") {
+TEST_CASE("linear forward with bias") {
     Device& dev = device();
     const int64_t dims[][3] = {{1, 7, 1}, {93, 513, 7}, {513, 93, 93}, {5000, 64, 48}};
     uint64_t seed = 400;
-    for (auto& d : dims)
-        for (int act = 0; act < 3; ++act) {
-            int64_t m = d[0], k = d[1], n = d[2];
-            auto hx = randn(m * k, seed++), hw = randn(n * k, seed++, 0.1f), hb = randn(n, seed++);
-            Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw),
-                   b = Tensor::from_host(dev, {n}, hb);
-            Tensor pre;
-            Tensor y = ops::linear_fwd(x, w, b, static_cast<ops::GemmAct>(act), &pre);
-            CHECK(y.shape() == Shape{m, n});
-            CHECK(pre.shape() == Shape{m, n});
-            auto ref = ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n, act);
-            auto ref_pre = ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n, 0);
-            RPF_CHECK_CLOSE(y.to_host(), ref, (Tol{1e-5, 1e-4}),
-                            "linear " << m << "x" << k << "x" << n << " act " << act);
-            RPF_CHECK_CLOSE(pre.to_host(), ref_pre, (Tol{1e-5, 1e-4}),
-                            "linear pre-activation " << m << "x" << k << "x" << n);
-        }
+    for (auto& d : dims) {
+        int64_t m = d[0], k = d[1], n = d[2];
+        auto hx = randn(m * k, seed++), hw = randn(n * k, seed++, 0.1f), hb = randn(n, seed++);
+        Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw),
+               b = Tensor::from_host(dev, {n}, hb);
+        Tensor y = ops::linear_fwd(x, w, b);
+        CHECK(y.shape() == Shape{m, n});
+        auto ref = ref::linear_fwd(to_double(hx), to_double(hw), to_double(hb), m, k, n);
+        RPF_CHECK_CLOSE(y.to_host(), ref, (Tol{1e-5, 1e-4}),
+                        "linear " << m << "x" << k << "x" << n);
+    }
     // leading batch dims and no bias
     auto hx = randn(2 * 3 * 5, 1), hw = randn(4 * 5, 2);
     Tensor y = ops::linear_fwd(Tensor::from_host(dev, {2, 3, 5}, hx),
                                Tensor::from_host(dev, {4, 5}, hw), Tensor());
     CHECK(y.shape() == Shape{2, 3, 4});
-    RPF_CHECK_CLOSE(y.to_host(), ref::linear_fwd(to_double(hx), to_double(hw), {}, 6, 5, 4, 0),
+    RPF_CHECK_CLOSE(y.to_host(), ref::linear_fwd(to_double(hx), to_double(hw), {}, 6, 5, 4),
                     (Tol{1e-5, 1e-4}), "linear 3-D input");
 }
 
@@ -337,7 +300,7 @@ TEST_CASE("linear backward: reference by finite differences, device against refe
              b = to_double(randn(n, 502)), r = to_double(randn(m * n, 503));
         auto loss = [&](const std::vector<double>& xx, const std::vector<double>& ww,
                         const std::vector<double>& bb) {
-            auto y = ref::linear_fwd(xx, ww, bb, m, k, n, 0);
+            auto y = ref::linear_fwd(xx, ww, bb, m, k, n);
             double s = 0;
             for (size_t i = 0; i < y.size(); ++i) s += y[i] * r[i];
             return s;
@@ -398,7 +361,7 @@ TEST_CASE("linear: a parameter's packed B is reused until the weight is written"
     auto check = [&](const Tensor& w, const char* what) {
         auto hw = to_double(w.to_host());
         RPF_CHECK_CLOSE(ops::linear_fwd(x, w, Tensor()).to_host(),
-                        ref::linear_fwd(to_double(hx), hw, {}, m, k, n, 0), (Tol{1e-5, 1e-4}),
+                        ref::linear_fwd(to_double(hx), hw, {}, m, k, n), (Tol{1e-5, 1e-4}),
                         "linear fwd, " << what);
         auto g = ref::linear_bwd(to_double(hx), hw, to_double(hdy), m, k, n);
         RPF_CHECK_CLOSE(ops::linear_bwd(x, w, dy, nullptr, nullptr).to_host(), g.dx,
@@ -494,7 +457,7 @@ TEST_CASE("gemm at the benchmarked shapes (tests/op_cases.hpp): linear forward a
         const auto ty = cases::Gemm::tol(k), tdx = cases::Gemm::tol(n), tdw = cases::Gemm::tol(m);
         INFO(ty.why);
         RPF_CHECK_CLOSE(ops::linear_fwd(x, w, Tensor()).to_host(),
-                        ref::linear_fwd(to_double(hx), to_double(hw), {}, m, k, n, 0),
+                        ref::linear_fwd(to_double(hx), to_double(hw), {}, m, k, n),
                         (Tol{ty.atol, ty.rtol}), c.name << " y = x w^T");
         Tensor dw = Tensor::zeros(dev, {n, k});
         Tensor dx = ops::linear_bwd(x, w, dy, &dw, nullptr);

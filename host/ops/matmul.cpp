@@ -62,14 +62,13 @@ std::string gemm_desc(const GemmArgs& g) {
 
 void gemm_gpu(Device& dev, const GemmArgs& g) {
     cl_kernel kr = dev.kernel("matmul", "gemm_gpu");
-    cl_mem bias = g.bias ? g.bias : g.c, pre = g.pre ? g.pre : g.c;
+    cl_mem bias = g.bias ? g.bias : g.c;
     set_kernel_args(kr, g.a, (cl_long)g.a_off, gemm_int("a_rs", g.a_rs), gemm_int("a_ks", g.a_ks),
                     (cl_long)g.a_bs, g.b, (cl_long)g.b_off, gemm_int("b_ks", g.b_ks),
                     gemm_int("b_ns", g.b_ns), (cl_long)g.b_bs, g.c, (cl_long)g.c_off,
                     gemm_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
-                    (cl_int)(g.bias != nullptr), pre, (cl_long)g.pre_off,
-                    (cl_int)(g.pre != nullptr), gemm_int("m", g.m), gemm_int("n", g.n),
-                    gemm_int("k", g.k), g.alpha, g.beta, (cl_int)g.act);
+                    (cl_int)(g.bias != nullptr), gemm_int("m", g.m), gemm_int("n", g.n),
+                    gemm_int("k", g.k), g.alpha, g.beta);
     size_t global[3] = {static_cast<size_t>((g.n + 63) / 64 * 16),
                         static_cast<size_t>((g.m + 63) / 64 * 16), static_cast<size_t>(g.batch)};
     size_t local[3] = {16, 16, 1};
@@ -142,7 +141,7 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
     }
 
     cl_kernel kr = dev.kernel("matmul", "gemm_cpu", opts);
-    cl_mem bias = g.bias ? g.bias : g.c, pre = g.pre ? g.pre : g.c;
+    cl_mem bias = g.bias ? g.bias : g.c;
     const KernelParams& prm = kernel_params(dev);
     int64_t kc = cpu_k_chunk(prm, g.k);
     int64_t pc = cpu_panel_chunk(prm, kc, nr, panels);
@@ -157,10 +156,9 @@ void gemm_cpu(Device& dev, const GemmArgs& g) {
                             gemm_int("a_ks", a_ks), (cl_long)a_bs, packed->mem(),
                             gemm_int("panel size", ps), (cl_long)bp_bs, g.c, (cl_long)g.c_off,
                             gemm_int("c_rs", g.c_rs), (cl_long)g.c_bs, bias, (cl_long)g.bias_off,
-                            (cl_int)(g.bias != nullptr), pre, (cl_long)g.pre_off,
-                            (cl_int)(g.pre != nullptr), gemm_int("m", g.m), gemm_int("n", g.n),
+                            (cl_int)(g.bias != nullptr), gemm_int("m", g.m), gemm_int("n", g.n),
                             gemm_int("p0", p0), gemm_int("k0", k0), gemm_int("k1", k1), g.alpha,
-                            g.beta, (cl_int)(k0 == 0), (cl_int)(k1 == g.k), (cl_int)g.act);
+                            g.beta, (cl_int)(k0 == 0), (cl_int)(k1 == g.k));
             dev.launch(kr, 3, global, local);
         }
     }
@@ -252,8 +250,7 @@ Shape with_last(const Shape& s, int64_t last) {
 }
 }  // namespace
 
-Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct act,
-                  Tensor* pre_act) {
+Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias) {
     check_dtype("linear_fwd", "w", w, DType::F32);
     check_nonempty("linear_fwd", "w", w);
     RPF_CHECK(w.ndim() == 2, "linear_fwd: w must be (N, K), got ", w.describe());
@@ -274,15 +271,7 @@ Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias, GemmAct 
     GemmArgs g = gemm_args(x2.size(0), n, k, gemm_rows(x2.buffer(), x2.offset(), k),
                            transposed(gemm_operand(w)), gemm_rows(out.buffer(), out.offset(), n));
     set_bias(g, bc);
-    g.act = act;
-    Tensor pre;
-    if (pre_act) {
-        pre = Tensor::empty(dev, {x2.size(0), n});
-        g.pre = pre.buffer();
-        g.pre_off = pre.offset();
-    }
     gemm(dev, g);
-    if (pre_act) *pre_act = pre.view(with_last(x.shape(), n));
     return out.view(with_last(x.shape(), n));
 }
 

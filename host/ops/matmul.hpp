@@ -1,7 +1,10 @@
 // GEMM on the device (cl_kernels/matmul.cl): the raw strided, batched gemm() with alpha/beta
-// and bias + activation epilogues, and the Tensor-level matmul, linear_fwd and linear_bwd.
-// CPU devices get the register-blocked kernel with B packed per call; GPUs get the
-// local-memory tile kernel (RPF_GEMM_VARIANT=cpu|gpu, or GemmArgs::variant, forces one).
+// and a bias epilogue, and the Tensor-level matmul, linear_fwd and linear_bwd. CPU devices get
+// the register-blocked kernel over B packed into column panels: a weight's panels (B marked in
+// host/derived_cache.hpp, as every ParamStore parameter is) are packed once per write of the
+// weight and reused until it is written again, any other B is packed on every call. GPUs get
+// the local-memory tile kernel (RPF_GEMM_VARIANT=cpu|gpu, or GemmArgs::variant, forces one).
+// Activations are separate ops (ops::activation_fwd/bwd and their Act enum, elementwise.hpp).
 #pragma once
 #include <cstdint>
 
@@ -9,10 +12,9 @@
 
 namespace rpf::ops {
 
-enum class GemmAct { kNone = 0, kGelu = 1, kSilu = 2, kRelu = 3 };  // GELU: exact erf form
 enum class GemmVariant { kAuto = -1, kCpu = 0, kGpu = 1 };
 
-// C[z](m, n) = act(alpha * sum_k A[z](m, k) * B[z](k, n) + beta * C[z](m, n) + bias(n))
+// C[z](m, n) = alpha * sum_k A[z](m, k) * B[z](k, n) + beta * C[z](m, n) + bias(n)
 // for z < batch, m < m, n < n, with every element addressed through element strides:
 //   A[z](m, k) = a[a_off + z*a_bs + m*a_rs + k*a_ks]
 //   B[z](k, n) = b[b_off + z*b_bs + k*b_ks + n*b_ns]
@@ -29,10 +31,7 @@ struct GemmArgs {
     int64_t c_off = 0, c_rs = 0, c_bs = 0;
     cl_mem bias = nullptr;
     int64_t bias_off = 0;
-    cl_mem pre = nullptr;  // when set: also stores the pre-activation value, laid out like C
-    int64_t pre_off = 0;
     float alpha = 1.0f, beta = 0.0f;
-    GemmAct act = GemmAct::kNone;
     GemmVariant variant = GemmVariant::kAuto;
 };
 
@@ -46,13 +45,11 @@ GemmVariant gemm_default_variant(const Device& dev);
 // batch); trans_* transposes the last two dims first. Any strides; returns a fresh (.., M, N).
 Tensor matmul(const Tensor& a, const Tensor& b, bool trans_a = false, bool trans_b = false);
 
-// Torch nn.Linear: y = act(x @ w^T + bias). x (..., K), w (N, K), bias (N) or an undefined
-// Tensor; returns (..., N). With pre_act, *pre_act receives x @ w^T + bias (..., N) from the
-// same pass (what ops::activation_bwd needs for the backward of the fused activation).
-Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias,
-                  GemmAct act = GemmAct::kNone, Tensor* pre_act = nullptr);
+// Torch nn.Linear: y = x @ w^T + bias. x (..., K), w (N, K), bias (N) or an undefined Tensor;
+// returns (..., N).
+Tensor linear_fwd(const Tensor& x, const Tensor& w, const Tensor& bias);
 
-// Backward of linear_fwd without activation, given dy = dL/dy (..., N):
+// Backward of linear_fwd, given dy = dL/dy (..., N):
 //   returns dx = dy @ w (..., K) (undefined Tensor when want_dx is false),
 //   dw = grad_beta * dw + dy^T @ x   (N, K)  when dw != nullptr,
 //   db = grad_beta * db + sum_rows dy (N)     when db != nullptr.

@@ -2,23 +2,13 @@
 #include "tests/ref/matmul.hpp"
 
 #include <algorithm>
-#include <cmath>
 
 namespace rpf::ref {
-
-double gemm_act(double x, int act) {
-    switch (act) {
-        case 1: return 0.5 * x * (1.0 + std::erf(x / std::sqrt(2.0)));
-        case 2: return x / (1.0 + std::exp(-x));
-        case 3: return std::max(x, 0.0);
-        default: return x;
-    }
-}
 
 void gemm(int64_t batch, int64_t m, int64_t n, int64_t k, const std::vector<double>& a,
           int64_t a_rs, int64_t a_ks, int64_t a_bs, const std::vector<double>& b, int64_t b_ks,
           int64_t b_ns, int64_t b_bs, std::vector<double>& c, int64_t c_rs, int64_t c_bs,
-          const std::vector<double>& bias, double alpha, double beta, int act) {
+          const std::vector<double>& bias, double alpha, double beta) {
     std::vector<double> row(n);
     for (int64_t z = 0; z < batch; ++z)
         for (int64_t i = 0; i < m; ++i) {
@@ -32,16 +22,15 @@ void gemm(int64_t batch, int64_t m, int64_t n, int64_t k, const std::vector<doub
                 double& cv = c[z * c_bs + i * c_rs + j];
                 double x = alpha * row[j] + (beta != 0.0 ? beta * cv : 0.0);
                 if (!bias.empty()) x += bias[j];
-                cv = gemm_act(x, act);
+                cv = x;
             }
         }
 }
 
 std::vector<double> linear_fwd(const std::vector<double>& x, const std::vector<double>& w,
-                               const std::vector<double>& bias, int64_t m, int64_t k, int64_t n,
-                               int act) {
+                               const std::vector<double>& bias, int64_t m, int64_t k, int64_t n) {
     std::vector<double> y(m * n);
-    gemm(1, m, n, k, x, k, 1, 0, w, 1, k, 0, y, n, 0, bias, 1.0, 0.0, act);
+    gemm(1, m, n, k, x, k, 1, 0, w, 1, k, 0, y, n, 0, bias, 1.0, 0.0);
     return y;
 }
 
