@@ -1,6 +1,7 @@
 // Tests of host/safetensors: round trip of every dtype with metadata, atomic writes, analytic
 // half-precision conversions, every corruption case the reader must reject (with the file and
-// tensor named), and interoperability with files written by Python (numpy / torch).
+// tensor named), interoperability with files written by Python (numpy / torch), and the checked
+// load of a stored tensor into a device tensor (host/tensor_io.hpp).
 #include <doctest/doctest.h>
 
 #include <cmath>
@@ -16,6 +17,8 @@
 
 #include "host/error.hpp"
 #include "host/safetensors.hpp"
+#include "host/tensor_io.hpp"
+#include "tests/ref_support.hpp"
 #include "tests/temp_dir.hpp"
 
 namespace fs = std::filesystem;
@@ -383,4 +386,22 @@ TEST_CASE("float to half rounds to nearest even and round-trips every half") {
     CHECK(rpf::st_float_to_half(70000.0f) == 0x7c00u);
     CHECK(rpf::st_float_to_half(-std::ldexp(1.0f, -25)) == 0x8000u);  // tie to even zero
     CHECK(rpf::st_float_to_half(std::ldexp(3.0f, -26)) == 0x0001u);   // 0.75 ulp -> 1 ulp
+}
+
+TEST_CASE("load_checked: a stored tensor into a device tensor, shape and values checked") {
+    rpf::Device& dev = rpf::test::device();
+    SafeTensors st;
+    st.source = "w.safetensors";
+    st.tensors["a"] = rpf::st_from_f32({2, 3}, {1, 2, 3, 4, 5, 6});
+    st.tensors["bad"] = rpf::st_from_f32({2, 3}, {1, 2, std::nanf(""), 4, 5, 6});
+    rpf::Tensor t = rpf::Tensor::zeros(dev, {2, 3});
+    rpf::load_checked(st, "a", st.get("a"), t);
+    CHECK(t.to_host() == std::vector<float>{1, 2, 3, 4, 5, 6});
+    rpf::Tensor wrong = rpf::Tensor::zeros(dev, {3, 2});
+    CHECK_THROWS_WITH_AS(rpf::load_checked(st, "a", st.get("a"), wrong, "the encoder"),
+                         "w.safetensors: tensor 'a' has shape (2, 3), the encoder expects (3, 2)",
+                         rpf::Error);
+    CHECK_THROWS_WITH_AS(rpf::load_checked(st, "bad", st.get("bad"), t),
+                         "w.safetensors: tensor 'bad' holds NaN or Inf", rpf::Error);
+    CHECK(t.to_host() == std::vector<float>{1, 2, 3, 4, 5, 6});  // not written on an error
 }

@@ -1,10 +1,10 @@
 // Model creation and checkpoint loading.
 #include "model/io/bundle.hpp"
 
-#include <cmath>
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "host/tensor_io.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/io/convert.hpp"
 
@@ -74,13 +74,7 @@ std::set<std::string> apply_ema(const SafeTensors& st, ag::ParamStore& params, b
         if (!st.contains(e)) continue;
         names.insert(e);
         if (!use) continue;
-        const StTensor& t = st.get(e);
-        RPF_CHECK(t.shape == p->value.shape(), st.source, ": tensor '", e, "' has shape ",
-                  shape_str(t.shape), ", the model expects ", shape_str(p->value.shape()));
-        std::vector<float> v = st_to_f32(t, st.source + ": " + e);
-        for (float x : v)
-            RPF_CHECK(std::isfinite(x), st.source, ": tensor '", e, "' holds NaN or Inf");
-        p->value.write_host(v);
+        load_checked(st, e, st.get(e), p->value);
     }
     return names;
 }

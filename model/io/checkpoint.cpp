@@ -1,9 +1,10 @@
 // Checkpoint save/load over safetensors (see checkpoint.hpp).
 #include "model/io/checkpoint.hpp"
 
-#include <cmath>
 #include <nlohmann/json.hpp>
 #include <set>
+
+#include "host/tensor_io.hpp"
 
 namespace rpf {
 
@@ -124,12 +125,7 @@ void load_parameters(const SafeTensors& st, ag::ParamStore& params, bool strict,
         const StTensor* t = find_tensor(st, p->name);
         RPF_CHECK(t != nullptr, st.source, ": missing tensor '", p->name, "' (expected shape ",
                   shape_str(p->value.shape()), ")");
-        RPF_CHECK(t->shape == p->value.shape(), st.source, ": tensor '", p->name, "' has shape ",
-                  shape_str(t->shape), ", the model expects ", shape_str(p->value.shape()));
-        std::vector<float> v = st_to_f32(*t, st.source + ": " + p->name);
-        for (float x : v)
-            RPF_CHECK(std::isfinite(x), st.source, ": tensor '", p->name, "' holds NaN or Inf");
-        p->value.write_host(v);
+        load_checked(st, p->name, *t, p->value);
         used.insert(st.tensors.count(p->name) ? p->name : "flow_model." + p->name);
         if (opt) {
             auto m = st.tensors.find("optimizer.exp_avg." + p->name);

@@ -1,12 +1,12 @@
 // Encoder checkpoints (see encoder_checkpoint.hpp).
 #include "model/io/encoder_checkpoint.hpp"
 
-#include <cmath>
 #include <map>
 #include <set>
 
 #include <nlohmann/json.hpp>
 
+#include "host/tensor_io.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/io/bundle.hpp"
 #include "model/io/checkpoint.hpp"
@@ -141,13 +141,7 @@ size_t load_encoder_weights(const SafeTensors& st, ag::ParamStore& params) {
             }
         RPF_CHECK(t != nullptr, st.source, ": encoder tensor '", names[0],
                   "' is missing (expected shape ", shape_str(p->value.shape()), ")");
-        RPF_CHECK(t->shape == p->value.shape(), st.source, ": encoder tensor '", names[0],
-                  "' has shape ", shape_str(t->shape), ", the model expects ",
-                  shape_str(p->value.shape()));
-        std::vector<float> v = st_to_f32(*t, st.source + ": " + names[0]);
-        for (float x : v)
-            RPF_CHECK(std::isfinite(x), st.source, ": tensor '", names[0], "' holds NaN or Inf");
-        p->value.write_host(v);
+        load_checked(st, names[0], *t, p->value);
         ++copied;
     }
     RPF_CHECK(copied > 0, st.source, ": the model has no encoder parameters to load");

@@ -16,6 +16,7 @@
 #include "host/autograd_sparse.hpp"
 #include "host/env.hpp"
 #include "host/ops/serialize.hpp"
+#include "host/tensor_io.hpp"
 
 namespace rpf {
 
@@ -519,13 +520,8 @@ void read_bn(const SafeTensors& st, const std::string& full, int64_t c, Tensor& 
         std::string name = full + f;
         RPF_CHECK(st.contains(name), st.source, ": missing tensor '", name, "' (expected shape (",
                   c, "))");
-        const StTensor& t = st.get(name);
-        RPF_CHECK(t.shape == Shape{c}, st.source, ": tensor '", name, "' has shape ",
-                  shape_str(t.shape), ", the encoder expects (", c, ")");
-        std::vector<float> v = st_to_f32(t, st.source + ": " + name);
-        for (float x : v)
-            RPF_CHECK(std::isfinite(x), st.source, ": tensor '", name, "' holds NaN or Inf");
-        (std::string(f) == ".running_mean" ? mean : var).write_host(v);
+        load_checked(st, name, st.get(name), std::string(f) == ".running_mean" ? mean : var,
+                     "the encoder");
         if (used) used->push_back(name);
     }
     std::string name = full + ".num_batches_tracked";
@@ -571,13 +567,7 @@ void Ptv3Encoder::load_weights(const SafeTensors& st) {
         ag::Var v = params_.get(prefix_ + name);
         RPF_CHECK(st.contains(fname), st.source, ": missing tensor '", fname, "' (expected shape ",
                   shape_str(v->value.shape()), ")");
-        const StTensor& t = st.get(fname);
-        RPF_CHECK(t.shape == v->value.shape(), st.source, ": tensor '", fname, "' has shape ",
-                  shape_str(t.shape), ", the encoder expects ", shape_str(v->value.shape()));
-        std::vector<float> data = st_to_f32(t, st.source + ": " + fname);
-        for (float x : data)
-            RPF_CHECK(std::isfinite(x), st.source, ": tensor '", fname, "' holds NaN or Inf");
-        v->value.write_host(data);
+        load_checked(st, fname, st.get(fname), v->value, "the encoder");
     }
     for (const auto& n : bn_names_) {
         Bn& b = bn_.at(n);
