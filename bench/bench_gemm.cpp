@@ -59,6 +59,46 @@ std::string blis_fields(const std::vector<double>& blis, double ms, double openb
                   std::min(lms, openblas_ms) / ms);
     return buf;
 }
+
+// One case's operands, uniform in [-1, 1] and drawn from rng in the order x, w, dy: x (M, K),
+// w (N, K) and, with_dy, dy (M, N), on the host (row-major) and as device tensors.
+struct Operands {
+    std::vector<float> hx, hw, hdy;
+    Tensor x, w, dy;
+};
+Operands make_operands(Device& dev, std::mt19937& rng, int64_t m, int64_t k, int64_t n,
+                       bool with_dy) {
+    std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+    Operands o;
+    o.hx.resize(m * k);
+    o.hw.resize(n * k);
+    for (auto& v : o.hx) v = u(rng);
+    for (auto& v : o.hw) v = u(rng);
+    if (with_dy) {
+        o.hdy.resize(m * n);
+        for (auto& v : o.hdy) v = u(rng);
+        o.dy = Tensor::from_host(dev, {m, n}, o.hdy);
+    }
+    o.x = Tensor::from_host(dev, {m, k}, o.hx);
+    o.w = Tensor::from_host(dev, {n, k}, o.hw);
+    return o;
+}
+
+// The bench's check of a result against OpenBLAS for sums of `terms` products of uniform
+// [-1, 1] values: every value finite and max |got - ref| <= 1e-5 max |ref| sqrt(terms) + 1e-4.
+// *max_err (when given) receives max |got - ref|.
+bool matches(const std::vector<float>& got, const std::vector<float>& ref, int64_t terms,
+             double* max_err = nullptr) {
+    double e = 0, r = 0;
+    bool finite = true;
+    for (size_t i = 0; i < got.size(); ++i) {
+        finite = finite && std::isfinite(got[i]);
+        e = std::max(e, (double)std::fabs(got[i] - ref[i]));
+        r = std::max(r, (double)std::fabs(ref[i]));
+    }
+    if (max_err) *max_err = e;
+    return finite && e <= 1e-5 * r * std::sqrt((double)terms) + 1e-4;
+}
 }  // namespace
 
 // Backward of the linear layer: dx = dy @ w and dw += dy^T @ x (linear_bwd without db) vs the
@@ -113,21 +153,9 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
     // dw_ref has accumulated over the rounds: recompute it once for the check.
     cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)n, (int)k, (int)m, 1.0f, hdy.data(),
                 (int)n, hx.data(), (int)k, 0.0f, dw_ref.data(), (int)k);
-    std::vector<float> gx = dx.to_host(), gw = dw.to_host();
-    double ex = 0, ew = 0, rx = 0, rw = 0;
-    bool finite = true;
-    for (size_t i = 0; i < gx.size(); ++i) {
-        finite = finite && std::isfinite(gx[i]);
-        ex = std::max(ex, (double)std::fabs(gx[i] - dx_ref[i]));
-        rx = std::max(rx, (double)std::fabs(dx_ref[i]));
-    }
-    for (size_t i = 0; i < gw.size(); ++i) {
-        finite = finite && std::isfinite(gw[i]);
-        ew = std::max(ew, (double)std::fabs(gw[i] - dw_ref[i]));
-        rw = std::max(rw, (double)std::fabs(dw_ref[i]));
-    }
-    bool ok = finite && ex <= 1e-5 * rx * std::sqrt((double)n) + 1e-4 &&
-              ew <= 1e-5 * rw * std::sqrt((double)m) + 1e-4;
+    double ex = 0, ew = 0;
+    const bool ok_x = matches(dx.to_host(), dx_ref, n, &ex);
+    const bool ok = matches(dw.to_host(), dw_ref, m, &ew) && ok_x;
     double flop = 4.0 * m * k * n;
     double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
     double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
@@ -155,9 +183,8 @@ static int tune_gemm(Device& dev, int reps) {
     const int64_t shapes[][3] = {
         {5000, 512, 1536}, {5000, 2048, 512}, {5000, 512, 4096}, {2048, 2048, 2048}};
     std::mt19937 rng(5);
-    std::uniform_real_distribution<float> u(-1.0f, 1.0f);
     struct Case {
-        Tensor x, w, dy;
+        Operands o;
         std::vector<float> ref, ref_dw;
         int64_t m, k, n;
     };
@@ -165,30 +192,17 @@ static int tune_gemm(Device& dev, int reps) {
     for (auto& sh : shapes) {
         Case c;
         c.m = sh[0], c.k = sh[1], c.n = sh[2];
-        std::vector<float> hx(c.m * c.k), hw(c.n * c.k), hdy(c.m * c.n);
-        for (auto& v : hx) v = u(rng);
-        for (auto& v : hw) v = u(rng);
-        for (auto& v : hdy) v = u(rng);
+        c.o = make_operands(dev, rng, c.m, c.k, c.n, true);
         c.ref.resize(c.m * c.n);
         c.ref_dw.resize(c.n * c.k);
         cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, (int)c.m, (int)c.n, (int)c.k, 1.0f,
-                    hx.data(), (int)c.k, hw.data(), (int)c.k, 0.0f, c.ref.data(), (int)c.n);
+                    c.o.hx.data(), (int)c.k, c.o.hw.data(), (int)c.k, 0.0f, c.ref.data(),
+                    (int)c.n);
         cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)c.n, (int)c.k, (int)c.m, 1.0f,
-                    hdy.data(), (int)c.n, hx.data(), (int)c.k, 0.0f, c.ref_dw.data(), (int)c.k);
-        c.x = Tensor::from_host(dev, {c.m, c.k}, hx);
-        c.w = Tensor::from_host(dev, {c.n, c.k}, hw);
-        c.dy = Tensor::from_host(dev, {c.m, c.n}, hdy);
+                    c.o.hdy.data(), (int)c.n, c.o.hx.data(), (int)c.k, 0.0f, c.ref_dw.data(),
+                    (int)c.k);
         cs.push_back(std::move(c));
     }
-    auto close = [](const std::vector<float>& got, const std::vector<float>& ref, int64_t k) {
-        double e = 0, r = 0;
-        for (size_t i = 0; i < got.size(); ++i) {
-            if (!std::isfinite(got[i])) return false;
-            e = std::max(e, (double)std::fabs(got[i] - ref[i]));
-            r = std::max(r, (double)std::fabs(ref[i]));
-        }
-        return e <= 1e-5 * r * std::sqrt((double)k) + 1e-4;
-    };
     double best = 1e30;
     ops::KernelParams win = base;
     int rc = 0;
@@ -207,15 +221,15 @@ static int tune_gemm(Device& dev, int reps) {
                 Tensor y;
                 for (int r = 0; r < reps + 1; ++r) {
                     double t0 = now_s();
-                    y = ops::linear_fwd(c.x, c.w, Tensor());
+                    y = ops::linear_fwd(c.o.x, c.o.w, Tensor());
                     dev.finish();
                     if (r) bf = std::min(bf, now_s() - t0);
                     t0 = now_s();
-                    ops::linear_bwd(c.x, c.w, c.dy, &dw, nullptr, false, 0.0f);
+                    ops::linear_bwd(c.o.x, c.o.w, c.o.dy, &dw, nullptr, false, 0.0f);
                     dev.finish();
                     if (r) bb = std::min(bb, now_s() - t0);
                 }
-                ok = ok && close(y.to_host(), c.ref, c.k) && close(dw.to_host(), c.ref_dw, c.m);
+                ok = ok && matches(y.to_host(), c.ref, c.k) && matches(dw.to_host(), c.ref_dw, c.m);
                 total += bf + bb;
             }
             std::printf(
@@ -276,13 +290,14 @@ int bench_gemm(int argc, char** argv) {
     const Peak peak = measure_peak(dev);
     int rc = 0;
     std::mt19937 rng(7);
-    std::uniform_real_distribution<float> u(-1.0f, 1.0f);
     for (auto& c : cases) {
         const int64_t m = c[0], k = c[1], n = c[2];
-        std::vector<float> hx(m * k), hw(n * k), ref(m * n);
-        for (auto& v : hx) v = u(rng);
-        for (auto& v : hw) v = u(rng);
-        Tensor x = Tensor::from_host(dev, {m, k}, hx), w = Tensor::from_host(dev, {n, k}, hw);
+        const Operands o = make_operands(dev, rng, m, k, n, false);
+        const std::vector<float>& hx = o.hx;
+        const std::vector<float>& hw = o.hw;
+        const Tensor& x = o.x;
+        const Tensor& w = o.w;
+        std::vector<float> ref(m * n);
         Tensor wc = Tensor::from_host(dev, {n, k}, hw);  // the same weight as a parameter
         derived_cache::mark(wc.buffer());
         dev.finish();
@@ -331,15 +346,8 @@ int bench_gemm(int argc, char** argv) {
                 if (tl > 0) blis.push_back(tl);
             }
         }
-        std::vector<float> got = y.to_host();
-        double max_err = 0, max_ref = 0;
-        bool finite = true;
-        for (size_t i = 0; i < got.size(); ++i) {
-            if (!std::isfinite(got[i])) finite = false;
-            max_err = std::max(max_err, (double)std::fabs(got[i] - ref[i]));
-            max_ref = std::max(max_ref, (double)std::fabs(ref[i]));
-        }
-        bool ok = finite && max_err <= 1e-5 * max_ref * std::sqrt((double)k) + 1e-4;
+        double max_err = 0;
+        const bool ok = matches(y.to_host(), ref, k, &max_err);
         if (!ok) rc = 1;
         double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
         double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
