@@ -66,6 +66,45 @@ std::vector<float> make_qkv(int T, int H, int D, uint64_t seed) {
     return qkv;
 }
 
+int total(const std::vector<int32_t>& lens) { return offsets(lens).back(); }
+
+// One forward/backward problem on packed qkv: segments of `lens` tokens, H heads of D, scale
+// 1/sqrt(D); qkv = make_qkv(seed) and dO = randn(seed + 100) on the host and on the device (at a
+// non-zero buffer offset with `offset`, else from_host), the segments, and the double reference:
+// dq, dk, dv, and O, logsumexp when `with_fwd`.
+struct Problem {
+    std::vector<int32_t> cu;
+    int T, H, D, W;
+    float scale;
+    std::vector<float> qkv, dout;
+    Tensor tqkv, tdo;
+    ops::AttnSegments seg;
+    Vec ro, rl, rdq, rdk, rdv;
+    Tensor q() const { return tqkv.narrow(1, 0, W); }
+    Tensor k() const { return tqkv.narrow(1, W, W); }
+    Tensor v() const { return tqkv.narrow(1, 2 * W, W); }
+};
+
+Problem make_problem(Device& dev, const std::vector<int32_t>& lens, int H, int D, uint64_t seed,
+                     bool offset, bool with_fwd) {
+    Problem p;
+    p.cu = offsets(lens);
+    p.T = p.cu.back(), p.H = H, p.D = D, p.W = H * D;
+    const int T = p.T, W = p.W;
+    p.scale = 1.0f / std::sqrt(float(D));
+    p.qkv = make_qkv(T, H, D, seed);
+    p.dout = test::randn(size_t(T) * W, seed + 100);
+    p.tqkv = offset ? at_offset(dev, {T, 3 * W}, p.qkv) : Tensor::from_host(dev, {T, 3 * W}, p.qkv);
+    p.tdo = offset ? at_offset(dev, {T, W}, p.dout) : Tensor::from_host(dev, {T, W}, p.dout);
+    p.seg = ops::attention_segments(dev, p.cu);
+    const Vec q = columns(p.qkv, T, 3 * W, 0, W), k = columns(p.qkv, T, 3 * W, W, W),
+              v = columns(p.qkv, T, 3 * W, 2 * W, W);
+    if (with_fwd) ref::attention_fwd(q, k, v, p.cu, H, D, p.scale, &p.ro, &p.rl);
+    ref::attention_bwd(q, k, v, test::to_double(p.dout), p.cu, H, D, p.scale, &p.rdq, &p.rdk,
+                       &p.rdv);
+    return p;
+}
+
 }  // namespace
 
 TEST_CASE("attention forward matches the reference on packed qkv, all variants") {
@@ -219,18 +258,9 @@ TEST_CASE("attention reference backward matches finite differences") {
 TEST_CASE("attention device backward matches the reference backward, all variants") {
     Device& dev = test::device();
     for (const auto& c : kCases) {
-        const auto cu = offsets(c.lens);
-        const int T = cu.back(), H = c.H, D = c.D, W = H * D;
-        const float scale = 1.0f / std::sqrt(float(D));
-        auto qkv = make_qkv(T, H, D, 300 + T);
-        auto dout = test::randn(size_t(T) * W, 400 + T);
-        Tensor tqkv = at_offset(dev, {T, 3 * W}, qkv), tdo = at_offset(dev, {T, W}, dout);
-        auto seg = ops::attention_segments(dev, cu);
-        const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
-                  v = columns(qkv, T, 3 * W, 2 * W, W);
-        Vec rdq, rdk, rdv;
-        ref::attention_bwd(q, k, v, test::to_double(dout), cu, H, D, scale, &rdq, &rdk, &rdv);
-        auto fwd = ops::attention_qkv_fwd(tqkv, seg, H, scale);
+        const Problem p = make_problem(dev, c.lens, c.H, c.D, 300 + total(c.lens), true, false);
+        const int T = p.T, H = p.H, D = p.D, W = p.W;
+        auto fwd = ops::attention_qkv_fwd(p.tqkv, p.seg, H, p.scale);
         for (AttnVariant var : kVariants) {
             for (float beta : {0.0f, 0.5f}) {
                 CAPTURE(T);
@@ -243,9 +273,8 @@ TEST_CASE("attention device backward matches the reference backward, all variant
                 g.tensor().write_host(prev);
                 Tensor dq = g.tensor().narrow(1, 0, W), dk = g.tensor().narrow(1, W, W),
                        dv = g.tensor().narrow(1, 2 * W, W);
-                ops::attention_bwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
-                                        tqkv.narrow(1, 2 * W, W), fwd.o, fwd.lse, tdo, seg, H,
-                                        scale, dq, dk, dv, beta, var);
+                ops::attention_bwd_into(p.q(), p.k(), p.v(), fwd.o, fwd.lse, p.tdo, p.seg, H,
+                                        p.scale, dq, dk, dv, beta, var);
                 auto with_prev = [&](const Vec& r, int block) {
                     Vec out = r;
                     for (int t = 0; t < T; ++t)
@@ -254,16 +283,16 @@ TEST_CASE("attention device backward matches the reference backward, all variant
                                 beta * prev[size_t(t) * 3 * W + block * W + cc];
                     return out;
                 };
-                RPF_CHECK_CLOSE(dq.to_host(), with_prev(rdq, 0), (Tol{1e-4, 1e-3}), "dq");
-                RPF_CHECK_CLOSE(dk.to_host(), with_prev(rdk, 1), (Tol{1e-4, 1e-3}), "dk");
-                RPF_CHECK_CLOSE(dv.to_host(), with_prev(rdv, 2), (Tol{1e-4, 1e-3}), "dv");
+                RPF_CHECK_CLOSE(dq.to_host(), with_prev(p.rdq, 0), (Tol{1e-4, 1e-3}), "dq");
+                RPF_CHECK_CLOSE(dk.to_host(), with_prev(p.rdk, 1), (Tol{1e-4, 1e-3}), "dk");
+                RPF_CHECK_CLOSE(dv.to_host(), with_prev(p.rdv, 2), (Tol{1e-4, 1e-3}), "dv");
                 CHECK(g.guards_intact());
             }
         }
         // the packed convenience form gives the same gradient
-        Tensor dqkv = ops::attention_qkv_bwd(tqkv, fwd.o, fwd.lse, tdo, seg, H, scale);
+        Tensor dqkv = ops::attention_qkv_bwd(p.tqkv, fwd.o, fwd.lse, p.tdo, p.seg, H, p.scale);
         auto hg = dqkv.to_host();
-        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, W, W)), rdk, (Tol{1e-4, 1e-3}),
+        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, W, W)), p.rdk, (Tol{1e-4, 1e-3}),
                         "packed dk");
     }
 }
@@ -274,40 +303,28 @@ TEST_CASE("attention device backward matches the reference backward, all variant
 // of the 4-dim register blocks (1, 3, 17) and the large ones with fewer blocks per work-item.
 TEST_CASE("attention forward and backward at any head dim, all variants") {
     Device& dev = test::device();
-    const auto cu = offsets({1, 17, 40, 0, 130});
-    const int T = cu.back();
     for (int D : {1, 3, 8, 16, 17, 24, 32, 48, 64, 80, 96, 128, 256}) {
-        const int H = D <= 64 ? 2 : 1, W = H * D;
-        const float scale = 1.0f / std::sqrt(float(D));
-        auto qkv = make_qkv(T, H, D, 700 + D);
-        auto dout = test::randn(size_t(T) * W, 800 + D);
-        Tensor tqkv = at_offset(dev, {T, 3 * W}, qkv), tdo = at_offset(dev, {T, W}, dout);
-        auto seg = ops::attention_segments(dev, cu);
-        const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
-                  v = columns(qkv, T, 3 * W, 2 * W, W);
-        Vec ro, rl, rdq, rdk, rdv;
-        ref::attention_fwd(q, k, v, cu, H, D, scale, &ro, &rl);
-        ref::attention_bwd(q, k, v, test::to_double(dout), cu, H, D, scale, &rdq, &rdk, &rdv);
+        const Problem p = make_problem(dev, {1, 17, 40, 0, 130}, D <= 64 ? 2 : 1, D, 700 + D,
+                                       true, true);
+        const int T = p.T, H = p.H, W = p.W;
         for (AttnVariant var : kVariants) {
             CAPTURE(D);
             CAPTURE(variant_name(var));
             test::Guarded o(dev, {T, W}), lse(dev, {T, H});
-            ops::attention_fwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
-                                    tqkv.narrow(1, 2 * W, W), seg, H, scale, o.tensor(),
+            ops::attention_fwd_into(p.q(), p.k(), p.v(), p.seg, H, p.scale, o.tensor(),
                                     lse.tensor(), var);
-            RPF_CHECK_CLOSE(o.tensor().to_host(), ro, (Tol{2e-5, 2e-4}), "o");
-            RPF_CHECK_CLOSE(lse.tensor().to_host(), rl, (Tol{2e-5, 1e-5}), "lse");
+            RPF_CHECK_CLOSE(o.tensor().to_host(), p.ro, (Tol{2e-5, 2e-4}), "o");
+            RPF_CHECK_CLOSE(lse.tensor().to_host(), p.rl, (Tol{2e-5, 1e-5}), "lse");
             CHECK(o.guards_intact());
             CHECK(lse.guards_intact());
             test::Guarded g(dev, {T, 3 * W});
             Tensor dq = g.tensor().narrow(1, 0, W), dk = g.tensor().narrow(1, W, W),
                    dv = g.tensor().narrow(1, 2 * W, W);
-            ops::attention_bwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
-                                    tqkv.narrow(1, 2 * W, W), o.tensor(), lse.tensor(), tdo, seg, H,
-                                    scale, dq, dk, dv, 0.0f, var);
-            RPF_CHECK_CLOSE(dq.to_host(), rdq, (Tol{1e-4, 1e-3}), "dq");
-            RPF_CHECK_CLOSE(dk.to_host(), rdk, (Tol{1e-4, 1e-3}), "dk");
-            RPF_CHECK_CLOSE(dv.to_host(), rdv, (Tol{1e-4, 1e-3}), "dv");
+            ops::attention_bwd_into(p.q(), p.k(), p.v(), o.tensor(), lse.tensor(), p.tdo, p.seg, H,
+                                    p.scale, dq, dk, dv, 0.0f, var);
+            RPF_CHECK_CLOSE(dq.to_host(), p.rdq, (Tol{1e-4, 1e-3}), "dq");
+            RPF_CHECK_CLOSE(dk.to_host(), p.rdk, (Tol{1e-4, 1e-3}), "dk");
+            RPF_CHECK_CLOSE(dv.to_host(), p.rdv, (Tol{1e-4, 1e-3}), "dv");
             CHECK(g.guards_intact());
         }
     }
@@ -320,38 +337,24 @@ TEST_CASE("attention CPU kernels with the other lane-block pairing") {
     Device& dev = test::device();
     const int other = ops::kernel_params(dev).attn_qv == 2 ? 1 : 2;
     setenv("RPF_ATTN_QV", other == 2 ? "2" : "1", 1);
-    const auto cu = offsets({40, 130, 17});
-    const int T = cu.back();
     for (int D : {3, 16, 64}) {
-        const int H = 2, W = H * D;
-        const float scale = 1.0f / std::sqrt(float(D));
-        auto qkv = make_qkv(T, H, D, 1100 + D);
-        auto dout = test::randn(size_t(T) * W, 1200 + D);
-        Tensor tqkv = Tensor::from_host(dev, {T, 3 * W}, qkv),
-               tdo = Tensor::from_host(dev, {T, W}, dout);
-        auto seg = ops::attention_segments(dev, cu);
-        const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
-                  v = columns(qkv, T, 3 * W, 2 * W, W);
-        Vec ro, rl, rdq, rdk, rdv;
-        ref::attention_fwd(q, k, v, cu, H, D, scale, &ro, &rl);
-        ref::attention_bwd(q, k, v, test::to_double(dout), cu, H, D, scale, &rdq, &rdk, &rdv);
+        const Problem p = make_problem(dev, {40, 130, 17}, 2, D, 1100 + D, false, true);
+        const int T = p.T, H = p.H, W = p.W;
         for (AttnVariant var : {AttnVariant::kCpu, AttnVariant::kCpuFused}) {
             CAPTURE(D);
             CAPTURE(other);
             CAPTURE(variant_name(var));
             Tensor o = Tensor::empty(dev, {T, W}), lse = Tensor::empty(dev, {T, H});
-            ops::attention_fwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
-                                    tqkv.narrow(1, 2 * W, W), seg, H, scale, o, lse, var);
-            RPF_CHECK_CLOSE(o.to_host(), ro, (Tol{2e-5, 2e-4}), "o");
-            RPF_CHECK_CLOSE(lse.to_host(), rl, (Tol{2e-5, 1e-5}), "lse");
+            ops::attention_fwd_into(p.q(), p.k(), p.v(), p.seg, H, p.scale, o, lse, var);
+            RPF_CHECK_CLOSE(o.to_host(), p.ro, (Tol{2e-5, 2e-4}), "o");
+            RPF_CHECK_CLOSE(lse.to_host(), p.rl, (Tol{2e-5, 1e-5}), "lse");
             Tensor g = Tensor::empty(dev, {T, 3 * W});
             Tensor dq = g.narrow(1, 0, W), dk = g.narrow(1, W, W), dv = g.narrow(1, 2 * W, W);
-            ops::attention_bwd_into(tqkv.narrow(1, 0, W), tqkv.narrow(1, W, W),
-                                    tqkv.narrow(1, 2 * W, W), o, lse, tdo, seg, H, scale, dq, dk,
+            ops::attention_bwd_into(p.q(), p.k(), p.v(), o, lse, p.tdo, p.seg, H, p.scale, dq, dk,
                                     dv, 0.0f, var);
-            RPF_CHECK_CLOSE(dq.to_host(), rdq, (Tol{1e-4, 1e-3}), "dq");
-            RPF_CHECK_CLOSE(dk.to_host(), rdk, (Tol{1e-4, 1e-3}), "dk");
-            RPF_CHECK_CLOSE(dv.to_host(), rdv, (Tol{1e-4, 1e-3}), "dv");
+            RPF_CHECK_CLOSE(dq.to_host(), p.rdq, (Tol{1e-4, 1e-3}), "dq");
+            RPF_CHECK_CLOSE(dk.to_host(), p.rdk, (Tol{1e-4, 1e-3}), "dk");
+            RPF_CHECK_CLOSE(dv.to_host(), p.rdv, (Tol{1e-4, 1e-3}), "dv");
         }
     }
     unsetenv("RPF_ATTN_QV");
@@ -444,27 +447,20 @@ TEST_CASE("attention at the benchmarked shapes (tests/op_cases.hpp): forward and
     Device& dev = test::device();
     for (const auto& c : cases::attention()) {
         CAPTURE(c.name);
-        const auto cu = offsets(std::vector<int32_t>(c.lens.size(), c.test_len));
-        const int T = cu.back(), H = c.heads, D = c.head_dim, W = H * D;
-        const float scale = 1.0f / std::sqrt(float(D));
-        auto qkv = make_qkv(T, H, D, 700 + T);
-        auto dout = test::randn(size_t(T) * W, 800 + T);
-        Tensor tqkv = at_offset(dev, {T, 3 * W}, qkv), tdo = at_offset(dev, {T, W}, dout);
-        auto seg = ops::attention_segments(dev, cu);
-        const Vec q = columns(qkv, T, 3 * W, 0, W), k = columns(qkv, T, 3 * W, W, W),
-                  v = columns(qkv, T, 3 * W, 2 * W, W);
-        Vec ro, rl, rdq, rdk, rdv;
-        ref::attention_fwd(q, k, v, cu, H, D, scale, &ro, &rl);
-        ref::attention_bwd(q, k, v, test::to_double(dout), cu, H, D, scale, &rdq, &rdk, &rdv);
-        auto fwd = ops::attention_qkv_fwd(tqkv, seg, H, scale);
+        const std::vector<int32_t> lens(c.lens.size(), c.test_len);
+        const Problem p =
+            make_problem(dev, lens, c.heads, c.head_dim, 700 + total(lens), true, true);
+        const int T = p.T, H = p.H, W = p.W;
+        auto fwd = ops::attention_qkv_fwd(p.tqkv, p.seg, H, p.scale);
         const auto to = c.tol_out(), tg = c.tol_grad();
         INFO(to.why);
-        RPF_CHECK_CLOSE(fwd.o.to_host(), ro, (Tol{to.atol, to.rtol}), "o");
+        RPF_CHECK_CLOSE(fwd.o.to_host(), p.ro, (Tol{to.atol, to.rtol}), "o");
         INFO(tg.why);
-        auto hg = ops::attention_qkv_bwd(tqkv, fwd.o, fwd.lse, tdo, seg, H, scale).to_host();
+        auto hg =
+            ops::attention_qkv_bwd(p.tqkv, fwd.o, fwd.lse, p.tdo, p.seg, H, p.scale).to_host();
         const Tol tol{tg.atol, tg.rtol};
-        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, 0, W)), rdq, tol, "dq");
-        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, W, W)), rdk, tol, "dk");
-        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, 2 * W, W)), rdv, tol, "dv");
+        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, 0, W)), p.rdq, tol, "dq");
+        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, W, W)), p.rdk, tol, "dk");
+        RPF_CHECK_CLOSE(test::to_float(columns(hg, T, 3 * W, 2 * W, W)), p.rdv, tol, "dv");
     }
 }
