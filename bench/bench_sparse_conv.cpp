@@ -1,5 +1,6 @@
 // Sparse conv benchmark: ops::sparse_conv_fwd / sparse_conv_bwd on rule-R1 neighbour tables of
-// voxelised sphere surfaces (5000-point objects, like RPF's stage 0) vs an OpenBLAS baseline in
+// voxelised sphere surfaces (the cases of tests/op_cases.hpp: 5000-point objects like RPF's
+// stage 0, a batch of 8, the 5x5x5 stem, a pooled 256-channel stage) vs an OpenBLAS baseline in
 // the same process: host im2col gather + cblas_sgemm (forward), and host gathers + two sgemms
 // for dW and dX (backward), gather times included. Rounds alternate the two with short sleeps;
 // the minimum over rounds is reported. GFLOP/s are given both for the dense-equivalent count
@@ -9,11 +10,9 @@
 #include <cblas.h>
 
 #include <algorithm>
-#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <map>
 #include <random>
 #include <string>
 #include <vector>
@@ -21,68 +20,11 @@
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
 #include "host/ops/sparse_conv.hpp"
+#include "tests/op_cases.hpp"  // the default cases and their inputs, also tested (test_core)
 
 namespace rpf::bench {
 
 namespace {
-
-struct ConvCase {
-    int64_t n, cin, cout;
-    int ks;
-    int points_per_object;  // objects of this many points, each its own sphere
-    double radius;          // sphere radius in voxels
-    bool unique;            // one point per voxel (pooled stages), else duplicates as sampled
-};
-
-// R1 table (centre = self, other offsets = lowest index in the neighbour voxel of the same
-// object) for `n` points on spheres of `radius` voxels, `per_obj` points per object; with
-// `unique`, points are redrawn until every voxel holds one (as after pooling). *dup_fraction
-// receives the fraction of points that share their voxel with a lower index.
-std::vector<int32_t> sphere_table(int64_t n, int per_obj, double radius, int ks, bool unique,
-                                  uint64_t seed, double* dup_fraction) {
-    int64_t dups = 0;
-    std::mt19937_64 rng(seed);
-    std::normal_distribution<double> nd(0.0, 1.0);
-    const int koff = ks * ks * ks, r = ks / 2;
-    std::vector<int32_t> nbr(static_cast<size_t>(n) * koff, -1);
-    for (int64_t o0 = 0; o0 < n; o0 += per_obj) {
-        const int64_t m = std::min<int64_t>(per_obj, n - o0);
-        std::vector<std::array<int, 3>> g(m);
-        std::map<std::array<int, 3>, int32_t> first;
-        for (int64_t i = 0; i < m; ++i) {
-            for (int tries = 0;; ++tries) {
-                double v[3] = {nd(rng), nd(rng), nd(rng)};
-                double len = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 1e-12;
-                for (int a = 0; a < 3; ++a)
-                    g[i][a] = static_cast<int>(std::floor(radius * (1.0 + v[a] / len)));
-                bool fresh = first.emplace(g[i], static_cast<int32_t>(o0 + i)).second;
-                RPF_CHECK(tries < 100000, "sparse_conv bench: sphere of radius ", radius,
-                          " has too few voxels for ", m, " unique points");
-                if (fresh || !unique) {
-                    dups += !fresh;
-                    break;
-                }
-            }
-        }
-        for (int64_t i = 0; i < m; ++i)
-            for (int a = 0; a < ks; ++a)
-                for (int b = 0; b < ks; ++b)
-                    for (int c = 0; c < ks; ++c) {
-                        int k = ks * ks * a + ks * b + c;
-                        int32_t j = -1;
-                        if (a == r && b == r && c == r) {
-                            j = static_cast<int32_t>(o0 + i);
-                        } else {
-                            auto it =
-                                first.find({g[i][0] + a - r, g[i][1] + b - r, g[i][2] + c - r});
-                            if (it != first.end()) j = it->second;
-                        }
-                        nbr[static_cast<size_t>(o0 + i) * koff + k] = j;
-                    }
-    }
-    *dup_fraction = static_cast<double>(dups) / static_cast<double>(std::max<int64_t>(n, 1));
-    return nbr;
-}
 
 // Host im2col: col (n, koff*cin).
 void host_im2col(const std::vector<float>& x, const std::vector<int32_t>& nbr, int64_t n,
@@ -124,7 +66,7 @@ double time_gemm_variant(Device& dev, F&& f) {
     return t;
 }
 
-std::string case_name(const ConvCase& c) {
+std::string case_name(const cases::SparseConv& c) {
     char buf[96];
     std::snprintf(buf, sizeof buf, "N%lld_Cin%lld_Cout%lld_K%d", (long long)c.n, (long long)c.cin,
                   (long long)c.cout, c.ks * c.ks * c.ks);
@@ -136,12 +78,7 @@ std::string case_name(const ConvCase& c) {
 int bench_sparse_conv(int argc, char** argv) {
     int reps = 5, device_index = -1;
     bool fwd = true, bwd = true, custom = false;
-    std::vector<ConvCase> cases = {
-        {5000, 32, 32, 3, 5000, 20.0, false},
-        {40000, 32, 32, 3, 5000, 20.0, false},
-        {5000, 6, 32, 5, 5000, 20.0, false},
-        {1500, 256, 256, 3, 1500, 12.0, true},
-    };
+    std::vector<cases::SparseConv> cases = cases::sparse_conv();
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         if (a == "--reps" && i + 1 < argc) {
@@ -164,8 +101,9 @@ int bench_sparse_conv(int argc, char** argv) {
             if (!custom) cases.clear(), custom = true;  // --case replaces the defaults
             // stage-0-like tables (duplicates) for C <= 64, pooled-stage-like (unique) above
             bool uniq = ci > 64;
-            cases.push_back({n, ci, co, ks, uniq ? (int)std::min<long long>(n, 1500) : 5000,
-                             uniq ? 12.0 : 20.0, uniq});
+            const int per_obj = uniq ? (int)std::min<long long>(n, 1500) : 5000;
+            cases.push_back({"custom", n, ci, co, ks, per_obj, uniq ? 12.0 : 20.0, uniq, 0, 0,
+                             "--case"});
         } else {
             RPF_CHECK(false, "sparse_conv bench: unknown option '", a,
                       "' (options: --case NxCinxCoutxKS, --pass fwd|bwd|all, --reps N, "
@@ -176,20 +114,17 @@ int bench_sparse_conv(int argc, char** argv) {
     const bool env_unset = openblas_env_unset();
     int rc = 0;
     std::mt19937 rng(3);
-    std::uniform_real_distribution<float> u(-1.0f, 1.0f);
-    for (const ConvCase& c : cases) {
-        const int64_t n = c.n, cin = c.cin, cout = c.cout, koff = c.ks * c.ks * c.ks;
+    for (const cases::SparseConv& c : cases) {
+        const int64_t n = c.n, cin = c.cin, cout = c.cout, koff = c.koff();
         const int64_t kc = koff * cin;
-        double dup = 0;
-        std::vector<int32_t> nbr =
-            sphere_table(n, c.points_per_object, c.radius, c.ks, c.unique, 17, &dup);
-        int64_t pairs = 0;
-        for (int32_t v : nbr) pairs += v >= 0;
-        std::vector<float> hx(n * cin), hw(cout * kc), hb(cout), hdy(n * cout);
-        for (auto& v : hx) v = u(rng);
-        for (auto& v : hw) v = u(rng) / std::sqrt((float)kc);
-        for (auto& v : hb) v = u(rng);
-        for (auto& v : hdy) v = u(rng);
+        const cases::SparseConvData data = cases::sparse_conv_data(c, n, c.points_per_object, rng);
+        const std::vector<int32_t>& nbr = data.nbr;
+        const std::vector<float>& hx = data.x;
+        const std::vector<float>& hw = data.w;
+        const std::vector<float>& hb = data.b;
+        const std::vector<float>& hdy = data.dy;
+        const double dup = data.duplicate_fraction;
+        const int64_t pairs = data.pairs;
         Tensor x = Tensor::from_host(dev, {n, cin}, hx);
         Tensor w = Tensor::from_host(dev, {cout, koff, cin}, hw);
         Tensor b = Tensor::from_host(dev, {cout}, hb);

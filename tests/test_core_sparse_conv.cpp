@@ -4,7 +4,8 @@
 // shapes (6->32 with 125 offsets, 32->32, 48->16, 64->64), several chunk sizes, guard bands;
 // the reference backward against finite differences; device dX, dW, db against the reference
 // backward (accumulation included) for both forward variants and both dW variants (direct
-// kernel, chunked GEMM), run-to-run bitwise determinism, and input validation.
+// kernel, chunked GEMM), run-to-run bitwise determinism, input validation, and the cases that
+// rpf-bench sparse_conv runs (tests/op_cases.hpp: its tables, channels and kernel sizes).
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -16,6 +17,7 @@
 #include <string>
 
 #include "host/ops/sparse_conv.hpp"
+#include "tests/op_cases.hpp"
 #include "tests/ref/sparse_conv_ref.hpp"
 #include "tests/ref_support.hpp"
 
@@ -385,4 +387,41 @@ TEST_CASE("sparse_conv_transpose lists every pair once, sorted; bad inputs throw
     CHECK_THROWS_WITH_AS(ops::sparse_conv_bwd(x, nb, nullptr, Tensor::zeros(dev, {4, 27, 8}), dy,
                                               nullptr, nullptr, true),
                          doctest::Contains("transpose CSR"), Error);
+}
+
+TEST_CASE("sparse_conv at the benchmarked shapes (tests/op_cases.hpp): forward and backward") {
+    // rpf-bench sparse_conv runs these channels, kernel sizes and table kinds at the bench's
+    // point counts; the test at test_n points on spheres of the same surface density (so the
+    // same neighbours per point and duplicate fraction), default variants, against the reference.
+    Device& dev = test::device();
+    std::mt19937 rng(3);
+    for (const auto& c : cases::sparse_conv()) {
+        CAPTURE(c.name);
+        const int n = static_cast<int>(c.test_n), koff = c.koff();
+        const int cin = static_cast<int>(c.cin), cout = static_cast<int>(c.cout);
+        const cases::SparseConvData p =
+            cases::sparse_conv_data(c, n, c.test_points_per_object, rng);
+        const ref::SpConvDims d{n, n, koff, cin, cout};
+        const Vec x = test::to_double(p.x), w = test::to_double(p.w);
+        Vec rdx, rdw, rdb;
+        ref::sparse_conv_bwd(x, p.nbr, w, test::to_double(p.dy), d, &rdx, &rdw, &rdb);
+        Tensor tx = test::at_offset(dev, {n, cin}, p.x);
+        Tensor nb = Tensor::from_host_i32(dev, {n, koff}, p.nbr);
+        Tensor tw = test::at_offset(dev, {cout, koff, cin}, p.w);
+        Tensor tb = test::at_offset(dev, {cout}, p.b);
+        Tensor tdy = test::at_offset(dev, {n, cout}, p.dy);
+        const auto ty = c.tol_y(), tdx = c.tol_dx(), tdw = c.tol_dw_db(n);
+        INFO(ty.why);
+        RPF_CHECK_CLOSE(ops::sparse_conv_fwd(tx, nb, tw, tb).to_host(),
+                        ref::sparse_conv_fwd(x, p.nbr, w, test::to_double(p.b), d),
+                        (Tol{ty.atol, ty.rtol}), c.name << " y");
+        ops::SparseConvCsr csr = ops::sparse_conv_transpose(nb, n);
+        Tensor dw = Tensor::zeros(dev, {cout, koff, cin}), db = Tensor::zeros(dev, {cout});
+        Tensor dx = ops::sparse_conv_bwd(tx, nb, &csr, tw, tdy, &dw, &db, true, 0.0f);
+        INFO(tdx.why);
+        RPF_CHECK_CLOSE(dx.to_host(), rdx, (Tol{tdx.atol, tdx.rtol}), c.name << " dx");
+        INFO(tdw.why);
+        RPF_CHECK_CLOSE(dw.to_host(), rdw, (Tol{tdw.atol, tdw.rtol}), c.name << " dw");
+        RPF_CHECK_CLOSE(db.to_host(), rdb, (Tol{tdw.atol, tdw.rtol}), c.name << " db");
+    }
 }
