@@ -17,21 +17,11 @@
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
 #include "host/ops/serialize.hpp"
+#include "tests/op_cases.hpp"
 
 namespace rpf::bench {
 
 namespace {
-
-std::vector<float> sphere_points(int64_t n, uint64_t seed) {
-    std::mt19937_64 rng(seed);
-    std::normal_distribution<float> nd(0.0f, 1.0f);
-    std::vector<float> p(3 * n);
-    for (int64_t i = 0; i < n; ++i) {
-        float x = nd(rng), y = nd(rng), z = nd(rng), r = std::sqrt(x * x + y * y + z * z) + 1e-9f;
-        p[3 * i] = x / r, p[3 * i + 1] = y / r, p[3 * i + 2] = z / r;
-    }
-    return p;
-}
 
 template <class F>
 std::pair<double, double> time_min(int reps, F f) {  // (first, min over reps), ms
@@ -62,15 +52,20 @@ int bench_serialize(int argc, char** argv) {
             RPF_CHECK(false, "serialize bench: unknown option '", a,
                       "' (options: --batch B (objects of 5000 points), --reps N, --device N)");
     }
-    if (batches.empty()) batches = {1, 8, 40};
+    // the cases of tests/op_cases.hpp (the test runs the same clouds); --batch B instead runs
+    // B objects of 5000 points at grid 0.02
+    std::vector<cases::Serialize> runs;
+    for (int b : batches) runs.push_back({"batch", b, 5000, 0.02f});
+    if (runs.empty()) runs = cases::serialize();
     Device dev(device_index);
     const std::vector<ops::CurveOrder> orders = ops::default_curve_orders();
     const std::vector<int> perm = {0, 1, 2, 3};
-    const int64_t per = 5000;
     int rc = 0;
-    for (int b : batches) {
+    for (const cases::Serialize& c : runs) {
+        const int b = c.objects;
+        const int64_t per = c.per_object;
         const int64_t n = per * b;
-        std::vector<float> pts = sphere_points(n, 1000 + b);
+        std::vector<float> pts = cases::sphere_points(n, 1000 + b);
         std::vector<int32_t> obj(n);
         for (int64_t i = 0; i < n; ++i) obj[i] = static_cast<int32_t>(i / per);
         Tensor coord = Tensor::from_host(dev, {n, 3}, pts);
@@ -78,7 +73,7 @@ int bench_serialize(int argc, char** argv) {
         ops::Serialization s;
         ops::GridCoords g;
         auto [first, ms] = time_min(reps, [&] {
-            g = ops::grid_coords(coord, 0.02f);
+            g = ops::grid_coords(coord, c.grid);
             s = ops::serialize(g, tobj, orders, perm);
             dev.finish();
         });

@@ -1,12 +1,13 @@
 // One case table per op family, shared by the tests and by rpf-bench, in ggml's manner
 // (test-backend-ops): the shapes an op is benchmarked at are shapes it is tested at, and each
-// case carries its tolerance with the reason. bench/bench_{gemm,attention,sparse_conv}.cpp take
-// their default cases from here; tests/test_core_{matmul,attention,sparse_conv}.cpp run every
-// case against the double reference ("benchmarked shapes" test cases). A test runs a case with
-// fewer rows (GEMM: test_m rows of x; attention: test_len tokens per segment; sparse conv:
-// test_n points) than the bench where the full size would cost the 2-core CI seconds in the
-// double reference; every other dimension (K, N; segment count, heads, head dim; channels,
-// kernel size, neighbour-table kind) is the bench's. Header-only, no test framework.
+// case carries its tolerance with the reason.
+// bench/bench_{gemm,attention,sparse_conv,serialize}.cpp take their default cases from here;
+// tests/test_core_{matmul,attention,sparse_conv,serialize}.cpp run every case against the double
+// reference ("benchmarked shapes" test cases). A test runs a case with fewer rows (GEMM: test_m
+// rows of x; attention: test_len tokens per segment; sparse conv: test_n points) than the bench
+// where the full size would cost the 2-core CI seconds in the double reference; every other
+// dimension (K, N; segment count, heads, head dim; channels, kernel size, neighbour-table kind) is
+// the bench's. Header-only, no test framework.
 #pragma once
 #include <algorithm>
 #include <array>
@@ -116,12 +117,12 @@ inline const std::vector<AttentionTails>& attention_tails() {
 // count; channels, kernel size and table kind are the bench's.
 struct SparseConv {
     const char* name;
-    int64_t n, cin, cout;   // the bench's points and channels
-    int ks;                 // kernel side: K = ks^3 offsets
-    int points_per_object;  // the bench's objects ...
-    double radius;          // ... on spheres of this radius (voxels)
-    bool unique;            // one point per voxel
-    int64_t test_n;         // points the test runs ...
+    int64_t n, cin, cout;        // the bench's points and channels
+    int ks;                      // kernel side: K = ks^3 offsets
+    int points_per_object;       // the bench's objects ...
+    double radius;               // ... on spheres of this radius (voxels)
+    bool unique;                 // one point per voxel
+    int64_t test_n;              // points the test runs ...
     int test_points_per_object;  // ... in objects of this many points
     const char* what;
     int koff() const { return ks * ks * ks; }
@@ -167,8 +168,8 @@ inline const std::vector<SparseConv>& sparse_conv() {
 // points per object (the last object may be smaller); with `unique`, points are redrawn until
 // each holds a voxel of its own. *dup_fraction: the fraction of points that share their voxel
 // with a lower index. Offset k = ks^2 a + ks b + c for (a - r, b - r, c - r), r = ks / 2.
-inline std::vector<int32_t> sphere_table(int64_t n, int per_obj, double radius, int ks,
-                                         bool unique, uint64_t seed, double* dup_fraction) {
+inline std::vector<int32_t> sphere_table(int64_t n, int per_obj, double radius, int ks, bool unique,
+                                         uint64_t seed, double* dup_fraction) {
     int64_t dups = 0;
     std::mt19937_64 rng(seed);
     std::normal_distribution<double> nd(0.0, 1.0);
@@ -241,6 +242,36 @@ inline SparseConvData sparse_conv_data(const SparseConv& c, int64_t n, int per_o
     for (auto& v : d.b) v = u(rng);
     for (auto& v : d.dy) v = u(rng);
     return d;
+}
+
+// ---- Serialization (PTv3 stage 0: grid coordinates, four curve codes, stable radix sort) ----
+// Integer results: exact (no tolerance). Points on a unit sphere per object, as the bench times.
+struct Serialize {
+    const char* name;
+    int objects;
+    int64_t per_object;  // points per object
+    float grid;
+};
+
+inline const std::vector<Serialize>& serialize() {
+    static const std::vector<Serialize> v = {
+        {"b1", 1, 5000, 0.02f},   // one object at the official point count
+        {"b8", 8, 5000, 0.02f},   // a training batch of the small presets
+        {"b40", 40, 5000, 0.02f}  // the official per-GPU batch: 200,000 points, object bits 6
+    };
+    return v;
+}
+
+// n points on the unit sphere (normalised Gaussian draws); the bench's and the tests' cloud.
+inline std::vector<float> sphere_points(int64_t n, uint64_t seed) {
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<float> nd(0.0f, 1.0f);
+    std::vector<float> p(3 * size_t(n));
+    for (int64_t i = 0; i < n; ++i) {
+        float x = nd(rng), y = nd(rng), z = nd(rng), r = std::sqrt(x * x + y * y + z * z) + 1e-9f;
+        p[3 * i] = x / r, p[3 * i + 1] = y / r, p[3 * i + 2] = z / r;
+    }
+    return p;
 }
 
 }  // namespace rpf::cases

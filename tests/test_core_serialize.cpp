@@ -19,6 +19,7 @@
 #include "host/ops/serialize.hpp"
 
 #include "host/safetensors.hpp"
+#include "tests/op_cases.hpp"
 #include "tests/ref/serialize_ref.hpp"
 #include "tests/ref_support.hpp"
 
@@ -262,6 +263,32 @@ TEST_CASE("serialize: stable radix sort vs std::stable_sort") {
     CHECK_THROWS_AS(ops::radix_sort_stable(Tensor::from_host_i64(dev, {2}, {1, 0}), 0), Error);
     CHECK_THROWS_AS(ops::radix_sort_stable(Tensor::zeros(dev, {4}, DType::I32), 8), Error);
     CHECK_THROWS_AS(ops::radix_sort_stable(Tensor::zeros(dev, {4}, DType::I64), 64), Error);
+}
+
+TEST_CASE("serialize: the benchmarked cases (tests/op_cases.hpp), every row vs std::stable_sort") {
+    // the clouds rpf-bench serialize times (same seeds), checked exactly: each of the four rows
+    // is the stable argsort of its codes, the inverse its inverse, the keys the sorted codes
+    Device& dev = test::device();
+    const std::vector<ops::CurveOrder> orders = ops::default_curve_orders();
+    for (const cases::Serialize& c : cases::serialize()) {
+        CAPTURE(c.name);
+        const int64_t n = c.per_object * c.objects;
+        Tensor coord = Tensor::from_host(dev, {n, 3}, cases::sphere_points(n, 1000 + c.objects));
+        I32 obj(static_cast<size_t>(n));
+        for (int64_t i = 0; i < n; ++i) obj[i] = static_cast<int32_t>(i / c.per_object);
+        Tensor tobj = Tensor::from_host_i32(dev, {n}, obj);
+        ops::GridCoords g = ops::grid_coords(coord, c.grid);
+        ops::Serialization s = ops::serialize(g, tobj, orders, {0, 1, 2, 3});
+        const I64 code = s.code.to_host_i64();
+        const I32 order = s.order.to_host_i32(), inverse = s.inverse.to_host_i32();
+        REQUIRE(code.size() == size_t(4 * n));
+        for (int k = 0; k < 4; ++k) {
+            I64 rk(code.begin() + k * n, code.begin() + (k + 1) * n);
+            const I32 want = ref::stable_argsort(rk);
+            CHECK(row(order, k, n) == want);
+            CHECK(row(inverse, k, n) == ref::inverse_of(want));
+        }
+    }
 }
 
 TEST_CASE("serialize: serialize() rows, order, inverse under a row permutation") {
