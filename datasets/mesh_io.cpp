@@ -434,7 +434,10 @@ static PartMesh read_with_openmesh(const std::string& path) {
         const auto& p = mesh.point(vh);
         part.vertices.insert(part.vertices.end(), {p[0], p[1], p[2]});
     }
-    if (opt.check(OpenMesh::IO::Options::VertexNormal)) {
+    // STL has facet normals only: OpenMesh's STL reader leaves the requested VertexNormal option
+    // set without writing the vertex normals, so they would be uninitialised memory (a test
+    // failed once with "NaN or Inf normals" under ctest -j2); the sampler uses face normals.
+    if (opt.check(OpenMesh::IO::Options::VertexNormal) && ext != ".stl") {
         for (auto vh : mesh.vertices()) {
             const auto& n = mesh.normal(vh);
             part.normals.insert(part.normals.end(), {n[0], n[1], n[2]});
