@@ -434,9 +434,10 @@ static PartMesh read_with_openmesh(const std::string& path) {
         const auto& p = mesh.point(vh);
         part.vertices.insert(part.vertices.end(), {p[0], p[1], p[2]});
     }
-    // STL has facet normals only: OpenMesh's STL reader leaves the requested VertexNormal option
-    // set without writing the vertex normals, so they would be uninitialised memory (a test
-    // failed once with "NaN or Inf normals" under ctest -j2); the sampler uses face normals.
+    // STL has facet normals only, so no vertex normals are taken from it. A test failed once
+    // with "NaN or Inf normals" on an STL part under ctest -j2; the likely cause (not verified
+    // in OpenMesh's source) is its STL reader keeping the requested VertexNormal option without
+    // writing vertex normals, i.e. uninitialised memory. The sampler uses face normals.
     if (opt.check(OpenMesh::IO::Options::VertexNormal) && ext != ".stl") {
         for (auto vh : mesh.vertices()) {
             const auto& n = mesh.normal(vh);
