@@ -297,6 +297,31 @@ TEST_CASE("attention device backward matches the reference backward, all variant
     }
 }
 
+// Forward and backward of every variant on problem p against its double reference, the outputs
+// written between guard zones (nothing outside them touched).
+void check_every_variant(Device& dev, const Problem& p) {
+    const int T = p.T, H = p.H, W = p.W;
+    for (AttnVariant var : kVariants) {
+        CAPTURE(variant_name(var));
+        test::Guarded o(dev, {T, W}), lse(dev, {T, H});
+        ops::attention_fwd_into(p.q(), p.k(), p.v(), p.seg, H, p.scale, o.tensor(), lse.tensor(),
+                                var);
+        RPF_CHECK_CLOSE(o.tensor().to_host(), p.ro, (Tol{2e-5, 2e-4}), "o");
+        RPF_CHECK_CLOSE(lse.tensor().to_host(), p.rl, (Tol{2e-5, 1e-5}), "lse");
+        CHECK(o.guards_intact());
+        CHECK(lse.guards_intact());
+        test::Guarded g(dev, {T, 3 * W});
+        Tensor dq = g.tensor().narrow(1, 0, W), dk = g.tensor().narrow(1, W, W),
+               dv = g.tensor().narrow(1, 2 * W, W);
+        ops::attention_bwd_into(p.q(), p.k(), p.v(), o.tensor(), lse.tensor(), p.tdo, p.seg, H,
+                                p.scale, dq, dk, dv, 0.0f, var);
+        RPF_CHECK_CLOSE(dq.to_host(), p.rdq, (Tol{1e-4, 1e-3}), "dq");
+        RPF_CHECK_CLOSE(dk.to_host(), p.rdk, (Tol{1e-4, 1e-3}), "dk");
+        RPF_CHECK_CLOSE(dv.to_host(), p.rdv, (Tol{1e-4, 1e-3}), "dv");
+        CHECK(g.guards_intact());
+    }
+}
+
 // Every head dim is its own program with its own block sizes: segment lengths 1, 17 (a vector
 // of 16 lanes + 1), 40 (a 32-row chunk + 8, a 16-key block + 8), 0 and 130 (a 128-query
 // work-item group + 2, five 32-key fused blocks over several key groups), head dims with tails
@@ -304,29 +329,10 @@ TEST_CASE("attention device backward matches the reference backward, all variant
 TEST_CASE("attention forward and backward at any head dim, all variants") {
     Device& dev = test::device();
     for (int D : {1, 3, 8, 16, 17, 24, 32, 48, 64, 80, 96, 128, 256}) {
-        const Problem p = make_problem(dev, {1, 17, 40, 0, 130}, D <= 64 ? 2 : 1, D, 700 + D,
-                                       true, true);
-        const int T = p.T, H = p.H, W = p.W;
-        for (AttnVariant var : kVariants) {
-            CAPTURE(D);
-            CAPTURE(variant_name(var));
-            test::Guarded o(dev, {T, W}), lse(dev, {T, H});
-            ops::attention_fwd_into(p.q(), p.k(), p.v(), p.seg, H, p.scale, o.tensor(),
-                                    lse.tensor(), var);
-            RPF_CHECK_CLOSE(o.tensor().to_host(), p.ro, (Tol{2e-5, 2e-4}), "o");
-            RPF_CHECK_CLOSE(lse.tensor().to_host(), p.rl, (Tol{2e-5, 1e-5}), "lse");
-            CHECK(o.guards_intact());
-            CHECK(lse.guards_intact());
-            test::Guarded g(dev, {T, 3 * W});
-            Tensor dq = g.tensor().narrow(1, 0, W), dk = g.tensor().narrow(1, W, W),
-                   dv = g.tensor().narrow(1, 2 * W, W);
-            ops::attention_bwd_into(p.q(), p.k(), p.v(), o.tensor(), lse.tensor(), p.tdo, p.seg, H,
-                                    p.scale, dq, dk, dv, 0.0f, var);
-            RPF_CHECK_CLOSE(dq.to_host(), p.rdq, (Tol{1e-4, 1e-3}), "dq");
-            RPF_CHECK_CLOSE(dk.to_host(), p.rdk, (Tol{1e-4, 1e-3}), "dk");
-            RPF_CHECK_CLOSE(dv.to_host(), p.rdv, (Tol{1e-4, 1e-3}), "dv");
-            CHECK(g.guards_intact());
-        }
+        const Problem p =
+            make_problem(dev, {1, 17, 40, 0, 130}, D <= 64 ? 2 : 1, D, 700 + D, true, true);
+        CAPTURE(D);
+        check_every_variant(dev, p);
     }
 }
 
@@ -335,29 +341,10 @@ TEST_CASE("attention forward and backward at any head dim, all variants") {
 TEST_CASE("attention at segment lengths around every block size, all variants") {
     Device& dev = test::device();
     for (const auto& c : cases::attention_tails()) {
-        const Problem p = make_problem(dev, c.lens, c.heads, c.head_dim, 1300 + c.head_dim, true,
-                                       true);
-        const int T = p.T, H = p.H, W = p.W;
-        for (AttnVariant var : kVariants) {
-            CAPTURE(p.D);
-            CAPTURE(variant_name(var));
-            test::Guarded o(dev, {T, W}), lse(dev, {T, H});
-            ops::attention_fwd_into(p.q(), p.k(), p.v(), p.seg, H, p.scale, o.tensor(),
-                                    lse.tensor(), var);
-            RPF_CHECK_CLOSE(o.tensor().to_host(), p.ro, (Tol{2e-5, 2e-4}), "o");
-            RPF_CHECK_CLOSE(lse.tensor().to_host(), p.rl, (Tol{2e-5, 1e-5}), "lse");
-            CHECK(o.guards_intact());
-            CHECK(lse.guards_intact());
-            test::Guarded g(dev, {T, 3 * W});
-            Tensor dq = g.tensor().narrow(1, 0, W), dk = g.tensor().narrow(1, W, W),
-                   dv = g.tensor().narrow(1, 2 * W, W);
-            ops::attention_bwd_into(p.q(), p.k(), p.v(), o.tensor(), lse.tensor(), p.tdo, p.seg, H,
-                                    p.scale, dq, dk, dv, 0.0f, var);
-            RPF_CHECK_CLOSE(dq.to_host(), p.rdq, (Tol{1e-4, 1e-3}), "dq");
-            RPF_CHECK_CLOSE(dk.to_host(), p.rdk, (Tol{1e-4, 1e-3}), "dk");
-            RPF_CHECK_CLOSE(dv.to_host(), p.rdv, (Tol{1e-4, 1e-3}), "dv");
-            CHECK(g.guards_intact());
-        }
+        const Problem p =
+            make_problem(dev, c.lens, c.heads, c.head_dim, 1300 + c.head_dim, true, true);
+        CAPTURE(p.D);
+        check_every_variant(dev, p);
     }
 }
 
