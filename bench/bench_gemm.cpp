@@ -99,6 +99,34 @@ bool matches(const std::vector<float>& got, const std::vector<float>& ref, int64
     if (max_err) *max_err = e;
     return finite && e <= 1e-5 * r * std::sqrt((double)terms) + 1e-4;
 }
+
+// The one JSON line of a case (forward "MxKxN" and backward "bwd:MxKxN" alike): our, OpenBLAS's
+// and (when measured) BLIS's times per round in seconds, minimum and median; `extra` holds the
+// path's own fields, appended after the BLIS ones.
+void print_case(Device& dev, const std::string& name, const char* op,
+                const std::vector<double>& ours, const std::vector<double>& blas,
+                const std::vector<double>& blis, double first, int reps, double flop,
+                bool env_unset, double max_err, bool ok, const std::string& extra,
+                const Peak& peak) {
+    const double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
+    const double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
+    const std::string blis_f = blis_fields(blis, ms, bms, flop) + extra;
+    std::printf(
+        "{\"bench\":\"gemm\",\"case\":\"%s\",\"op\":\"%s\",\"device\":\"%s\",\"ms\":%.3f,"
+        "\"gflops\":%.1f,\"ms_median\":%.3f,\"first_ms\":%.3f,\"baseline\":\"openblas\","
+        "\"baseline_ms\":%.3f,\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,"
+        "\"ratio\":%.3f,\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
+        "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
+        name.c_str(), op, dev.info().name.c_str(), ms, flop / ms * 1e-6, median(ours) * 1e3,
+        first * 1e3, bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms, paired_ratio(ours, blas),
+        reps, env_unset ? "true" : "false", max_err, ok ? "true" : "false", blis_f.c_str(),
+        peak_fields(peak, flop / ms * 1e-6).c_str());
+    std::fflush(stdout);
+}
+
+std::string case_name(int64_t m, int64_t k, int64_t n) {
+    return std::to_string(m) + "x" + std::to_string(k) + "x" + std::to_string(n);
+}
 }  // namespace
 
 // Backward of the linear layer: dx = dy @ w and dw += dy^T @ x (linear_bwd without db) vs the
@@ -157,21 +185,8 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
     const bool ok_x = matches(dx.to_host(), dx_ref, n, &ex);
     const bool ok = matches(dw.to_host(), dw_ref, m, &ew) && ok_x;
     double flop = 4.0 * m * k * n;
-    double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
-    double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
-    const std::string blis_f = blis_fields(blis, ms, bms, flop);
-    std::printf(
-        "{\"bench\":\"gemm\",\"case\":\"bwd:%lldx%lldx%lld\",\"op\":\"dx=dy@W, "
-        "dW+=dy^T@x\",\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,"
-        "\"ms_median\":%.3f,\"first_ms\":%.3f,\"baseline\":\"openblas\","
-        "\"baseline_ms\":%.3f,\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,"
-        "\"ratio\":%.3f,\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
-        "\"openblas_env_unset\":%s,\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
-        (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms, flop / ms * 1e-6,
-        median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
-        paired_ratio(ours, blas), reps, env_unset ? "true" : "false", std::max(ex, ew),
-        ok ? "true" : "false", blis_f.c_str(), peak_fields(peak, flop / ms * 1e-6).c_str());
-    std::fflush(stdout);
+    print_case(dev, "bwd:" + case_name(m, k, n), "dx=dy@W, dW+=dy^T@x", ours, blas, blis, first,
+               reps, flop, env_unset, std::max(ex, ew), ok, "", peak);
     return ok ? 0 : 1;
 }
 
@@ -196,8 +211,7 @@ static int tune_gemm(Device& dev, int reps) {
         c.ref.resize(c.m * c.n);
         c.ref_dw.resize(c.n * c.k);
         cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, (int)c.m, (int)c.n, (int)c.k, 1.0f,
-                    c.o.hx.data(), (int)c.k, c.o.hw.data(), (int)c.k, 0.0f, c.ref.data(),
-                    (int)c.n);
+                    c.o.hx.data(), (int)c.k, c.o.hw.data(), (int)c.k, 0.0f, c.ref.data(), (int)c.n);
         cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)c.n, (int)c.k, (int)c.m, 1.0f,
                     c.o.hdy.data(), (int)c.n, c.o.hx.data(), (int)c.k, 0.0f, c.ref_dw.data(),
                     (int)c.k);
@@ -349,8 +363,7 @@ int bench_gemm(int argc, char** argv) {
         double max_err = 0;
         const bool ok = matches(y.to_host(), ref, k, &max_err);
         if (!ok) rc = 1;
-        double ms = *std::min_element(ours.begin(), ours.end()) * 1e3;
-        double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
+        const double bms = *std::min_element(blas.begin(), blas.end()) * 1e3;
         const double cms = *std::min_element(cached.begin(), cached.end()) * 1e3;
         double best_lib = bms;
         if (!blis.empty())
@@ -359,20 +372,8 @@ int bench_gemm(int argc, char** argv) {
         std::snprintf(cf, sizeof cf,
                       ",\"cached_ms\":%.3f,\"cached_gflops\":%.1f,\"cached_best_ratio\":%.3f", cms,
                       flop / cms * 1e-6, best_lib / cms);
-        const std::string blis_f = blis_fields(blis, ms, bms, flop) + cf;
-        std::printf(
-            "{\"bench\":\"gemm\",\"case\":\"%lldx%lldx%lld\",\"op\":\"x@W^T\","
-            "\"device\":\"%s\",\"ms\":%.3f,\"gflops\":%.1f,\"ms_median\":%.3f,"
-            "\"first_ms\":%.3f,\"baseline\":\"openblas\",\"baseline_ms\":%.3f,"
-            "\"baseline_gflops\":%.1f,\"baseline_ms_median\":%.3f,\"ratio\":%.3f,"
-            "\"ratio_paired_median\":%.3f,\"stat\":\"min of %d rounds\","
-            "\"openblas_env_unset\":%s,"
-            "\"max_abs_err\":%.3g,\"ok\":%s%s%s}\n",
-            (long long)m, (long long)k, (long long)n, dev.info().name.c_str(), ms, flop / ms * 1e-6,
-            median(ours) * 1e3, first * 1e3, bms, flop / bms * 1e-6, median(blas) * 1e3, bms / ms,
-            paired_ratio(ours, blas), reps, env_unset ? "true" : "false", max_err,
-            ok ? "true" : "false", blis_f.c_str(), peak_fields(peak, flop / ms * 1e-6).c_str());
-        std::fflush(stdout);
+        print_case(dev, case_name(m, k, n), "x@W^T", ours, blas, blis, first, reps, flop, env_unset,
+                   max_err, ok, cf, peak);
     }
     return rc;
 }
