@@ -46,8 +46,8 @@ inline GemmOperand transposed(GemmOperand v) {
     return v;
 }
 
-// C (m, n) = A (m, k) @ B (k, n) + beta * C: the GemmArgs of one product, without bias or
-// activation (set those fields on the result; for a batch, set `batch`: the operands carry
+// C (m, n) = A (m, k) @ B (k, n) + beta * C: the GemmArgs of one product, without bias (set
+// that field on the result; for a batch, set `batch`: the operands carry
 // their batch strides). C needs a unit column stride.
 inline GemmArgs gemm_args(int64_t m, int64_t n, int64_t k, const GemmOperand& a,
                           const GemmOperand& b, const GemmOperand& c, float beta = 0.0f) {
