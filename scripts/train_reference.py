@@ -203,6 +203,16 @@ class Model(nn.Module):
             h = layer(h, t, None, mask)
         return d.final_mlp(h)
 
+    def load_rpf_state(self, st, path):
+        """Loads rpf_state()'s names (e.g. a step-<S>.safetensors of either trainer)."""
+        sd = {("" if k.startswith("encoder.") else "dit.") + k: torch.from_numpy(np.array(v))
+              for k, v in st.items()}
+        mine = self.state_dict()
+        bad = sorted(set(mine) ^ set(sd)) + [k for k in sd if k in mine and sd[k].shape != mine[k].shape]
+        if bad:
+            sys.exit(f"{path}: does not match the model ({len(bad)} names or shapes differ, e.g. {bad[0]})")
+        self.load_state_dict(sd)
+
     def rpf_state(self):
         """name -> tensor in rpf-cl's checkpoint names."""
         out = {f"encoder.mlp.{k}": v for k, v in self.encoder.mlp.state_dict().items()}
@@ -240,6 +250,10 @@ def main():
     ap.add_argument("--save-every", type=int, default=250)
     ap.add_argument("--log-every", type=int, default=10)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--init", help="start from these weights (a checkpoint in rpf-cl's layout), "
+                    "as rpf train --init")
+    ap.add_argument("--milestones", help="LR milestones in steps, comma-separated "
+                    "(default 50,60,70,80,90 %% of --steps), as rpf train --milestones")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -248,10 +262,13 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     cfg = PRESETS[a.preset]
     model = Model(cfg, a.encoder_hidden)
+    if a.init:
+        model.load_rpf_state(dr.st_read(a.init)[0], a.init)
     ds = H5Dataset(os.path.join(a.data, a.dataset + ".hdf5"), a.dataset, "train")
     opt = torch.optim.AdamW(model.parameters(), lr=a.lr, betas=(0.95, 0.999), eps=1e-8,
                             weight_decay=1e-6)
-    milestones = [int(f * a.steps) for f in (0.5, 0.6, 0.7, 0.8, 0.9)]
+    milestones = ([int(m) for m in a.milestones.split(",")] if a.milestones else
+                  [int(f * a.steps) for f in (0.5, 0.6, 0.7, 0.8, 0.9)])
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=milestones, gamma=0.5)
     meta = {"config": json.dumps({**cfg, "out_dim": 3}),
             "encoder": json.dumps({"kind": "mlp", "out_dim": cfg["in_dim"], "hidden": a.encoder_hidden}),
