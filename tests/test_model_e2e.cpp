@@ -155,12 +155,15 @@ TEST_CASE("training resumes from its checkpoint exactly where it stopped") {
     o.out_dir = root + "/straight";
     TrainSummary a = train_flow(dev, o);
     CHECK(a.steps_done == 4);
+    CHECK(a.steps_this_call == 4);
+    CHECK(a.samples_per_step == o.batch_size);
     o.out_dir = root + "/resumed";
     o.steps = 2;
     train_flow(dev, o);
     o.steps = 4;
     TrainSummary b = train_flow(dev, o);
     CHECK(b.steps_done == 4);
+    CHECK(b.steps_this_call == 2);  // the rates of rpf train's summary count this call's steps
     SafeTensors sa = read_safetensors(root + "/straight/last.safetensors");
     SafeTensors sb = read_safetensors(root + "/resumed/last.safetensors");
     REQUIRE(sa.names() == sb.names());

@@ -128,6 +128,10 @@ int cmd_train(int argc, char** argv) {
                         {"loss", s.final_loss},
                         {"seconds", s.seconds},
                         {"cpu_seconds", s.cpu_seconds}};
+    if (s.steps_this_call > 0 && s.seconds > 0) {  // rates of this call (a resumed run: its part)
+        j["steps_per_s"] = double(s.steps_this_call) / s.seconds;
+        j["samples_per_s"] = double(s.steps_this_call) * s.samples_per_step / s.seconds;
+    }
     if (s.validations > 0) {
         j["val_part_accuracy"] = s.last_val_part_accuracy;
         j["val_object_chamfer"] = s.last_val_chamfer;

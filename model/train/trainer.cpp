@@ -355,8 +355,11 @@ TrainSummary train_flow(Device& dev, const TrainOptions& o) {
         };
 
     const LoopOptions lopt{"rpf train", o.steps, o.ckpt_every, o.val_every, o.log_every, o.clip};
+    const int64_t first_step = state.step;
     LoopResult lr = run_training_loop(lopt, train, m->params, opt, state, *log, hooks);
     sum.steps_done = lr.steps_done;
+    sum.steps_this_call = lr.steps_done - first_step;
+    sum.samples_per_step = o.batch_size;
     sum.final_loss = lr.loss_ema;
     sum.best_val_chamfer = std::isnan(state.best_val) ? 0 : state.best_val;
     sum.seconds = lr.seconds;

@@ -77,6 +77,8 @@ struct TrainSummary {
     int validations = 0;  // run by this call
     double seconds = 0;
     double cpu_seconds = 0;  // over the whole run, resumed parts included
+    int64_t steps_this_call = 0;  // steps run by this call (seconds is this call's wall time)
+    int samples_per_step = 0;     // objects per step (the batch size)
 };
 
 // Checks every option's range (a clear message naming the option), then trains.
