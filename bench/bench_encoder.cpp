@@ -13,7 +13,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <map>
+#include <vector>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <string>
@@ -179,9 +181,16 @@ int bench_encoder(int argc, char** argv) {
             for (const auto& mode : split_list(modes)) {
                 auto fn =
                     mode == "fwd" ? std::function<void()>(forward) : std::function<void()>(fwd_bwd);
+                const int nv0 = dev.new_launch_variants(), pc0 = dev.programs_compiled();
+                const int pl0 = dev.programs_loaded_from_cache();
                 double t0 = bench::now_s();
                 fn();  // first call: kernel builds / cache loads, fresh buffers
                 double first = (bench::now_s() - t0) * 1e3;
+                // What the first call built: programs from source, programs from our cache, and
+                // launch variants no process on this cache had launched (PoCL compiles each).
+                const int first_new = dev.new_launch_variants() - nv0;
+                const int first_compiled = dev.programs_compiled() - pc0;
+                const int first_loaded = dev.programs_loaded_from_cache() - pl0;
                 std::vector<double> runs, cpu;
                 for (int r = 0; r < reps; ++r) {
                     double t1 = bench::now_s(), c1 = cpu_s();
@@ -203,6 +212,9 @@ int bench_encoder(int argc, char** argv) {
                                     {"points", N},
                                     {"ms", ms},
                                     {"first_call_ms", first},
+                                    {"first_call_programs_compiled", first_compiled},
+                                    {"first_call_programs_loaded", first_loaded},
+                                    {"first_call_new_launch_variants", first_new},
                                     {"reps", reps},
                                     {"cpu_ms", bench::median(cpu)},
                                     {"points_per_s", T / (ms * 1e-3)},
@@ -225,3 +237,82 @@ int bench_encoder(int argc, char** argv) {
 
 RPF_BENCH("encoder", "PTv3 encoder forward / forward+backward (optionally vs PyTorch)",
           bench_encoder);
+
+namespace {
+// `rpf-bench first-calls`: the first official PTv3 forward (eval BN, batch 1, 5000 points:
+// `rpf-bench encoder --presets P --batches 1 --modes fwd --eval --reps 2` in a child process)
+// in three cache states, each with its own empty RPF_CL_CACHE_DIR and POCL_CACHE_DIR under a
+// temporary folder: "cold" (empty caches), "warm" (the same caches again, filled by the cold
+// run) and "after_warm" (empty caches filled only by `rpf devices --warm`, timed as warm_s).
+// One JSON line per state: the child's line plus state, warm_s and first_call_over_steady.
+std::string self_dir() {
+    char buf[4096];
+    const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof(buf) - 1);
+    if (n <= 0) return ".";
+    std::string p(buf, static_cast<size_t>(n));
+    return p.substr(0, p.rfind('/'));
+}
+
+int run_child(const std::string& cmd, std::vector<nlohmann::json>* lines) {
+    FILE* f = popen(cmd.c_str(), "r");
+    if (!f) return -1;
+    char line[16384];
+    while (std::fgets(line, sizeof(line), f)) {
+        try {
+            auto j = nlohmann::json::parse(line);
+            if (lines) lines->push_back(j);
+        } catch (...) {
+        }
+    }
+    return pclose(f);
+}
+
+int bench_first_calls(int argc, char** argv) {
+    std::string preset = "official";
+    for (int i = 1; i < argc; ++i) {
+        std::string a = argv[i];
+        if (a == "--preset" && i + 1 < argc) preset = argv[++i];
+        else throw Error("rpf-bench first-calls: unknown option " + a + " (--preset official|small)");
+    }
+    char tmpl[] = "/tmp/rpf-first-calls-XXXXXX";
+    if (!::mkdtemp(tmpl)) throw Error("rpf-bench first-calls: mkdtemp failed");
+    const std::string root = tmpl, dir = self_dir();
+    auto env_for = [&](const std::string& sub) {
+        return "env RPF_CL_CACHE_DIR=" + root + "/" + sub + "/rpf POCL_CACHE_DIR=" + root + "/" +
+               sub + "/pocl ";
+    };
+    const std::string enc = dir + "/rpf-bench encoder --presets " + preset +
+                            " --batches 1 --modes fwd --eval --reps 2";
+    auto report = [&](const char* state, const std::string& sub, double warm_s) {
+        std::vector<nlohmann::json> lines;
+        const int rc = run_child(env_for(sub) + enc, &lines);
+        if (lines.empty()) {
+            std::printf("{\"bench\":\"first-calls\",\"state\":\"%s\",\"error\":\"child exit %d\"}\n",
+                        state, rc);
+            return;
+        }
+        nlohmann::json j = lines.back();
+        j["bench"] = "first-calls";
+        j["state"] = state;
+        if (warm_s >= 0) j["warm_s"] = warm_s;
+        j["first_call_over_steady"] = j["first_call_ms"].get<double>() / j["ms"].get<double>();
+        std::printf("%s\n", j.dump().c_str());
+        std::fflush(stdout);
+    };
+    report("cold", "a", -1);
+    report("warm", "a", -1);
+    const double t0 = bench::now_s();
+    const int rc = run_child(env_for("b") + dir + "/rpf devices --warm >/dev/null 2>&1", nullptr);
+    const double warm_s = bench::now_s() - t0;
+    if (rc != 0) std::printf("{\"bench\":\"first-calls\",\"state\":\"after_warm\",\"error\":"
+                             "\"rpf devices --warm exit %d\"}\n", rc);
+    else report("after_warm", "b", warm_s);
+    std::error_code ec;
+    std::filesystem::remove_all(root, ec);
+    return 0;
+}
+}  // namespace
+
+RPF_BENCH("first-calls",
+          "first PTv3 forward with cold caches, warm caches and after `rpf devices --warm`",
+          bench_first_calls);

@@ -1,7 +1,9 @@
 // GEMM benchmark: ops::linear_fwd (B packed per call, included in the time) vs OpenBLAS sgemm
 // and BLIS sgemm (row-major, B transposed: the same operation) in the same process. The forward
 // lines also time W as a parameter (cached_ms: marked in host/derived_cache.hpp, as ParamStore
-// marks every weight, so B is packed once and reused until it is written) in the same rounds.
+// marks every weight, so B is packed once and reused until it is written) in the same rounds;
+// the backward lines (--pass bwd) time dx and dW together and each alone (dx_ms, dw_ms, beside
+// each library's same call), and both with W as a parameter (cached_ms).
 // Rounds alternate the three with short sleeps (OpenBLAS worker threads spin after a call); the
 // minimum over the rounds is reported (the machine is shared), the median too, and the first call
 // separately. best_ratio = the faster library's time / ours.
@@ -131,8 +133,9 @@ std::string case_name(int64_t m, int64_t k, int64_t n) {
 
 // Backward of the linear layer: dx = dy @ w and dw += dy^T @ x (linear_bwd without db) vs the
 // same two OpenBLAS calls. One JSON line, case "bwd:MxKxN".
-static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::vector<float>& hx,
-                     const std::vector<float>& hw, int reps, bool env_unset, const Peak& peak) {
+static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const Tensor& wc,
+                     const std::vector<float>& hx, const std::vector<float>& hw, int reps,
+                     bool env_unset, const Peak& peak) {
     const int64_t m = x.size(0), k = x.size(1), n = w.size(0);
     std::mt19937 rng(11);
     std::uniform_real_distribution<float> u(-1.0f, 1.0f);
@@ -145,24 +148,30 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
     Tensor dx = ops::linear_bwd(x, w, dy, &dw, nullptr);
     dev.finish();
     double first = now_s() - t0;
-    std::vector<double> ours, blas, blis;
+    // Per round: both products through linear_bwd (the line's ms) and each alone (dx_ms,
+    // dw_ms), against the same calls of each library, so that the line says which one loses.
+    std::vector<double> ours, blas, blis, o_dx, o_dw, b_dx, b_dw, l_dx, l_dw, o_cached;
     for (int r = 0; r < reps + 1; ++r) {
         t0 = now_s();
         cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, (int)m, (int)k, (int)n, 1.0f,
                     hdy.data(), (int)n, hw.data(), (int)k, 0.0f, dx_ref.data(), (int)k);
+        const double tb1 = now_s();
         cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)n, (int)k, (int)m, 1.0f,
                     hdy.data(), (int)n, hx.data(), (int)k, r == 0 ? 0.0f : 1.0f, dw_ref.data(),
                     (int)k);
-        double tb = now_s() - t0;
+        const double tb2 = now_s();
+        const double tb = tb2 - t0, tb_dx = tb1 - t0;
         pause_ms(300);
-        double tl = -1;
+        double tl = -1, tl_dx = -1, tl_dw = -1;
         if (SgemmFn bl = blis_sgemm()) {
             t0 = now_s();
             bl(101, 111, 111, (int)m, (int)k, (int)n, 1.0f, hdy.data(), (int)n, hw.data(), (int)k,
                0.0f, dx_ref.data(), (int)k);
+            const double tl1 = now_s();
             bl(101, 112, 111, (int)n, (int)k, (int)m, 1.0f, hdy.data(), (int)n, hx.data(), (int)k,
                r == 0 ? 0.0f : 1.0f, dw_ref.data(), (int)k);
-            tl = now_s() - t0;
+            const double tl2 = now_s();
+            tl = tl2 - t0, tl_dx = tl1 - t0, tl_dw = tl2 - tl1;
             pause_ms(100);
         }
         dw.zero_();
@@ -172,12 +181,49 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
         dev.finish();
         double to = now_s() - t0;
         pause_ms(50);
+        t0 = now_s();
+        dx = ops::linear_bwd(x, w, dy, nullptr, nullptr);
+        dev.finish();
+        const double to_dx = now_s() - t0;
+        pause_ms(50);
+        dw.zero_();
+        dev.finish();
+        t0 = now_s();
+        ops::linear_bwd(x, w, dy, &dw, nullptr, false);
+        dev.finish();
+        const double to_dw = now_s() - t0;
+        pause_ms(50);
+        // W as a parameter (its packed panels kept until it is written, as in training)
+        dw.zero_();
+        dev.finish();
+        t0 = now_s();
+        ops::linear_bwd(x, wc, dy, &dw, nullptr);
+        dev.finish();
+        const double to_cached = now_s() - t0;
+        pause_ms(50);
         if (r > 0) {
+            o_cached.push_back(to_cached);
             blas.push_back(tb);
             ours.push_back(to);
-            if (tl > 0) blis.push_back(tl);
+            o_dx.push_back(to_dx), o_dw.push_back(to_dw);
+            b_dx.push_back(tb_dx), b_dw.push_back(tb2 - tb1);
+            if (tl > 0) blis.push_back(tl), l_dx.push_back(tl_dx), l_dw.push_back(tl_dw);
         }
     }
+    auto min_ms = [](const std::vector<double>& v) {
+        return v.empty() ? -1.0 : *std::min_element(v.begin(), v.end()) * 1e3;
+    };
+    const double half = 2.0 * m * k * n;  // each product's flops
+    char extra[640];
+    std::snprintf(extra, sizeof(extra),
+                  ",\"cached_ms\":%.3f,\"cached_gflops\":%.1f,\"dx_ms\":%.3f,"
+                  "\"dx_gflops\":%.1f,\"dw_ms\":%.3f,\"dw_gflops\":%.1f,"
+                  "\"openblas_dx_ms\":%.3f,\"openblas_dw_ms\":%.3f,\"blis_dx_ms\":%.3f,"
+                  "\"blis_dw_ms\":%.3f",
+                  min_ms(o_cached), 2 * half / min_ms(o_cached) * 1e-6, min_ms(o_dx),
+                  half / min_ms(o_dx) * 1e-6, min_ms(o_dw),
+                  half / min_ms(o_dw) * 1e-6, min_ms(b_dx), min_ms(b_dw), min_ms(l_dx),
+                  min_ms(l_dw));
     // dw_ref has accumulated over the rounds: recompute it once for the check.
     cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)n, (int)k, (int)m, 1.0f, hdy.data(),
                 (int)n, hx.data(), (int)k, 0.0f, dw_ref.data(), (int)k);
@@ -186,7 +232,7 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const std::v
     const bool ok = matches(dw.to_host(), dw_ref, m, &ew) && ok_x;
     double flop = 4.0 * m * k * n;
     print_case(dev, "bwd:" + case_name(m, k, n), "dx=dy@W, dW+=dy^T@x", ours, blas, blis, first,
-               reps, flop, env_unset, std::max(ex, ew), ok, "", peak);
+               reps, flop, env_unset, std::max(ex, ew), ok, extra, peak);
     return ok ? 0 : 1;
 }
 
@@ -316,7 +362,7 @@ int bench_gemm(int argc, char** argv) {
         derived_cache::mark(wc.buffer());
         dev.finish();
         const double flop = 2.0 * m * k * n;
-        if (bwd) rc |= bench_bwd(dev, x, w, hx, hw, reps, env_unset, peak);
+        if (bwd) rc |= bench_bwd(dev, x, w, wc, hx, hw, reps, env_unset, peak);
         if (!fwd) continue;
 
         double t0 = now_s();

@@ -70,6 +70,26 @@ __kernel void gemm_pack_a(__global const float* A, long a_off, int a_rs, int a_k
     __global const float* src = A + a_off + z * a_bs;
     __global float* dst = Ap + z * ap_bs + (size_t)t * ts;
     int kn = min(16, K - kb);
+    if (a_rs == 1 && (t + 1) * MR <= M) {
+        // A stored transposed (dy^T in dW = dy^T x): the MR rows of a full tile are MR
+        // consecutive floats at every k, copied as vectors. Element by element (the loop
+        // below), PoCL turned the copy into per-element gathers across work-items: the pack
+        // took a quarter of the dW product's time.
+        __global const float* s = src + (size_t)kb * a_ks + t * MR;
+        __global float* d = dst + (size_t)kb * MR;
+        for (int kk = 0; kk < kn; ++kk, s += a_ks, d += MR) {
+#if MR == 12
+            vstore8(vload8(0, s), 0, d);
+            vstore4(vload4(0, s + 8), 0, d + 8);
+#elif MR == 6
+            vstore4(vload4(0, s), 0, d);
+            vstore2(vload2(0, s + 4), 0, d + 4);
+#else
+            for (int r = 0; r < MR; ++r) d[r] = s[r];
+#endif
+        }
+        return;
+    }
     for (int kk = 0; kk < kn; ++kk) {
         int k = kb + kk;
 #pragma unroll

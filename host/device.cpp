@@ -19,6 +19,8 @@
 namespace rpf {
 
 namespace {
+// Work-items per work-group of a CPU launch that names no local size (Device::launch).
+constexpr size_t kCpuAutoLocal = 256;
 std::string platform_str(cl_platform_id p, cl_platform_info what) {
     size_t n = 0;
     if (clGetPlatformInfo(p, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
@@ -277,7 +279,41 @@ cl_kernel Device::kernel(const std::string& family, const std::string& name,
     cl_kernel k = clCreateKernel(pit->second.get(), name.c_str(), &st);
     if (st != CL_SUCCESS)
         throw ClError(st, "clCreateKernel(" + family + "::" + name + ")", __FILE__, __LINE__);
+    kernel_keys_[k] = kkey;
     return kernels_.emplace(kkey, ClKernel(k)).first->second.get();
+}
+
+void Device::note_launch(cl_kernel k, int dims, const size_t* g, const size_t* local) {
+    size_t width = 0;
+    uint64_t code = static_cast<uint64_t>(dims);
+    for (int i = 0; i < dims; ++i) {
+        width = std::max(width, g[i]);
+        code = code * 65537 + (local ? local[i] : 0);
+    }
+    const bool small = width < 65535;  // PoCL's grid_width_specialization_limit (USHRT_MAX)
+    code = code * 2 + (small ? 1 : 0);
+    auto& seen = launched_[k];
+    if (std::find(seen.begin(), seen.end(), code) != seen.end()) return;
+    seen.push_back(code);
+    ++launch_variants_;
+    std::string line;
+    if (auto it = kernel_keys_.find(k); it != kernel_keys_.end()) {
+        line = it->second;
+        for (char& c : line)
+            if (c == '\n') c = '\t';
+    } else {
+        char name[256] = {0};
+        clGetKernelInfo(k, CL_KERNEL_FUNCTION_NAME, sizeof(name) - 1, name, nullptr);
+        line = std::string("?\t?\t") + name;
+    }
+    line += "\t";
+    for (int i = 0; i < dims; ++i)
+        line += (i ? "," : "") + (local ? std::to_string(local[i]) : std::string("auto"));
+    line += small ? "\tsmall" : "\tlarge";
+    if (ProgramCache().note_launch(device_key(), line)) {
+        ++new_launch_variants_;
+        if (debug_ >= 1) std::cerr << "rpf: new launch variant " << line << "\n";
+    }
 }
 
 std::string Device::device_key() const {
@@ -351,23 +387,39 @@ void Device::launch(cl_kernel k, int dims, const size_t* global, const size_t* l
         if (g[i] == 0) return;  // nothing to do
         if (local && local[i]) g[i] = (g[i] + local[i] - 1) / local[i] * local[i];
     }
-    // CPU drivers (PoCL) compile a work-group function per local size at its first launch; left
-    // to pick (local == nullptr), PoCL takes a divisor of the global size, so every new tensor
-    // size (PTv3's data-dependent voxel counts, another --points) compiled every elementwise
-    // kernel again (the 78 s first call after `rpf devices --warm`). Here: the largest power
-    // of two dividing each global size, 1024 work-items at most over all dims, so a kernel
-    // meets at most 11 local sizes over all shapes, the same for most (sizes N x C share C's).
+    // CPU drivers (PoCL) compile a work-group function per local size (and grid class: any
+    // dimension >= 65535 work-items or not) at its first launch. Left to pick (local ==
+    // nullptr), PoCL takes a divisor of the global size, so every new tensor size (PTv3's
+    // data-dependent voxel counts, another --points) compiled every elementwise kernel again
+    // (the 78 s first call after `rpf devices --warm`); the largest power of two dividing the
+    // size (ccc309a) still gave up to 11 local sizes per kernel, reached at random by the
+    // data. Here the work-group budget is 256 work-items, less for launches of fewer than
+    // 1024 x compute units work-items (at least 4 groups per compute unit: the largest power of
+    // two <= items / (4 x units)); a 1-D launch takes the whole budget, and each dimension of a
+    // 2-D or 3-D one min(budget left, the next power of two >= its size), the budget divided by
+    // each dimension's local size (so a small first dimension, e.g. channels / 8, is not padded
+    // 16-fold). The global size is rounded up to it (every kernel launched without a local size
+    // guards its indices against the true sizes). So a kernel meets one local size for every
+    // size from 1024 x units work-items on (those of its small dimensions aside), and `rpf
+    // devices --warm` can reach them.
     size_t lp[3];
     if (!local && info_.is_cpu) {
-        size_t budget = info_.max_work_group ? std::min<size_t>(info_.max_work_group, 1024) : 1024;
+        size_t items = 1;
+        for (int i = 0; i < dims; ++i) items *= g[i];
+        const size_t units = std::max<uint32_t>(1, info_.compute_units);
+        size_t budget = kCpuAutoLocal;
+        if (info_.max_work_group) budget = std::min<size_t>(info_.max_work_group, budget);
+        while (budget > 1 && budget * 4 * units > items) budget /= 2;
         for (int i = 0; i < dims; ++i) {
             size_t l = 1;
-            while (l * 2 <= budget && g[i] % (l * 2) == 0) l *= 2;
+            while (l * 2 <= budget && (dims == 1 || l < g[i])) l *= 2;
             lp[i] = l;
             budget /= l;
+            g[i] = (g[i] + l - 1) / l * l;
         }
         local = lp;
     }
+    note_launch(k, dims, g, local);
     auto t0 = std::chrono::steady_clock::now();
     if (profile_) clFinish(queue_.get());
     cl_int st =

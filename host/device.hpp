@@ -155,11 +155,22 @@ public:
     int programs_compiled() const { return programs_compiled_; }
     int programs_loaded_from_cache() const { return programs_loaded_; }
 
+    // Launch variants. A CPU driver (PoCL) compiles a kernel's work-group function at its first
+    // launch with each (local size, zero global offset, grid width under 65535) and keeps it in
+    // its own kernel cache. launch_variants(): distinct (program, kernel, local size, grid class)
+    // launched on this device so far; new_launch_variants(): those that no process on this
+    // program cache had launched before (the launch manifest beside it, ProgramCache::
+    // note_launch), i.e. the launches that made the driver compile when its cache persists
+    // with ours. RPF_DEBUG=1 logs each new one.
+    int launch_variants() const { return launch_variants_; }
+    int new_launch_variants() const { return new_launch_variants_; }
+
 private:
     // Thread-safe (prebuild calls it from several threads): touches only the context, the disk
     // cache and the atomic counters.
     cl_program build_program(const std::string& family, const std::string& options);
     std::string device_key() const;
+    void note_launch(cl_kernel k, int dims, const size_t* global, const size_t* local);
 
     DeviceInfo info_;
     ClContext context_;
@@ -167,6 +178,9 @@ private:
     std::unique_ptr<BufferPool> pool_;
     std::map<std::string, ClProgram> programs_;  // key: family + '\n' + options
     std::map<std::string, ClKernel> kernels_;    // key: program key + '\n' + name
+    std::map<cl_kernel, std::string> kernel_keys_;          // kernels_' key of each kernel
+    std::map<cl_kernel, std::vector<uint64_t>> launched_;  // launch variant codes per kernel
+    int launch_variants_ = 0, new_launch_variants_ = 0;
     std::atomic<int> programs_compiled_{0}, programs_loaded_{0};
     int debug_ = 0;
     bool profile_ = false;  // RPF_PROFILE=1: finish after each launch, time per kernel name

@@ -13,6 +13,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <set>
 #include <sstream>
@@ -170,6 +171,36 @@ std::vector<std::pair<std::string, std::string>> ProgramCache::programs(
         out.emplace_back(line.substr(0, tab), line.substr(tab + 1));
     }
     return out;
+}
+
+static std::string launch_manifest_path(const std::string& dir, const std::string& device_key) {
+    return dir + "/launches-" + device_key + ".txt";
+}
+
+bool ProgramCache::note_launch(const std::string& device_key, const std::string& line) const {
+    if (line.find('\n') != std::string::npos) return false;
+    static std::mutex mu;
+    static std::map<std::string, std::set<std::string>> known;  // manifest path -> its lines
+    const std::string path = enabled() ? launch_manifest_path(dir_, device_key) : "";
+    std::lock_guard<std::mutex> lock(mu);
+    auto [it, first_use] = known.try_emplace(path + "\n" + device_key);
+    if (first_use && enabled()) {
+        std::ifstream in(path);
+        for (std::string l; std::getline(in, l);)
+            if (!l.empty()) it->second.insert(l);
+    }
+    if (!it->second.insert(line).second) return false;
+    if (enabled() && make_dirs(dir_)) {
+        // One write(2) of one short line with O_APPEND: concurrent processes do not interleave.
+        const std::string text = line + "\n";
+        const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) {
+            const ssize_t n = ::write(fd, text.data(), text.size());
+            (void)n;
+            ::close(fd);
+        }
+    }
+    return true;
 }
 
 void ProgramCache::note_program(const std::string& device_key, const std::string& family,

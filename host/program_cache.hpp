@@ -40,6 +40,13 @@ public:
                       const std::string& options) const;
     std::vector<std::pair<std::string, std::string>> programs(const std::string& device_key) const;
 
+    // The launch manifest of one device: one line per kernel launch variant (program, kernel,
+    // local size, grid class: see Device::new_launch_variants) ever launched on this cache.
+    // Returns true when `line` was in neither the manifest (as read at this process's first
+    // use) nor noted by this process before, and appends it (best effort). With the cache
+    // off, only this process's earlier notes count.
+    bool note_launch(const std::string& device_key, const std::string& line) const;
+
 private:
     std::string dir_;
 };

@@ -5,7 +5,7 @@ cd "$(dirname "$0")/.."
 PKGS=(build-essential cmake pkg-config git
       pocl-opencl-icd ocl-icd-opencl-dev opencl-headers opencl-clhpp-headers clinfo
       libeigen3-dev libopenmesh-dev libflann-dev liblz4-dev libhdf5-dev nlohmann-json3-dev
-      doctest-dev libopenblas-dev libcli11-dev zlib1g-dev libpng-dev python3-numpy)
+      doctest-dev libopenblas-dev libblis-dev libcli11-dev zlib1g-dev libpng-dev python3-numpy)
 missing=()
 for p in "${PKGS[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then

@@ -12,11 +12,13 @@
 #include <map>
 #include <numeric>
 #include <regex>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "host/cl_sources.hpp"
+#include "host/ops/elementwise.hpp"
 #include "host/program_cache.hpp"
 #include "host/tensor.hpp"
 #include "tests/ref_support.hpp"
@@ -163,6 +165,50 @@ TEST_CASE("kernel programs are cached on disk and rebuilt when the entry is brok
         Device d3;
         d3.kernel("tensor", "strided_copy_u32", "-DRPF_TEST_CACHE=1");
         CHECK(d3.programs_compiled() == 1);
+    }
+    unsetenv("RPF_CL_CACHE_DIR");
+}
+
+// y += 0.5 x on n elements through axpy_ (a 1-D launch without a local size), checked on the
+// host: padding the global size to the local size must not touch elements past n.
+static void axpy_checked(Device& dev, int64_t n) {
+    auto hx = test::randn(n, 3), hy = test::randn(n + 9, 4);
+    Tensor x = Tensor::from_host(dev, {n}, hx), yfull = Tensor::from_host(dev, {n + 9}, hy);
+    Tensor y = yfull.narrow(0, 0, n);
+    ops::axpy_(y, 0.5f, x);
+    auto got = yfull.to_host();
+    for (int64_t i = 0; i < n + 9; ++i)
+        REQUIRE(got[i] == (i < n ? hy[i] + 0.5f * hx[i] : hy[i]));
+}
+
+TEST_CASE("launches without a local size: one variant per kernel over 1-D sizes, counted across "
+          "processes by the launch manifest") {
+    test::TempDir tmp("rpf-cache-launch");
+    setenv("RPF_CL_CACHE_DIR", tmp.path.c_str(), 1);
+    {
+        Device d1;
+        // Small sizes (fewer work-items than 4 groups of 256 per compute unit) get smaller
+        // groups; padding to them must not touch elements past n.
+        for (int64_t n : {1, 5, 8, 9, 100, 999}) axpy_checked(d1, n);
+        CHECK(d1.launch_variants() >= 1);
+        CHECK(d1.new_launch_variants() == d1.launch_variants());  // an empty cache: all new
+    }
+    // From 1024 work-items (8 elements each) per compute unit on, every size of one grid class
+    // (any dimension >= 65535 work-items or not: PoCL compiles each) shares one local size.
+    Device d2;
+    const int64_t base = 1024 * 8 * std::max<int64_t>(1, d2.info().compute_units);
+    const std::vector<int64_t> sizes = {base, base + 1, base + 7, base + 13, base + 1001,
+                                        base + 4097, base + 33333};
+    std::set<bool> classes;
+    for (int64_t n : sizes) classes.insert(vec8_items(n) >= 65535);
+    const int before = d2.launch_variants();
+    for (int64_t n : sizes) axpy_checked(d2, n);
+    if (d2.is_cpu()) CHECK(d2.launch_variants() - before == static_cast<int>(classes.size()));
+    {
+        Device d3;  // another device (context) on the same cache: nothing new
+        for (int64_t n : sizes) axpy_checked(d3, n);
+        CHECK(d3.launch_variants() >= 1);
+        CHECK(d3.new_launch_variants() == 0);
     }
     unsetenv("RPF_CL_CACHE_DIR");
 }

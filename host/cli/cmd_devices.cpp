@@ -1,24 +1,30 @@
 // `rpf devices`: lists OpenCL platforms and devices with memory and compute units, marking the
 // one rpf would pick by default (RPF_DEVICE, else first GPU, else first CPU). With --warm it
 // fills the program caches of one device ahead of time: every program this device has built
-// before (the manifest beside the program cache) is rebuilt in parallel, then a forward and
-// backward of the DiT and of the PTv3 encoder of the official and the small preset, at each
-// preset's point count (5000, 1000), run on their own threads (and devices), so that the
-// programs and the driver's kernel compiles (one per work-group size: device.cpp's launch)
-// of a first `rpf sample`, `train` or `assemble` come from the caches. Progress bar; summary.
+// before (the manifest beside the program cache) is rebuilt in parallel, then the DiT and the
+// PTv3 encoder of the official and the small preset run at each preset's point count (5000,
+// 1000) on objects of four parts, at batch 8 and 1 (eval forwards; train-mode forward,
+// backward and AdamW step), on two threads with their own devices (contexts), so that the
+// programs and the driver's kernel compiles (one per local size and grid class: device.cpp's
+// launch) of a first `rpf sample`, `train`, `pretrain`, `assemble` or `register` come from the
+// caches. Progress bar; summary with the launch variants that were new to the cache.
 #include <CLI/CLI.hpp>
 #include <atomic>
 #include <cstdio>
+#include <cmath>
 #include <exception>
+#include <mutex>
 #include <random>
 #include <thread>
 
+#include "host/autograd.hpp"
 #include "host/autograd_ops.hpp"
 #include "host/cli/command.hpp"
 #include "host/device.hpp"
 #include "host/progress.hpp"
 #include "model/encoder/ptv3/config.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
+#include "model/encoder/ptv3/inputs.hpp"
 #include "model/flow/flow_model.hpp"
 
 namespace {
@@ -33,92 +39,146 @@ std::vector<float> cube_points(int64_t n, uint64_t seed) {
     return v;
 }
 
-// One forward and backward of a preset's DiT (one layer: the others build no new program) on
-// one object of the preset's point count in two parts.
-void warm_flow(int device_index, const char* preset) {
-    Device dev(device_index);
+// Points of one object in four parts (34, 28, 22 and 16 % of n), as the bench and real
+// assemblies split them.
+std::vector<int64_t> four_parts(int64_t n) {
+    std::vector<int64_t> c;
+    for (double f : {0.34, 0.28, 0.22}) c.push_back(static_cast<int64_t>(std::llround(n * f)));
+    c.push_back(n - c[0] - c[1] - c[2]);
+    return c;
+}
+
+// One warm pass: a model of one preset at its point count on `batch` objects of four parts.
+struct WarmPass {
+    const char* model;  // "dit" or "ptv3"
+    const char* preset;
+    int64_t batch;
+};
+
+// One optimizer step (clipping and AdamW, as rpf train and pretrain take it).
+void warm_step(ag::ParamStore& ps) {
+    ag::AdamW opt(ps, ops::AdamWConfig{});
+    opt.step(1e-4f, 1.0);
+}
+
+// A preset's DiT (one layer: the others build no new program and launch nothing new) forward,
+// backward and optimizer step.
+void warm_flow(Device& dev, const char* preset, int64_t B) {
     FlowConfig cfg = flow_preset(preset);
     cfg.num_layers = 1;
     ag::ParamStore ps;
     FlowModel model(dev, cfg, ps, 1);
-    const int64_t N = cfg.num_points;
+    const int64_t N = cfg.num_points, T = B * N;
     FlowLayout L;
-    L.batch = 1;
+    L.batch = B;
     L.points = N;
-    L.points_per_part = {{N * 5 / 8, N - N * 5 / 8}};
-    L.anchor_parts = {{1, 0}};
+    for (int64_t b = 0; b < B; ++b) {
+        L.points_per_part.push_back(four_parts(N));
+        L.anchor_parts.push_back({1, 0, 0, 0});
+    }
     FlowInputs in;
     make_flow_layout_tensors(dev, L, in);
-    in.batch = 1;
+    in.batch = B;
     in.points = N;
-    auto pts = cube_points(N, 1);
-    in.cond_coords = Tensor::from_host(dev, {N, 3}, pts);
-    in.cond_normals = Tensor::from_host(dev, {N, 3}, cube_points(N, 2));
-    in.x_t = Tensor::from_host(dev, {N, 3}, cube_points(N, 3));
-    in.timesteps = Tensor::from_host(dev, {1}, {0.5f});
-    in.scales = Tensor::from_host(dev, {1}, {1.0f});
-    std::vector<float> feat(static_cast<size_t>(N * cfg.in_dim), 0.1f);
-    in.features = ag::leaf(Tensor::from_host(dev, {N, cfg.in_dim}, feat), "features");
+    in.cond_coords = Tensor::from_host(dev, {T, 3}, cube_points(T, 1));
+    in.cond_normals = Tensor::from_host(dev, {T, 3}, cube_points(T, 2));
+    in.x_t = Tensor::from_host(dev, {T, 3}, cube_points(T, 3));
+    in.timesteps = Tensor::from_host(dev, {B}, std::vector<float>(B, 0.5f));
+    in.scales = Tensor::from_host(dev, {B}, std::vector<float>(B, 1.0f));
+    std::vector<float> feat(static_cast<size_t>(T * cfg.in_dim), 0.1f);
+    in.features = ag::leaf(Tensor::from_host(dev, {T, cfg.in_dim}, feat), "features");
+    {  // sampling: forward only
+        ag::Tape tape;
+        tape.enabled = false;
+        model.forward(tape, in)->value.to_host();
+    }
     ag::Tape tape;
     ag::Var v = model.forward(tape, in);
     tape.backward(ag::mse_loss(tape, v, in.x_t));
+    warm_step(ps);
     dev.finish();
 }
 
-// One eval-mode forward and backward of a preset's PTv3 encoder on one object of the flow
-// preset's point count.
-void warm_ptv3(int device_index, const char* preset) {
-    Device dev(device_index);
+// A preset's PTv3 encoder on `B` objects of the flow preset's point count: an eval-mode forward
+// (sampling, assembly, registration) and a train-mode forward, backward and optimizer step.
+void warm_ptv3(Device& dev, const char* preset, int64_t B) {
     ag::ParamStore ps;
     Ptv3Encoder enc(dev, ps, ptv3_preset(preset), "", 1);
-    enc.set_training(false);
     const int64_t N = flow_preset(preset).num_points;
-    EncoderInputs in;
-    in.coords = Tensor::from_host(dev, {N, 3}, cube_points(N, 4));
-    in.normals = Tensor::from_host(dev, {N, 3}, cube_points(N, 5));
-    in.object_segments = ops::attention_segments(dev, {0, static_cast<int32_t>(N)});
-    in.part_segments = in.object_segments;
-    in.batch = 1;
-    in.points = N;
+    EncoderInputs in = encoder_inputs_from_host(dev, B, N, cube_points(B * N, 4),
+                                                cube_points(B * N, 5),
+                                                std::vector<std::vector<int64_t>>(B, four_parts(N)));
+    {
+        enc.set_training(false);
+        ag::Tape tape;
+        tape.enabled = false;
+        enc.encode(tape, in)->value.to_host();
+    }
+    enc.set_training(true);
     ag::Tape tape;
     ag::Var f = enc.encode(tape, in);
     tape.backward(ag::mse_loss(tape, f, Tensor::zeros(dev, f->value.shape())));
+    warm_step(ps);
     dev.finish();
+}
+
+void run_pass(Device& dev, const WarmPass& p) {
+    if (std::string(p.model) == "dit") warm_flow(dev, p.preset, p.batch);
+    else warm_ptv3(dev, p.preset, p.batch);
+}
+
+// What a first `rpf sample`, `assemble`, `register` (batch 1), `train` and `pretrain` (their
+// default batch 8) meet, for the official and the small preset.
+const std::vector<WarmPass>& warm_passes() {
+    static const std::vector<WarmPass> passes = {
+        {"ptv3", "official", 8}, {"dit", "official", 8}, {"ptv3", "official", 1},
+        {"dit", "official", 1},  {"ptv3", "small", 8},   {"dit", "small", 8},
+        {"ptv3", "small", 1},    {"dit", "small", 1}};
+    return passes;
 }
 
 int warm(int device_index, int threads) {
     Device dev(device_index);
     const auto known = dev.known_programs();
-    const int steps = static_cast<int>(known.size()) + 4;
-    ProgressBar bar("warm " + dev.info().name, steps, "programs");
+    const auto& passes = warm_passes();
+    const int steps = static_cast<int>(known.size() + passes.size());
+    ProgressBar bar("warm " + dev.info().name, steps, "steps");
     dev.prebuild(known, threads, [&](int done, int) { bar.update(done, "programs built before"); });
     const int before_compiled = dev.programs_compiled();
-    // The model passes: their own devices (contexts) on two threads, errors reported after.
-    std::atomic<int> done{static_cast<int>(known.size())};
-    std::string errors[2];
-    auto run = [&](int i, void (*fn)(int, const char*)) {
-        for (const char* preset : {"official", "small"}) {
+    // The model passes: two threads, each with its own device (context), taking the next pass;
+    // errors reported after.
+    std::atomic<int> done{static_cast<int>(known.size())}, next{0}, variants{0}, fresh{0};
+    std::mutex mu;
+    std::string error;
+    auto worker = [&] {
+        Device d(dev.info().index);
+        for (size_t i; (i = next++) < passes.size();) {
             try {
-                fn(device_index < 0 ? dev.info().index : device_index, preset);
+                run_pass(d, passes[i]);
             } catch (const std::exception& e) {
-                if (errors[i].empty()) errors[i] = std::string(preset) + ": " + e.what();
+                std::lock_guard<std::mutex> lock(mu);
+                if (error.empty())
+                    error = std::string(passes[i].model) + " " + passes[i].preset + " batch " +
+                            std::to_string(passes[i].batch) + ": " + e.what();
             }
             ++done;
         }
+        variants += d.launch_variants();
+        fresh += d.new_launch_variants();
     };
-    std::thread a(run, 0, warm_flow), b(run, 1, warm_ptv3);
+    std::thread a(worker), b(worker);
     while (done < steps) {
-        bar.update(done, "DiT and PTv3 forward + backward (official, small)");
+        bar.update(done, "DiT and PTv3 passes (official, small; batch 8, 1)");
         std::this_thread::sleep_for(std::chrono::milliseconds(200));
     }
     a.join();
     b.join();
-    for (const auto& e : errors)
-        if (!e.empty()) throw Error("rpf devices --warm: " + e);
+    if (!error.empty()) throw Error("rpf devices --warm: " + error);
     const auto after = Device(dev.info().index).known_programs();
     bar.finish(detail::concat_message(known.size(), " known programs (", before_compiled,
                                       " compiled from source), ", after.size(),
-                                      " programs in the manifest now"));
+                                      " programs in the manifest now; ", fresh.load(),
+                                      " new kernel launch variants of ", variants.load()));
     return 0;
 }
 
