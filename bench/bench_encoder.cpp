@@ -23,6 +23,7 @@
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
 #include "host/autograd_ops.hpp"
+#include "host/device_stats.hpp"
 #include "model/encoder/ptv3/encoder.hpp"
 #include "model/encoder/ptv3/inputs.hpp"
 
@@ -183,6 +184,7 @@ int bench_encoder(int argc, char** argv) {
                     mode == "fwd" ? std::function<void()>(forward) : std::function<void()>(fwd_bwd);
                 const int nv0 = dev.new_launch_variants(), pc0 = dev.programs_compiled();
                 const int pl0 = dev.programs_loaded_from_cache();
+                const double pm0 = program_build_ms_total();
                 double t0 = bench::now_s();
                 fn();  // first call: kernel builds / cache loads, fresh buffers
                 double first = (bench::now_s() - t0) * 1e3;
@@ -191,6 +193,7 @@ int bench_encoder(int argc, char** argv) {
                 const int first_new = dev.new_launch_variants() - nv0;
                 const int first_compiled = dev.programs_compiled() - pc0;
                 const int first_loaded = dev.programs_loaded_from_cache() - pl0;
+                const double first_program_ms = program_build_ms_total() - pm0;
                 std::vector<double> runs, cpu;
                 for (int r = 0; r < reps; ++r) {
                     double t1 = bench::now_s(), c1 = cpu_s();
@@ -214,6 +217,7 @@ int bench_encoder(int argc, char** argv) {
                                     {"first_call_ms", first},
                                     {"first_call_programs_compiled", first_compiled},
                                     {"first_call_programs_loaded", first_loaded},
+                                    {"first_call_program_build_ms", first_program_ms},
                                     {"first_call_new_launch_variants", first_new},
                                     {"reps", reps},
                                     {"cpu_ms", bench::median(cpu)},
@@ -239,11 +243,13 @@ RPF_BENCH("encoder", "PTv3 encoder forward / forward+backward (optionally vs PyT
           bench_encoder);
 
 namespace {
-// `rpf-bench first-calls`: the first official PTv3 forward (eval BN, batch 1, 5000 points:
-// `rpf-bench encoder --presets P --batches 1 --modes fwd --eval --reps 2` in a child process)
+// `rpf-bench first-calls`: the first PTv3 forward of a preset (eval BN, batch 1, the flow
+// preset's point count: `rpf-bench encoder --presets P --points N --batches 1 --modes fwd --eval
+// --reps 2` in a child process)
 // in three cache states, each with its own empty RPF_CL_CACHE_DIR and POCL_CACHE_DIR under a
 // temporary folder: "cold" (empty caches), "warm" (the same caches again, filled by the cold
-// run) and "after_warm" (empty caches filled only by `rpf devices --warm`, timed as warm_s).
+// run) and "after_warm" (empty caches filled only by `rpf devices --warm --preset P`, timed as
+// warm_s).
 // One JSON line per state: the child's line plus state, warm_s and first_call_over_steady.
 std::string self_dir() {
     char buf[4096];
@@ -281,8 +287,9 @@ int bench_first_calls(int argc, char** argv) {
         return "env RPF_CL_CACHE_DIR=" + root + "/" + sub + "/rpf POCL_CACHE_DIR=" + root + "/" +
                sub + "/pocl ";
     };
-    const std::string enc = dir + "/rpf-bench encoder --presets " + preset +
-                            " --batches 1 --modes fwd --eval --reps 2";
+    const std::string points = preset == "small" ? "1000" : "5000";  // the flow presets' counts
+    const std::string enc = dir + "/rpf-bench encoder --presets " + preset + " --points " +
+                            points + " --batches 1 --modes fwd --eval --reps 2";
     auto report = [&](const char* state, const std::string& sub, double warm_s) {
         std::vector<nlohmann::json> lines;
         const int rc = run_child(env_for(sub) + enc, &lines);
@@ -302,7 +309,8 @@ int bench_first_calls(int argc, char** argv) {
     report("cold", "a", -1);
     report("warm", "a", -1);
     const double t0 = bench::now_s();
-    const int rc = run_child(env_for("b") + dir + "/rpf devices --warm >/dev/null 2>&1", nullptr);
+    const int rc = run_child(
+        env_for("b") + dir + "/rpf devices --warm --preset " + preset + " >/dev/null 2>&1", nullptr);
     const double warm_s = bench::now_s() - t0;
     if (rc != 0) std::printf("{\"bench\":\"first-calls\",\"state\":\"after_warm\",\"error\":"
                              "\"rpf devices --warm exit %d\"}\n", rc);

@@ -1,6 +1,7 @@
 // Device discovery, context/queue setup, lazy per-family program builds through the disk
 // cache, launches and transfers, and the size-bucketed buffer pool.
 #include "host/device.hpp"
+#include "host/device_stats.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -21,6 +22,8 @@ namespace rpf {
 namespace {
 // Work-items per work-group of a CPU launch that names no local size (Device::launch).
 constexpr size_t kCpuAutoLocal = 256;
+// Microseconds spent in Device::build_program, all devices and threads (device_stats.hpp).
+std::atomic<int64_t> g_program_build_us{0};
 std::string platform_str(cl_platform_id p, cl_platform_info what) {
     size_t n = 0;
     if (clGetPlatformInfo(p, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
@@ -208,11 +211,23 @@ Device::~Device() {
     pool_.reset();
 }
 
+double program_build_ms_total() { return g_program_build_us.load() * 1e-3; }
+
 std::string Device::description() const {
     return info_.name + " (" + info_.platform + ", driver " + info_.driver_version + ")";
 }
 
 cl_program Device::build_program(const std::string& family, const std::string& options) {
+    const auto t0 = std::chrono::steady_clock::now();
+    struct AddTime {  // on every exit, the time spent here
+        std::atomic<int64_t>& us;
+        std::chrono::steady_clock::time_point t0;
+        ~AddTime() {
+            us += std::chrono::duration_cast<std::chrono::microseconds>(
+                      std::chrono::steady_clock::now() - t0)
+                      .count();
+        }
+    } add_time{g_program_build_us, t0};
     std::string source =
         cl_source("common.clh") + "\n#line 1 \"" + family + ".cl\"\n" + cl_source(family + ".cl");
     std::string opts = "-cl-std=CL1.2 -cl-mad-enable " + options;
@@ -393,23 +408,24 @@ void Device::launch(cl_kernel k, int dims, const size_t* global, const size_t* l
     // data-dependent voxel counts, another --points) compiled every elementwise kernel again
     // (the 78 s first call after `rpf devices --warm`); the largest power of two dividing the
     // size (ccc309a) still gave up to 11 local sizes per kernel, reached at random by the
-    // data. Here the work-group budget is 256 work-items, less for launches of fewer than
-    // 1024 x compute units work-items (at least 4 groups per compute unit: the largest power of
-    // two <= items / (4 x units)); a 1-D launch takes the whole budget, and each dimension of a
-    // 2-D or 3-D one min(budget left, the next power of two >= its size), the budget divided by
-    // each dimension's local size (so a small first dimension, e.g. channels / 8, is not padded
-    // 16-fold). The global size is rounded up to it (every kernel launched without a local size
-    // guards its indices against the true sizes). So a kernel meets one local size for every
-    // size from 1024 x units work-items on (those of its small dimensions aside), and `rpf
-    // devices --warm` can reach them.
+    // data. Here the work-group budget takes one of three values by the launch's work-items:
+    // 256 from 1024 per compute unit on (4 groups of 256 per unit), 16 from 64 per unit on,
+    // else 1 (small launches still spread over the units). A 1-D launch takes the whole budget,
+    // and each dimension of a 2-D or 3-D one min(budget left, the next power of two >= its
+    // size), the budget divided by each dimension's local size (so a small first dimension,
+    // e.g. channels / 8, is not padded 16-fold). The global size is rounded up to it (every
+    // kernel launched without a local size guards its indices against the true sizes). So a
+    // 1-D kernel meets at most three local sizes per grid class over all sizes, a 2-D one three
+    // per size class of its small dimensions, and `rpf devices --warm` can reach them.
     size_t lp[3];
     if (!local && info_.is_cpu) {
         size_t items = 1;
         for (int i = 0; i < dims; ++i) items *= g[i];
         const size_t units = std::max<uint32_t>(1, info_.compute_units);
-        size_t budget = kCpuAutoLocal;
-        if (info_.max_work_group) budget = std::min<size_t>(info_.max_work_group, budget);
-        while (budget > 1 && budget * 4 * units > items) budget /= 2;
+        size_t budget = items >= 4 * units * kCpuAutoLocal ? kCpuAutoLocal
+                        : items >= 4 * units * 16          ? 16
+                                                           : 1;
+        while (info_.max_work_group && budget > info_.max_work_group) budget /= 2;
         for (int i = 0; i < dims; ++i) {
             size_t l = 1;
             while (l * 2 <= budget && (dims == 1 || l < g[i])) l *= 2;

@@ -9,6 +9,7 @@
 // launch) of a first `rpf sample`, `train`, `pretrain`, `assemble` or `register` come from the
 // caches. Progress bar; summary with the launch variants that were new to the cache.
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <atomic>
 #include <cstdio>
 #include <cmath>
@@ -137,10 +138,13 @@ const std::vector<WarmPass>& warm_passes() {
     return passes;
 }
 
-int warm(int device_index, int threads) {
+int warm(int device_index, int threads, const std::vector<std::string>& presets) {
     Device dev(device_index);
     const auto known = dev.known_programs();
-    const auto& passes = warm_passes();
+    std::vector<WarmPass> passes;
+    for (const auto& p : warm_passes())
+        if (std::find(presets.begin(), presets.end(), p.preset) != presets.end())
+            passes.push_back(p);
     const int steps = static_cast<int>(known.size() + passes.size());
     ProgressBar bar("warm " + dev.info().name, steps, "steps");
     dev.prebuild(known, threads, [&](int done, int) { bar.update(done, "programs built before"); });
@@ -168,7 +172,7 @@ int warm(int device_index, int threads) {
     };
     std::thread a(worker), b(worker);
     while (done < steps) {
-        bar.update(done, "DiT and PTv3 passes (official, small; batch 8, 1)");
+        bar.update(done, "DiT and PTv3 passes (batch 8, 1)");
         std::this_thread::sleep_for(std::chrono::milliseconds(200));
     }
     a.join();
@@ -191,12 +195,15 @@ int cmd_devices(int argc, char** argv) {
                  "build every program this device needs ahead of time (parallel, cached)");
     app.add_option("--device", device_index, "device index for --warm (default: as rpf picks)");
     app.add_option("--threads", threads, "parallel program builds for --warm (default: cores)");
+    std::vector<std::string> presets = {"official", "small"};
+    app.add_option("--preset", presets, "presets --warm runs (default: official small)")
+        ->check(CLI::IsMember({"official", "small"}));
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
         return app.exit(e);
     }
-    if (do_warm) return warm(device_index, threads);
+    if (do_warm) return warm(device_index, threads, presets);
     auto devs = rpf::list_devices();
     if (devs.empty())
         throw rpf::Error("no OpenCL device found (install pocl-opencl-icd or a GPU ICD)");
