@@ -177,6 +177,7 @@ int warm(int device_index, int threads, const std::vector<std::string>& presets)
     }
     a.join();
     b.join();
+    bar.update(done, "DiT and PTv3 passes (batch 8, 1)");  // the last step, before the summary
     if (!error.empty()) throw Error("rpf devices --warm: " + error);
     const auto after = Device(dev.info().index).known_programs();
     bar.finish(detail::concat_message(known.size(), " known programs (", before_compiled,
