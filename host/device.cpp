@@ -1,6 +1,7 @@
 // Device discovery, context/queue setup, lazy per-family program builds through the disk
 // cache, launches and transfers, and the size-bucketed buffer pool.
 #include "host/device.hpp"
+#include "host/device_stats.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -19,6 +20,10 @@
 namespace rpf {
 
 namespace {
+// Work-items per work-group of a CPU launch that names no local size (Device::launch).
+constexpr size_t kCpuAutoLocal = 256;
+// Microseconds spent in Device::build_program, all devices and threads (device_stats.hpp).
+std::atomic<int64_t> g_program_build_us{0};
 std::string platform_str(cl_platform_id p, cl_platform_info what) {
     size_t n = 0;
     if (clGetPlatformInfo(p, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
@@ -206,11 +211,23 @@ Device::~Device() {
     pool_.reset();
 }
 
+double program_build_ms_total() { return g_program_build_us.load() * 1e-3; }
+
 std::string Device::description() const {
     return info_.name + " (" + info_.platform + ", driver " + info_.driver_version + ")";
 }
 
 cl_program Device::build_program(const std::string& family, const std::string& options) {
+    const auto t0 = std::chrono::steady_clock::now();
+    struct AddTime {  // on every exit, the time spent here
+        std::atomic<int64_t>& us;
+        std::chrono::steady_clock::time_point t0;
+        ~AddTime() {
+            us += std::chrono::duration_cast<std::chrono::microseconds>(
+                      std::chrono::steady_clock::now() - t0)
+                      .count();
+        }
+    } add_time{g_program_build_us, t0};
     std::string source =
         cl_source("common.clh") + "\n#line 1 \"" + family + ".cl\"\n" + cl_source(family + ".cl");
     std::string opts = "-cl-std=CL1.2 -cl-mad-enable " + options;
@@ -277,7 +294,41 @@ cl_kernel Device::kernel(const std::string& family, const std::string& name,
     cl_kernel k = clCreateKernel(pit->second.get(), name.c_str(), &st);
     if (st != CL_SUCCESS)
         throw ClError(st, "clCreateKernel(" + family + "::" + name + ")", __FILE__, __LINE__);
+    kernel_keys_[k] = kkey;
     return kernels_.emplace(kkey, ClKernel(k)).first->second.get();
+}
+
+void Device::note_launch(cl_kernel k, int dims, const size_t* g, const size_t* local) {
+    size_t width = 0;
+    uint64_t code = static_cast<uint64_t>(dims);
+    for (int i = 0; i < dims; ++i) {
+        width = std::max(width, g[i]);
+        code = code * 65537 + (local ? local[i] : 0);
+    }
+    const bool small = width < 65535;  // PoCL's grid_width_specialization_limit (USHRT_MAX)
+    code = code * 2 + (small ? 1 : 0);
+    auto& seen = launched_[k];
+    if (std::find(seen.begin(), seen.end(), code) != seen.end()) return;
+    seen.push_back(code);
+    ++launch_variants_;
+    std::string line;
+    if (auto it = kernel_keys_.find(k); it != kernel_keys_.end()) {
+        line = it->second;
+        for (char& c : line)
+            if (c == '\n') c = '\t';
+    } else {
+        char name[256] = {0};
+        clGetKernelInfo(k, CL_KERNEL_FUNCTION_NAME, sizeof(name) - 1, name, nullptr);
+        line = std::string("?\t?\t") + name;
+    }
+    line += "\t";
+    for (int i = 0; i < dims; ++i)
+        line += (i ? "," : "") + (local ? std::to_string(local[i]) : std::string("auto"));
+    line += small ? "\tsmall" : "\tlarge";
+    if (ProgramCache().note_launch(device_key(), line)) {
+        ++new_launch_variants_;
+        if (debug_ >= 1) std::cerr << "rpf: new launch variant " << line << "\n";
+    }
 }
 
 std::string Device::device_key() const {
@@ -351,23 +402,40 @@ void Device::launch(cl_kernel k, int dims, const size_t* global, const size_t* l
         if (g[i] == 0) return;  // nothing to do
         if (local && local[i]) g[i] = (g[i] + local[i] - 1) / local[i] * local[i];
     }
-    // CPU drivers (PoCL) compile a work-group function per local size at its first launch; left
-    // to pick (local == nullptr), PoCL takes a divisor of the global size, so every new tensor
-    // size (PTv3's data-dependent voxel counts, another --points) compiled every elementwise
-    // kernel again (the 78 s first call after `rpf devices --warm`). Here: the largest power
-    // of two dividing each global size, 1024 work-items at most over all dims, so a kernel
-    // meets at most 11 local sizes over all shapes, the same for most (sizes N x C share C's).
+    // CPU drivers (PoCL) compile a work-group function per local size (and grid class: any
+    // dimension >= 65535 work-items or not) at its first launch. Left to pick (local ==
+    // nullptr), PoCL takes a divisor of the global size, so every new tensor size (PTv3's
+    // data-dependent voxel counts, another --points) compiled every elementwise kernel again
+    // (the 78 s first call after `rpf devices --warm`); the largest power of two dividing the
+    // size (ccc309a) still gave up to 11 local sizes per kernel, reached at random by the
+    // data. Here the work-group budget takes one of three values by the launch's work-items:
+    // 256 from 1024 per compute unit on (4 groups of 256 per unit), 16 from 64 per unit on,
+    // else 1 (small launches still spread over the units). A 1-D launch takes the whole budget,
+    // and each dimension of a 2-D or 3-D one min(budget left, the next power of two >= its
+    // size), the budget divided by each dimension's local size (so a small first dimension,
+    // e.g. channels / 8, is not padded 16-fold). The global size is rounded up to it (every
+    // kernel launched without a local size guards its indices against the true sizes). So a
+    // 1-D kernel meets at most three local sizes per grid class over all sizes, a 2-D one three
+    // per size class of its small dimensions, and `rpf devices --warm` can reach them.
     size_t lp[3];
     if (!local && info_.is_cpu) {
-        size_t budget = info_.max_work_group ? std::min<size_t>(info_.max_work_group, 1024) : 1024;
+        size_t items = 1;
+        for (int i = 0; i < dims; ++i) items *= g[i];
+        const size_t units = std::max<uint32_t>(1, info_.compute_units);
+        size_t budget = items >= 4 * units * kCpuAutoLocal ? kCpuAutoLocal
+                        : items >= 4 * units * 16          ? 16
+                                                           : 1;
+        while (info_.max_work_group && budget > info_.max_work_group) budget /= 2;
         for (int i = 0; i < dims; ++i) {
             size_t l = 1;
-            while (l * 2 <= budget && g[i] % (l * 2) == 0) l *= 2;
+            while (l * 2 <= budget && (dims == 1 || l < g[i])) l *= 2;
             lp[i] = l;
             budget /= l;
+            g[i] = (g[i] + l - 1) / l * l;
         }
         local = lp;
     }
+    note_launch(k, dims, g, local);
     auto t0 = std::chrono::steady_clock::now();
     if (profile_) clFinish(queue_.get());
     cl_int st =
