@@ -28,7 +28,17 @@ RUNS=(
   "tiny|0.274|--preset tiny"
   "anchorfree|1.072|ANCHOR_FREE"
 )
-COMMON="--datasets cylinders --preset small --num-points 256 --batch-size 8 --lr 1e-3 --seed 0 --workers 1 --ema 0.995 --val-every 0 --val-limit 8 --val-steps 20 --ckpt-every 100"
+COMMON="--datasets cylinders --lr 1e-3 --seed 0 --workers 1 --ema 0.995 --val-every 0 --val-limit 8 --val-steps 20 --ckpt-every 100"
+# The study's base recipe; a row that sets one of these replaces it (rpf train refuses a flag
+# given twice).
+BASE=(--preset small --num-points 256 --batch-size 8)
+base_for() {  # the BASE flags the row's options do not set
+  local opts=" $1 " out=() i
+  for ((i = 0; i < ${#BASE[@]}; i += 2)); do
+    [[ $opts == *" ${BASE[i]} "* ]] || out+=("${BASE[i]}" "${BASE[i + 1]}")
+  done
+  echo "${out[@]}"
+}
 run_one() {
   local name=$1 cost=$2 opts=$3
   local steps mode="--anchor-fixed"
@@ -37,8 +47,11 @@ run_one() {
   local out=$WORK/$name
   mkdir -p "$out"
   # shellcheck disable=SC2086
-  nice -n 10 "$RPF" train --data "$DATA" --out "$out" $COMMON $opts $mode --steps "$steps" \
-    > "$out/train.json" 2> "$out/train.err"
+  if ! nice -n 10 "$RPF" train --data "$DATA" --out "$out" $COMMON $(base_for "$opts") $opts $mode \
+      --steps "$steps" > "$out/train.json" 2> "$out/train.err"; then
+    echo "$name FAILED: $(tail -n 3 "$out/train.err")" >&2
+    return 1
+  fi
   for w in ema raw; do
     local flag=""
     [ $w = raw ] && flag="--raw-weights"
