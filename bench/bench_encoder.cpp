@@ -280,8 +280,9 @@ int bench_first_calls(int argc, char** argv) {
         if (a == "--preset" && i + 1 < argc) preset = argv[++i];
         else throw Error("rpf-bench first-calls: unknown option " + a + " (--preset official|small)");
     }
-    char tmpl[] = "/tmp/rpf-first-calls-XXXXXX";
-    if (!::mkdtemp(tmpl)) throw Error("rpf-bench first-calls: mkdtemp failed");
+    std::string tmpl = (std::filesystem::temp_directory_path() / "rpf-first-calls-XXXXXX").string();
+    if (!::mkdtemp(tmpl.data()))
+        throw Error("rpf-bench first-calls: cannot create a folder " + tmpl + " (TMPDIR)");
     const std::string root = tmpl, dir = self_dir();
     auto env_for = [&](const std::string& sub) {
         return "env RPF_CL_CACHE_DIR=" + root + "/" + sub + "/rpf POCL_CACHE_DIR=" + root + "/" +
