@@ -81,17 +81,16 @@ std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int re
                       " --bench --points " + std::to_string(N) + " --batch " + std::to_string(B) +
                       " --reps " + std::to_string(reps) + " --warmup 1 --config " + preset +
                       " --batch-file " + file + " --cases " + cases + " 2>/dev/null";
-    FILE* f = popen(cmd.c_str(), "r");
-    if (!f) {
+    int rc = 0;
+    const auto lines = bench::json_lines_of(cmd, &rc);
+    std::remove(file.c_str());
+    if (rc == -1) {
         *note = "could not start the baseline";
-        std::remove(file.c_str());
         return out;
     }
     const std::string tag = "_b" + std::to_string(B) + "_n" + std::to_string(N);
-    char line[16384];
-    while (std::fgets(line, sizeof(line), f)) {
+    for (const auto& j : lines) {
         try {
-            auto j = nlohmann::json::parse(line);
             if (j.contains("forward_ms"))
                 out[preset + "_fwd" + tag] = j["forward_ms"].get<double>();
             if (j.contains("train_ms"))
@@ -99,8 +98,6 @@ std::map<std::string, double> run_torch_baseline(const EncoderInputs& in, int re
         } catch (...) {
         }
     }
-    int rc = pclose(f);
-    std::remove(file.c_str());
     if (out.empty()) *note = "baseline gave no timing (exit status " + std::to_string(rc) + ")";
     return out;
 }
@@ -259,20 +256,6 @@ std::string self_dir() {
     return p.substr(0, p.rfind('/'));
 }
 
-int run_child(const std::string& cmd, std::vector<nlohmann::json>* lines) {
-    FILE* f = popen(cmd.c_str(), "r");
-    if (!f) return -1;
-    char line[16384];
-    while (std::fgets(line, sizeof(line), f)) {
-        try {
-            auto j = nlohmann::json::parse(line);
-            if (lines) lines->push_back(j);
-        } catch (...) {
-        }
-    }
-    return pclose(f);
-}
-
 int bench_first_calls(int argc, char** argv) {
     std::string preset = "official";
     for (int i = 1; i < argc; ++i) {
@@ -292,8 +275,8 @@ int bench_first_calls(int argc, char** argv) {
     const std::string enc = dir + "/rpf-bench encoder --presets " + preset + " --points " +
                             points + " --batches 1 --modes fwd --eval --reps 2";
     auto report = [&](const char* state, const std::string& sub, double warm_s) {
-        std::vector<nlohmann::json> lines;
-        const int rc = run_child(env_for(sub) + enc, &lines);
+        int rc = 0;
+        const auto lines = bench::json_lines_of(env_for(sub) + enc, &rc);
         if (lines.empty()) {
             std::printf("{\"bench\":\"first-calls\",\"state\":\"%s\",\"error\":\"child exit %d\"}\n",
                         state, rc);
@@ -310,8 +293,10 @@ int bench_first_calls(int argc, char** argv) {
     report("cold", "a", -1);
     report("warm", "a", -1);
     const double t0 = bench::now_s();
-    const int rc = run_child(
-        env_for("b") + dir + "/rpf devices --warm --preset " + preset + " >/dev/null 2>&1", nullptr);
+    int rc = 0;
+    bench::json_lines_of(env_for("b") + dir + "/rpf devices --warm --preset " + preset +
+                             " >/dev/null 2>&1",
+                         &rc);
     const double warm_s = bench::now_s() - t0;
     if (rc != 0) std::printf("{\"bench\":\"first-calls\",\"state\":\"after_warm\",\"error\":"
                              "\"rpf devices --warm exit %d\"}\n", rc);

@@ -39,17 +39,12 @@ std::map<std::string, double> run_torch_baseline(const std::string& presets,
         std::string("env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE /usr/bin/python3 ") +
         RPF_SOURCE_DIR + "/scripts/dit_reference.py --bench --presets " + presets + " --points " +
         points + " --cases " + cases + " --threads 2 2>/dev/null";
-    FILE* f = popen(cmd.c_str(), "r");
-    if (!f) return out;
-    char line[8192];
-    while (std::fgets(line, sizeof(line), f)) {
+    for (const auto& j : bench::json_lines_of(cmd)) {
         try {
-            auto j = nlohmann::json::parse(line);
             out[j.at("case").get<std::string>()] = j.at("ms").get<double>();
         } catch (...) {
         }
     }
-    pclose(f);
     return out;
 }
 

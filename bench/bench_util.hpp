@@ -2,7 +2,9 @@
 #pragma once
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
 #include <vector>
@@ -36,5 +38,34 @@ inline double load_average() {
 }
 
 inline void pause_ms(int ms) { std::this_thread::sleep_for(std::chrono::milliseconds(ms)); }
+
+// Runs a shell command (a baseline script, a child rpf-bench) and returns the lines of its
+// standard output that parse as JSON, in order; other lines are skipped. *status gets
+// pclose's status, or -1 when the command could not start.
+inline std::vector<nlohmann::json> json_lines_of(const std::string& cmd, int* status = nullptr) {
+    std::vector<nlohmann::json> out;
+    FILE* f = popen(cmd.c_str(), "r");
+    if (!f) {
+        if (status) *status = -1;
+        return out;
+    }
+    std::string line;
+    auto take = [&] {
+        try {
+            out.push_back(nlohmann::json::parse(line));
+        } catch (...) {
+        }
+        line.clear();
+    };
+    char buf[4096];
+    while (std::fgets(buf, sizeof(buf), f)) {
+        line += buf;
+        if (line.back() == '\n') take();  // else a line longer than buf: read on
+    }
+    if (!line.empty()) take();  // the last line, without its newline
+    const int rc = pclose(f);
+    if (status) *status = rc;
+    return out;
+}
 
 }  // namespace rpf::bench
