@@ -174,33 +174,24 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const Tensor
             tl = tl2 - t0, tl_dx = tl1 - t0, tl_dw = tl2 - tl1;
             pause_ms(100);
         }
-        dw.zero_();
-        dev.finish();
-        t0 = now_s();
-        dx = ops::linear_bwd(x, w, dy, &dw, nullptr);
-        dev.finish();
-        double to = now_s() - t0;
-        pause_ms(50);
-        t0 = now_s();
-        dx = ops::linear_bwd(x, w, dy, nullptr, nullptr);
-        dev.finish();
-        const double to_dx = now_s() - t0;
-        pause_ms(50);
-        dw.zero_();
-        dev.finish();
-        t0 = now_s();
-        ops::linear_bwd(x, w, dy, &dw, nullptr, false);
-        dev.finish();
-        const double to_dw = now_s() - t0;
-        pause_ms(50);
+        // One timed call of ours (dw zeroed first where it accumulates), then a short pause.
+        auto timed = [&](bool zero_dw, auto&& call) {
+            if (zero_dw) {
+                dw.zero_();
+                dev.finish();
+            }
+            const double t = now_s();
+            call();
+            dev.finish();
+            const double s = now_s() - t;
+            pause_ms(50);
+            return s;
+        };
+        const double to = timed(true, [&] { dx = ops::linear_bwd(x, w, dy, &dw, nullptr); });
+        const double to_dx = timed(false, [&] { dx = ops::linear_bwd(x, w, dy, nullptr, nullptr); });
+        const double to_dw = timed(true, [&] { ops::linear_bwd(x, w, dy, &dw, nullptr, false); });
         // W as a parameter (its packed panels kept until it is written, as in training)
-        dw.zero_();
-        dev.finish();
-        t0 = now_s();
-        ops::linear_bwd(x, wc, dy, &dw, nullptr);
-        dev.finish();
-        const double to_cached = now_s() - t0;
-        pause_ms(50);
+        const double to_cached = timed(true, [&] { ops::linear_bwd(x, wc, dy, &dw, nullptr); });
         if (r > 0) {
             o_cached.push_back(to_cached);
             blas.push_back(tb);
