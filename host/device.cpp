@@ -294,7 +294,7 @@ cl_kernel Device::kernel(const std::string& family, const std::string& name,
     cl_kernel k = clCreateKernel(pit->second.get(), name.c_str(), &st);
     if (st != CL_SUCCESS)
         throw ClError(st, "clCreateKernel(" + family + "::" + name + ")", __FILE__, __LINE__);
-    kernel_keys_[k] = kkey;
+    launches_[k].key = kkey;
     return kernels_.emplace(kkey, ClKernel(k)).first->second.get();
 }
 
@@ -307,13 +307,13 @@ void Device::note_launch(cl_kernel k, int dims, const size_t* g, const size_t* l
     }
     const bool small = width < 65535;  // PoCL's grid_width_specialization_limit (USHRT_MAX)
     code = code * 2 + (small ? 1 : 0);
-    auto& seen = launched_[k];
-    if (std::find(seen.begin(), seen.end(), code) != seen.end()) return;
-    seen.push_back(code);
+    KernelLaunches& kl = launches_[k];
+    if (std::find(kl.codes.begin(), kl.codes.end(), code) != kl.codes.end()) return;
+    kl.codes.push_back(code);
     ++launch_variants_;
     std::string line;
-    if (auto it = kernel_keys_.find(k); it != kernel_keys_.end()) {
-        line = it->second;
+    if (!kl.key.empty()) {
+        line = kl.key;
         for (char& c : line)
             if (c == '\n') c = '\t';
     } else {

@@ -178,8 +178,11 @@ private:
     std::unique_ptr<BufferPool> pool_;
     std::map<std::string, ClProgram> programs_;  // key: family + '\n' + options
     std::map<std::string, ClKernel> kernels_;    // key: program key + '\n' + name
-    std::map<cl_kernel, std::string> kernel_keys_;          // kernels_' key of each kernel
-    std::map<cl_kernel, std::vector<uint64_t>> launched_;  // launch variant codes per kernel
+    struct KernelLaunches {
+        std::string key;              // kernels_' key of the kernel
+        std::vector<uint64_t> codes;  // its launch variants so far (note_launch)
+    };
+    std::map<cl_kernel, KernelLaunches> launches_;
     int launch_variants_ = 0, new_launch_variants_ = 0;
     std::atomic<int> programs_compiled_{0}, programs_loaded_{0};
     int debug_ = 0;

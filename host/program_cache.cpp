@@ -177,20 +177,23 @@ static std::string launch_manifest_path(const std::string& dir, const std::strin
     return dir + "/launches-" + device_key + ".txt";
 }
 
-bool ProgramCache::note_launch(const std::string& device_key, const std::string& line) const {
-    if (line.find('\n') != std::string::npos) return false;
+// The lines of one manifest this process knows: the file's, read at its first use here, and
+// those noted since. Returns true when `line` is new, and then appends it to the file (best
+// effort). An empty `path` keeps the set in this process only (the cache is off); `set_key`
+// tells the manifests apart.
+static bool note_manifest_line(const std::string& set_key, const std::string& dir,
+                               const std::string& path, const std::string& line) {
     static std::mutex mu;
-    static std::map<std::string, std::set<std::string>> known;  // manifest path -> its lines
-    const std::string path = enabled() ? launch_manifest_path(dir_, device_key) : "";
+    static std::map<std::string, std::set<std::string>> known;
     std::lock_guard<std::mutex> lock(mu);
-    auto [it, first_use] = known.try_emplace(path + "\n" + device_key);
-    if (first_use && enabled()) {
+    auto [it, first_use] = known.try_emplace(set_key);
+    if (first_use && !path.empty()) {
         std::ifstream in(path);
         for (std::string l; std::getline(in, l);)
             if (!l.empty()) it->second.insert(l);
     }
     if (!it->second.insert(line).second) return false;
-    if (enabled() && make_dirs(dir_)) {
+    if (!path.empty() && make_dirs(dir)) {
         // One write(2) of one short line with O_APPEND: concurrent processes do not interleave.
         const std::string text = line + "\n";
         const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
@@ -203,30 +206,17 @@ bool ProgramCache::note_launch(const std::string& device_key, const std::string&
     return true;
 }
 
+bool ProgramCache::note_launch(const std::string& device_key, const std::string& line) const {
+    if (line.find('\n') != std::string::npos) return false;
+    const std::string path = enabled() ? launch_manifest_path(dir_, device_key) : "";
+    return note_manifest_line("launches\n" + path + "\n" + device_key, dir_, path, line);
+}
+
 void ProgramCache::note_program(const std::string& device_key, const std::string& family,
                                 const std::string& options) const {
     if (!enabled() || options.find('\n') != std::string::npos) return;
-    static std::mutex mu;
-    static std::set<std::string> noted;  // "dir key family options" already in a manifest
-    const std::string line = family + "\t" + options;
-    std::lock_guard<std::mutex> lock(mu);
-    const std::string id = dir_ + "\n" + device_key + "\n" + line;
-    if (noted.count(id)) return;
-    if (noted.empty() || noted.count(dir_ + "\n" + device_key + "\n") == 0) {
-        for (const auto& [f, o] : programs(device_key))
-            noted.insert(dir_ + "\n" + device_key + "\n" + f + "\t" + o);
-        noted.insert(dir_ + "\n" + device_key + "\n");
-        if (noted.count(id)) return;
-    }
-    noted.insert(id);
-    if (!make_dirs(dir_)) return;
-    // One write(2) of one short line with O_APPEND: concurrent processes do not interleave.
-    const std::string path = manifest_path(dir_, device_key), text = line + "\n";
-    const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-    if (fd < 0) return;
-    const ssize_t n = ::write(fd, text.data(), text.size());
-    (void)n;
-    ::close(fd);
+    const std::string path = manifest_path(dir_, device_key);
+    note_manifest_line("programs\n" + path, dir_, path, family + "\t" + options);
 }
 
 }  // namespace rpf
