@@ -15,10 +15,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
-#include <vector>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "bench/bench_util.hpp"
 #include "bench/registry.hpp"
@@ -261,7 +261,9 @@ int bench_first_calls(int argc, char** argv) {
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         if (a == "--preset" && i + 1 < argc) preset = argv[++i];
-        else throw Error("rpf-bench first-calls: unknown option " + a + " (--preset official|small)");
+        else
+            throw Error("rpf-bench first-calls: unknown option " + a +
+                        " (--preset official|small)");
     }
     std::string tmpl = (std::filesystem::temp_directory_path() / "rpf-first-calls-XXXXXX").string();
     if (!::mkdtemp(tmpl.data()))
@@ -272,14 +274,15 @@ int bench_first_calls(int argc, char** argv) {
                sub + "/pocl ";
     };
     const std::string points = preset == "small" ? "1000" : "5000";  // the flow presets' counts
-    const std::string enc = dir + "/rpf-bench encoder --presets " + preset + " --points " +
-                            points + " --batches 1 --modes fwd --eval --reps 2";
+    const std::string enc = dir + "/rpf-bench encoder --presets " + preset + " --points " + points +
+                            " --batches 1 --modes fwd --eval --reps 2";
     auto report = [&](const char* state, const std::string& sub, double warm_s) {
         int rc = 0;
         const auto lines = bench::json_lines_of(env_for(sub) + enc, &rc);
         if (lines.empty()) {
-            std::printf("{\"bench\":\"first-calls\",\"state\":\"%s\",\"error\":\"child exit %d\"}\n",
-                        state, rc);
+            std::printf(
+                "{\"bench\":\"first-calls\",\"state\":\"%s\",\"error\":\"child exit %d\"}\n", state,
+                rc);
             return;
         }
         nlohmann::json j = lines.back();
@@ -294,12 +297,14 @@ int bench_first_calls(int argc, char** argv) {
     report("warm", "a", -1);
     const double t0 = bench::now_s();
     int rc = 0;
-    bench::json_lines_of(env_for("b") + dir + "/rpf devices --warm --preset " + preset +
-                             " >/dev/null 2>&1",
-                         &rc);
+    bench::json_lines_of(
+        env_for("b") + dir + "/rpf devices --warm --preset " + preset + " >/dev/null 2>&1", &rc);
     const double warm_s = bench::now_s() - t0;
-    if (rc != 0) std::printf("{\"bench\":\"first-calls\",\"state\":\"after_warm\",\"error\":"
-                             "\"rpf devices --warm exit %d\"}\n", rc);
+    if (rc != 0)
+        std::printf(
+            "{\"bench\":\"first-calls\",\"state\":\"after_warm\",\"error\":"
+            "\"rpf devices --warm exit %d\"}\n",
+            rc);
     else report("after_warm", "b", warm_s);
     std::error_code ec;
     std::filesystem::remove_all(root, ec);

@@ -188,7 +188,8 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const Tensor
             return s;
         };
         const double to = timed(true, [&] { dx = ops::linear_bwd(x, w, dy, &dw, nullptr); });
-        const double to_dx = timed(false, [&] { dx = ops::linear_bwd(x, w, dy, nullptr, nullptr); });
+        const double to_dx =
+            timed(false, [&] { dx = ops::linear_bwd(x, w, dy, nullptr, nullptr); });
         const double to_dw = timed(true, [&] { ops::linear_bwd(x, w, dy, &dw, nullptr, false); });
         // W as a parameter (its packed panels kept until it is written, as in training)
         const double to_cached = timed(true, [&] { ops::linear_bwd(x, wc, dy, &dw, nullptr); });
@@ -212,9 +213,8 @@ static int bench_bwd(Device& dev, const Tensor& x, const Tensor& w, const Tensor
                   "\"openblas_dx_ms\":%.3f,\"openblas_dw_ms\":%.3f,\"blis_dx_ms\":%.3f,"
                   "\"blis_dw_ms\":%.3f",
                   min_ms(o_cached), 2 * half / min_ms(o_cached) * 1e-6, min_ms(o_dx),
-                  half / min_ms(o_dx) * 1e-6, min_ms(o_dw),
-                  half / min_ms(o_dw) * 1e-6, min_ms(b_dx), min_ms(b_dw), min_ms(l_dx),
-                  min_ms(l_dw));
+                  half / min_ms(o_dx) * 1e-6, min_ms(o_dw), half / min_ms(o_dw) * 1e-6,
+                  min_ms(b_dx), min_ms(b_dw), min_ms(l_dx), min_ms(l_dw));
     // dw_ref has accumulated over the rounds: recompute it once for the check.
     cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, (int)n, (int)k, (int)m, 1.0f, hdy.data(),
                 (int)n, hx.data(), (int)k, 0.0f, dw_ref.data(), (int)k);
