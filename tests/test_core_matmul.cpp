@@ -215,11 +215,15 @@ TEST_CASE("gemm: alpha, beta accumulate, bias epilogue, K split") {
 
 TEST_CASE("gemm: the AVX-512 register block (float16, 12x32) computes the same") {
     // Forced on any CPU device through RPF_GEMM_VW; on AVX2 it spills (slow to build and run)
-    // but must be exact. One case covers batch, partial tiles, K split, beta and bias.
+    // but must be exact. One case covers batch, partial tiles, K split, beta and bias; the
+    // second a transposed A (dy^T of dW), packed by gemm_pack_a's full-tile vector copy for
+    // MR = 12 (two full tiles of 25 rows, one partial).
     setenv("RPF_GEMM_VW", "16", 1);
     uint64_t seed = 250;
     try {
         run_case({2, 25, 70, 1100, false, true, 0, true, 0.5f, 1.0f, true},
+                 ops::GemmVariant::kCpu, seed++);
+        run_case({2, 25, 70, 1100, true, false, 0, false, 0.5f, 1.0f, true},
                  ops::GemmVariant::kCpu, seed++);
     } catch (...) {
         unsetenv("RPF_GEMM_VW");
